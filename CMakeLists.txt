@@ -1,0 +1,31 @@
+cmake_minimum_required(VERSION 3.25)
+project(gfimu VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+include(GNUInstallDirs)
+include(CTest)
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(yaml-cpp REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(Threads REQUIRED)
+find_package(PkgConfig REQUIRED)
+
+# Warnings for our own targets only.
+add_library(gfimu_warnings INTERFACE)
+target_compile_options(gfimu_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion -Wno-restrict)
+
+add_subdirectory(src)
+add_subdirectory(hal)
+
+if(BUILD_TESTING)
+  add_subdirectory(tests)
+endif()
+
+install(FILES config/gfimu.yaml config/paper-unit.yaml DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/gfimu)

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Installs the Debian (bookworm) packages gfimu builds, tests and demos with.
+# Does nothing when every package is already installed.
+set -euo pipefail
+
+PKGS=(
+  build-essential cmake pkg-config
+  libeigen3-dev libyaml-cpp-dev libspdlog-dev catch2 libbenchmark-dev
+  libgpiod-dev libsystemd-dev
+  python3 python3-numpy python3-yaml python3-matplotlib
+)
+
+missing=()
+for p in "${PKGS[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
+done
+
+if [ ${#missing[@]} -eq 0 ]; then
+  exit 0
+fi
+
+echo "setup-deps: installing ${missing[*]}"
+SUDO=
+if [ "$(id -u)" -ne 0 ]; then SUDO=sudo; fi
+export DEBIAN_FRONTEND=noninteractive
+$SUDO apt-get update -qq
+$SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"

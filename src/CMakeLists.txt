@@ -1,0 +1,28 @@
+# Libraries, one per module (see ../shared/DESIGN.md): model <- estimation <- io <- offline.
+add_library(gfimu_model model/model.cpp)
+target_include_directories(gfimu_model PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(gfimu_model PUBLIC Eigen3::Eigen PRIVATE gfimu_warnings)
+
+add_library(gfimu_estimation estimation/ukf.cpp estimation/estimator.cpp estimation/calibration.cpp)
+target_link_libraries(gfimu_estimation PUBLIC gfimu_model PRIVATE gfimu_warnings)
+
+add_library(gfimu_io io/config.cpp io/config_writer.cpp io/log_csv.cpp io/atomic_file.cpp)
+target_link_libraries(gfimu_io PUBLIC gfimu_estimation yaml-cpp PRIVATE gfimu_warnings)
+
+add_library(gfimu_sim sim/sim.cpp)
+target_link_libraries(gfimu_sim PUBLIC gfimu_model PRIVATE gfimu_warnings)
+
+add_library(gfimu_offline offline/offline.cpp)
+target_link_libraries(gfimu_offline PUBLIC gfimu_io PRIVATE gfimu_warnings)
+
+# Tools: thin mains.
+foreach(tool replay calibrate sim)
+  add_executable(gfimu-${tool} tools/gfimu_${tool}.cpp)
+  target_link_libraries(gfimu-${tool} PRIVATE gfimu_offline gfimu_sim gfimu_warnings)
+  install(TARGETS gfimu-${tool} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+endforeach()
+
+# The daemon pipeline, gfimud and gfimuctl (the daemon issue).
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/daemon/CMakeLists.txt)
+  add_subdirectory(daemon)
+endif()

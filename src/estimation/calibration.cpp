@@ -1,0 +1,138 @@
+#include "estimation/calibration.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+
+namespace gfimu {
+
+namespace {
+constexpr int kCols = kZDim + 1;  // [z 1] of eq. 5
+// A column whose part outside the span of the others is below this fraction of its norm
+// is not identifiable from the run.
+constexpr double kIdentTol = 1e-3;
+
+const char* column_name(int j) { return j < kZDim ? z_entry_name(j) : "offset (constant)"; }
+
+// Names the columns of the (scaled) reference matrix that are (nearly) linear
+// combinations of the others. Only called when the fast check failed.
+std::vector<int> unidentifiable(const Eigen::MatrixXd& M) {
+  std::vector<int> bad;
+  for (int j = 0; j < kCols; ++j) {
+    const double nj = M.col(j).norm();
+    if (!(nj > 0.0)) {
+      bad.push_back(j);
+      continue;
+    }
+    Eigen::MatrixXd others(M.rows(), kCols - 1);
+    for (int k = 0, c = 0; k < kCols; ++k) {
+      if (k != j) others.col(c++) = M.col(k);
+    }
+    Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(others);
+    const Eigen::VectorXd r = M.col(j) - others * qr.solve(M.col(j));
+    if (r.norm() < kIdentTol * nj) bad.push_back(j);
+  }
+  return bad;
+}
+}  // namespace
+
+RecoveredSensor recover_sensor(const Eigen::Ref<const Eigen::Matrix<double, 1, kZDim>>& row) {
+  RecoveredSensor out;
+  const Vec3 s = row.segment<3>(kZA).transpose();
+  out.scale = s.norm();
+  out.axis = out.scale > 0.0 ? Vec3(s / out.scale) : Vec3::Zero();
+  // The 9 geometric entries are linear in r for a given s (see a_row()):
+  //   r x s = -[s]x r;  wi^2: (s_i e_i - s).r;  wiwj: s_i r_j + s_j r_i.
+  Eigen::Matrix<double, 9, 3> M;
+  M.row(0) << 0, s.z(), -s.y();
+  M.row(1) << -s.z(), 0, s.x();
+  M.row(2) << s.y(), -s.x(), 0;
+  for (int i = 0; i < 3; ++i) {
+    M.row(3 + i) = -s.transpose();
+    M(3 + i, i) += s(i);
+  }
+  M.row(6) << s.y(), s.x(), 0;
+  M.row(7) << s.z(), 0, s.x();
+  M.row(8) << 0, s.z(), s.y();
+  const Eigen::Matrix<double, 9, 1> b = row.segment<9>(kZDw).transpose();
+  out.position = M.colPivHouseholderQr().solve(b);
+  return out;
+}
+
+CalibrationResult calibrate(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, const std::vector<Sensor>& plan) {
+  const Eigen::Index n = Y.rows();
+  const Eigen::Index N = Y.cols();
+  if (Z.rows() != n || Z.cols() != kZDim) throw CalibrationError("reference z must be n x 12");
+  if (n < 2 * kCols) {
+    throw CalibrationError("calibration run has " + std::to_string(n) + " samples; at least " +
+                           std::to_string(2 * kCols) + " are needed");
+  }
+  if (!Y.allFinite() || !Z.allFinite()) throw CalibrationError("calibration run contains NaN or Inf");
+
+  // eq. 6 as M X = Y with M = [Z 1] (n x 13); columns scaled to unit RMS for conditioning.
+  Eigen::MatrixXd M(n, kCols);
+  M.leftCols(kZDim) = Z;
+  M.col(kZDim).setOnes();
+  Eigen::Matrix<double, kCols, 1> scale;
+  for (int j = 0; j < kCols; ++j) {
+    const double rms = M.col(j).norm() / std::sqrt(static_cast<double>(n));
+    scale(j) = rms > 0.0 ? rms : 1.0;
+    M.col(j) /= scale(j);
+  }
+  Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(M);
+  qr.setThreshold(1e-10);
+
+  // Fast identifiability check from R: with unit-RMS columns, the residual of column j
+  // against the others is 1/sqrt((M^T M)^-1_jj) (variance inflation factor).
+  bool ok = qr.rank() == kCols;
+  double condition = INFINITY;
+  if (ok) {
+    const Eigen::Matrix<double, kCols, kCols> R =
+        qr.matrixR().topLeftCorner(kCols, kCols).triangularView<Eigen::Upper>();
+    const Eigen::Matrix<double, kCols, kCols> Rinv =
+        R.triangularView<Eigen::Upper>().solve(Eigen::Matrix<double, kCols, kCols>::Identity());
+    const Eigen::Matrix<double, kCols, 1> ginv_diag = Rinv.rowwise().squaredNorm();
+    for (int j = 0; j < kCols && ok; ++j) {
+      const double resid = 1.0 / std::sqrt(ginv_diag(j) * static_cast<double>(n));
+      ok = resid >= kIdentTol;
+    }
+    Eigen::JacobiSVD<Eigen::Matrix<double, kCols, kCols>> svd(R);
+    condition = svd.singularValues()(0) / svd.singularValues()(kCols - 1);
+  }
+  if (!ok) {
+    std::ostringstream msg;
+    msg << "the calibration run does not excite every entry of z (eq. 7 needs at least 2 distinct values "
+           "of each, independent of the others); not identifiable:";
+    for (int j : unidentifiable(M)) msg << ' ' << column_name(j);
+    msg << ". Use a run that rotates about all three axes (for example gfimu-sim --motion calibration)";
+    throw CalibrationError(msg.str());
+  }
+
+  // eq. 7: [A a_o]^T = M^+ Y, then undo the column scaling.
+  Eigen::MatrixXd X = qr.solve(Y);  // 13 x N
+  for (int j = 0; j < kCols; ++j) X.row(j) /= scale(j);
+
+  CalibrationResult res;
+  res.A = X.topRows(kZDim).transpose();
+  res.offset = X.row(kZDim).transpose();
+  res.condition = condition;
+  Eigen::MatrixXd E = -(Z * res.A.transpose());
+  E.rowwise() -= res.offset.transpose();
+  E += Y;
+  res.residual_rms = (E.colwise().squaredNorm() / static_cast<double>(n)).cwiseSqrt().transpose();
+  res.sensors.resize(static_cast<size_t>(N));
+  for (Eigen::Index i = 0; i < N; ++i) {
+    auto& rs = res.sensors[static_cast<size_t>(i)];
+    rs = recover_sensor(res.A.row(i));
+    rs.offset = res.offset(i);
+    rs.residual_rms = res.residual_rms(i);
+    if (static_cast<size_t>(i) < plan.size()) {
+      const auto& p = plan[static_cast<size_t>(i)];
+      rs.position_error = (rs.position - p.position).norm();
+      rs.axis_error = std::acos(std::clamp(rs.axis.dot(p.axis.normalized()), -1.0, 1.0));
+    }
+  }
+  return res;
+}
+
+}  // namespace gfimu

@@ -1,0 +1,59 @@
+// The estimator seen by the daemon and the offline tools: timestamps in, State out.
+// It wraps Ukf<12> or Ukf<Dynamic> (chosen by N), handles dt from each sample's own
+// timestamp, (re)initialisation from eq. 3 and the per-sample flags.
+//
+// Threading: one instance belongs to one thread. Errors: make_estimator() throws
+// ModelError; step() never throws, never allocates and never returns a non-finite State.
+#pragma once
+
+#include "estimation/filter_config.hpp"
+#include "estimation/ukf.hpp"
+#include "model/model.hpp"
+
+#include <cstdint>
+#include <memory>
+#include <span>
+
+namespace gfimu {
+
+// Bits of State::flags.
+enum StateFlag : std::uint32_t {
+  kFlagInitialising = 1u << 0,  // within settle_time of an (re)initialisation
+  kFlagReset = 1u << 1,         // this sample re-initialised the filter
+  kFlagRepaired = 1u << 2,      // a factorisation was repaired in this step
+  kFlagTimeFault = 1u << 3,     // timestamp not increasing: no prediction was made
+  kFlagInvalid = 1u << 4,       // the sample was not usable; x is the last valid state
+};
+
+struct EstimatorHealth {
+  std::uint64_t samples = 0;
+  std::uint64_t resets = 0;
+  std::uint64_t cholesky_recoveries = 0;
+  std::uint64_t time_faults = 0;
+  std::uint64_t gaps = 0;
+  std::uint64_t invalid_samples = 0;
+};
+
+struct State {
+  double t = 0.0;
+  std::uint64_t seq = 0;
+  XVec x = XVec::Zero();    // [a_B (m/s^2), w (rad/s), dw (rad/s^2)]
+  XVec std = XVec::Zero();  // square roots of diag(P)
+  std::uint32_t flags = 0;
+  double nis = 0.0;
+};
+
+class Estimator {
+ public:
+  virtual ~Estimator() = default;
+  // One sample: y has one entry per sensor, in Model order.
+  virtual State step(double t, std::span<const double> y) = 0;
+  virtual const EstimatorHealth& health() const = 0;
+  virtual int size() const = 0;
+  // Full covariance of the last state (for smoothing and reports).
+  virtual const XMat& covariance() const = 0;
+};
+
+std::unique_ptr<Estimator> make_estimator(const Model& model, const FilterConfig& cfg);
+
+}  // namespace gfimu

@@ -1,0 +1,275 @@
+#include "io/log_csv.hpp"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cmath>
+#include <cstring>
+
+namespace gfimu {
+
+namespace {
+constexpr int kIgnore = -1;
+constexpr int kTime = -2;
+constexpr int kRefBase = 1000;
+constexpr size_t kBlock = 1 << 20;
+
+std::string_view trim(std::string_view s) {
+  while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
+  while (!s.empty() && (s.back() == ' ' || s.back() == '\t' || s.back() == '\r')) s.remove_suffix(1);
+  return s;
+}
+}  // namespace
+
+LogReader::LogReader(std::string path, const std::vector<std::string>& names, bool require_ref)
+    : path_(std::move(path)), buf_(kBlock), n_sensors_(names.size()) {
+  fd_ = ::open(path_.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd_ < 0) throw LogError(path_ + ": cannot open log: " + std::strerror(errno));
+  std::string_view line;
+  for (;;) {
+    if (!next_line(line)) throw LogError(path_ + ": no header line (expected 't,<sensor names>')");
+    const auto tl = trim(line);
+    if (tl.empty() || tl.front() == '#') continue;
+    break;
+  }
+  header_line_ = line_;
+  size_t pos = 0;
+  for (;;) {
+    const size_t c = line.find(',', pos);
+    header_.emplace_back(trim(line.substr(pos, c == std::string_view::npos ? std::string_view::npos : c - pos)));
+    if (c == std::string_view::npos) break;
+    pos = c + 1;
+  }
+  target_.assign(header_.size(), kIgnore);
+  std::vector<bool> found(names.size(), false);
+  std::array<bool, 9> ref_found{};
+  bool t_found = false;
+  for (size_t i = 0; i < header_.size(); ++i) {
+    const auto& h = header_[i];
+    if (h == "t") {
+      if (t_found) throw LogError(path_ + ":" + std::to_string(line_) + ": column 't' appears twice");
+      t_found = true;
+      target_[i] = kTime;
+      continue;
+    }
+    for (size_t k = 0; k < names.size(); ++k) {
+      if (h == names[k]) {
+        if (found[k]) throw LogError(path_ + ":" + std::to_string(line_) + ": column '" + h + "' appears twice");
+        found[k] = true;
+        target_[i] = static_cast<int>(k);
+      }
+    }
+    for (size_t k = 0; k < kRefColumns.size(); ++k) {
+      if (h == kRefColumns[k]) {
+        ref_found[k] = true;
+        target_[i] = kRefBase + static_cast<int>(k);
+      }
+    }
+  }
+  if (!t_found) throw LogError(path_ + ":" + std::to_string(line_) + ": header has no 't' column");
+  for (size_t k = 0; k < names.size(); ++k) {
+    if (!found[k]) {
+      throw LogError(path_ + ":" + std::to_string(line_) + ": column '" + names[k] +
+                     "': sensor from the config is missing from the header");
+    }
+  }
+  size_t nref = 0;
+  for (bool b : ref_found) nref += b ? 1 : 0;
+  has_ref_ = nref == kRefColumns.size();
+  if (require_ref && !has_ref_) {
+    std::string miss;
+    for (size_t k = 0; k < kRefColumns.size(); ++k) {
+      if (!ref_found[k]) miss += std::string(miss.empty() ? "" : ", ") + kRefColumns[k];
+    }
+    throw LogError(path_ + ":" + std::to_string(line_) + ": reference columns missing: " + miss);
+  }
+  data_offset_ = static_cast<long>(::lseek(fd_, 0, SEEK_CUR)) - static_cast<long>(end_ - begin_);
+}
+
+LogReader::~LogReader() {
+  if (fd_ >= 0) ::close(fd_);
+}
+
+void LogReader::fail(const std::string& why) const {
+  throw LogError(path_ + ":" + std::to_string(line_) + ": " + why);
+}
+
+void LogReader::fail_column(size_t col, const std::string& why) const {
+  const std::string name = col < header_.size() ? header_[col] : std::to_string(col + 1);
+  throw LogError(path_ + ":" + std::to_string(line_) + ": column '" + name + "': " + why);
+}
+
+void LogReader::fill() {
+  if (begin_ > 0) {
+    std::memmove(buf_.data(), buf_.data() + begin_, end_ - begin_);
+    end_ -= begin_;
+    begin_ = 0;
+  }
+  if (end_ == buf_.size()) buf_.resize(buf_.size() * 2);  // a very long line
+  for (;;) {
+    const ssize_t n = ::read(fd_, buf_.data() + end_, buf_.size() - end_);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      throw LogError(path_ + ": read error: " + std::strerror(errno));
+    }
+    if (n == 0) eof_ = true;
+    end_ += static_cast<size_t>(n);
+    return;
+  }
+}
+
+bool LogReader::next_line(std::string_view& line) {
+  for (;;) {
+    const char* b = buf_.data() + begin_;
+    const void* nl = std::memchr(b, '\n', end_ - begin_);
+    if (nl) {
+      const size_t len = static_cast<size_t>(static_cast<const char*>(nl) - b);
+      line = std::string_view(b, len);
+      begin_ += len + 1;
+      ++line_;
+      return true;
+    }
+    if (eof_) {
+      if (end_ == begin_) return false;
+      line = std::string_view(b, end_ - begin_);  // last line without '\n'
+      begin_ = end_;
+      ++line_;
+      return true;
+    }
+    fill();
+  }
+}
+
+bool LogReader::next(LogRow& row) {
+  std::string_view line;
+  for (;;) {
+    if (!next_line(line)) return false;
+    const auto tl = trim(line);
+    if (tl.empty() || tl.front() == '#') continue;
+    break;
+  }
+  row.line = line_;
+  row.y.resize(n_sensors_);
+  const char* p = line.data();
+  const char* const end = p + line.size();
+  size_t col = 0;
+  for (;;) {
+    const char* c = static_cast<const char*>(std::memchr(p, ',', static_cast<size_t>(end - p)));
+    const char* fe = c ? c : end;
+    if (col >= target_.size()) {
+      fail("expected " + std::to_string(target_.size()) + " fields as in the header (line " +
+           std::to_string(header_line_) + "), got more");
+    }
+    const int tgt = target_[col];
+    if (tgt != kIgnore) {
+      const char* fb = p;
+      while (fb < fe && (*fb == ' ' || *fb == '\t')) ++fb;
+      const char* fz = fe;
+      while (fz > fb && (fz[-1] == ' ' || fz[-1] == '\t' || fz[-1] == '\r')) --fz;
+      double v = 0.0;
+      const auto r = std::from_chars(fb, fz, v);
+      if (fb == fz) fail_column(col, "empty field");
+      if (r.ec != std::errc() || r.ptr != fz) {
+        fail_column(col, "'" + std::string(fb, fz) + "' is not a number");
+      }
+      if (!std::isfinite(v)) fail_column(col, "non-finite value '" + std::string(fb, fz) + "'");
+      if (tgt == kTime) {
+        row.t = v;
+      } else if (tgt >= kRefBase) {
+        row.ref[static_cast<size_t>(tgt - kRefBase)] = v;
+      } else {
+        row.y[static_cast<size_t>(tgt)] = v;
+      }
+    }
+    ++col;
+    if (!c) break;
+    p = c + 1;
+  }
+  if (col != target_.size()) {
+    fail("expected " + std::to_string(target_.size()) + " fields as in the header (line " +
+         std::to_string(header_line_) + "), got " + std::to_string(col));
+  }
+  return true;
+}
+
+void LogReader::rewind() {
+  if (::lseek(fd_, data_offset_, SEEK_SET) < 0) throw LogError(path_ + ": cannot rewind: " + std::strerror(errno));
+  begin_ = end_ = 0;
+  eof_ = false;
+  line_ = header_line_;
+}
+
+LogData read_log(const std::string& path, const std::vector<std::string>& names, bool require_ref) {
+  LogReader reader(path, names, require_ref);
+  std::vector<double> y, ref;
+  LogData d;
+  LogRow row;
+  while (reader.next(row)) {
+    d.t.push_back(row.t);
+    y.insert(y.end(), row.y.begin(), row.y.end());
+    if (reader.has_ref()) ref.insert(ref.end(), row.ref.begin(), row.ref.end());
+  }
+  const auto n = static_cast<Eigen::Index>(d.t.size());
+  const auto N = static_cast<Eigen::Index>(names.size());
+  d.Y = Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(y.data(), n, N);
+  if (reader.has_ref()) {
+    d.ref = Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(ref.data(), n, 9);
+  }
+  return d;
+}
+
+LogWriter::LogWriter(const std::string& path, const std::vector<std::string>& names, bool with_ref,
+                     const std::vector<std::string>& comments)
+    : file_(path), n_(names.size()), with_ref_(with_ref) {
+  std::string h;
+  for (const auto& c : comments) h += "# " + c + "\n";
+  h += "t";
+  for (const auto& n : names) h += "," + n;
+  if (with_ref) {
+    for (const char* r : kRefColumns) h += std::string(",") + r;
+  }
+  h += "\n";
+  file_.write(h);
+}
+
+void LogWriter::row(double t, const double* y, const double* ref) {
+  line_.clear();
+  append_number(line_, t);
+  for (size_t i = 0; i < n_; ++i) {
+    line_ += ',';
+    append_number(line_, y[i]);
+  }
+  if (with_ref_) {
+    for (size_t i = 0; i < 9; ++i) {
+      line_ += ',';
+      append_number(line_, ref[i]);
+    }
+  }
+  line_ += '\n';
+  file_.write(line_);
+}
+
+EstimateWriter::EstimateWriter(const std::string& path) : file_(path) {
+  file_.write(
+      "t,ax,ay,az,wx,wy,wz,dwx,dwy,dwz,sd_ax,sd_ay,sd_az,sd_wx,sd_wy,sd_wz,sd_dwx,sd_dwy,sd_dwz,flags\n");
+}
+
+void EstimateWriter::write(const State& s) {
+  line_.clear();
+  append_number(line_, s.t);
+  for (int i = 0; i < kXDim; ++i) {
+    line_ += ',';
+    append_number(line_, s.x(i));
+  }
+  for (int i = 0; i < kXDim; ++i) {
+    line_ += ',';
+    append_number(line_, s.std(i));
+  }
+  line_ += ',';
+  line_ += std::to_string(s.flags);
+  line_ += '\n';
+  file_.write(line_);
+}
+
+}  // namespace gfimu

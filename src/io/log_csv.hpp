@@ -1,0 +1,116 @@
+// Log CSV format (the core issue's contract):
+//   '#' comment lines, then a header "t,<sensor names>[,ref_ax..ref_dwz][,anything]",
+//   then one row per sample. Columns are matched by name, in any order; extra columns
+//   are ignored. SI units: s, m/s^2, rad/s, rad/s^2.
+// Errors: LogError, whose message is "FILE:LINE: column 'NAME': reason" (LINE is the
+// file's own 1-based line number, comments and header counted).
+// Threading: one reader per thread.
+#pragma once
+
+#include "estimation/estimator.hpp"
+#include "io/atomic_file.hpp"
+
+#include <Eigen/Dense>
+
+#include <array>
+#include <charconv>
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace gfimu {
+
+class LogError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+inline const std::array<const char*, 9> kRefColumns = {"ref_ax",  "ref_ay",  "ref_az",  "ref_wx", "ref_wy",
+                                                        "ref_wz", "ref_dwx", "ref_dwy", "ref_dwz"};
+
+struct LogRow {
+  double t = 0.0;
+  std::vector<double> y;       // one per requested sensor, in the requested order
+  std::array<double, 9> ref{};  // [a, w, dw] reference, if the log has it
+  std::uint64_t line = 0;
+};
+
+class LogReader {
+ public:
+  // names: the sensors to extract, in model order. Every one must be a header column.
+  LogReader(std::string path, const std::vector<std::string>& names, bool require_ref = false);
+  ~LogReader();
+  LogReader(const LogReader&) = delete;
+  LogReader& operator=(const LogReader&) = delete;
+
+  // The next data row; false at the end of the file. Throws LogError on a bad row.
+  bool next(LogRow& row);
+  // Start again after the header (for looping replay).
+  void rewind();
+  bool has_ref() const { return has_ref_; }
+  const std::string& path() const { return path_; }
+
+ private:
+  bool next_line(std::string_view& line);
+  void fill();
+  [[noreturn]] void fail(const std::string& why) const;
+  [[noreturn]] void fail_column(size_t col, const std::string& why) const;
+
+  std::string path_;
+  int fd_ = -1;
+  std::vector<char> buf_;
+  size_t begin_ = 0, end_ = 0;
+  bool eof_ = false;
+  std::uint64_t line_ = 0;
+  std::uint64_t header_line_ = 0;
+  long data_offset_ = 0;
+  std::vector<std::string> header_;
+  // For each header column: -1 ignore, -2 t, 0..N-1 sensor, 1000+k reference k.
+  std::vector<int> target_;
+  size_t n_sensors_ = 0;
+  bool has_ref_ = false;
+};
+
+struct LogData {
+  std::vector<double> t;
+  Eigen::MatrixXd Y;    // samples x sensors
+  Eigen::MatrixXd ref;  // samples x 9, empty without reference columns
+};
+LogData read_log(const std::string& path, const std::vector<std::string>& names, bool require_ref);
+
+// Shortest round-trip text of a double.
+inline void append_number(std::string& out, double v) {
+  char tmp[32];
+  const auto r = std::to_chars(tmp, tmp + sizeof tmp, v);
+  out.append(tmp, r.ptr);
+}
+
+// Writes a log CSV (the format above) atomically.
+class LogWriter {
+ public:
+  LogWriter(const std::string& path, const std::vector<std::string>& names, bool with_ref,
+            const std::vector<std::string>& comments = {});
+  void row(double t, const double* y, const double* ref = nullptr);
+  void commit() { file_.commit(); }
+
+ private:
+  AtomicFile file_;
+  size_t n_;
+  bool with_ref_;
+  std::string line_;
+};
+
+// Writes estimates: t,ax,ay,az,wx,wy,wz,dwx,dwy,dwz, then sd_* (one std per state), flags.
+class EstimateWriter {
+ public:
+  explicit EstimateWriter(const std::string& path);
+  void write(const State& s);
+  void commit() { file_.commit(); }
+
+ private:
+  AtomicFile file_;
+  std::string line_;
+};
+
+}  // namespace gfimu

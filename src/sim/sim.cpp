@@ -1,0 +1,191 @@
+#include "sim/sim.hpp"
+
+#include <Eigen/Geometry>
+
+#include <array>
+#include <cmath>
+#include <memory>
+#include <stdexcept>
+
+namespace gfimu::sim {
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kDeg = kPi / 180.0;
+
+// A smooth angular-rate profile: w(t) and its exact derivative.
+struct Rate {
+  virtual ~Rate() = default;
+  virtual void eval(double t, Vec3& w, Vec3& dw) const = 0;
+};
+
+struct Sines final : Rate {
+  // w_i = sum_k amp_ik sin(2 pi f_ik t + ph_ik)
+  std::vector<std::array<double, 3>> terms[3];
+  void eval(double t, Vec3& w, Vec3& dw) const override {
+    for (int i = 0; i < 3; ++i) {
+      w(i) = 0;
+      dw(i) = 0;
+      for (const auto& k : terms[i]) {
+        const double om = 2 * kPi * k[1];
+        w(i) += k[0] * std::sin(om * t + k[2]);
+        dw(i) += k[0] * om * std::cos(om * t + k[2]);
+      }
+    }
+  }
+};
+
+// Hand-held-like motion: a sequence of segments (pause, slow drift, swing with reversal,
+// fast flick), each a raised-cosine pulse on a random axis, blended smoothly.
+struct Hand final : Rate {
+  struct Pulse {
+    double t0, len;
+    Vec3 amp;
+  };
+  std::vector<Pulse> pulses;
+  void eval(double t, Vec3& w, Vec3& dw) const override {
+    w.setZero();
+    dw.setZero();
+    for (const auto& p : pulses) {
+      if (t < p.t0 || t > p.t0 + p.len) continue;
+      // One full sine period: w goes up, reverses and comes back (a swing), smoothed by
+      // a sin^2 window so that dw is continuous.
+      const double u = (t - p.t0) / p.len;
+      const double win = std::sin(kPi * u) * std::sin(kPi * u);
+      const double dwin = 2 * std::sin(kPi * u) * std::cos(kPi * u) * kPi / p.len;
+      const double s = std::sin(2 * kPi * u);
+      const double ds = std::cos(2 * kPi * u) * 2 * kPi / p.len;
+      w += p.amp * (win * s);
+      dw += p.amp * (dwin * s + win * ds);
+    }
+  }
+};
+
+Vec3 random_unit(std::mt19937_64& rng) {
+  std::normal_distribution<double> n(0, 1);
+  Vec3 v(n(rng), n(rng), n(rng));
+  return v.normalized();
+}
+
+std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> u(0, 1);
+  if (motion == "static") return std::make_unique<Sines>();
+  if (motion == "zrot") {
+    auto s = std::make_unique<Sines>();
+    // Fig. 4: about +/-100 deg/s about z with reversals, plus a slower component.
+    s->terms[2] = {{100 * kDeg, 0.25, 0.0}, {40 * kDeg, 0.07, 0.5}};
+    return s;
+  }
+  if (motion == "table") {
+    auto s = std::make_unique<Sines>();
+    for (int i = 0; i < 3; ++i) {
+      s->terms[i] = {{(60 + 190 * u(rng)) * kDeg, 0.1 + 0.5 * u(rng), 2 * kPi * u(rng)}};
+    }
+    return s;
+  }
+  if (motion == "calibration") {
+    // Every gimbal of the table turning at its own incommensurate frequencies, so that all
+    // 12 entries of z (and gravity in every body axis) vary independently.
+    auto s = std::make_unique<Sines>();
+    const double f[3][2] = {{0.113, 0.291}, {0.173, 0.377}, {0.137, 0.419}};
+    for (int i = 0; i < 3; ++i) {
+      s->terms[i] = {{(120 + 60 * u(rng)) * kDeg, f[i][0], 2 * kPi * u(rng)},
+                     {(60 + 40 * u(rng)) * kDeg, f[i][1], 2 * kPi * u(rng)}};
+    }
+    return s;
+  }
+  if (motion == "hand") {
+    auto h = std::make_unique<Hand>();
+    double t = 0.5;
+    while (t < seconds) {
+      const double kind = u(rng);
+      double len = 0, amp = 0;
+      if (kind < 0.25) {  // pause
+        t += 0.5 + 2.0 * u(rng);
+        continue;
+      } else if (kind < 0.5) {  // slow drift, a few deg/s
+        len = 2.0 + 4.0 * u(rng);
+        amp = (2 + 15 * u(rng)) * kDeg;
+      } else if (kind < 0.85) {  // swing with reversal
+        len = 0.6 + 1.5 * u(rng);
+        amp = (40 + 300 * u(rng)) * kDeg;
+      } else {  // fast flick
+        len = 0.15 + 0.25 * u(rng);
+        amp = (400 + 1000 * u(rng)) * kDeg;
+      }
+      h->pulses.push_back({t, len, random_unit(rng) * amp});
+      // Overlap some segments so that axes mix.
+      t += len * (0.5 + 0.6 * u(rng));
+    }
+    return h;
+  }
+  throw std::invalid_argument("unknown motion '" + motion + "'");
+}
+
+}  // namespace
+
+std::vector<std::string> motion_names() { return {"zrot", "calibration", "table", "hand", "static"}; }
+
+Trajectory make_motion(const std::string& motion, double seconds, double rate, std::uint64_t seed) {
+  if (!(seconds > 0) || !(rate > 0)) throw std::invalid_argument("seconds and rate must be > 0");
+  std::mt19937_64 rng(seed);
+  const auto profile = make_rate(motion, seconds, rng);
+  const auto n = static_cast<size_t>(std::llround(seconds * rate));
+  Trajectory tr;
+  tr.t.resize(n);
+  tr.a.resize(n);
+  tr.w.resize(n);
+  tr.dw.resize(n);
+  // Orientation body -> world, integrated with 8 midpoint sub-steps per sample; the
+  // specific force of a body at rest on the table is R^T [0 0 g] (gravity rotates with it).
+  Eigen::Quaterniond q = Eigen::Quaterniond::Identity();
+  const double dt = 1.0 / rate;
+  constexpr int kSub = 8;
+  for (size_t k = 0; k < n; ++k) {
+    const double t = static_cast<double>(k) * dt;
+    tr.t[k] = t;
+    profile->eval(t, tr.w[k], tr.dw[k]);
+    tr.a[k] = q.toRotationMatrix().transpose() * Vec3(0, 0, kGravity);
+    for (int s = 0; s < kSub; ++s) {
+      Vec3 wm, dwm;
+      profile->eval(t + (s + 0.5) * dt / kSub, wm, dwm);
+      const Vec3 th = wm * dt / kSub;
+      const double ang = th.norm();
+      if (ang > 0) q = q * Eigen::Quaterniond(Eigen::AngleAxisd(ang, th / ang));
+    }
+    q.normalize();
+  }
+  return tr;
+}
+
+std::vector<Sensor> perturb(const std::vector<Sensor>& plan, double pos_std, double ang_std, std::mt19937_64& rng) {
+  std::normal_distribution<double> n(0, 1);
+  std::vector<Sensor> out = plan;
+  for (auto& s : out) {
+    s.position += Vec3(n(rng), n(rng), n(rng)) * pos_std;
+    Vec3 v = random_unit(rng);
+    v = (v - v.dot(s.axis) * s.axis).normalized();
+    const double ang = n(rng) * ang_std;
+    s.axis = (std::cos(ang) * s.axis + std::sin(ang) * v).normalized();
+  }
+  return out;
+}
+
+std::vector<double> measure(const std::vector<Sensor>& unit, const Trajectory& tr, const std::vector<double>& offset,
+                            std::mt19937_64& rng) {
+  std::normal_distribution<double> n(0, 1);
+  const size_t N = unit.size();
+  std::vector<double> y(tr.t.size() * N);
+  for (size_t k = 0; k < tr.t.size(); ++k) {
+    for (size_t i = 0; i < N; ++i) {
+      const auto& s = unit[i];
+      // eq. 1: a_S = s^T (a_B + dw x r + w x (w x r)) + a_o
+      const Vec3 acc = tr.a[k] + tr.dw[k].cross(s.position) + tr.w[k].cross(tr.w[k].cross(s.position));
+      y[k * N + i] = s.axis.dot(acc) + (i < offset.size() ? offset[i] : 0.0) + s.noise_std * n(rng);
+    }
+  }
+  return y;
+}
+
+}  // namespace gfimu::sim

@@ -1,0 +1,41 @@
+// Simulation of a GF-IMU unit: rigid-body motions and the accelerometer readings of eq. 1,
+// evaluated directly from the physics (not through A), with gravity rotating with the body.
+// Pure numbers; deterministic for a given seed. Errors: std::invalid_argument.
+#pragma once
+
+#include "model/model.hpp"
+
+#include <cstdint>
+#include <random>
+#include <string>
+#include <vector>
+
+namespace gfimu::sim {
+
+inline constexpr double kGravity = 9.80665;  // m/s^2
+
+struct Trajectory {
+  std::vector<double> t;
+  std::vector<Vec3> a;   // specific force at the body origin, body frame (m/s^2)
+  std::vector<Vec3> w;   // rad/s, body frame
+  std::vector<Vec3> dw;  // rad/s^2, body frame
+};
+
+// zrot:        the paper's Fig. 4, a rotation about the body z-axis with reversals
+// calibration: an overlay of all rotational freedoms of a 3D rotation table (section 4)
+// table:       one random sinusoid per axis, 60-250 deg/s, 0.1-0.6 Hz
+// hand:        hand-held-like motion: pauses, slow drifts, reversals and fast flicks
+// static:      at rest
+std::vector<std::string> motion_names();
+Trajectory make_motion(const std::string& motion, double seconds, double rate, std::uint64_t seed);
+
+// A "real" unit that differs from its construction plan: positions moved by N(0, pos_std)
+// (m) per axis, axes tilted by N(0, ang_std) (rad) about a random perpendicular.
+std::vector<Sensor> perturb(const std::vector<Sensor>& plan, double pos_std, double ang_std, std::mt19937_64& rng);
+
+// eq. 1 for every sensor and sample, plus offsets and N(0, noise_std) noise.
+// Returns samples x sensors, row-major.
+std::vector<double> measure(const std::vector<Sensor>& unit, const Trajectory& tr, const std::vector<double>& offset,
+                            std::mt19937_64& rng);
+
+}  // namespace gfimu::sim

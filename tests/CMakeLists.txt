@@ -1,0 +1,23 @@
+find_package(Catch2 2.13 REQUIRED)
+include(Catch)
+
+# Core unit tests (model, UKF, calibration, io, CLI).
+add_executable(gfimu-tests
+  main.cpp
+  test_model.cpp
+  test_ukf.cpp
+  test_calibration.cpp
+  test_io.cpp)
+target_link_libraries(gfimu-tests PRIVATE gfimu_offline gfimu_sim Catch2::Catch2)
+catch_discover_tests(gfimu-tests)
+
+# The CLI end to end on short simulated logs.
+add_test(NAME cli.end_to_end
+  COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/end_to_end.sh $<TARGET_FILE_DIR:gfimu-replay> ${CMAKE_SOURCE_DIR}/config/paper-unit.yaml)
+set_tests_properties(cli.end_to_end PROPERTIES LABELS cli)
+
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/daemon/CMakeLists.txt)
+  add_subdirectory(daemon)
+endif()
+
+add_subdirectory(bench)
