@@ -10,7 +10,7 @@ template <int N>
 class UkfEstimator final : public Estimator {
  public:
   using Filter = Ukf<N>;
-  UkfEstimator(const Model& model, const FilterConfig& cfg) : ukf_(model, cfg), cfg_(cfg) {
+  UkfEstimator(const Model& model, const FilterConfig& cfg) : ukf_(model, cfg), alt_(model, cfg), cfg_(cfg) {
     y_ = Filter::YVec::Zero(model.size());
   }
 
@@ -28,10 +28,8 @@ class UkfEstimator final : public Estimator {
       ++health_.invalid_samples;
       s.flags |= kFlagInvalid | (started_ ? 0u : kFlagInitialising);
     } else if (!started_) {
-      ukf_.init(y_);
-      ukf_.update(y_);
+      start(t);
       started_ = true;
-      t_init_ = t;
       s.flags |= kFlagReset;
     } else {
       const double dt = t - t_last_;
@@ -40,27 +38,32 @@ class UkfEstimator final : public Estimator {
         s.flags |= kFlagTimeFault;
       } else if (dt > cfg_.max_gap) {
         ++health_.gaps;
-        ukf_.init(y_);
-        t_init_ = t;
+        start(t);
         s.flags |= kFlagReset;
       } else {
         ukf_.predict(dt);
+        if (resolving_) alt_.predict(dt);
       }
+    }
+    if (finite) {
+      t_last_ = t;
       ukf_.update(y_);
+      if (ukf_.counters().resets != before.resets) {
+        start(t);  // the filter re-initialised itself: resolve the sign again
+        ukf_.update(y_);
+        s.flags |= kFlagReset;
+      }
+      if (resolving_) resolve(t);
     }
-    if (finite) t_last_ = t;
     const auto& after = ukf_.counters();
-    if (after.resets != before.resets) {
-      s.flags |= kFlagReset;
-      t_init_ = t;
-    }
     if (after.cholesky_recoveries != before.cholesky_recoveries) s.flags |= kFlagRepaired;
     health_.resets = after.resets + health_.gaps;
-    health_.cholesky_recoveries = after.cholesky_recoveries;
+    health_.cholesky_recoveries = after.cholesky_recoveries + alt_.counters().cholesky_recoveries;
     if (started_ && t - t_init_ < cfg_.settle_time) s.flags |= kFlagInitialising;
-    s.x = ukf_.x();
-    s.std = ukf_.P().diagonal().cwiseMax(0.0).cwiseSqrt();
-    s.nis = ukf_.nis();
+    const Filter& out = (resolving_ && nis_alt_ < nis_main_) ? alt_ : ukf_;
+    s.x = out.x();
+    s.std = out.P().diagonal().cwiseMax(0.0).cwiseSqrt();
+    s.nis = out.nis();
     return s;
   }
 
@@ -69,7 +72,32 @@ class UkfEstimator final : public Estimator {
   const XMat& covariance() const override { return ukf_.P(); }
 
  private:
+  // (Re)initialise from eq. 3 with two hypotheses, w and -w, which the quadratic terms
+  // cannot tell apart; both run until settle_time has passed and the one whose innovations
+  // fit better (lower summed NIS) is kept. Only the evolution under eq. 4 with the measured
+  // dw separates them, so with dw = 0 the choice stays arbitrary, as it physically is.
+  void start(double t) {
+    ukf_.init(y_);
+    alt_.adopt(ukf_);
+    alt_.mirror_w();
+    resolving_ = true;
+    nis_main_ = nis_alt_ = 0.0;
+    t_init_ = t;
+  }
+  void resolve(double t) {
+    alt_.update(y_);
+    nis_main_ += ukf_.nis();
+    nis_alt_ += alt_.nis();
+    if (t - t_init_ >= cfg_.settle_time) {
+      if (nis_alt_ < nis_main_) ukf_.adopt(alt_);
+      resolving_ = false;
+    }
+  }
+
   Filter ukf_;
+  Filter alt_;
+  bool resolving_ = false;
+  double nis_main_ = 0.0, nis_alt_ = 0.0;
   FilterConfig cfg_;
   typename Filter::YVec y_;
   EstimatorHealth health_;

@@ -12,7 +12,7 @@ struct FilterConfig {
   // Process noise of eq. 4 as white-noise densities, so that the per-step variance is
   // q^2 * dt whatever the sample rate: v_aB ~ N(0, q_a^2 dt), v_dw ~ N(0, q_dw^2 dt).
   double q_a = 2.0;    // (m/s^2)/sqrt(s): how fast a_B may change
-  double q_dw = 20.0;  // (rad/s^2)/sqrt(s): how fast dw may change
+  double q_dw = 5.0;   // (rad/s^2)/sqrt(s): how fast dw may change
   double q_w = 0.0;    // (rad/s)/sqrt(s): extra random walk on w beyond eq. 4 (0 = paper)
   // Initial standard deviations around the direct solution (eq. 3).
   double init_std_a = 0.5;   // m/s^2

@@ -61,6 +61,14 @@ void Ukf<N>::init(const YVec& y) {
 }
 
 template <int N>
+void Ukf<N>::mirror_w() {
+  x_.template segment<3>(kXW) = -x_.template segment<3>(kXW);
+  // P' = S P S with S = diag(1, -1 on w, 1): flip the w rows and columns.
+  P_.template middleRows<3>(kXW) *= -1.0;
+  P_.template middleCols<3>(kXW) *= -1.0;
+}
+
+template <int N>
 void Ukf<N>::reset_from(const YVec& y) {
   ++counters_.resets;
   init(y);

@@ -50,6 +50,14 @@ class Ukf {
 
   // Initialise x from the direct solution of eq. 3 and P from the configured stds.
   void init(const YVec& y);
+  // Replace (w, P) by the mirrored hypothesis (-w): the quadratic terms of eq. 2 cannot tell
+  // the two apart, only the evolution under eq. 4 with the measured dw can.
+  void mirror_w();
+  // Take over another filter's state and covariance (not its counters).
+  void adopt(const Ukf& other) {
+    x_ = other.x_;
+    P_ = other.P_;
+  }
   // eq. 4. The model is linear, so propagating the sigma points is exactly F P F^T + Q.
   void predict(double dt);
   // Unscented measurement update with y = A z(x) + a_o. Returns false if the step had

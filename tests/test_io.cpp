@@ -1,0 +1,213 @@
+// Log CSV and config parsing: formats, and errors that name the file, line, column or key.
+#include "io/atomic_file.hpp"
+#include "io/config.hpp"
+#include "io/config_writer.hpp"
+#include "io/log_csv.hpp"
+
+#include <catch2/catch.hpp>
+
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+
+using namespace gfimu;
+namespace fs = std::filesystem;
+
+namespace {
+struct TempDir {
+  fs::path dir;
+  TempDir() {
+    char tmpl[] = "/tmp/gfimu-test-XXXXXX";
+    dir = ::mkdtemp(tmpl);
+  }
+  ~TempDir() { fs::remove_all(dir); }
+  std::string write(const std::string& name, const std::string& text) const {
+    const auto p = dir / name;
+    std::ofstream(p) << text;
+    return p.string();
+  }
+};
+
+std::string sensors_text(int n = 12) {
+  std::vector<Sensor> s;
+  const double L = 0.05;
+  const Vec3 nodes[4] = {{L, 0, 0}, {-L / 2, L * 0.866, 0}, {-L / 2, -L * 0.866, 0}, {0, 0, L}};
+  for (int i = 0; i < n; ++i) s.push_back({"S" + std::to_string(i + 1), nodes[(i / 3) % 4], Vec3::Unit(i % 3), 0.05});
+  return sensors_yaml(s);
+}
+
+std::vector<std::string> names12() {
+  std::vector<std::string> v;
+  for (int i = 1; i <= 12; ++i) v.push_back("S" + std::to_string(i));
+  return v;
+}
+
+std::string error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return "";
+}
+}  // namespace
+
+TEST_CASE("log CSV: comments, columns in any order, extra columns ignored", "[io][csv]") {
+  TempDir d;
+  const auto p = d.write("a.csv",
+                         "# provenance: test\n# second comment\n"
+                         "S12,extra,t,S1,S2,S3,S4,S5,S6,S7,S8,S9,S10,S11\n"
+                         "12,99,0.5,1,2,3,4,5,6,7,8,9,10,11\n"
+                         "\n"
+                         "24, 99 ,1.0,2,4,6,8,10,12,14,16,18,20,22\r\n");
+  LogReader r(p, names12());
+  REQUIRE_FALSE(r.has_ref());
+  LogRow row;
+  REQUIRE(r.next(row));
+  REQUIRE(row.t == 0.5);
+  REQUIRE(row.line == 4);
+  for (int i = 0; i < 12; ++i) REQUIRE(row.y[static_cast<size_t>(i)] == i + 1);
+  REQUIRE(r.next(row));
+  REQUIRE(row.t == 1.0);
+  REQUIRE(row.line == 6);
+  REQUIRE(row.y[11] == 24);
+  REQUIRE_FALSE(r.next(row));
+  r.rewind();
+  REQUIRE(r.next(row));
+  REQUIRE(row.line == 4);
+}
+
+TEST_CASE("log CSV errors name the file, the line and the column", "[io][csv]") {
+  TempDir d;
+  const std::string header = "t,S1,S2,S3,S4,S5,S6,S7,S8,S9,S10,S11,S12\n";
+  const std::string good = "0,1,2,3,4,5,6,7,8,9,10,11,12\n";
+  auto read_all = [&](const std::string& path) {
+    LogReader r(path, names12());
+    LogRow row;
+    while (r.next(row)) {
+    }
+  };
+  SECTION("a text field") {
+    const auto p = d.write("text.csv", "# c\n" + header + good + "0,1,abc,3,4,5,6,7,8,9,10,11,12\n");
+    const auto e = error_of([&] { read_all(p); });
+    REQUIRE_THAT(e, Catch::Contains("text.csv:4:") && Catch::Contains("column 'S2'") && Catch::Contains("'abc'"));
+  }
+  SECTION("NaN and Inf are refused with their line") {
+    const auto p = d.write("nan.csv", header + good + good + "0,1,2,nan,4,5,6,7,8,9,10,11,12\n");
+    REQUIRE_THAT(error_of([&] { read_all(p); }), Catch::Contains("nan.csv:4:") && Catch::Contains("non-finite"));
+    const auto q = d.write("inf.csv", header + "0,1,2,3,4,5,6,7,8,9,10,11,inf\n");
+    REQUIRE_THAT(error_of([&] { read_all(q); }), Catch::Contains("inf.csv:2:") && Catch::Contains("column 'S12'"));
+  }
+  SECTION("a short row") {
+    const auto p = d.write("short.csv", header + good + "1,2,3\n");
+    REQUIRE_THAT(error_of([&] { read_all(p); }), Catch::Contains("short.csv:3:") && Catch::Contains("got 3"));
+  }
+  SECTION("an empty field") {
+    const auto p = d.write("empty.csv", header + "0,1,2,3,4,5,,7,8,9,10,11,12\n");
+    REQUIRE_THAT(error_of([&] { read_all(p); }), Catch::Contains("empty.csv:2:") && Catch::Contains("column 'S6'"));
+  }
+  SECTION("a sensor missing from the header") {
+    const auto p = d.write("miss.csv", "# c\nt,S1,S2,S3,S4,S5,S6,S7,S8,S9,S10,S11\n");
+    REQUIRE_THAT(error_of([&] { LogReader r(p, names12()); }),
+                 Catch::Contains("miss.csv:2:") && Catch::Contains("column 'S12'"));
+  }
+  SECTION("a missing file") {
+    REQUIRE_THAT(error_of([&] { LogReader r((d.dir / "nope.csv").string(), names12()); }),
+                 Catch::Contains("nope.csv") && Catch::Contains("No such file"));
+  }
+  SECTION("reference columns required for calibration") {
+    const auto p = d.write("noref.csv", header + good);
+    REQUIRE_THAT(error_of([&] { read_log(p, names12(), true); }),
+                 Catch::Contains("noref.csv:1:") && Catch::Contains("ref_ax"));
+  }
+}
+
+TEST_CASE("config: minimal keys, normalised axes and the calibration block", "[io][config]") {
+  const Config c = parse_config(sensors_text(), "unit.yaml");
+  REQUIRE(c.sensors.size() == 12);
+  REQUIRE_FALSE(c.calibration);
+  REQUIRE(c.filter.q_dw == FilterConfig{}.q_dw);
+  const Config c2 = parse_config(
+      "sensors:\n" + sensors_text().substr(9) + "filter:\n  alpha: 0.3\n  process_noise: {dw: 7}\n", "unit.yaml");
+  REQUIRE(c2.filter.alpha == 0.3);
+  REQUIRE(c2.filter.q_dw == 7.0);
+  std::string skew = sensors_text();
+  skew.replace(skew.find("axis: [1, 0, 0]"), 15, "axis: [2, 0, 0]");
+  REQUIRE(parse_config(skew, "u.yaml").sensors[0].axis == Vec3::UnitX());
+
+  const Model m(parse_config(sensors_text(), "u.yaml").sensors);
+  Eigen::VectorXd off = Eigen::VectorXd::LinSpaced(12, 0.1, 1.2);
+  const std::string with_cal = replace_calibration(sensors_text(), calibration_yaml(m.A() * 1.01, off));
+  const Config c3 = parse_config(with_cal, "cal.yaml");
+  REQUIRE(c3.calibration);
+  REQUIRE((c3.calibration->A - m.A() * 1.01).cwiseAbs().maxCoeff() == 0.0);  // round trip is exact
+  const Model mc = build_model(c3);
+  REQUIRE(mc.from_calibration());
+  REQUIRE(mc.offset()(11) == 1.2);
+  // Replacing again keeps one calibration block.
+  const std::string twice = replace_calibration(with_cal, calibration_yaml(m.A(), off));
+  REQUIRE(twice.find("calibration:") == twice.rfind("calibration:"));
+}
+
+TEST_CASE("config errors name the file, the line and the key", "[io][config]") {
+  SECTION("unknown top-level key") {
+    REQUIRE_THAT(error_of([] { parse_config(sensors_text() + "filtr:\n  alpha: 1\n", "u.yaml"); }),
+                 Catch::Contains("u.yaml:50:1:") && Catch::Contains("key 'filtr'") && Catch::Contains("unknown key"));
+  }
+  SECTION("unknown nested key") {
+    REQUIRE_THAT(error_of([] { parse_config(sensors_text() + "filter:\n  alpah: 1\n", "u.yaml"); }),
+                 Catch::Contains("key 'filter.alpah'"));
+  }
+  SECTION("bad number") {
+    std::string t = sensors_text();
+    t.replace(t.find("noise_std: 0.05"), 15, "noise_std: lots");
+    REQUIRE_THAT(error_of([&] { parse_config(t, "u.yaml"); }),
+                 Catch::Contains("u.yaml:5:") && Catch::Contains("sensors[0].noise_std"));
+  }
+  SECTION("YAML syntax error names the file") {
+    REQUIRE_THAT(error_of([] { parse_config("sensors:\n  - name: S1\n    position: [0, 0\n", "broken.yaml"); }),
+                 Catch::Contains("broken.yaml:") && Catch::Contains("syntax"));
+  }
+  SECTION("too few sensors") {
+    REQUIRE_THAT(error_of([] { parse_config(sensors_text(11), "u.yaml"); }), Catch::Contains("at least 12"));
+  }
+  SECTION("a calibration block of the wrong shape") {
+    REQUIRE_THAT(error_of([] { parse_config(sensors_text() + "calibration:\n  A: [[1, 2]]\n  offset: [0]\n", "u.yaml"); }),
+                 Catch::Contains("key 'calibration.A'") && Catch::Contains("one row per sensor"));
+  }
+  SECTION("a degenerate placement names the file") {
+    std::string t = sensors_text();
+    size_t pos = 0;
+    while ((pos = t.find("0.05]", pos)) != std::string::npos) t.replace(pos, 5, "0]");  // node 4 into z = 0
+    REQUIRE_THAT(error_of([&] { build_model(parse_config(t, "flat.yaml")); }),
+                 Catch::Contains("flat.yaml") && Catch::Contains("coplanar"));
+  }
+  SECTION("a missing file") {
+    REQUIRE_THAT(error_of([] { load_config("/nonexistent/gfimu.yaml"); }), Catch::Contains("/nonexistent/gfimu.yaml"));
+  }
+}
+
+TEST_CASE("atomic output: nothing appears until commit, and a failed run keeps the old file", "[io][atomic]") {
+  TempDir d;
+  const auto p = d.write("out.csv", "keep\n");
+  {
+    AtomicFile f(p);
+    f.write("partial");
+  }  // destroyed without commit
+  std::ifstream in(p);
+  std::string line;
+  std::getline(in, line);
+  REQUIRE(line == "keep");
+  size_t entries = 0;
+  for (const auto& e : fs::directory_iterator(d.dir)) entries += e.is_regular_file() ? 1 : 0;
+  REQUIRE(entries == 1);  // no temporary left behind
+  {
+    AtomicFile f(p);
+    f.write("new\n");
+    f.commit();
+  }
+  std::ifstream in2(p);
+  std::getline(in2, line);
+  REQUIRE(line == "new");
+}

@@ -1,0 +1,337 @@
+// The UKF of section 3: agreement with an independent textbook UKF, sign recovery after a
+// rate reversal, convergence from a poor start, robustness, and no heap allocation.
+#include "estimation/estimator.hpp"
+#include "estimation/ukf.hpp"
+#include "sim/sim.hpp"
+
+#include <catch2/catch.hpp>
+
+#include <atomic>
+#include <cstdlib>
+#include <new>
+#include <random>
+
+using namespace gfimu;
+
+// Counting global allocator: every operator new in this test binary goes through here.
+namespace {
+std::atomic<long> g_allocs{0};
+}
+void* operator new(std::size_t n) {
+  g_allocs.fetch_add(1, std::memory_order_relaxed);
+  if (void* p = std::malloc(n ? n : 1)) return p;
+  throw std::bad_alloc();
+}
+void* operator new[](std::size_t n) {
+  g_allocs.fetch_add(1, std::memory_order_relaxed);
+  if (void* p = std::malloc(n ? n : 1)) return p;
+  throw std::bad_alloc();
+}
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+
+namespace {
+
+std::vector<Sensor> paper_unit(int extra_nodes = 0) {
+  const double L = 0.05;
+  std::vector<Vec3> nodes = {{L, 0, 0}, {-L / 2, L * 0.866, 0}, {-L / 2, -L * 0.866, 0}, {0, 0, L}};
+  for (int k = 0; k < extra_nodes; ++k) nodes.push_back({0.01 * k, -0.02, -L + 0.01 * k});
+  std::vector<Sensor> out;
+  for (const auto& r : nodes) {
+    for (int a = 0; a < 3; ++a) out.push_back({"S" + std::to_string(out.size() + 1), r, Vec3::Unit(a), 0.05});
+  }
+  return out;
+}
+
+// A plain textbook UKF (Wan & van der Merwe 2000) with dynamic matrices: every sigma point
+// goes through f and through h; nothing exploits the structure of the model.
+struct TextbookUkf {
+  Eigen::MatrixXd A;
+  Eigen::VectorXd ao, R;
+  double alpha, beta, kappa, qa, qdw, qw;
+  Eigen::VectorXd x;
+  Eigen::MatrixXd P;
+  static constexpr int n = 9;
+
+  double lambda() const { return alpha * alpha * (n + kappa) - n; }
+  Eigen::MatrixXd sigma() const {
+    const Eigen::MatrixXd L = ((n + lambda()) * P).llt().matrixL();
+    Eigen::MatrixXd X(n, 2 * n + 1);
+    X.col(0) = x;
+    for (int i = 0; i < n; ++i) {
+      X.col(1 + i) = x + L.col(i);
+      X.col(1 + n + i) = x - L.col(i);
+    }
+    return X;
+  }
+  void weights(Eigen::VectorXd& wm, Eigen::VectorXd& wc) const {
+    wm = Eigen::VectorXd::Constant(2 * n + 1, 1.0 / (2 * (n + lambda())));
+    wc = wm;
+    wm(0) = lambda() / (n + lambda());
+    wc(0) = wm(0) + 1 - alpha * alpha + beta;
+  }
+  static Eigen::VectorXd f(const Eigen::VectorXd& s, double dt) {  // eq. 4 without noise
+    Eigen::VectorXd o = s;
+    o.segment(3, 3) += dt * s.segment(6, 3);
+    return o;
+  }
+  Eigen::VectorXd h(const Eigen::VectorXd& s) const {
+    const Vec3 a = s.segment(0, 3), w = s.segment(3, 3), dw = s.segment(6, 3);
+    Eigen::VectorXd z(12);
+    z << a, dw, w(0) * w(0), w(1) * w(1), w(2) * w(2), w(0) * w(1), w(0) * w(2), w(1) * w(2);
+    return A * z + ao;
+  }
+  void predict(double dt) {
+    Eigen::VectorXd wm, wc;
+    weights(wm, wc);
+    const Eigen::MatrixXd X = sigma();
+    Eigen::MatrixXd Xp(n, 2 * n + 1);
+    for (int i = 0; i < 2 * n + 1; ++i) Xp.col(i) = f(X.col(i), dt);
+    x = Xp * wm;
+    P = Eigen::MatrixXd::Zero(n, n);
+    for (int i = 0; i < 2 * n + 1; ++i) P += wc(i) * (Xp.col(i) - x) * (Xp.col(i) - x).transpose();
+    // Q = G Qv G^T with v = [v_a, v_dw, v_w] and G from eq. 4.
+    Eigen::MatrixXd G = Eigen::MatrixXd::Zero(n, 9);
+    G.block(0, 0, 3, 3).setIdentity();
+    G.block(3, 3, 3, 3) = dt * Eigen::MatrixXd::Identity(3, 3);
+    G.block(6, 3, 3, 3).setIdentity();
+    G.block(3, 6, 3, 3).setIdentity();
+    Eigen::VectorXd qv(9);
+    qv << Eigen::VectorXd::Constant(3, qa * qa * dt), Eigen::VectorXd::Constant(3, qdw * qdw * dt),
+        Eigen::VectorXd::Constant(3, qw * qw * dt);
+    P += G * qv.asDiagonal() * G.transpose();
+  }
+  void update(const Eigen::VectorXd& y) {
+    Eigen::VectorXd wm, wc;
+    weights(wm, wc);
+    const Eigen::MatrixXd X = sigma();
+    const int m = static_cast<int>(y.size());
+    Eigen::MatrixXd Y(m, 2 * n + 1);
+    for (int i = 0; i < 2 * n + 1; ++i) Y.col(i) = h(X.col(i));
+    const Eigen::VectorXd yb = Y * wm;
+    Eigen::MatrixXd Pyy = R.asDiagonal();
+    Eigen::MatrixXd Pxy = Eigen::MatrixXd::Zero(n, m);
+    for (int i = 0; i < 2 * n + 1; ++i) {
+      Pyy += wc(i) * (Y.col(i) - yb) * (Y.col(i) - yb).transpose();
+      Pxy += wc(i) * (X.col(i) - x) * (Y.col(i) - yb).transpose();
+    }
+    const Eigen::MatrixXd K = Pxy * Pyy.inverse();
+    x += K * (y - yb);
+    P -= K * Pyy * K.transpose();
+  }
+};
+
+struct Run {
+  sim::Trajectory tr;
+  std::vector<double> y;
+};
+
+Run simulate(const std::vector<Sensor>& unit, const std::string& motion, double seconds, std::uint64_t seed) {
+  Run r;
+  r.tr = sim::make_motion(motion, seconds, 250.0, seed);
+  std::mt19937_64 rng(seed + 1);
+  r.y = sim::measure(unit, r.tr, std::vector<double>(unit.size(), 0.0), rng);
+  return r;
+}
+
+template <int N>
+void compare_with_textbook(const std::vector<Sensor>& unit, double alpha, double beta, double kappa) {
+  const Model model(unit);
+  FilterConfig cfg;
+  cfg.alpha = alpha;
+  cfg.beta = beta;
+  cfg.kappa = kappa;
+  cfg.q_w = 0.01;
+  Ukf<N> ukf(model, cfg);
+  TextbookUkf ref{model.A(), model.offset(), model.noise_var(), alpha, beta, kappa, cfg.q_a, cfg.q_dw, cfg.q_w,
+                  {}, {}};
+  const Run run = simulate(unit, "table", 4.0, 3);
+  const auto Nn = static_cast<Eigen::Index>(unit.size());
+  auto y_at = [&](size_t k) {
+    return Eigen::Map<const Eigen::VectorXd>(&run.y[k * unit.size()], Nn);
+  };
+  typename Ukf<N>::YVec y0 = y_at(0);
+  ukf.init(y0);
+  ref.x = ukf.x();
+  ref.P = ukf.P();
+  double worst_x = 0, worst_p = 0;
+  for (size_t k = 0; k < run.tr.t.size(); ++k) {
+    const typename Ukf<N>::YVec y = y_at(k);
+    if (k > 0) {
+      // Irregular sample spacing: dt taken from each sample's own timestamp.
+      const double dt = 0.004 * (1.0 + 0.2 * std::sin(static_cast<double>(k)));
+      ukf.predict(dt);
+      ref.predict(dt);
+    }
+    REQUIRE(ukf.update(y));
+    ref.update(y);
+    worst_x = std::max(worst_x, (ukf.x() - ref.x).cwiseAbs().maxCoeff());
+    worst_p = std::max(worst_p, (ukf.P() - ref.P).cwiseAbs().maxCoeff());
+  }
+  INFO("max |x - x_ref| " << worst_x << ", max |P - P_ref| " << worst_p);
+  REQUIRE(worst_x < 1e-9);
+  REQUIRE(worst_p < 1e-9);
+}
+
+}  // namespace
+
+TEST_CASE("the UKF agrees step by step with a textbook UKF to 1e-9", "[ukf]") {
+  SECTION("N = 12, fixed size, default sigma points") { compare_with_textbook<12>(paper_unit(), 0.5, 2.0, 0.0); }
+  SECTION("N = 12, other alpha, beta, kappa") { compare_with_textbook<12>(paper_unit(), 1.0, 0.0, 3.0); }
+  SECTION("N = 15, dynamic size") { compare_with_textbook<Eigen::Dynamic>(paper_unit(1), 0.5, 2.0, 0.0); }
+}
+
+TEST_CASE("the sign of w is recovered after a rate reversal", "[ukf][sign]") {
+  const auto unit = paper_unit();
+  const Model model(unit);
+  auto est = make_estimator(model, FilterConfig{});
+  // zrot: w_z swings between about +140 and -140 deg/s, reversing several times.
+  const Run run = simulate(unit, "zrot", 20.0, 5);
+  size_t checked = 0, right = 0, reversals = 0;
+  for (size_t k = 0; k < run.tr.t.size(); ++k) {
+    const State s = est->step(run.tr.t[k], std::span<const double>(&run.y[k * 12], 12));
+    const double wz = run.tr.w[k].z();
+    if (k > 0 && (wz > 0) != (run.tr.w[k - 1].z() > 0)) ++reversals;
+    if (run.tr.t[k] > 1.0 && std::abs(wz) > 0.3) {
+      ++checked;
+      right += (s.x(kXW + 2) > 0) == (wz > 0) ? 1 : 0;
+    }
+  }
+  REQUIRE(reversals >= 4);
+  REQUIRE(checked > 2000);
+  REQUIRE(right == checked);
+}
+
+namespace {
+// Constant angular acceleration from w0: readings of eq. 2 with noise.
+struct Spin {
+  const Model& model;
+  Vec3 w, dw, a{0.3, -0.2, 9.81};
+  std::mt19937_64 rng{11};
+  std::normal_distribution<double> n{0, 0.05};
+  Ukf<12>::YVec reading() {
+    Ukf<12>::YVec y = model.predict(z_of(a, w, dw));
+    for (int i = 0; i < 12; ++i) y(i) += n(rng);
+    return y;
+  }
+};
+}  // namespace
+
+TEST_CASE("the UKF converges from a poor start", "[ukf]") {
+  const auto unit = paper_unit();
+  const Model model(unit);
+  Ukf<12> ukf(model, FilterConfig{});
+  Spin spin{model, Vec3(3.0, 1.0, 0.5), Vec3(2.0, -1.5, 1.0)};
+  // Start from the reading of an entirely different motion.
+  Spin other{model, Vec3(0.5, 0.1, 0.2), Vec3(-5, 5, 0)};
+  other.a = Vec3(5, 5, 0);
+  ukf.init(other.reading());
+  REQUIRE((ukf.x().segment<3>(kXW) - spin.w).norm() > 2.0);
+  double err_end = 0;
+  for (int k = 1; k <= 500; ++k) {  // 2 s at 250 Hz
+    spin.w += spin.dw * 0.004;
+    ukf.predict(0.004);
+    ukf.update(spin.reading());
+    if (k > 375) err_end = std::max(err_end, (ukf.x().segment<3>(kXW) - spin.w).norm());
+  }
+  REQUIRE(err_end < 0.05);  // rad/s, over the last 0.5 s
+  REQUIRE((ukf.x().segment<3>(kXDw) - spin.dw).norm() < 1.0);
+  REQUIRE((ukf.x().segment<3>(kXA) - spin.a).norm() < 0.1);
+}
+
+TEST_CASE("the estimator picks the right sign of w at start-up from the measured dw", "[ukf][sign]") {
+  const auto unit = paper_unit();
+  const Model model(unit);
+  for (double sign : {1.0, -1.0}) {
+    auto est = make_estimator(model, FilterConfig{});
+    // The largest component of w negative (sign = -1): eq. 3 alone starts on the wrong branch.
+    Spin spin{model, sign * Vec3(-3.0, 1.0, 0.5), sign * Vec3(2.0, -1.5, 1.0)};
+    State s;
+    for (int k = 0; k < 250; ++k) {
+      spin.w += spin.dw * 0.004;
+      const auto y = spin.reading();
+      s = est->step(k * 0.004, std::span<const double>(y.data(), 12));
+    }
+    INFO("sign " << sign);
+    REQUIRE((s.x.segment<3>(kXW) - spin.w).norm() < 0.15);  // the wrong branch is ~6.6 away
+    REQUIRE((s.flags & kFlagInitialising) == 0);
+  }
+}
+
+TEST_CASE("the estimator never emits NaN or Inf and recovers from bad input", "[ukf][robust]") {
+  const auto unit = paper_unit();
+  const Model model(unit);
+  auto est = make_estimator(model, FilterConfig{});
+  const Run run = simulate(unit, "table", 3.0, 8);
+  std::vector<double> y(12);
+  for (size_t k = 0; k < run.tr.t.size(); ++k) {
+    std::copy_n(&run.y[k * 12], 12, y.begin());
+    double t = run.tr.t[k];
+    if (k == 100) y[3] = NAN;
+    if (k == 200) y[5] = 1e300;  // absurd but finite
+    if (k == 300) t = run.tr.t[k - 2];  // time going backwards
+    if (k == 400) t += 0.0;
+    const State s = est->step(t, y);
+    REQUIRE(s.x.allFinite());
+    REQUIRE(s.std.allFinite());
+    if (k == 100) REQUIRE((s.flags & kFlagInvalid) != 0);
+    if (k == 300) REQUIRE((s.flags & kFlagTimeFault) != 0);
+  }
+  REQUIRE(est->health().invalid_samples == 1);
+  REQUIRE(est->health().time_faults >= 1);
+  // A gap longer than max_gap re-initialises from eq. 3.
+  const auto resets = est->health().resets;
+  std::copy_n(&run.y[0], 12, y.begin());
+  const State s = est->step(run.tr.t.back() + 5.0, y);
+  REQUIRE((s.flags & kFlagReset) != 0);
+  REQUIRE(est->health().resets == resets + 1);
+}
+
+TEST_CASE("a covariance that is not positive definite is repaired and counted", "[ukf][robust]") {
+  const auto unit = paper_unit();
+  const Model model(unit);
+  FilterConfig cfg;
+  cfg.init_std_w = 1e-200;  // P underflows to a singular matrix
+  cfg.init_std_a = 1e-200;
+  cfg.init_std_dw = 1e-200;
+  cfg.q_a = cfg.q_dw = 0.0;
+  Ukf<12> ukf(model, cfg);
+  Ukf<12>::YVec y = model.predict(z_of(Vec3(0, 0, 9.81), Vec3(1, 2, 3), Vec3::Zero()));
+  ukf.init(y);
+  ukf.predict(0.004);
+  ukf.update(y);
+  REQUIRE(ukf.counters().cholesky_recoveries >= 1);
+  REQUIRE(ukf.x().allFinite());
+  REQUIRE(ukf.P().allFinite());
+}
+
+TEST_CASE("a steady step performs no heap allocation", "[ukf][alloc]") {
+  const auto check = [](const std::vector<Sensor>& unit) {
+    const Model model(unit);
+    auto est = make_estimator(model, FilterConfig{});
+    const Run run = simulate(unit, "table", 2.0, 4);
+    const size_t N = unit.size();
+    const size_t n = run.tr.t.size();
+    for (size_t k = 0; k < 10; ++k) est->step(run.tr.t[k], std::span<const double>(&run.y[k * N], N));
+    const long before = g_allocs.load();
+    double sink = 0;
+    for (size_t k = 10; k < 10010; ++k) {  // 10k steps
+      const size_t j = k % n;
+      const State s = est->step(static_cast<double>(k) * 0.004, std::span<const double>(&run.y[j * N], N));
+      sink += s.x(0);
+    }
+    const long after = g_allocs.load();
+    REQUIRE(std::isfinite(sink));
+    return after - before;
+  };
+  SECTION("N = 12 (fixed size)") { REQUIRE(check(paper_unit()) == 0); }
+  SECTION("N = 24 (dynamic size)") { REQUIRE(check(paper_unit(4)) == 0); }
+  SECTION("the counter itself works") {
+    const long before = g_allocs.load();
+    auto* p = new std::vector<int>(100);
+    delete p;
+    REQUIRE(g_allocs.load() - before >= 2);
+  }
+}
