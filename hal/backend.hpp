@@ -1,0 +1,49 @@
+// A source of samples: the replay backend here, later spidev/i2c-dev/SocketCAN chips.
+// Threading: one backend instance is driven by one I/O thread (next() blocks); name()
+// and channels() may be called from any thread. Errors: construction throws BackendError
+// naming the device or file; next() throws BackendError (file/line, device, errno) on a
+// fault it cannot recover from, after which the backend counts as failed.
+#pragma once
+
+#include "hal/sample.hpp"
+
+#include <cstddef>
+#include <stdexcept>
+#include <stop_token>
+#include <string>
+
+namespace hal {
+
+class BackendError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+enum class NextResult {
+  kSample,   // out holds a new sample
+  kEnd,      // the source is exhausted (a replay file without loop); no more samples
+  kStopped,  // stop was requested while waiting
+};
+
+class Backend {
+ public:
+  virtual ~Backend() = default;
+  Backend() = default;
+  Backend(const Backend&) = delete;
+  Backend& operator=(const Backend&) = delete;
+
+  // A short name for STATUS ("replay", later "spi:icm42688p" ...).
+  virtual std::string name() const = 0;
+  // A human-readable origin (file path, device path).
+  virtual std::string source() const = 0;
+  virtual std::size_t channels() const = 0;
+  // Whether the source runs on its own clock (hardware, paced replay): then a full queue
+  // downstream must drop samples. A source without a clock (replay at speed 0) may be
+  // back-pressured instead.
+  virtual bool paced() const = 0;
+  // Blocks until the next sample is due, then fills out. Wakes within ~50 ms of a stop
+  // request.
+  virtual NextResult next(Sample& out, std::stop_token stop) = 0;
+};
+
+}  // namespace hal

@@ -1,0 +1,105 @@
+#include "hal/replay/replay_backend.hpp"
+
+#include "io/log_csv.hpp"
+
+#include <cerrno>
+#include <algorithm>
+#include <cmath>
+#include <ctime>
+
+namespace hal {
+
+namespace {
+
+std::int64_t mono_ns() {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
+
+// Wake at least this often while pacing, so a stop request is seen quickly.
+constexpr std::int64_t kMaxSleepNs = 50'000'000;
+
+}  // namespace
+
+ReplayBackend::ReplayBackend(ReplayOptions opt) : opt_(std::move(opt)), row_(std::make_unique<gfimu::LogRow>()) {
+  if (opt_.channels.size() > static_cast<std::size_t>(kMaxChannels)) {
+    throw BackendError(opt_.file + ": " + std::to_string(opt_.channels.size()) + " channels, at most " +
+                       std::to_string(kMaxChannels) + " are supported");
+  }
+  if (!(opt_.speed >= 0.0) || !std::isfinite(opt_.speed)) throw BackendError(opt_.file + ": replay speed must be >= 0");
+  try {
+    reader_ = std::make_unique<gfimu::LogReader>(opt_.file, opt_.channels);
+  } catch (const std::exception& e) {
+    throw BackendError(e.what());
+  }
+}
+
+ReplayBackend::~ReplayBackend() = default;
+
+bool ReplayBackend::read_row() {
+  try {
+    return reader_->next(*row_);
+  } catch (const std::exception& e) {
+    throw BackendError(e.what());
+  }
+}
+
+bool ReplayBackend::sleep_until(std::int64_t due_ns, const std::stop_token& stop) {
+  for (;;) {
+    if (stop.stop_requested()) return false;
+    const std::int64_t now = mono_ns();
+    if (now >= due_ns) return true;
+    const std::int64_t until = std::min(due_ns, now + kMaxSleepNs);
+    timespec ts{};
+    ts.tv_sec = static_cast<time_t>(until / 1'000'000'000);
+    ts.tv_nsec = static_cast<long>(until % 1'000'000'000);
+    // Absolute sleeps do not accumulate drift over a long file.
+    while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
+    }
+  }
+}
+
+NextResult ReplayBackend::next(Sample& out, std::stop_token stop) {
+  if (stop.stop_requested()) return NextResult::kStopped;
+  std::uint32_t status = 0;
+  if (!read_row()) {
+    if (!opt_.loop || !started_) return NextResult::kEnd;
+    reader_->rewind();
+    if (!read_row()) return NextResult::kEnd;
+    // Continue the time axis: one pass plus one sample period later.
+    t_offset_ += (t_last_ - t_first_) + (period_ > 0.0 ? period_ : 0.0);
+    status |= kSampleLooped;
+  }
+  const double t = row_->t + t_offset_;
+  if (!started_) {
+    started_ = true;
+    t_first_ = row_->t;
+    t0_ = t;
+    wall0_ns_ = mono_ns();
+  } else if (period_ == 0.0 && t_offset_ == 0.0 && row_->t > t_last_) {
+    period_ = row_->t - t_last_;
+  }
+  t_last_ = row_->t;
+
+  if (opt_.speed > 0.0) {
+    const double wall_s = (t - t0_) / opt_.speed;
+    const auto due = wall0_ns_ + static_cast<std::int64_t>(std::llround(wall_s * 1e9));
+    if (mono_ns() > due + 100'000'000) status |= kSampleOverrun;  // > 100 ms late
+    if (!sleep_until(due, stop)) return NextResult::kStopped;
+  }
+
+  out.t = t;
+  out.seq = seq_++;
+  out.n = static_cast<int>(opt_.channels.size());
+  out.status = status;
+  for (std::size_t i = 0; i < opt_.channels.size(); ++i) {
+    const double v = row_->y[i];
+    if (!std::isfinite(v)) out.status |= kSampleBadValue;
+    out.y[i] = v;
+  }
+  out.rx_ns = mono_ns();
+  return NextResult::kSample;
+}
+
+}  // namespace hal

@@ -1,0 +1,34 @@
+// The value type every backend produces and the daemon consumes: one timestamped vector
+// of single-axis accelerometer readings. Plain, fixed-size and trivially copyable so it
+// can cross threads through a lock-free queue without allocation.
+// Threading: a value type, no sharing. Errors: none.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <type_traits>
+
+namespace hal {
+
+// Capacity of a sample. Equals gfimu::kMaxSensors (checked by a static_assert in the
+// daemon); hal does not include the estimator, see ../shared/DESIGN.md.
+inline constexpr int kMaxChannels = 64;
+
+// Bits of Sample::status.
+enum SampleStatus : std::uint32_t {
+  kSampleLooped = 1u << 0,    // first sample after a replay backend started its file again
+  kSampleOverrun = 1u << 1,   // the backend missed its schedule before this sample
+  kSampleBadValue = 1u << 2,  // a channel was not finite (the estimator flags it invalid)
+};
+
+struct Sample {
+  double t = 0.0;              // the sensor's own time (s): kernel event time, or the log's t
+  std::uint64_t seq = 0;       // backend sample counter, from 0
+  std::int64_t rx_ns = 0;      // CLOCK_MONOTONIC when the sample arrived (latency measurement)
+  int n = 0;                   // channels used in y, in model order
+  std::uint32_t status = 0;    // SampleStatus bits
+  std::array<double, kMaxChannels> y{};
+};
+static_assert(std::is_trivially_copyable_v<Sample>);
+
+}  // namespace hal

@@ -1,0 +1,30 @@
+# The daemon pipeline (queue, estimation thread, state board, recorder), the socket
+# server and protocol, and the gfimud / gfimuctl executables (thin mains).
+pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+
+add_library(gfimu_daemon
+  protocol.cpp
+  engine.cpp
+  pipeline.cpp
+  recorder.cpp
+  server.cpp
+  client.cpp
+  daemon.cpp)
+target_link_libraries(gfimu_daemon
+  PUBLIC gfimu_io gfimu_hal Threads::Threads
+  PRIVATE spdlog::spdlog PkgConfig::SYSTEMD gfimu_warnings)
+target_compile_definitions(gfimu_daemon PRIVATE GFIMU_RELEASE="${PROJECT_VERSION}")
+
+add_executable(gfimud ../tools/gfimud.cpp)
+target_link_libraries(gfimud PRIVATE gfimu_daemon gfimu_warnings)
+add_executable(gfimuctl ../tools/gfimuctl.cpp)
+target_link_libraries(gfimuctl PRIVATE gfimu_daemon gfimu_warnings)
+install(TARGETS gfimud gfimuctl RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+# systemd units and the user/runtime-directory snippets, relative to the prefix
+# (prefix /usr gives /usr/lib/systemd/system, which Debian's merged /usr searches).
+set(GFIMU_SYSTEMD_UNIT_DIR "lib/systemd/system" CACHE STRING "Where gfimud.service and gfimud.socket are installed")
+set(sysd ${CMAKE_CURRENT_SOURCE_DIR}/../../systemd)
+install(FILES ${sysd}/gfimud.service ${sysd}/gfimud.socket DESTINATION ${GFIMU_SYSTEMD_UNIT_DIR})
+install(FILES ${sysd}/gfimu.sysusers.conf DESTINATION lib/sysusers.d RENAME gfimu.conf)
+install(FILES ${sysd}/gfimu.tmpfiles.conf DESTINATION lib/tmpfiles.d RENAME gfimu.conf)

@@ -1,0 +1,352 @@
+#include "daemon/daemon.hpp"
+
+#include "daemon/engine.hpp"
+#include "daemon/pipeline.hpp"
+#include "daemon/protocol.hpp"
+#include "daemon/recorder.hpp"
+#include "daemon/server.hpp"
+#include "hal/replay/replay_backend.hpp"
+#include "io/config.hpp"
+
+#include <signal.h>
+#include <spdlog/sinks/stdout_sinks.h>
+#include <spdlog/sinks/systemd_sink.h>
+#include <spdlog/spdlog.h>
+#include <systemd/sd-daemon.h>
+
+#include <cstdlib>
+#include <optional>
+#include <stdexcept>
+
+#ifndef GFIMU_RELEASE
+#define GFIMU_RELEASE "0.0.0"
+#endif
+
+namespace gfimu::daemon {
+
+const char* release() { return GFIMU_RELEASE; }
+
+void setup_logging(const std::string& level) {
+  const auto lvl = spdlog::level::from_str(level);
+  if (lvl == spdlog::level::off && level != "off") throw std::invalid_argument("unknown log level '" + level + "'");
+  std::shared_ptr<spdlog::logger> logger;
+  if (std::getenv("JOURNAL_STREAM") || std::getenv("INVOCATION_ID")) {
+    // journald adds its own time stamp and unit name.
+    logger = std::make_shared<spdlog::logger>("gfimud", std::make_shared<spdlog::sinks::systemd_sink_mt>("gfimud"));
+  } else {
+    logger = std::make_shared<spdlog::logger>("gfimud", std::make_shared<spdlog::sinks::stderr_sink_mt>());
+    logger->set_pattern("%Y-%m-%d %H:%M:%S.%e gfimud %l: %v");
+  }
+  logger->set_level(lvl);
+  logger->flush_on(spdlog::level::info);
+  spdlog::set_default_logger(logger);
+}
+
+namespace {
+
+std::unique_ptr<hal::Backend> make_backend(const Config& cfg) {
+  if (cfg.backend.type == "replay") {
+    hal::ReplayOptions o;
+    o.file = cfg.backend.file;
+    o.channels = sensor_names(cfg);
+    o.speed = cfg.backend.speed;
+    o.loop = cfg.backend.loop;
+    return std::make_unique<hal::ReplayBackend>(std::move(o));
+  }
+  throw std::runtime_error(cfg.path + ": key 'backend.type': '" + cfg.backend.type + "' is not supported");
+}
+
+void append_kv(std::string& out, const char* key, std::uint64_t v) {
+  out += ",\"";
+  out += key;
+  out += "\":";
+  out += std::to_string(v);
+}
+
+void append_kv(std::string& out, const char* key, std::string_view v) {
+  out += ",\"";
+  out += key;
+  out += "\":";
+  append_json_string(out, v);
+}
+
+void append_kd(std::string& out, const char* key, double v) {
+  out += ",\"";
+  out += key;
+  out += "\":";
+  append_json_number(out, v);
+}
+
+class Daemon {
+ public:
+  explicit Daemon(const DaemonOptions& opt) : opt_(opt), cfg_(load_config(opt.config_path)) {
+    setup_logging(opt_.log_level.empty() ? cfg_.log_level : opt_.log_level);
+  }
+
+  int run() {
+    start_ns_ = monotonic_ns();
+    auto engine = make_engine(cfg_, 1);
+    spdlog::info("calibration: {} ({} sensors, {}, cond(A) {:.3g}, hash {})", cfg_.path, engine->model.size(),
+                 engine->model.from_calibration() ? "calibration block" : "geometry", engine->model.condition_number(),
+                 engine->hash);
+    names_ = sensor_names(cfg_);
+    auto backend = make_backend(cfg_);
+    spdlog::info("backend: {} {} (speed {}, loop {})", backend->name(), backend->source(), cfg_.backend.speed,
+                 cfg_.backend.loop);
+
+    // Signals are blocked before any thread exists, so only the signalfd sees them.
+    block_signals();
+    listener_.emplace(cfg_.socket);
+    spdlog::info("socket: {}{}", listener_->path(), listener_->activated() ? " (systemd socket activation)" : "");
+    if (!cfg_.recording.path.empty()) {
+      RecorderOptions ro;
+      ro.path = cfg_.recording.path;
+      ro.max_bytes = cfg_.recording.max_bytes;
+      ro.max_files = cfg_.recording.max_files;
+      ro.names = names_;
+      ro.origin = backend->name() + " " + backend->source() + ", config " + cfg_.path;
+      recorder_ = std::make_unique<Recorder>(std::move(ro));
+      spdlog::info("recording: {} (rotate at {} bytes, keep {})", cfg_.recording.path, cfg_.recording.max_bytes,
+                   cfg_.recording.max_files);
+    }
+    PipelineOptions po;
+    po.realtime = cfg_.realtime;
+    po.stall_timeout = cfg_.backend.timeout;
+    pipeline_ = std::make_unique<Pipeline>(std::move(backend), std::move(engine), po, recorder_.get());
+
+    Server::Hooks hooks;
+    hooks.status = [this](std::string& out) { format_status(out); };
+    hooks.config = [this](std::string& out) { format_config(out); };
+    hooks.reload = [this] { reload(); };
+    hooks.tick = [this] { tick(); };
+    server_ = std::make_unique<Server>(*listener_, cfg_.socket.max_clients, pipeline_->states(),
+                                       pipeline_->notify_fd(), std::move(hooks), release());
+    std::uint64_t wd_usec = 0;
+    if (sd_watchdog_enabled(0, &wd_usec) > 0) watchdog_ns_ = static_cast<std::int64_t>(wd_usec) * 1000;
+
+    if (const std::string warn = pipeline_->start(); !warn.empty()) spdlog::warn("{}", warn);
+    const int sig = server_->run();
+    spdlog::info("{}: shutting down", sig == SIGTERM ? "SIGTERM" : "SIGINT");
+    sd_notify(0, "STOPPING=1");
+    pipeline_->stop();
+    server_.reset();
+    recorder_.reset();
+    listener_.reset();  // removes the socket file
+    return 0;
+  }
+
+ private:
+  void tick() {
+    pipeline_->reap();
+    const HealthSnapshot h = pipeline_->health();
+    const BackendState bs = pipeline_->backend_state();
+    if (!ready_ && h.samples > 0) {
+      ready_ = true;
+      spdlog::info("backend delivering; ready");
+      sd_notify(0, "READY=1\nSTATUS=estimating");
+    }
+    if (bs != last_backend_state_) {
+      if (bs == BackendState::kEnded) spdlog::info("backend ended (end of {})", pipeline_->backend().source());
+      if (bs == BackendState::kError) spdlog::error("backend failed: {}", pipeline_->backend_error());
+      if (bs == BackendState::kStalled) spdlog::warn("backend stalled: no sample for {} s", cfg_.backend.timeout);
+      if (bs == BackendState::kRunning && last_backend_state_ == BackendState::kStalled) spdlog::info("backend resumed");
+      const std::string st = std::string("STATUS=backend ") + backend_state_name(bs);
+      sd_notify(0, st.c_str());
+      last_backend_state_ = bs;
+    }
+    if (recorder_) {
+      const RecorderStatus rs = recorder_->status();
+      if (rs.state == RecorderStatus::State::kError && !recording_error_logged_) {
+        recording_error_logged_ = true;
+        spdlog::error("recording stopped: {} (estimation continues)", rs.error);
+      }
+    }
+    // Watchdog from the estimation loop's own heartbeat: a stuck estimator stops the
+    // pings and systemd restarts us.
+    if (watchdog_ns_ > 0) {
+      const std::int64_t now = monotonic_ns();
+      const std::uint64_t hb = pipeline_->heartbeat();
+      if (hb != last_heartbeat_ && now - last_ping_ns_ >= watchdog_ns_ / 4) {
+        sd_notify(0, "WATCHDOG=1");
+        last_ping_ns_ = now;
+        last_heartbeat_ = hb;
+      }
+    }
+  }
+
+  void reload() {
+    sd_notify(0, "RELOADING=1");
+    try {
+      Config next = load_config(opt_.config_path);
+      if (sensor_names(next) != names_) {
+        throw ConfigError(next.path + ": key 'sensors': the sensor list changed; restart gfimud to apply it");
+      }
+      auto e = make_engine(next, ++generation_);
+      const std::string hash = e->hash;
+      pipeline_->install(std::move(e));
+      ++reloads_;
+      spdlog::info("SIGHUP: calibration reloaded from {} (hash {})", next.path, hash);
+    } catch (const std::exception& ex) {
+      ++reload_errors_;
+      last_reload_error_ = ex.what();
+      const Engine* a = pipeline_->active();
+      spdlog::error("SIGHUP: keeping calibration {}: {}", a ? a->hash : "?", ex.what());
+    }
+    sd_notify(0, "READY=1");
+  }
+
+  void format_status(std::string& out) const {
+    const HealthSnapshot h = pipeline_->health();
+    const Engine* e = pipeline_->active();
+    const ServerStats& ss = server_->stats();
+    out += "{\"class\":\"STATUS\"";
+    append_kv(out, "release", release());
+    append_kd(out, "uptime", static_cast<double>(monotonic_ns() - start_ns_) * 1e-9);
+    append_kv(out, "samples", h.samples);
+    append_kv(out, "dropped", pipeline_->dropped());
+    append_kv(out, "backend", pipeline_->backend().name());
+    append_kv(out, "backend_state", backend_state_name(pipeline_->backend_state()));
+    append_kv(out, "backend_source", pipeline_->backend().source());
+    append_kv(out, "backend_delivered", pipeline_->delivered());
+    if (const std::string err = pipeline_->backend_error(); !err.empty()) append_kv(out, "backend_error", err);
+    out += ",\"filter\":{\"resets\":" + std::to_string(h.resets) +
+           ",\"cholesky_recoveries\":" + std::to_string(h.cholesky_recoveries) +
+           ",\"time_faults\":" + std::to_string(h.time_faults) + ",\"gaps\":" + std::to_string(h.gaps) +
+           ",\"invalid_samples\":" + std::to_string(h.invalid_samples) +
+           ",\"nonfinite_suppressed\":" + std::to_string(h.nonfinite_suppressed) + "}";
+    out += ",\"calibration\":{\"file\":";
+    append_json_string(out, e ? e->file : "");
+    append_kv(out, "hash", e ? e->hash : "");
+    append_kv(out, "source", e && e->model.from_calibration() ? "calibration" : "geometry");
+    append_kv(out, "generation", e ? e->generation : 0);
+    append_kv(out, "reloads", reloads_);
+    append_kv(out, "reload_errors", reload_errors_);
+    if (!last_reload_error_.empty()) append_kv(out, "last_reload_error", last_reload_error_);
+    out += "}";
+    append_kv(out, "clients", static_cast<std::uint64_t>(ss.clients));
+    out += ",\"client_stats\":{\"total\":" + std::to_string(ss.clients_total) +
+           ",\"rejected\":" + std::to_string(ss.clients_rejected) +
+           ",\"overflowed\":" + std::to_string(ss.clients_overflowed) +
+           ",\"messages_dropped\":" + std::to_string(ss.messages_dropped) +
+           ",\"bad_requests\":" + std::to_string(ss.bad_requests) +
+           ",\"oversized_requests\":" + std::to_string(ss.oversized_requests) +
+           ",\"states_skipped\":" + std::to_string(ss.states_skipped) + "}";
+    out += ",\"recording\":{\"state\":";
+    if (!recorder_) {
+      out += "\"off\"}";
+    } else {
+      const RecorderStatus rs = recorder_->status();
+      out += rs.state == RecorderStatus::State::kRecording ? "\"recording\"" :
+             rs.state == RecorderStatus::State::kError     ? "\"error\"" :
+                                                            "\"stopped\"";
+      append_kv(out, "path", rs.path);
+      append_kv(out, "samples", rs.samples);
+      append_kv(out, "bytes", rs.bytes);
+      append_kv(out, "rotations", rs.rotations);
+      append_kv(out, "dropped", rs.dropped);
+      if (!rs.error.empty()) append_kv(out, "error", rs.error);
+      out += "}";
+    }
+    out += ready_ ? ",\"ready\":true}\n" : ",\"ready\":false}\n";
+  }
+
+  void format_config(std::string& out) const {
+    const Engine* e = pipeline_->active();
+    const Model& m = e->model;
+    out += "{\"class\":\"CONFIG\"";
+    append_kv(out, "file", e->file);
+    append_kv(out, "n", static_cast<std::uint64_t>(m.size()));
+    out += ",\"sensors\":[";
+    for (std::size_t i = 0; i < m.sensors().size(); ++i) {
+      const Sensor& s = m.sensors()[i];
+      if (i) out.push_back(',');
+      out += "{\"name\":";
+      append_json_string(out, s.name);
+      out += ",\"position\":[";
+      for (int k = 0; k < 3; ++k) {
+        if (k) out.push_back(',');
+        append_json_number(out, s.position(k));
+      }
+      out += "],\"axis\":[";
+      for (int k = 0; k < 3; ++k) {
+        if (k) out.push_back(',');
+        append_json_number(out, s.axis(k));
+      }
+      out += "]";
+      append_kd(out, "noise_std", s.noise_std);
+      append_kd(out, "offset", m.offset()(static_cast<Eigen::Index>(i)));
+      out += "}";
+    }
+    out += "],\"calibration\":{";
+    out += "\"source\":";
+    append_json_string(out, m.from_calibration() ? "calibration" : "geometry");
+    append_kv(out, "hash", e->hash);
+    append_kd(out, "condition_number", m.condition_number());
+    append_kv(out, "generation", e->generation);
+    out += ",\"A\":[";
+    for (Eigen::Index i = 0; i < m.A().rows(); ++i) {
+      if (i) out.push_back(',');
+      out.push_back('[');
+      for (Eigen::Index j = 0; j < m.A().cols(); ++j) {
+        if (j) out.push_back(',');
+        append_json_number(out, m.A()(i, j));
+      }
+      out.push_back(']');
+    }
+    out += "]}";
+    const FilterConfig& f = e->filter;
+    out += ",\"filter\":{\"alpha\":";
+    append_json_number(out, f.alpha);
+    append_kd(out, "beta", f.beta);
+    append_kd(out, "kappa", f.kappa);
+    append_kd(out, "q_a_B", f.q_a);
+    append_kd(out, "q_w", f.q_w);
+    append_kd(out, "q_dw", f.q_dw);
+    append_kd(out, "max_gap", f.max_gap);
+    append_kd(out, "settle_time", f.settle_time);
+    out += "},\"backend\":{\"type\":";
+    append_json_string(out, cfg_.backend.type);
+    append_kv(out, "file", cfg_.backend.file);
+    append_kd(out, "speed", cfg_.backend.speed);
+    out += cfg_.backend.loop ? ",\"loop\":true}}\n" : ",\"loop\":false}}\n";
+  }
+
+  DaemonOptions opt_;
+  Config cfg_;
+  std::vector<std::string> names_;
+  std::optional<Listener> listener_;
+  std::unique_ptr<Recorder> recorder_;
+  std::unique_ptr<Pipeline> pipeline_;
+  std::unique_ptr<Server> server_;
+  std::int64_t start_ns_ = 0;
+  std::int64_t watchdog_ns_ = 0;
+  std::int64_t last_ping_ns_ = 0;
+  std::uint64_t last_heartbeat_ = ~0ull;
+  bool ready_ = false;
+  bool recording_error_logged_ = false;
+  BackendState last_backend_state_ = BackendState::kStarting;
+  std::uint64_t generation_ = 1;
+  std::uint64_t reloads_ = 0, reload_errors_ = 0;
+  std::string last_reload_error_;
+};
+
+}  // namespace
+
+int run_daemon(const DaemonOptions& opt) {
+  std::unique_ptr<Daemon> d;
+  try {
+    d = std::make_unique<Daemon>(opt);
+  } catch (const std::exception& e) {
+    // Before logging is set up: plain stderr, the way systemd shows it either way.
+    std::fprintf(stderr, "gfimud: error: %s\n", e.what());
+    return 1;
+  }
+  try {
+    return d->run();
+  } catch (const std::exception& e) {
+    spdlog::critical("{}", e.what());
+    return 1;
+  }
+}
+
+}  // namespace gfimu::daemon

@@ -1,0 +1,255 @@
+#include "daemon/pipeline.hpp"
+
+#include "daemon/protocol.hpp"
+
+#include <linux/futex.h>
+#include <pthread.h>
+#include <sched.h>
+#include <sys/eventfd.h>
+#include <sys/mman.h>
+#include <sys/syscall.h>
+
+#include <cmath>
+#include <cstring>
+#include <ctime>
+
+namespace gfimu::daemon {
+
+static_assert(hal::kMaxChannels == kMaxSensors, "a Sample must hold every sensor the estimator supports");
+
+std::int64_t monotonic_ns() noexcept {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
+
+const char* backend_state_name(BackendState s) {
+  switch (s) {
+    case BackendState::kStarting: return "starting";
+    case BackendState::kRunning: return "running";
+    case BackendState::kStalled: return "stalled";
+    case BackendState::kEnded: return "ended";
+    case BackendState::kError: return "error";
+    case BackendState::kStopped: return "stopped";
+  }
+  return "unknown";
+}
+
+namespace {
+// The estimation thread wakes at least this often without samples, so the watchdog sees
+// a live loop and stop requests are honoured.
+constexpr long kIdleWakeNs = 100'000'000;
+}  // namespace
+
+Pipeline::Pipeline(std::unique_ptr<hal::Backend> backend, std::unique_ptr<Engine> engine, PipelineOptions opt,
+                   Recorder* recorder)
+    : backend_(std::move(backend)),
+      opt_(opt),
+      recorder_(recorder),
+      queue_(opt.queue_capacity),
+      ring_(std::make_unique<StateRing>()) {
+  const int fd = ::eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
+  if (fd < 0) throw_errno("eventfd");
+  notify_.reset(fd);
+  current_ = engine.release();
+  active_.store(current_, std::memory_order_release);
+}
+
+Pipeline::~Pipeline() {
+  stop();
+  delete current_;
+  delete pending_.exchange(nullptr);
+  delete retired_.exchange(nullptr);
+}
+
+std::string Pipeline::start() {
+  estimation_ = std::jthread([this](std::stop_token st) { estimation_loop(st); });
+  backend_thread_ = std::jthread([this](std::stop_token st) { backend_loop(st); });
+
+  // Real-time settings: each failure is collected so the operator gets one warning that
+  // says everything, and the daemon carries on with normal scheduling.
+  std::string warn;
+  const auto& rt = opt_.realtime;
+  if (rt.mlockall && ::mlockall(MCL_CURRENT | MCL_FUTURE) != 0) {
+    warn += std::string("mlockall: ") + std::strerror(errno) + "; ";
+  }
+  if (rt.priority > 0) {
+    sched_param sp{};
+    sp.sched_priority = rt.priority;
+    if (const int e = pthread_setschedparam(estimation_.native_handle(), SCHED_FIFO, &sp); e != 0) {
+      warn += "SCHED_FIFO priority " + std::to_string(rt.priority) + ": " + std::strerror(e) + "; ";
+    }
+  }
+  if (rt.cpu >= 0) {
+    cpu_set_t set;
+    CPU_ZERO(&set);
+    CPU_SET(static_cast<unsigned>(rt.cpu), &set);
+    if (const int e = pthread_setaffinity_np(estimation_.native_handle(), sizeof set, &set); e != 0) {
+      warn += "CPU affinity " + std::to_string(rt.cpu) + ": " + std::strerror(e) + "; ";
+    }
+  }
+  if (!warn.empty()) {
+    warn.resize(warn.size() - 2);
+    warn = "real-time settings not applied (" + warn + "); running with normal scheduling";
+  }
+  return warn;
+}
+
+void Pipeline::stop() {
+  backend_thread_.request_stop();
+  estimation_.request_stop();
+  wake_consumer();
+  if (backend_thread_.joinable()) backend_thread_.join();
+  if (estimation_.joinable()) estimation_.join();
+  const int s = backend_state_.load();
+  if (s == static_cast<int>(BackendState::kRunning) || s == static_cast<int>(BackendState::kStarting)) {
+    backend_state_.store(static_cast<int>(BackendState::kStopped));
+  }
+}
+
+void Pipeline::install(std::unique_ptr<Engine> e) {
+  reap();
+  delete pending_.exchange(e.release(), std::memory_order_acq_rel);  // an unadopted one is replaced
+}
+
+void Pipeline::reap() { delete retired_.exchange(nullptr, std::memory_order_acq_rel); }
+
+BackendState Pipeline::backend_state() const {
+  const auto s = static_cast<BackendState>(backend_state_.load(std::memory_order_acquire));
+  if (s == BackendState::kRunning) {
+    const std::int64_t last = last_rx_ns_.load(std::memory_order_relaxed);
+    if (monotonic_ns() - last > static_cast<std::int64_t>(opt_.stall_timeout * 1e9)) return BackendState::kStalled;
+  }
+  return s;
+}
+
+std::string Pipeline::backend_error() const {
+  if (backend_state_.load(std::memory_order_acquire) == static_cast<int>(BackendState::kError)) return backend_error_;
+  return {};
+}
+
+void Pipeline::wake_consumer() noexcept {
+  pushes_.fetch_add(1, std::memory_order_seq_cst);
+  if (consumer_waiting_.load(std::memory_order_seq_cst)) {
+    syscall(SYS_futex, reinterpret_cast<std::uint32_t*>(&pushes_), FUTEX_WAKE_PRIVATE, 1, nullptr, nullptr, 0);
+  }
+}
+
+void Pipeline::wait_for_sample(std::uint32_t seen) noexcept {
+  // Dekker-style handshake with wake_consumer(): either the producer sees the waiting
+  // flag and wakes us, or we see its increment of pushes_ and the futex returns at once.
+  consumer_waiting_.store(1, std::memory_order_seq_cst);
+  if (queue_.empty() && pushes_.load(std::memory_order_seq_cst) == seen) {
+    timespec ts{0, kIdleWakeNs};
+    syscall(SYS_futex, reinterpret_cast<std::uint32_t*>(&pushes_), FUTEX_WAIT_PRIVATE, seen, &ts, nullptr, 0);
+  }
+  consumer_waiting_.store(0, std::memory_order_relaxed);
+}
+
+void Pipeline::backend_loop(std::stop_token stop) {
+  hal::Sample s;
+  try {
+    for (;;) {
+      const hal::NextResult r = backend_->next(s, stop);
+      if (r == hal::NextResult::kStopped) return;
+      if (r == hal::NextResult::kEnd) {
+        backend_state_.store(static_cast<int>(BackendState::kEnded), std::memory_order_release);
+        return;
+      }
+      last_rx_ns_.store(s.rx_ns, std::memory_order_relaxed);
+      if (backend_state_.load(std::memory_order_relaxed) == static_cast<int>(BackendState::kStarting)) {
+        backend_state_.store(static_cast<int>(BackendState::kRunning), std::memory_order_release);
+      }
+      delivered_.fetch_add(1, std::memory_order_relaxed);
+      if (recorder_) recorder_->offer(s);
+      if (backend_->paced()) {
+        // A source on its own clock cannot wait for us: drop and count, like hardware.
+        if (!queue_.try_push(s)) dropped_.fetch_add(1, std::memory_order_relaxed);
+      } else {
+        // A file at full speed: back-pressure instead of dropping.
+        while (!queue_.try_push(s)) {
+          if (stop.stop_requested()) return;
+          timespec ts{0, 50'000};
+          nanosleep(&ts, nullptr);
+        }
+      }
+      wake_consumer();
+    }
+  } catch (const std::exception& e) {
+    backend_error_ = e.what();
+    backend_state_.store(static_cast<int>(BackendState::kError), std::memory_order_release);
+  }
+}
+
+void Pipeline::estimation_loop(std::stop_token stop) {
+  hal::Sample s;
+  PublishedState p;
+  HealthSnapshot h;
+  std::uint64_t index = 0;
+  EstimatorHealth base;
+  const std::uint64_t one = 1;
+  while (!stop.stop_requested()) {
+    heartbeat_.fetch_add(1, std::memory_order_relaxed);
+    // Sample boundary: adopt a new calibration if one is waiting and the previous
+    // retired engine has been collected (so we never free memory here).
+    if (pending_.load(std::memory_order_relaxed) && !retired_.load(std::memory_order_acquire)) {
+      if (Engine* next = pending_.exchange(nullptr, std::memory_order_acq_rel)) {
+        // Health counters stay cumulative across calibrations.
+        const EstimatorHealth& old = current_->est->health();
+        base.resets += old.resets;
+        base.cholesky_recoveries += old.cholesky_recoveries;
+        base.time_faults += old.time_faults;
+        base.gaps += old.gaps;
+        base.invalid_samples += old.invalid_samples;
+        retired_.store(current_, std::memory_order_release);
+        current_ = next;
+        active_.store(current_, std::memory_order_release);
+      }
+    }
+    const std::uint32_t seen = pushes_.load(std::memory_order_seq_cst);
+    if (!queue_.try_pop(s)) {
+      wait_for_sample(seen);
+      continue;
+    }
+    const State st = current_->est->step(s.t, std::span<const double>(s.y.data(), static_cast<std::size_t>(s.n)));
+    p.index = index;
+    p.seq = s.seq;
+    p.t = st.t;
+    for (int i = 0; i < 9; ++i) {
+      p.x[static_cast<std::size_t>(i)] = st.x(i);
+      p.sd[static_cast<std::size_t>(i)] = st.std(i);
+    }
+    p.flags = st.flags;
+    if ((st.flags & (kFlagRepaired | kFlagTimeFault)) || (s.status & (hal::kSampleOverrun | hal::kSampleLooped))) {
+      p.flags |= kFlagDegraded;
+    }
+    p.nis = st.nis;
+    p.rx_ns = s.rx_ns;
+    p.pub_ns = monotonic_ns();
+    const EstimatorHealth& eh = current_->est->health();
+    // Never publish a non-finite state (the estimator promises finiteness; this is the
+    // belt to its braces): count it instead.
+    const bool ok = state_is_finite(p);
+    if (ok) {
+      ring_->publish(p);
+      ++index;
+    } else {
+      ++nonfinite_;
+    }
+    h.samples += 1;
+    h.resets = base.resets + eh.resets;
+    h.cholesky_recoveries = base.cholesky_recoveries + eh.cholesky_recoveries;
+    h.time_faults = base.time_faults + eh.time_faults;
+    h.gaps = base.gaps + eh.gaps;
+    h.invalid_samples = base.invalid_samples + eh.invalid_samples;
+    h.nonfinite_suppressed = nonfinite_;
+    h.engine_generation = current_->generation;
+    health_.store(h);
+    if (ok) {
+      // Non-blocking: the counter cannot overflow in practice (the reader drains it).
+      [[maybe_unused]] const ssize_t n = ::write(notify_.get(), &one, sizeof one);
+    }
+  }
+}
+
+}  // namespace gfimu::daemon

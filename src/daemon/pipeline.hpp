@@ -1,0 +1,110 @@
+// The sample pipeline: a backend thread (hal::Backend::next) feeding a bounded SPSC
+// queue, and the estimation thread stepping the Estimator and publishing each State to
+// a seqlock ring, then poking an eventfd for the socket thread.
+//
+// The estimation thread never blocks on I/O, a client, a lock or an allocation: it waits
+// for samples on a futex with a timeout, publishes with plain atomic stores, and signals
+// with a non-blocking eventfd write. A new calibration arrives as a pointer swapped in at
+// a sample boundary; the old one is freed by the control thread, not the RT thread.
+//
+// Threading: start/stop/install/reap from one control thread (the socket thread); the
+// getters from any thread. Errors: the constructor and start() throw std::system_error;
+// backend faults while running are reported by backend_state()/backend_error().
+#pragma once
+
+#include "daemon/engine.hpp"
+#include "daemon/fd.hpp"
+#include "daemon/published.hpp"
+#include "daemon/recorder.hpp"
+#include "daemon/seqlock.hpp"
+#include "daemon/spsc_queue.hpp"
+#include "hal/backend.hpp"
+#include "io/config.hpp"
+
+#include <atomic>
+#include <memory>
+#include <string>
+#include <thread>
+
+namespace gfimu::daemon {
+
+enum class BackendState { kStarting, kRunning, kStalled, kEnded, kError, kStopped };
+const char* backend_state_name(BackendState s);
+
+// 4096 states: four seconds at 1 kHz for a socket thread that fell behind.
+using StateRing = SeqRing<PublishedState, 4096>;
+
+struct PipelineOptions {
+  std::size_t queue_capacity = 1024;
+  RealtimeConfig realtime;
+  double stall_timeout = 0.5;  // s without a sample before the backend counts as stalled
+};
+
+class Pipeline {
+ public:
+  Pipeline(std::unique_ptr<hal::Backend> backend, std::unique_ptr<Engine> engine, PipelineOptions opt,
+           Recorder* recorder = nullptr);
+  ~Pipeline();
+  Pipeline(const Pipeline&) = delete;
+  Pipeline& operator=(const Pipeline&) = delete;
+
+  // Starts both threads. Returns an empty string, or the one warning to log when the
+  // real-time settings could not all be applied (the threads then run normally).
+  std::string start();
+  void stop();
+
+  // SIGHUP: hand over a validated engine; the estimation thread adopts it before its
+  // next sample. reap() frees engines the estimation thread has retired.
+  void install(std::unique_ptr<Engine> e);
+  void reap();
+  // The engine that produced the latest state (owned by the pipeline).
+  const Engine* active() const { return active_.load(std::memory_order_acquire); }
+
+  const StateRing& states() const { return *ring_; }
+  HealthSnapshot health() const {
+    HealthSnapshot h;
+    health_.load(h);
+    return h;
+  }
+  int notify_fd() const { return notify_.get(); }  // readable after each publish
+  BackendState backend_state() const;
+  std::string backend_error() const;  // after kError
+  const hal::Backend& backend() const { return *backend_; }
+  std::uint64_t delivered() const { return delivered_.load(std::memory_order_relaxed); }
+  std::uint64_t dropped() const { return dropped_.load(std::memory_order_relaxed); }
+  std::uint64_t heartbeat() const { return heartbeat_.load(std::memory_order_relaxed); }
+
+ private:
+  void backend_loop(std::stop_token stop);
+  void estimation_loop(std::stop_token stop);
+  void wake_consumer() noexcept;
+  void wait_for_sample(std::uint32_t seen) noexcept;
+
+  std::unique_ptr<hal::Backend> backend_;
+  PipelineOptions opt_;
+  Recorder* recorder_;
+  SpscQueue<hal::Sample> queue_;
+  std::unique_ptr<StateRing> ring_;  // large: on the heap, allocated once
+  SeqLock<HealthSnapshot> health_;
+  Fd notify_;
+
+  Engine* current_ = nullptr;  // owned; touched by the estimation thread only while it runs
+  std::atomic<Engine*> active_{nullptr};
+  std::atomic<Engine*> pending_{nullptr};
+  std::atomic<Engine*> retired_{nullptr};
+
+  alignas(kCacheLine) std::atomic<std::uint32_t> pushes_{0};  // futex word
+  std::atomic<std::uint32_t> consumer_waiting_{0};
+  std::atomic<std::uint64_t> delivered_{0}, dropped_{0}, heartbeat_{0};
+  std::atomic<std::int64_t> last_rx_ns_{0};
+  std::atomic<int> backend_state_{static_cast<int>(BackendState::kStarting)};
+  std::string backend_error_;  // written once before backend_state_ = kError (release)
+  std::uint64_t nonfinite_ = 0;   // estimation thread only
+
+  std::jthread estimation_;
+  std::jthread backend_thread_;
+};
+
+std::int64_t monotonic_ns() noexcept;
+
+}  // namespace gfimu::daemon

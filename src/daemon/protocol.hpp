@@ -1,0 +1,54 @@
+// The client protocol (docs/protocol.md): newline-delimited JSON, one object per line,
+// every object with a "class". This file parses requests and formats replies; it knows
+// nothing about sockets.
+// Threading: pure functions, reentrant. Errors: parse_request() never throws (a bad
+// request is a Request with kind kInvalid and a message); formatters append to a
+// caller-owned string and never emit NaN or Inf (non-finite numbers become null).
+#pragma once
+
+#include "daemon/published.hpp"
+
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <string_view>
+
+namespace gfimu::daemon {
+
+inline constexpr int kProtoMajor = 1;
+inline constexpr int kProtoMinor = 0;
+// A request line longer than this (excluding the newline) is refused and the client
+// disconnected.
+inline constexpr std::size_t kMaxRequestBytes = 4096;
+// Highest watch rate a client may ask for (Hz); the sample rate caps it anyway.
+inline constexpr double kMaxWatchRate = 100000.0;
+
+struct Request {
+  enum class Kind { kInvalid, kPoll, kWatch, kStatus, kConfig, kVersion };
+  Kind kind = Kind::kInvalid;
+  bool enable = true;  // WATCH
+  double rate = 0.0;   // WATCH: Hz; 0 = every sample
+  std::string error;   // kInvalid: why
+};
+
+// One request line (without the newline; a trailing '\r' is ignored).
+Request parse_request(std::string_view line);
+
+// JSON pieces.
+void append_json_number(std::string& out, double v);  // null when not finite
+void append_json_string(std::string& out, std::string_view s);
+
+void format_version(std::string& out, std::string_view release);
+void format_error(std::string& out, std::string_view message);
+void format_watch_ack(std::string& out, bool enable, double rate);
+void format_state(std::string& out, const PublishedState& s);
+// Names of the set bits of flags ("initialising", "reset", "repaired", "time_fault",
+// "invalid", "degraded"), as a JSON array.
+void append_flag_names(std::string& out, std::uint32_t flags);
+bool state_is_finite(const PublishedState& s);
+
+// Which watch bucket a timestamp falls in for a given rate: a watcher at `rate` Hz gets
+// the first state of each bucket, so decimation follows the samples' own clock.
+std::int64_t watch_bucket(double t, double rate);
+
+}  // namespace gfimu::daemon

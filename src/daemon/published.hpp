@@ -1,0 +1,40 @@
+// The plain values the estimation thread publishes to the socket thread (through
+// seqlock.hpp). Threading: value types. Errors: none.
+#pragma once
+
+#include <array>
+#include <cstdint>
+
+namespace gfimu::daemon {
+
+// Daemon-level bits of PublishedState::flags, above the estimator's StateFlag bits.
+enum DaemonFlag : std::uint32_t {
+  kFlagDegraded = 1u << 8,  // the estimate is usable but its inputs were not clean
+                            // (repaired factorisation, time fault, late or looped sample)
+};
+
+struct PublishedState {
+  std::uint64_t index = 0;  // position in the published stream (SeqRing index)
+  std::uint64_t seq = 0;    // the sample's backend counter
+  double t = 0.0;           // the sample's own timestamp (s)
+  std::array<double, 9> x{};   // a_B, w, dw
+  std::array<double, 9> sd{};  // their standard deviations
+  std::uint32_t flags = 0;     // StateFlag | DaemonFlag
+  double nis = 0.0;
+  std::int64_t rx_ns = 0;   // CLOCK_MONOTONIC when the backend delivered the sample
+  std::int64_t pub_ns = 0;  // CLOCK_MONOTONIC when the estimate was published
+};
+
+// Filter health plus pipeline counters, republished after every sample.
+struct HealthSnapshot {
+  std::uint64_t samples = 0;  // processed by the estimator since start
+  std::uint64_t resets = 0;
+  std::uint64_t cholesky_recoveries = 0;
+  std::uint64_t time_faults = 0;
+  std::uint64_t gaps = 0;
+  std::uint64_t invalid_samples = 0;
+  std::uint64_t nonfinite_suppressed = 0;  // states not published because not finite
+  std::uint64_t engine_generation = 0;     // which calibration produced the last state
+};
+
+}  // namespace gfimu::daemon

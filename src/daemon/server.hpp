@@ -1,0 +1,110 @@
+// The socket thread: one epoll loop over the listening Unix socket, the clients, a
+// signalfd (SIGTERM, SIGINT, SIGHUP), the pipeline's publish eventfd and a 100 ms tick.
+// It speaks the protocol of protocol.hpp / docs/protocol.md.
+//
+// Slow clients never slow anyone: every write is non-blocking into a bounded per-client
+// buffer; a client whose buffer would overflow loses that message (counted) and is
+// disconnected (gpsd's throttled_write policy).
+//
+// Threading: construct, run() and destroy on one thread; the process must have blocked
+// SIGTERM/SIGINT/SIGHUP in every thread before starting any (see block_signals()).
+// Errors: the constructor throws std::system_error / std::runtime_error naming the
+// socket path; run() handles per-client failures by disconnecting that client.
+#pragma once
+
+#include "daemon/fd.hpp"
+#include "daemon/pipeline.hpp"
+#include "io/config.hpp"
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <unordered_map>
+
+namespace gfimu::daemon {
+
+// Per-client output limit: about 0.4 s of full-rate 1 kHz STATE lines.
+inline constexpr std::size_t kClientBufferBytes = 256 * 1024;
+
+// Blocks the signals the server reads through its signalfd, and ignores SIGPIPE.
+// Call before starting any thread so every thread inherits the mask.
+void block_signals();
+
+// The listening socket: adopted from systemd (socket activation) or created at the
+// configured path with the configured mode and group, and unlinked again on destruction.
+class Listener {
+ public:
+  explicit Listener(const SocketConfig& cfg);
+  ~Listener();
+  Listener(const Listener&) = delete;
+  Listener& operator=(const Listener&) = delete;
+  int fd() const { return fd_.get(); }
+  bool activated() const { return activated_; }
+  const std::string& path() const { return path_; }
+
+ private:
+  Fd fd_;
+  std::string path_;
+  bool activated_ = false;
+  bool created_ = false;
+  unsigned long long ino_ = 0;  // our socket file, so we never unlink someone else's
+};
+
+struct ServerStats {
+  std::size_t clients = 0;              // connected now
+  std::uint64_t clients_total = 0;      // accepted since start
+  std::uint64_t clients_rejected = 0;   // refused: max_clients reached
+  std::uint64_t clients_overflowed = 0; // disconnected because they did not read
+  std::uint64_t messages_dropped = 0;   // messages lost to full client buffers
+  std::uint64_t bad_requests = 0;       // answered with ERROR
+  std::uint64_t oversized_requests = 0; // over kMaxRequestBytes: ERROR and disconnect
+  std::uint64_t states_skipped = 0;     // states the socket thread fell too far behind for
+};
+
+class Server {
+ public:
+  struct Hooks {
+    std::function<void(std::string&)> status;  // append one STATUS line
+    std::function<void(std::string&)> config;  // append one CONFIG line
+    std::function<void()> reload;              // SIGHUP
+    std::function<void()> tick;                // every 100 ms
+  };
+
+  Server(const Listener& listener, int max_clients, const StateRing& ring, int notify_fd, Hooks hooks,
+         std::string release);
+  ~Server();
+  Server(const Server&) = delete;
+  Server& operator=(const Server&) = delete;
+
+  // Serves until SIGTERM or SIGINT; returns the signal number.
+  int run();
+  const ServerStats& stats() const { return stats_; }
+
+ private:
+  struct Client;
+  void accept_clients();
+  void on_readable(Client& c);
+  void handle_line(Client& c, std::string_view line);
+  void dispatch_states();
+  bool enqueue(Client& c, std::string_view msg);  // false: client dropped
+  void flush(Client& c);
+  void start_drain(Client& c);
+  void update_events(Client& c);
+  void close_client(int fd);
+  void on_tick();
+
+  int listen_fd_;
+  int max_clients_;
+  const StateRing& ring_;
+  int notify_fd_;
+  Hooks hooks_;
+  std::string release_;
+  Fd epoll_, signal_fd_, timer_fd_;
+  std::unordered_map<int, std::unique_ptr<Client>> clients_;
+  std::uint64_t next_index_ = 0;  // next ring index to dispatch
+  ServerStats stats_;
+  std::string scratch_;
+};
+
+}  // namespace gfimu::daemon

@@ -1,0 +1,110 @@
+// gfimuctl: command-line client of gfimud. Thin main over daemon/client.hpp.
+#include "daemon/client.hpp"
+#include "tools/cli.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <string>
+#include <vector>
+
+namespace {
+constexpr const char* kUsage =
+    "usage: gfimuctl [--socket PATH] [--timeout S] COMMAND\n"
+    "  get                              the latest STATE\n"
+    "  watch [-n COUNT] [--rate HZ] [--csv]\n"
+    "                                   stream STATEs (every sample, or decimated to HZ)\n"
+    "  status                           the daemon's STATUS\n"
+    "  config                           geometry and calibration summary (CONFIG)\n"
+    "\n"
+    "Prints protocol JSON, one object per line (pipe into jq), or CSV rows with --csv.\n"
+    "PATH defaults to /run/gfimu/gfimu.sock. --timeout: seconds to wait for a reply\n"
+    "(default 5; for watch, the longest gap between states, default 10; 0 = forever).\n"
+    "Exit status: 0 ok, 1 daemon not reachable or replied ERROR, 2 usage.\n";
+
+int fail(const std::string& msg) {
+  std::fprintf(stderr, "gfimuctl: %s\n", msg.c_str());
+  return 1;
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  using namespace gfimu::daemon;
+  // -n is the one short option (as in watch -n COUNT).
+  std::vector<std::string> store(argv, argv + argc);
+  for (auto& a : store) {
+    if (a == "-n") a = "--count";
+  }
+  std::vector<char*> av;
+  for (auto& a : store) av.push_back(a.data());
+  try {
+    const gfimu::cli::Args args(static_cast<int>(av.size()), av.data(), {"socket", "count", "rate", "timeout"},
+                                {"help", "csv"});
+    if (args.has("help")) {
+      std::fputs(kUsage, stdout);
+      return 0;
+    }
+    if (args.positional().size() != 1) throw gfimu::cli::UsageError("need exactly one command");
+    const std::string cmd = args.positional()[0];
+    const std::string path = args.get("socket", "/run/gfimu/gfimu.sock");
+    const bool watch = cmd == "watch";
+    const double count_d = args.number("count", 0);
+    const double rate = args.number("rate", 0);
+    const double timeout_s = args.number("timeout", watch ? 10.0 : 5.0);
+    if (count_d < 0 || count_d != std::floor(count_d)) throw gfimu::cli::UsageError("-n must be a whole number >= 0");
+    if (!(rate >= 0) || rate > 100000) throw gfimu::cli::UsageError("--rate must be 0..100000 Hz");
+    if (!(timeout_s >= 0)) throw gfimu::cli::UsageError("--timeout must be >= 0");
+    if (!watch && (args.has("count") || args.has("rate") || args.has("csv"))) {
+      throw gfimu::cli::UsageError("-n, --rate and --csv apply to watch only");
+    }
+    std::string request, want;
+    if (cmd == "get") {
+      request = R"({"class":"POLL"})";
+      want = "STATE";
+    } else if (cmd == "status") {
+      request = R"({"class":"STATUS"})";
+      want = "STATUS";
+    } else if (cmd == "config") {
+      request = R"({"class":"CONFIG"})";
+      want = "CONFIG";
+    } else if (watch) {
+      request = R"({"class":"WATCH","enable":true,"rate":)" + std::to_string(rate) + "}";
+      want = "STATE";
+    } else {
+      throw gfimu::cli::UsageError("unknown command '" + cmd + "'");
+    }
+    const int timeout_ms = timeout_s > 0 ? static_cast<int>(timeout_s * 1000) : -1;
+    const auto count = static_cast<unsigned long long>(count_d);
+    const bool csv = args.has("csv");
+
+    Client client(path);
+    client.send_line(request);
+    if (csv) std::fputs(state_csv_header(), stdout);
+    unsigned long long got = 0;
+    std::string row;
+    for (;;) {
+      const auto line = client.read_line(timeout_ms);
+      if (!line) return fail("no " + want + " from gfimud within " + args.get("timeout", watch ? "10" : "5") + " s");
+      const std::string cls = message_class(*line);
+      if (cls == "ERROR") return fail("gfimud: " + string_member(*line, "message"));
+      if (cls != want) continue;  // VERSION, the WATCH acknowledgement
+      if (csv) {
+        row.clear();
+        if (state_csv_row(*line, row)) std::fputs(row.c_str(), stdout);
+      } else {
+        std::fwrite(line->data(), 1, line->size(), stdout);
+        std::fputc('\n', stdout);
+      }
+      ++got;
+      if (!watch || (count > 0 && got >= count)) break;
+      std::fflush(stdout);
+    }
+    std::fflush(stdout);
+    return 0;
+  } catch (const gfimu::cli::UsageError& e) {
+    std::fprintf(stderr, "gfimuctl: %s\n%s", e.what(), kUsage);
+    return 2;
+  } catch (const ClientError& e) {
+    return fail(e.what());
+  }
+}
