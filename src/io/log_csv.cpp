@@ -220,8 +220,8 @@ LogData read_log(const std::string& path, const std::vector<std::string>& names,
 }
 
 LogWriter::LogWriter(const std::string& path, const std::vector<std::string>& names, bool with_ref,
-                     const std::vector<std::string>& comments)
-    : file_(path), n_(names.size()), with_ref_(with_ref) {
+                     const std::vector<std::string>& comments, int precision)
+    : file_(path), n_(names.size()), with_ref_(with_ref), precision_(precision) {
   std::string h;
   for (const auto& c : comments) h += "# " + c + "\n";
   h += "t";
@@ -235,15 +235,15 @@ LogWriter::LogWriter(const std::string& path, const std::vector<std::string>& na
 
 void LogWriter::row(double t, const double* y, const double* ref) {
   line_.clear();
-  append_number(line_, t);
+  append_number(line_, t, precision_ > 0 ? precision_ + 3 : 0);  // keep sub-microsecond times
   for (size_t i = 0; i < n_; ++i) {
     line_ += ',';
-    append_number(line_, y[i]);
+    append_number(line_, y[i], precision_);
   }
   if (with_ref_) {
     for (size_t i = 0; i < 9; ++i) {
       line_ += ',';
-      append_number(line_, ref[i]);
+      append_number(line_, ref[i], precision_);
     }
   }
   line_ += '\n';

@@ -79,18 +79,21 @@ struct LogData {
 };
 LogData read_log(const std::string& path, const std::vector<std::string>& names, bool require_ref);
 
-// Shortest round-trip text of a double.
-inline void append_number(std::string& out, double v) {
-  char tmp[32];
-  const auto r = std::to_chars(tmp, tmp + sizeof tmp, v);
+// Text of a double: the shortest that reads back exactly (precision 0), or with the given
+// number of significant digits.
+inline void append_number(std::string& out, double v, int precision = 0) {
+  char tmp[40];
+  const auto r = precision > 0 ? std::to_chars(tmp, tmp + sizeof tmp, v, std::chars_format::general, precision)
+                               : std::to_chars(tmp, tmp + sizeof tmp, v);
   out.append(tmp, r.ptr);
 }
 
 // Writes a log CSV (the format above) atomically.
 class LogWriter {
  public:
+  // precision: significant digits per value (0: shortest exact round trip).
   LogWriter(const std::string& path, const std::vector<std::string>& names, bool with_ref,
-            const std::vector<std::string>& comments = {});
+            const std::vector<std::string>& comments = {}, int precision = 0);
   void row(double t, const double* y, const double* ref = nullptr);
   void commit() { file_.commit(); }
 
@@ -98,6 +101,7 @@ class LogWriter {
   AtomicFile file_;
   size_t n_;
   bool with_ref_;
+  int precision_;
   std::string line_;
 };
 

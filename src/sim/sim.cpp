@@ -90,8 +90,8 @@ std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, std::
     auto s = std::make_unique<Sines>();
     const double f[3][2] = {{0.113, 0.291}, {0.173, 0.377}, {0.137, 0.419}};
     for (int i = 0; i < 3; ++i) {
-      s->terms[i] = {{(120 + 60 * u(rng)) * kDeg, f[i][0], 2 * kPi * u(rng)},
-                     {(60 + 40 * u(rng)) * kDeg, f[i][1], 2 * kPi * u(rng)}};
+      s->terms[i] = {{(200 + 80 * u(rng)) * kDeg, f[i][0], 2 * kPi * u(rng)},
+                     {(100 + 60 * u(rng)) * kDeg, f[i][1], 2 * kPi * u(rng)}};
     }
     return s;
   }

@@ -83,8 +83,9 @@ int main(int argc, char** argv) {
     std::snprintf(prov, sizeof prov, "gfimu-sim: motion %s, %.1f s at %.1f Hz, seed %llu, unit seed %llu",
                   motion.c_str(), seconds, rate, static_cast<unsigned long long>(seed),
                   static_cast<unsigned long long>(geom_seed));
-    LogWriter log(out + ".csv", names, with_ref, {prov, "SI units: t in s, accelerations in m/s^2"});
-    LogWriter truth(out + ".truth.csv", {"ax", "ay", "az", "wx", "wy", "wz", "dwx", "dwy", "dwz"}, false);
+    // 9 significant digits: far below the sensor noise, and half the size of exact text.
+    LogWriter log(out + ".csv", names, with_ref, {prov, "SI units: t in s, accelerations in m/s^2"}, 9);
+    LogWriter truth(out + ".truth.csv", {"ax", "ay", "az", "wx", "wy", "wz", "dwx", "dwy", "dwz"}, false, {}, 9);
     for (size_t k = 0; k < tr.t.size(); ++k) {
       double ref[9];
       for (int i = 0; i < 3; ++i) {

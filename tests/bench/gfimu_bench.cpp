@@ -1,0 +1,132 @@
+// gfimu-bench: the cost of one UKF step, a calibration and a replay.
+//   BM_UkfStep      one predict + update, N = 12 (fixed-size path)
+//   BM_UkfStepN     the same through the Estimator for N = 12, 15, 24, 48
+//   BM_Calibrate    eq. 7 over 2 min at 250 Hz (30k samples)
+//   BM_Replay       gfimu-replay's job: CSV in, estimate CSV out, samples/s
+#include "estimation/calibration.hpp"
+#include "estimation/estimator.hpp"
+#include "estimation/ukf.hpp"
+#include "io/config.hpp"
+#include "io/config_writer.hpp"
+#include "io/log_csv.hpp"
+#include "offline/offline.hpp"
+#include "sim/sim.hpp"
+
+#include <benchmark/benchmark.h>
+
+#include <unistd.h>
+
+#include <random>
+
+using namespace gfimu;
+
+namespace {
+
+std::vector<Sensor> unit_with_nodes(int nodes) {
+  const double L = 0.05;
+  std::vector<Vec3> pos = {{L, 0, 0}, {-L / 2, L * 0.866, 0}, {-L / 2, -L * 0.866, 0}, {0, 0, L}};
+  std::mt19937_64 rng(1);
+  std::uniform_real_distribution<double> u(-L, L);
+  while (static_cast<int>(pos.size()) < nodes) pos.push_back({u(rng), u(rng), u(rng)});
+  std::vector<Sensor> out;
+  for (const auto& r : pos) {
+    for (int a = 0; a < 3; ++a) out.push_back({"S" + std::to_string(out.size() + 1), r, Vec3::Unit(a), 0.05});
+  }
+  return out;
+}
+
+struct Data {
+  sim::Trajectory tr;
+  std::vector<double> y;
+};
+
+Data simulate(const std::vector<Sensor>& unit, const std::string& motion, double seconds) {
+  Data d;
+  d.tr = sim::make_motion(motion, seconds, 250.0, 3);
+  std::mt19937_64 rng(4);
+  d.y = sim::measure(unit, d.tr, std::vector<double>(unit.size(), 0.0), rng);
+  return d;
+}
+
+void BM_UkfStep(benchmark::State& state) {
+  const auto unit = unit_with_nodes(4);
+  const Model model(unit);
+  const Data d = simulate(unit, "table", 10.0);
+  Ukf<12> ukf(model, FilterConfig{});
+  ukf.init(Eigen::Map<const Ukf<12>::YVec>(d.y.data()));
+  const size_t n = d.tr.t.size();
+  size_t k = 0;
+  for (auto _ : state) {
+    k = (k + 1) % n;
+    ukf.predict(0.004);
+    ukf.update(Eigen::Map<const Ukf<12>::YVec>(&d.y[k * 12]));
+    benchmark::DoNotOptimize(ukf.x().data());
+  }
+}
+BENCHMARK(BM_UkfStep);
+
+void BM_UkfStepN(benchmark::State& state) {
+  const int N = static_cast<int>(state.range(0));
+  const auto unit = unit_with_nodes(N / 3);
+  const Model model(unit);
+  const Data d = simulate(unit, "table", 10.0);
+  auto est = make_estimator(model, FilterConfig{});
+  const size_t n = d.tr.t.size();
+  size_t k = 0;
+  double t = 0;
+  for (auto _ : state) {
+    k = (k + 1) % n;
+    t += 0.004;
+    const State s = est->step(t, std::span<const double>(&d.y[k * unit.size()], unit.size()));
+    benchmark::DoNotOptimize(s.x.data());
+  }
+}
+BENCHMARK(BM_UkfStepN)->Arg(12)->Arg(15)->Arg(24)->Arg(48);
+
+void BM_Calibrate(benchmark::State& state) {
+  const auto unit = unit_with_nodes(4);
+  const Data d = simulate(unit, "calibration", 120.0);
+  const auto n = static_cast<Eigen::Index>(d.tr.t.size());
+  const Eigen::MatrixXd Y =
+      Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(d.y.data(), n, 12);
+  Eigen::MatrixXd Z(n, kZDim);
+  for (Eigen::Index k = 0; k < n; ++k) {
+    const auto j = static_cast<size_t>(k);
+    Z.row(k) = z_of(d.tr.a[j], d.tr.w[j], d.tr.dw[j]).transpose();
+  }
+  for (auto _ : state) {
+    const CalibrationResult r = calibrate(Y, Z, unit);
+    benchmark::DoNotOptimize(r.A.data());
+  }
+  state.counters["samples"] = static_cast<double>(n);
+}
+BENCHMARK(BM_Calibrate)->Unit(benchmark::kMillisecond);
+
+void BM_Replay(benchmark::State& state) {
+  const auto unit = unit_with_nodes(4);
+  const Data d = simulate(unit, "table", 60.0);
+  char dir[] = "/tmp/gfimu-bench-XXXXXX";
+  const std::string base = ::mkdtemp(dir);
+  std::vector<std::string> names;
+  for (const auto& s : unit) names.push_back(s.name);
+  {
+    LogWriter w(base + "/log.csv", names, false);
+    for (size_t k = 0; k < d.tr.t.size(); ++k) w.row(d.tr.t[k], &d.y[k * 12]);
+    w.commit();
+  }
+  const Config cfg = parse_config(sensors_yaml(unit), "bench.yaml");
+  const Model model = build_model(cfg);
+  for (auto _ : state) {
+    const ReplayStats st = replay_log(cfg, model, base + "/log.csv", base + "/est.csv");
+    benchmark::DoNotOptimize(st.samples);
+  }
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations()) * static_cast<int64_t>(d.tr.t.size()));
+  ::unlink((base + "/log.csv").c_str());
+  ::unlink((base + "/est.csv").c_str());
+  ::rmdir(base.c_str());
+}
+BENCHMARK(BM_Replay)->Unit(benchmark::kMillisecond);
+
+}  // namespace
+
+BENCHMARK_MAIN();
