@@ -8,10 +8,9 @@
 namespace gfimu::daemon {
 
 // Daemon-level bits of PublishedState::flags, above the estimator's StateFlag bits.
-enum DaemonFlag : std::uint32_t {
-  kFlagDegraded = 1u << 8,  // the estimate is usable but its inputs were not clean
-                            // (repaired factorisation, time fault, late or looped sample)
-};
+// The estimate is usable but its inputs were not clean (repaired factorisation, time
+// fault, late or looped sample).
+inline constexpr std::uint32_t kFlagDegraded = 1u << 8;
 
 struct PublishedState {
   std::uint64_t index = 0;  // position in the published stream (SeqRing index)
@@ -19,7 +18,7 @@ struct PublishedState {
   double t = 0.0;           // the sample's own timestamp (s)
   std::array<double, 9> x{};   // a_B, w, dw
   std::array<double, 9> sd{};  // their standard deviations
-  std::uint32_t flags = 0;     // StateFlag | DaemonFlag
+  std::uint32_t flags = 0;     // StateFlag bits | kFlagDegraded
   double nis = 0.0;
   std::int64_t rx_ns = 0;   // CLOCK_MONOTONIC when the backend delivered the sample
   std::int64_t pub_ns = 0;  // CLOCK_MONOTONIC when the estimate was published

@@ -1,0 +1,19 @@
+# Daemon tests: Catch2 unit tests of the lock-free structures and the protocol, and
+# end-to-end tests that start the real gfimud (label "daemon"; no root, no hardware).
+find_package(Catch2 2.13 REQUIRED)
+include(Catch)
+
+add_executable(gfimu-daemon-tests main.cpp test_spsc_queue.cpp test_seqlock.cpp test_protocol.cpp test_replay_backend.cpp)
+target_link_libraries(gfimu-daemon-tests PRIVATE gfimu_daemon Catch2::Catch2 gfimu_warnings)
+catch_discover_tests(gfimu-daemon-tests TEST_PREFIX "daemon.unit: ")
+
+find_package(Python3 REQUIRED COMPONENTS Interpreter)
+set(e2e_args
+  --bin $<TARGET_FILE_DIR:gfimud>
+  --tools $<TARGET_FILE_DIR:gfimu-replay>
+  --plan ${CMAKE_CURRENT_SOURCE_DIR}/../../config/paper-unit.yaml)
+foreach(t replay_matches_offline requests backend_end_and_loop decimated_watch many_clients sighup_reload
+          signals_exit_clean no_nan_published recording recording_full_disk)
+  add_test(NAME daemon.e2e.${t} COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/e2e.py ${e2e_args} ${t})
+  set_tests_properties(daemon.e2e.${t} PROPERTIES LABELS daemon TIMEOUT 120)
+endforeach()

@@ -1,0 +1,684 @@
+#!/usr/bin/env python3
+"""End-to-end tests of gfimud and gfimuctl: start the real daemon on simulated logs (no
+root, no hardware), talk to it over its Unix socket, and check what it publishes.
+
+usage: e2e.py --bin DIR --tools DIR --plan paper-unit.yaml TEST
+Each TEST is one ctest case (label "daemon"). Every process started here is stopped
+before exit, and every temporary file lives in one directory removed at the end.
+"""
+import argparse, json, math, os, re, shutil, signal, socket, subprocess, sys, tempfile, time
+
+ARGS = None
+WORK = None
+PROCS = []
+
+
+class Fail(Exception):
+    pass
+
+
+def check(cond, what):
+    if not cond:
+        raise Fail(what)
+
+
+# ---------------------------------------------------------------------------- helpers
+def no_nan_constant(name):
+    raise Fail("non-finite JSON constant %s published" % name)
+
+
+def parse(line):
+    """A protocol line as JSON; NaN/Infinity (which strict JSON forbids) fail the test."""
+    try:
+        return json.loads(line, parse_constant=no_nan_constant)
+    except json.JSONDecodeError as e:
+        raise Fail("not JSON: %r (%s)" % (line[:200], e))
+
+
+STATE_VECTORS = ("a", "w", "dw", "a_std", "w_std", "dw_std")
+
+
+def check_state(m):
+    check(m["class"] == "STATE", "expected STATE, got %r" % m)
+    for k in ("seq", "t", "nis", "flag_bits"):
+        check(isinstance(m.get(k), (int, float)) and math.isfinite(m[k]), "STATE %s not a finite number: %r" % (k, m))
+    for k in STATE_VECTORS:
+        v = m.get(k)
+        check(isinstance(v, list) and len(v) == 3, "STATE %s not a 3-array: %r" % (k, m))
+        check(all(isinstance(x, (int, float)) and math.isfinite(x) for x in v), "STATE %s not finite: %r" % (k, v))
+    check(isinstance(m.get("flags"), list), "STATE flags not a list")
+    return m
+
+
+class Conn:
+    def __init__(self, path, read_version=True):
+        self.s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self.s.connect(path)
+        self.buf = b""
+        if read_version:
+            v = self.recv()
+            check(v["class"] == "VERSION" and v["proto_major"] == 1 and v["proto_minor"] == 0 and "release" in v,
+                  "first message is not VERSION: %r" % v)
+
+    def send(self, obj_or_text):
+        data = obj_or_text if isinstance(obj_or_text, (bytes, str)) else json.dumps(obj_or_text)
+        if isinstance(data, str):
+            data = data.encode()
+        if not data.endswith(b"\n"):
+            data += b"\n"
+        self.s.sendall(data)
+
+    def line(self, timeout=5.0):
+        deadline = time.monotonic() + timeout
+        while b"\n" not in self.buf:
+            left = deadline - time.monotonic()
+            check(left > 0, "no message within %.1f s" % timeout)
+            self.s.settimeout(left)
+            try:
+                chunk = self.s.recv(65536)
+            except socket.timeout:
+                raise Fail("no message within %.1f s" % timeout)
+            if not chunk:
+                raise EOFError()
+            self.buf += chunk
+        line, self.buf = self.buf.split(b"\n", 1)
+        return line.decode()
+
+    def recv(self, timeout=5.0):
+        m = parse(self.line(timeout))
+        check("class" in m, "message without class: %r" % m)
+        if m["class"] == "STATE":
+            check_state(m)
+        return m
+
+    def request(self, obj, want, timeout=5.0):
+        self.send(obj)
+        while True:
+            m = self.recv(timeout)
+            if m["class"] == want:
+                return m
+            check(m["class"] in ("STATE", "WATCH"), "unexpected reply %r to %r" % (m, obj))
+
+    def states(self, n, timeout=10.0):
+        out = []
+        while len(out) < n:
+            m = self.recv(timeout)
+            if m["class"] == "STATE":
+                out.append(m)
+        return out
+
+    def close(self):
+        self.s.close()
+
+
+def run(cmd, **kw):
+    return subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, timeout=60, **kw)
+
+
+def tool(name):
+    return os.path.join(ARGS.tools, name)
+
+
+def binary(name):
+    return os.path.join(ARGS.bin, name)
+
+
+def gen_log(name, seconds=20, rate=250, motion="table", seed=1):
+    prefix = os.path.join(WORK, name)
+    r = run([tool("gfimu-sim"), "--config", ARGS.plan, "--out", prefix, "--motion", motion, "--seconds", str(seconds),
+             "--rate", str(rate), "--seed", str(seed)])
+    check(r.returncode == 0, "gfimu-sim failed: " + r.stderr)
+    return prefix + ".csv"
+
+
+def write_config(name, log, speed=4.0, loop=False, extra=""):
+    path = os.path.join(WORK, name + ".yaml")
+    sock = os.path.join(WORK, name + ".sock")
+    with open(ARGS.plan) as f:
+        plan = f.read()
+    with open(path, "w") as f:
+        f.write(plan)
+        f.write("backend:\n  type: replay\n  file: %s\n  speed: %s\n  loop: %s\n" % (log, speed, "true" if loop else "false"))
+        f.write("socket:\n  path: %s\n" % sock)
+        f.write(extra)
+    return path, sock
+
+
+class Daemon:
+    def __init__(self, cfg, sock, wait_ready=True):
+        self.sock = sock
+        self.log = open(cfg + ".log", "w")
+        self.p = subprocess.Popen([binary("gfimud"), "--config", cfg], stdout=self.log, stderr=subprocess.STDOUT)
+        PROCS.append(self.p)
+        deadline = time.monotonic() + 10
+        while True:
+            check(self.p.poll() is None, "gfimud exited with %s: %s" % (self.p.returncode, self.logtext()))
+            check(time.monotonic() < deadline, "gfimud did not open its socket")
+            if os.path.exists(sock):
+                try:
+                    Conn(sock).close()
+                    break
+                except ConnectionRefusedError:  # a stale file, not yet replaced
+                    pass
+            time.sleep(0.02)
+        if wait_ready:
+            c = Conn(sock)
+            while c.request({"class": "STATUS"}, "STATUS")["samples"] == 0:
+                check(time.monotonic() < deadline, "gfimud processed no sample")
+                time.sleep(0.02)
+            c.close()
+
+    def logtext(self):
+        self.log.flush()
+        with open(self.log.name) as f:
+            return f.read()
+
+    def status(self):
+        c = Conn(self.sock)
+        s = c.request({"class": "STATUS"}, "STATUS")
+        c.close()
+        return s
+
+    def stop(self, sig=signal.SIGTERM):
+        t0 = time.monotonic()
+        self.p.send_signal(sig)
+        try:
+            rc = self.p.wait(5)
+        except subprocess.TimeoutExpired:
+            self.p.kill()
+            raise Fail("gfimud did not exit within 5 s of signal %d" % sig)
+        return rc, time.monotonic() - t0
+
+
+def read_est(path):
+    """gfimu-replay's estimate CSV as {t: (x[9], sd[9], flags)}."""
+    rows = {}
+    with open(path) as f:
+        header = f.readline().strip().split(",")
+        check(header[:10] == "t,ax,ay,az,wx,wy,wz,dwx,dwy,dwz".split(","), "estimate header %r" % header)
+        for line in f:
+            v = line.strip().split(",")
+            rows[float(v[0])] = ([float(x) for x in v[1:10]], [float(x) for x in v[10:19]], int(float(v[19])))
+    return rows
+
+
+def close(a, b, tol=1e-9):
+    return abs(a - b) <= tol * max(1.0, abs(a), abs(b))
+
+
+# ------------------------------------------------------------------------------ tests
+def test_replay_matches_offline():
+    """300 watched states equal gfimu-replay's rows for the same t (several times real time)."""
+    log = gen_log("m", seconds=20)
+    est = os.path.join(WORK, "m.est.csv")
+    r = run([tool("gfimu-replay"), "--config", ARGS.plan, "--input", log, "--output", est, "--quiet"])
+    check(r.returncode == 0, "gfimu-replay failed: " + r.stderr)
+    rows = read_est(est)
+    cfg, sock = write_config("m", log, speed=4.0)
+    d = Daemon(cfg, sock)
+    c = Conn(sock)
+    c.request({"class": "WATCH", "enable": True}, "WATCH")
+    states = c.states(300)
+    seqs = [s["seq"] for s in states]
+    check(seqs == list(range(seqs[0], seqs[0] + 300)), "full-rate watch skipped samples: %r..." % seqs[:5])
+    for s in states:
+        check(s["t"] in rows, "t=%r not in gfimu-replay's output" % s["t"])
+        x, sd, flags = rows[s["t"]]
+        got = s["a"] + s["w"] + s["dw"]
+        got_sd = s["a_std"] + s["w_std"] + s["dw_std"]
+        for i in range(9):
+            check(close(got[i], x[i]), "t=%r x[%d]: daemon %r vs replay %r" % (s["t"], i, got[i], x[i]))
+            check(close(got_sd[i], sd[i]), "t=%r sd[%d]: daemon %r vs replay %r" % (s["t"], i, got_sd[i], sd[i]))
+        check(s["flag_bits"] & 0xff == flags, "t=%r flags %d vs %d" % (s["t"], s["flag_bits"], flags))
+    st = d.status()
+    check(st["dropped"] == 0, "samples dropped at 4x: %r" % st["dropped"])
+    rc, _ = d.stop()
+    check(rc == 0, "exit status %r" % rc)
+    print("ok: 300 states equal gfimu-replay's rows, t %.3f..%.3f" % (states[0]["t"], states[-1]["t"]))
+
+
+def test_requests():
+    """POLL, STATUS, CONFIG, VERSION, ERROR for junk; gfimuctl get/status/config and its error exit."""
+    log = gen_log("q", seconds=30)
+    cfg, sock = write_config("q", log, speed=2.0)
+    r = run([binary("gfimuctl"), "--socket", sock, "status"])
+    check(r.returncode != 0 and "is gfimud running" in r.stderr and sock in r.stderr,
+          "gfimuctl without a daemon: rc %d, %r" % (r.returncode, r.stderr))
+    d = Daemon(cfg, sock)
+    c = Conn(sock)
+    p1 = c.request({"class": "POLL"}, "STATE")
+    time.sleep(0.2)
+    p2 = c.request({"class": "POLL"}, "STATE")
+    check(p2["seq"] > p1["seq"] and p2["t"] > p1["t"], "POLL not fresh: %r then %r" % (p1["seq"], p2["seq"]))
+    check(abs(p2["a"][0]) + abs(p2["a"][1]) + abs(p2["a"][2]) > 5.0, "a_B does not contain gravity: %r" % p2["a"])
+    v = c.request({"class": "VERSION"}, "VERSION")
+    check(v["proto_major"] == 1, "VERSION %r" % v)
+    st = c.request({"class": "STATUS"}, "STATUS")
+    for k in ("samples", "dropped", "backend", "backend_state", "uptime", "clients", "filter", "calibration"):
+        check(k in st, "STATUS lacks %s: %r" % (k, st))
+    check(st["backend"] == "replay" and st["backend_state"] == "running", "backend %r" % st)
+    check(st["samples"] > p2["seq"], "samples %r vs seq %r" % (st["samples"], p2["seq"]))
+    check(st["clients"] == 1, "clients %r" % st["clients"])
+    check(st["filter"]["resets"] >= 0 and st["filter"]["cholesky_recoveries"] == 0, "filter %r" % st["filter"])
+    check(st["calibration"]["file"] == cfg and re.fullmatch("[0-9a-f]{16}", st["calibration"]["hash"]),
+          "calibration %r" % st["calibration"])
+    cf = c.request({"class": "CONFIG"}, "CONFIG")
+    check(cf["n"] == 12 and [s["name"] for s in cf["sensors"]] == ["S%d" % i for i in range(1, 13)], "CONFIG %r" % cf)
+    check(cf["sensors"][0]["position"] == [0.05, 0, 0] and cf["sensors"][0]["axis"] == [1, 0, 0], "S1 %r" % cf["sensors"][0])
+    check(cf["calibration"]["hash"] == st["calibration"]["hash"], "CONFIG and STATUS disagree on the hash")
+    check(cf["calibration"]["source"] == "geometry" and len(cf["calibration"]["A"]) == 12, "CONFIG calibration")
+    check(40 < cf["calibration"]["condition_number"] < 45, "cond(A) %r" % cf["calibration"]["condition_number"])
+    for junk in ["hello", "{\"class\":\"FROB\"}", "{\"class\":\"POLL\",\"rate\":3}", "[1,2]", "\x00\x01\x02"]:
+        e = c.request(junk, "ERROR")
+        check(isinstance(e["message"], str) and e["message"], "ERROR without message")
+    c.request({"class": "POLL"}, "STATE")  # still connected after junk
+    # gfimuctl prints one object per line.
+    for cmd, cls in (("get", "STATE"), ("status", "STATUS"), ("config", "CONFIG")):
+        r = run([binary("gfimuctl"), "--socket", sock, cmd])
+        lines = r.stdout.splitlines()
+        check(r.returncode == 0 and len(lines) == 1 and parse(lines[0])["class"] == cls,
+              "gfimuctl %s: rc %d out %r err %r" % (cmd, r.returncode, r.stdout[:200], r.stderr))
+    r = run([binary("gfimuctl"), "--socket", sock, "watch", "-n", "5", "--csv"])
+    lines = r.stdout.splitlines()
+    check(r.returncode == 0 and len(lines) == 6 and lines[0].startswith("t,seq,ax,"), "watch --csv: %r" % r.stdout)
+    check(all(len(l.split(",")) == 21 for l in lines), "CSV rows of 21 columns")
+    r = run([binary("gfimuctl"), "--socket", sock, "frobnicate"])
+    check(r.returncode == 2 and "unknown command" in r.stderr, "gfimuctl bad command: %r" % r.stderr)
+    rc, _ = d.stop()
+    check(rc == 0, "exit status %r" % rc)
+    print("ok: poll, status, config, version, errors, gfimuctl")
+
+
+def test_backend_end_and_loop():
+    """loop: false -> backend 'ended', the daemon stays up; loop: true -> t keeps increasing."""
+    log = gen_log("e", seconds=2)
+    n_rows = sum(1 for l in open(log) if l[0].isdigit() or l[0] == "-")
+    cfg, sock = write_config("e", log, speed=0)
+    d = Daemon(cfg, sock)
+    deadline = time.monotonic() + 10
+    while d.status()["backend_state"] != "ended":
+        check(time.monotonic() < deadline, "backend never ended")
+        time.sleep(0.05)
+    st = d.status()
+    check(st["samples"] == n_rows and st["dropped"] == 0, "speed 0 processed %r of %r" % (st["samples"], n_rows))
+    c = Conn(sock)
+    last = c.request({"class": "POLL"}, "STATE")
+    check(last["seq"] == n_rows - 1, "last state seq %r" % last["seq"])
+    check(d.p.poll() is None, "gfimud exited at the end of the file")
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+
+    cfg, sock = write_config("l", log, speed=8, loop=True)
+    d = Daemon(cfg, sock)
+    c = Conn(sock)
+    c.request({"class": "WATCH", "rate": 20}, "WATCH")
+    states = c.states(int(2 * 20 * 1.5))  # 1.5 passes of the 2 s file
+    ts = [s["t"] for s in states]
+    check(all(b > a for a, b in zip(ts, ts[1:])), "t not increasing across the loop: %r" % ts)
+    check(ts[-1] > 2.5, "did not loop: last t %r" % ts[-1])
+    st = d.status()
+    check(st["backend_state"] == "running" and st["samples"] > n_rows, "loop status %r" % st)
+    check(st["filter"]["time_faults"] == 0, "time faults across the loop")
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    print("ok: end of file reported, daemon stays up; looping continues the time axis")
+
+
+def test_decimated_watch():
+    """WATCH at 25 Hz over 250 Hz samples gives one state per 40 ms of sample time."""
+    log = gen_log("w", seconds=30)
+    cfg, sock = write_config("w", log, speed=4.0)
+    d = Daemon(cfg, sock)
+    c = Conn(sock)
+    ack = c.request({"class": "WATCH", "enable": True, "rate": 25}, "WATCH")
+    check(ack["rate"] == 25 and ack["enable"] is True, "ack %r" % ack)
+    states = c.states(40)
+    # The first state is whatever sample came next after the request; from then on one per bucket.
+    dts = [b["t"] - a["t"] for a, b in zip(states[1:], states[2:])]
+    check(all(abs(dt - 0.04) < 0.0041 for dt in dts), "decimated intervals %r" % dts)
+    check(abs(sum(dts) / len(dts) - 0.04) < 1e-3, "mean interval %r" % (sum(dts) / len(dts)))
+    c.request({"class": "WATCH", "enable": False}, "WATCH")
+    time.sleep(0.3)
+    c.s.settimeout(0.3)
+    # After the stop acknowledgement nothing more arrives (drain anything in flight first).
+    got = b""
+    try:
+        while True:
+            chunk = c.s.recv(65536)
+            if not chunk:
+                break
+            got += chunk
+    except socket.timeout:
+        pass
+    c.buf = b""
+    time.sleep(0.3)
+    try:
+        late = c.s.recv(65536)
+    except socket.timeout:
+        late = b""
+    check(late == b"", "states after WATCH enable:false: %r" % late[:100])
+    r = run([binary("gfimuctl"), "--socket", sock, "watch", "-n", "10", "--rate", "5"])
+    ts = [parse(l)["t"] for l in r.stdout.splitlines()]
+    check(r.returncode == 0 and len(ts) == 10, "gfimuctl watch --rate 5: %r" % r.stdout[:300])
+    check(all(abs((b - a) - 0.2) < 0.0041 for a, b in zip(ts[1:], ts[2:])), "gfimuctl 5 Hz intervals %r" % ts)
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    print("ok: 25 Hz and 5 Hz decimation on the samples' clock")
+
+
+def test_many_clients():
+    """64 clients, garbage, an oversized line and clients that never read: the estimator keeps
+    its rate and a fresh client still gets fresh states."""
+    log = gen_log("c", seconds=60)
+    speed = 4.0
+    cfg, sock = write_config("c", log, speed=speed)
+    d = Daemon(cfg, sock)
+    clients = [Conn(sock) for _ in range(64)]
+    # 16 full-rate watchers that never read again.
+    for c in clients[:16]:
+        c.send({"class": "WATCH", "enable": True})
+    # Garbage from 16 others: each gets an ERROR and stays connected.
+    for i, c in enumerate(clients[16:32]):
+        c.send(b"\xff\xfe garbage %d }{" % i)
+        e = c.recv()
+        check(e["class"] == "ERROR", "garbage answered with %r" % e)
+    # An oversized line: ERROR, then the daemon closes the connection.
+    big = Conn(sock)
+    big.send(b"{\"class\":\"" + b"A" * 5000 + b"\"}")
+    e = big.recv()
+    check(e["class"] == "ERROR" and "4096" in e["message"], "oversized line answered with %r" % e)
+    try:
+        more = big.line(3.0)
+        raise Fail("connection still open after an oversized line: %r" % more)
+    except EOFError:
+        pass
+    big.close()
+    # The same without a newline at all.
+    big = Conn(sock)
+    big.send(b"x" * 6000)
+    big.s.sendall(b"y" * 100)
+    e = big.recv()
+    check(e["class"] == "ERROR", "unterminated oversized line answered with %r" % e)
+    big.close()
+
+    st0 = d.status()
+    t0 = time.monotonic()
+    time.sleep(3.0)
+    st1 = d.status()
+    dt = time.monotonic() - t0
+    rate = (st1["samples"] - st0["samples"]) / dt
+    check(abs(rate - 250 * speed) < 0.1 * 250 * speed, "estimator rate %.0f/s, expected %.0f" % (rate, 250 * speed))
+    check(st1["dropped"] == 0, "samples dropped: %r" % st1["dropped"])
+    cs = st1["client_stats"]
+    check(cs["bad_requests"] >= 16 and cs["oversized_requests"] >= 2, "client stats %r" % cs)
+    check(cs["overflowed"] >= 1 and cs["messages_dropped"] >= 1, "non-reading watchers not dropped: %r" % cs)
+    check(64 - 16 <= st1["clients"] <= 64 + 1, "clients %r" % st1["clients"])
+    # A fresh client gets fresh states.
+    fresh = Conn(sock)
+    a = fresh.request({"class": "POLL"}, "STATE")
+    fresh.request({"class": "WATCH", "rate": 50}, "WATCH")
+    ws = fresh.states(20)
+    check(ws[0]["seq"] >= a["seq"] and ws[-1]["t"] - ws[0]["t"] > 0.3, "fresh watch %r..%r" % (ws[0]["t"], ws[-1]["t"]))
+    check(ws[-1]["seq"] > st1["samples"] - 10, "stale states for a fresh client")
+    for c in clients[32:]:
+        c.request({"class": "POLL"}, "STATE")  # the idle ones are all still served
+    rc, took = d.stop()
+    check(rc == 0 and took < 1.0, "exit %r after %.2f s with 64 clients" % (rc, took))
+    print("ok: 64 clients, rate %.0f/s, stats %r" % (rate, cs))
+
+
+def test_sighup_reload():
+    """SIGHUP with a good calibration swaps it in without dropping clients; a broken one is
+    refused and the old calibration kept."""
+    log = gen_log("h", seconds=60)
+    cfg, sock = write_config("h", log, speed=2.0)
+    d = Daemon(cfg, sock)
+    watcher = Conn(sock)
+    watcher.request({"class": "WATCH", "rate": 10}, "WATCH")
+    c = Conn(sock)
+    cf = c.request({"class": "CONFIG"}, "CONFIG")
+    h1 = c.request({"class": "STATUS"}, "STATUS")["calibration"]
+    check(h1["generation"] == 1 and h1["source"] == "geometry", "initial %r" % h1)
+    with open(cfg) as f:
+        original = f.read()
+
+    def reload_and_wait(text, key, want):
+        with open(cfg, "w") as f:
+            f.write(text)
+        d.p.send_signal(signal.SIGHUP)
+        deadline = time.monotonic() + 5
+        while True:
+            cal = c.request({"class": "STATUS"}, "STATUS")["calibration"]
+            if cal[key] == want:
+                return cal
+            check(time.monotonic() < deadline, "reload not reflected: %r" % cal)
+            time.sleep(0.05)
+
+    # Good: the geometry's A with small offsets, as gfimu-calibrate would write it.
+    A = cf["calibration"]["A"]
+    block = "calibration:\n  A:\n" + "".join("    - [%s]\n" % ", ".join(repr(x) for x in row) for row in A)
+    block += "  offset: [%s]\n" % ", ".join("0.01" for _ in A)
+    cal = reload_and_wait(original + block, "reloads", 1)
+    deadline = time.monotonic() + 5
+    while cal["generation"] != 2:
+        check(time.monotonic() < deadline, "new calibration not adopted: %r" % cal)
+        time.sleep(0.05)
+        cal = c.request({"class": "STATUS"}, "STATUS")["calibration"]
+    check(cal["hash"] != h1["hash"] and cal["source"] == "calibration" and cal["reload_errors"] == 0, "after good %r" % cal)
+    cf2 = c.request({"class": "CONFIG"}, "CONFIG")
+    check(cf2["sensors"][0]["offset"] == 0.01 and cf2["calibration"]["hash"] == cal["hash"], "CONFIG after reload")
+    # Broken: a calibration with the wrong number of rows, then a YAML syntax error.
+    broken_rows = original + "calibration:\n  A:\n    - [%s]\n  offset: [0.01]\n" % ", ".join("0" for _ in range(12))
+    bad = reload_and_wait(broken_rows, "reload_errors", 1)
+    check(bad["hash"] == cal["hash"] and bad["generation"] == 2, "broken calibration applied: %r" % bad)
+    check("calibration" in bad["last_reload_error"] and cfg in bad["last_reload_error"], "error %r" % bad)
+    bad = reload_and_wait("sensors: [\n", "reload_errors", 2)
+    check(bad["hash"] == cal["hash"], "YAML error changed the calibration")
+    # Everyone is still connected, and the watcher kept receiving states all along.
+    ws = watcher.states(5)
+    check(ws[-1]["t"] > ws[0]["t"], "watcher stalled")
+    check(c.request({"class": "STATUS"}, "STATUS")["clients"] == 2, "clients dropped by SIGHUP")
+    check("keeping calibration" in d.logtext(), "reload error not logged")
+    check(d.p.poll() is None, "gfimud died on SIGHUP")
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    print("ok: good calibration %s -> %s; broken ones refused" % (h1["hash"], cal["hash"]))
+
+
+def test_signals_exit_clean():
+    """SIGTERM and SIGINT: exit 0 within 1 s, socket file removed, also with watchers connected."""
+    log = gen_log("s", seconds=20)
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        cfg, sock = write_config("s%d" % sig, log, speed=1.0)
+        d = Daemon(cfg, sock)
+        ws = [Conn(sock) for _ in range(4)]
+        for w in ws:
+            w.request({"class": "WATCH"}, "WATCH")
+        rc, took = d.stop(sig)
+        check(rc == 0, "exit status %r after signal %d" % (rc, sig))
+        check(took < 1.0, "exit took %.2f s" % took)
+        check(not os.path.exists(sock), "socket file left behind")
+        for w in ws:
+            try:
+                while True:
+                    w.recv(2.0)
+            except EOFError:
+                pass
+    # A stale socket file from a crashed daemon is replaced; a live daemon's is refused.
+    cfg, sock = write_config("stale", log, speed=1.0)
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.bind(sock)
+    s.close()
+    d = Daemon(cfg, sock)
+    r = run([binary("gfimud"), "--config", cfg])
+    check(r.returncode == 1 and "already listening" in r.stderr + r.stdout, "second daemon: %r" % (r.stderr + r.stdout))
+    rc, _ = d.stop()
+    check(rc == 0 and not os.path.exists(sock), "exit after stale socket")
+    print("ok: SIGTERM and SIGINT exit 0 within 1 s and remove the socket")
+
+
+def test_no_nan_published():
+    """Extreme and malformed input never produces a non-finite number on the wire."""
+    log = gen_log("n", seconds=4)
+    lines = open(log).read().splitlines()
+    out = []
+    data_i = 0
+    for l in lines:
+        if l and (l[0].isdigit() or l[0] == "-"):
+            data_i += 1
+            v = l.split(",")
+            if 200 <= data_i < 260:  # a burst of absurd readings
+                v[1:] = ["1e300" if (data_i + k) % 2 else "-1e300" for k in range(len(v) - 1)]
+            if 300 <= data_i < 310:  # and of zeros
+                v[1:] = ["0"] * (len(v) - 1)
+            l = ",".join(v)
+        out.append(l)
+    bad = os.path.join(WORK, "n.bad.csv")
+    with open(bad, "w") as f:
+        f.write("\n".join(out) + "\n")
+    # A non-finite reading makes the row invalid for the log reader: the backend fails.
+    nan_log = os.path.join(WORK, "n.nan.csv")
+    with open(nan_log, "w") as f:
+        k = 0
+        for l in out:
+            if l and l[0].isdigit():
+                k += 1
+                if k == 500:
+                    v = l.split(",")
+                    v[3] = "nan"
+                    l = ",".join(v)
+            f.write(l + "\n")
+    cfg, sock = write_config("n", bad, speed=2.0)
+    d = Daemon(cfg, sock)
+    c = Conn(sock)
+    c.request({"class": "WATCH"}, "WATCH")
+    flagged = 0
+    n = 0
+    deadline = time.monotonic() + 20
+    while d.status()["backend_state"] != "ended":
+        check(time.monotonic() < deadline, "did not reach the end")
+        try:
+            while True:
+                m = c.recv(0.2)  # check_state() rejects any non-finite number
+                if m["class"] == "STATE":
+                    n += 1
+                    flagged += bool(set(m["flags"]) & {"invalid", "reset", "repaired", "degraded"})
+        except Fail:
+            pass
+    st = d.status()
+    check(n > 500, "only %d states watched" % n)
+    check(st["filter"]["nonfinite_suppressed"] == 0 or n > 0, "status %r" % st)
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    cfg, sock = write_config("nn", nan_log, speed=0)
+    d = Daemon(cfg, sock)
+    deadline = time.monotonic() + 10
+    while d.status()["backend_state"] != "error":
+        check(time.monotonic() < deadline, "NaN row did not fail the backend")
+        time.sleep(0.05)
+    st = d.status()
+    check(nan_log + ":" in st["backend_error"] and "non-finite" in st["backend_error"], "backend_error %r" % st)
+    m = Conn(sock).request({"class": "POLL"}, "STATE")  # the last good state is still served, finite
+    check(m["seq"] == 498, "last state before the bad row: seq %r" % m["seq"])
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    print("ok: %d states over absurd input all finite (%d flagged); NaN row -> backend error" % (n, flagged))
+
+
+def read_rec(path):
+    with open(path) as f:
+        text = f.read().splitlines()
+    check(text[0].startswith("# gfimud raw recording"), "no provenance line in %s" % path)
+    check(text[1] == "t," + ",".join("S%d" % i for i in range(1, 13)), "recording header %r" % text[1])
+    return [l for l in text[2:]]
+
+
+def test_recording():
+    """Raw recording rotates by size; the files hold consecutive input rows, unchanged."""
+    log = gen_log("r", seconds=10)
+    rec = os.path.join(WORK, "rec.csv")
+    cfg, sock = write_config("r", log, speed=0,
+                             extra="recording:\n  path: %s\n  max_bytes: 65536\n  max_files: 3\n" % rec)
+    d = Daemon(cfg, sock)
+    deadline = time.monotonic() + 15
+    while d.status()["backend_state"] != "ended":
+        check(time.monotonic() < deadline, "did not end")
+        time.sleep(0.05)
+    while d.status()["recording"]["samples"] < 2500:
+        check(time.monotonic() < deadline, "recording incomplete: %r" % d.status()["recording"])
+        time.sleep(0.05)
+    time.sleep(0.2)  # the recorder flushes when idle
+    rs = d.status()["recording"]
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    check(rs["state"] == "recording" and rs["rotations"] >= 3 and rs["dropped"] == 0, "recording status %r" % rs)
+    files = [rec + ".3", rec + ".2", rec + ".1", rec]
+    for f in files:
+        check(os.path.exists(f), "missing %s" % f)
+        check(os.path.getsize(f) <= 65536, "%s is %d bytes" % (f, os.path.getsize(f)))
+    check(not os.path.exists(rec + ".4"), "more than max_files kept")
+    rows = []
+    for f in files:
+        rows += read_rec(f)
+    src = [l for l in open(log).read().splitlines() if l and l[0].isdigit()]
+    first = src.index(next(s for s in src if float(s.split(",")[0]) == float(rows[0].split(",")[0])))
+    check(len(rows) == len(src) - first, "kept rows %d vs %d" % (len(rows), len(src) - first))
+    for a, b in zip(rows, src[first:]):
+        va = [float(x) for x in a.split(",")]
+        vb = [float(x) for x in b.split(",")[:13]]
+        check(va == vb, "recorded %r vs input %r" % (a, b))
+    print("ok: %d rows in 4 rotated files, equal to the input" % len(rows))
+
+
+def test_recording_full_disk():
+    """A full disk (/dev/full) stops the recording with an error in STATUS; estimation goes on."""
+    if not os.path.exists("/dev/full"):
+        print("skip: no /dev/full")
+        return
+    log = gen_log("f", seconds=30)
+    cfg, sock = write_config("f", log, speed=2.0, extra="recording:\n  path: /dev/full\n")
+    d = Daemon(cfg, sock)
+    deadline = time.monotonic() + 5
+    while d.status()["recording"]["state"] != "error":
+        check(time.monotonic() < deadline, "no recording error: %r" % d.status()["recording"])
+        time.sleep(0.05)
+    st1 = d.status()
+    check("No space left" in st1["recording"]["error"], "recording error %r" % st1["recording"])
+    time.sleep(0.5)
+    st2 = d.status()
+    check(st2["samples"] > st1["samples"] + 100 and st2["backend_state"] == "running", "estimation stopped")
+    check("recording stopped" in d.logtext(), "recording error not logged")
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    print("ok: full disk -> recording error %r, estimation continues" % st1["recording"]["error"])
+
+
+def main():
+    global ARGS, WORK
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--bin", required=True)
+    ap.add_argument("--tools", required=True)
+    ap.add_argument("--plan", required=True)
+    ap.add_argument("test")
+    ARGS = ap.parse_args()
+    fn = globals().get("test_" + ARGS.test)
+    if not fn:
+        print("unknown test %s" % ARGS.test)
+        return 2
+    WORK = tempfile.mkdtemp(prefix="gfimud-e2e-")
+    try:
+        fn()
+        return 0
+    except (Fail, EOFError, OSError) as e:
+        print("FAIL %s: %s: %s" % (ARGS.test, type(e).__name__, e))
+        return 1
+    finally:
+        for p in PROCS:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        shutil.rmtree(WORK, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

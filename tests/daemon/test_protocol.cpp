@@ -1,0 +1,134 @@
+#include "daemon/client.hpp"
+#include "daemon/protocol.hpp"
+#include "estimation/estimator.hpp"
+
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <limits>
+#include <string>
+
+using namespace gfimu::daemon;
+using K = Request::Kind;
+
+TEST_CASE("requests are one JSON object per line with a class", "[daemon][protocol]") {
+  SECTION("the four requests and VERSION") {
+    CHECK(parse_request(R"({"class":"POLL"})").kind == K::kPoll);
+    CHECK(parse_request(R"({"class":"STATUS"})").kind == K::kStatus);
+    CHECK(parse_request(R"( { "class" : "CONFIG" } )").kind == K::kConfig);
+    CHECK(parse_request("{\"class\":\"VERSION\"}\r").kind == K::kVersion);
+  }
+  SECTION("WATCH carries enable and rate, defaulting to on at every sample") {
+    Request r = parse_request(R"({"class":"WATCH"})");
+    CHECK(r.kind == K::kWatch);
+    CHECK(r.enable);
+    CHECK(r.rate == 0.0);
+    r = parse_request(R"({"class":"WATCH","enable":true,"rate":12.5})");
+    CHECK(r.kind == K::kWatch);
+    CHECK(r.rate == 12.5);
+    r = parse_request(R"({"class":"WATCH","enable":false})");
+    CHECK(r.kind == K::kWatch);
+    CHECK_FALSE(r.enable);
+  }
+}
+
+TEST_CASE("anything else is an invalid request with a reason", "[daemon][protocol]") {
+  const auto bad = [](const char* line, const char* why) {
+    const Request r = parse_request(line);
+    INFO(line);
+    CHECK(r.kind == K::kInvalid);
+    CHECK_THAT(r.error, Catch::Contains(why));
+  };
+  bad("hello", "expected a JSON object");
+  bad("", "expected a JSON object");
+  bad("{}", "missing \"class\"");
+  bad(R"({"class":"FROB"})", "unknown class \"FROB\"");
+  bad(R"({"class":5})", "must be a string");
+  bad(R"({"class":"POLL","rate":1})", "apply to WATCH only");
+  bad(R"({"class":"WATCH","rate":-1})", "0..100000");
+  bad(R"({"class":"WATCH","rate":"fast"})", "must be a number");
+  bad(R"({"class":"WATCH","enable":1})", "true or false");
+  bad(R"({"class":"POLL","x":1})", "unknown member \"x\"");
+  bad(R"({"class":"POLL"} junk)", "trailing characters");
+  bad(R"({"class":"POLL")", "expected ',' or '}'");
+  bad(R"({"class":{"a":1}})", "nested");
+  bad(R"({"class":"PO)", "unterminated string");
+}
+
+TEST_CASE("formatters write one JSON line and escape strings", "[daemon][protocol]") {
+  std::string out;
+  SECTION("VERSION names the protocol version") {
+    format_version(out, "1.2.3");
+    CHECK(out == "{\"class\":\"VERSION\",\"release\":\"1.2.3\",\"proto_major\":1,\"proto_minor\":0}\n");
+  }
+  SECTION("ERROR escapes quotes, backslashes and control characters") {
+    format_error(out, "bad \"x\"\\\n\x01");
+    CHECK(out == "{\"class\":\"ERROR\",\"message\":\"bad \\\"x\\\"\\\\\\n\\u0001\"}\n");
+  }
+  SECTION("the WATCH acknowledgement echoes the request") {
+    format_watch_ack(out, true, 10);
+    CHECK(out == "{\"class\":\"WATCH\",\"enable\":true,\"rate\":10}\n");
+  }
+}
+
+TEST_CASE("a STATE line carries seq, t, a, w, dw, their stds and named flags", "[daemon][protocol]") {
+  PublishedState s;
+  s.seq = 42;
+  s.t = 0.1;
+  for (std::size_t i = 0; i < 9; ++i) {
+    s.x[i] = static_cast<double>(i) + 0.5;
+    s.sd[i] = 0.01 * static_cast<double>(i + 1);
+  }
+  s.flags = gfimu::kFlagInitialising | kFlagDegraded;
+  s.nis = 3.25;
+  std::string out;
+  format_state(out, s);
+  CHECK(out.back() == '\n');
+  CHECK(out.find('\n') == out.size() - 1);
+  CHECK_THAT(out, Catch::StartsWith("{\"class\":\"STATE\",\"seq\":42,\"t\":0.1,\"a\":[0.5,1.5,2.5],\"w\":[3.5,4.5,5.5],"
+                                    "\"dw\":[6.5,7.5,8.5],\"a_std\":[0.01,0.02,0.03]"));
+  CHECK_THAT(out, Catch::Contains("\"flags\":[\"initialising\",\"degraded\"],\"flag_bits\":257,\"nis\":3.25"));
+
+  SECTION("the CSV row of gfimuctl --csv copies the numbers unchanged") {
+    std::string row;
+    REQUIRE(state_csv_row(out, row));
+    CHECK_THAT(row, Catch::StartsWith("0.1,42,0.5,1.5,2.5,3.5,4.5,5.5,6.5,7.5,8.5,0.01,0.02,0.03,"));
+    CHECK_THAT(row, Catch::EndsWith(",257\n"));
+    CHECK(message_class(out) == "STATE");
+  }
+}
+
+TEST_CASE("no formatter ever prints NaN or Inf", "[daemon][protocol]") {
+  PublishedState s;
+  s.t = 1.0;
+  CHECK(state_is_finite(s));
+  s.x[4] = std::numeric_limits<double>::quiet_NaN();
+  CHECK_FALSE(state_is_finite(s));
+  s.sd[0] = std::numeric_limits<double>::infinity();
+  std::string out;
+  format_state(out, s);
+  CHECK(out.find("nan") == std::string::npos);
+  CHECK(out.find("inf") == std::string::npos);
+  CHECK_THAT(out, Catch::Contains("\"w\":[0,null,0]"));
+  std::string n;
+  append_json_number(n, -std::numeric_limits<double>::infinity());
+  CHECK(n == "null");
+}
+
+TEST_CASE("watch decimation follows the samples' own clock", "[daemon][protocol]") {
+  // 250 Hz samples watched at 10 Hz: one state per 0.1 s bucket, including t = k/10
+  // values that are not exactly representable.
+  int emitted = 0;
+  std::int64_t last = std::numeric_limits<std::int64_t>::min();
+  for (int k = 0; k < 250; ++k) {
+    const double t = k * 0.004;
+    const std::int64_t b = watch_bucket(t, 10.0);
+    if (b != last) {
+      ++emitted;
+      last = b;
+    }
+  }
+  CHECK(emitted == 10);
+  CHECK(watch_bucket(0.3, 10.0) == 3);  // 0.3 * 10 = 2.9999999999999996
+  CHECK(watch_bucket(0.299, 10.0) == 2);
+}

@@ -1,0 +1,112 @@
+#include "hal/replay/replay_backend.hpp"
+
+#include <catch2/catch.hpp>
+
+#include <unistd.h>
+
+#include <cstdio>
+#include <fstream>
+#include <string>
+
+namespace {
+// A small log in the core format, columns deliberately not in model order.
+class TempLog {
+ public:
+  explicit TempLog(const std::string& body) {
+    char tmpl[] = "/tmp/gfimu-replay-test-XXXXXX";
+    const int fd = mkstemp(tmpl);
+    REQUIRE(fd >= 0);
+    close(fd);
+    path_ = tmpl;
+    std::ofstream(path_) << "# provenance: hand-written for the replay backend tests\n" << body;
+  }
+  ~TempLog() { std::remove(path_.c_str()); }
+  const std::string& path() const { return path_; }
+
+ private:
+  std::string path_;
+};
+
+hal::ReplayOptions options(const TempLog& log, bool loop) {
+  hal::ReplayOptions o;
+  o.file = log.path();
+  o.channels = {"S1", "S2"};
+  o.speed = 0.0;
+  o.loop = loop;
+  return o;
+}
+}  // namespace
+
+TEST_CASE("replay delivers every row in order, channels by name, then ends", "[daemon][replay]") {
+  TempLog log("t,S2,S1\n0,2,1\n0.01,4,3\n0.02,6,5\n");
+  hal::ReplayBackend b(options(log, false));
+  CHECK(b.name() == "replay");
+  CHECK(b.channels() == 2);
+  CHECK_FALSE(b.paced());
+  hal::Sample s;
+  std::stop_source stop;
+  for (int k = 0; k < 3; ++k) {
+    REQUIRE(b.next(s, stop.get_token()) == hal::NextResult::kSample);
+    CHECK(s.seq == static_cast<std::uint64_t>(k));
+    CHECK(s.t == Approx(0.01 * k).margin(1e-15));
+    CHECK(s.n == 2);
+    CHECK(s.y[0] == 2 * k + 1);  // S1
+    CHECK(s.y[1] == 2 * k + 2);  // S2
+    CHECK(s.status == 0);
+    CHECK(s.rx_ns > 0);
+  }
+  CHECK(b.next(s, stop.get_token()) == hal::NextResult::kEnd);
+}
+
+TEST_CASE("looping replay keeps time increasing and flags the restart", "[daemon][replay]") {
+  TempLog log("t,S1,S2\n10,1,1\n10.5,2,2\n11,3,3\n");
+  hal::ReplayBackend b(options(log, true));
+  hal::Sample s;
+  std::stop_source stop;
+  double last = -1;
+  for (int k = 0; k < 7; ++k) {
+    REQUIRE(b.next(s, stop.get_token()) == hal::NextResult::kSample);
+    CHECK(s.t > last);
+    last = s.t;
+    CHECK(s.seq == static_cast<std::uint64_t>(k));
+    // One pass (1 s) plus one sample period (0.5 s) later than the first row.
+    if (k == 3) CHECK(s.t == Approx(11.5));
+    if (k == 6) CHECK(s.t == Approx(13.0));
+    CHECK(((s.status & hal::kSampleLooped) != 0) == (k == 3 || k == 6));
+  }
+}
+
+TEST_CASE("replay honours a stop request and reports bad rows with file and line", "[daemon][replay]") {
+  TempLog log("t,S1,S2\n0,1,1\n0.01,x,1\n");
+  hal::ReplayOptions o = options(log, false);
+  o.speed = 1.0;
+  hal::ReplayBackend b(o);
+  CHECK(b.paced());
+  hal::Sample s;
+  std::stop_source stop;
+  REQUIRE(b.next(s, stop.get_token()) == hal::NextResult::kSample);
+  SECTION("stop") {
+    stop.request_stop();
+    CHECK(b.next(s, stop.get_token()) == hal::NextResult::kStopped);
+  }
+  SECTION("a bad row") {
+    try {
+      b.next(s, stop.get_token());
+      FAIL("no BackendError");
+    } catch (const hal::BackendError& e) {
+      CHECK_THAT(e.what(), Catch::Contains(log.path() + ":4"));
+      CHECK_THAT(e.what(), Catch::Contains("S1"));
+    }
+  }
+}
+
+TEST_CASE("a missing log or column is a construction error naming it", "[daemon][replay]") {
+  hal::ReplayOptions o;
+  o.file = "/nonexistent/gfimu.csv";
+  o.channels = {"S1"};
+  CHECK_THROWS_WITH(hal::ReplayBackend(o), Catch::Contains("/nonexistent/gfimu.csv"));
+  TempLog log("t,S1\n0,1\n");
+  o.file = log.path();
+  o.channels = {"S1", "S9"};
+  CHECK_THROWS_WITH(hal::ReplayBackend(o), Catch::Contains("S9"));
+}
