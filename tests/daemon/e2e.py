@@ -653,6 +653,71 @@ def test_recording_full_disk():
     print("ok: full disk -> recording error %r, estimation continues" % st1["recording"]["error"])
 
 
+def test_systemd_integration():
+    """Socket activation (sd_listen_fds) and sd_notify: READY once the backend delivers,
+    then WATCHDOG=1 pings from the estimation loop."""
+    log = gen_log("sd", seconds=20)
+    # sd_notify: a datagram socket standing in for systemd's NOTIFY_SOCKET.
+    cfg, sock = write_config("sd", log, speed=1.0)
+    nsock_path = os.path.join(WORK, "notify.sock")
+    ns = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    ns.bind(nsock_path)
+    env = dict(os.environ, NOTIFY_SOCKET=nsock_path, WATCHDOG_USEC="400000")
+    env.pop("WATCHDOG_PID", None)
+    log_f = open(cfg + ".log", "w")
+    p = subprocess.Popen([binary("gfimud"), "--config", cfg], stdout=log_f, stderr=subprocess.STDOUT, env=env)
+    PROCS.append(p)
+    msgs = []
+    ns.settimeout(0.2)
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and sum("WATCHDOG=1" in m for m in msgs) < 3:
+        try:
+            msgs.append(ns.recv(4096).decode())
+        except socket.timeout:
+            pass
+    ready = [i for i, m in enumerate(msgs) if "READY=1" in m]
+    dogs = [i for i, m in enumerate(msgs) if "WATCHDOG=1" in m]
+    check(ready, "no READY=1 among %r" % msgs)
+    check(len(dogs) >= 3, "fewer than 3 WATCHDOG=1 within 5 s: %r" % msgs)
+    c = Conn(sock)
+    check(c.request({"class": "STATUS"}, "STATUS")["ready"] is True, "STATUS ready")
+    p.send_signal(signal.SIGTERM)
+    check(p.wait(5) == 0, "exit status")
+    try:
+        while True:
+            msgs.append(ns.recv(4096).decode())
+    except socket.timeout:
+        pass
+    check(any("STOPPING=1" in m for m in msgs), "no STOPPING=1: %r" % msgs[-3:])
+    ns.close()
+
+    # Socket activation: systemd-socket-activate plays systemd's part.
+    act = shutil.which("systemd-socket-activate")
+    if not act:
+        print("ok: sd_notify; skip socket activation (no systemd-socket-activate)")
+        return
+    asock = os.path.join(WORK, "activated.sock")
+    cfg, _ = write_config("sa", log, speed=1.0)  # its socket.path is not used when activated
+    log_f = open(cfg + ".log", "w")
+    p = subprocess.Popen([act, "-l", asock, binary("gfimud"), "--config", cfg], stdout=log_f, stderr=subprocess.STDOUT)
+    PROCS.append(p)
+    deadline = time.monotonic() + 5
+    while not os.path.exists(asock):
+        check(time.monotonic() < deadline, "systemd-socket-activate made no socket")
+        time.sleep(0.02)
+    c = Conn(asock)  # the first connection starts gfimud
+    st = c.request({"class": "STATUS"}, "STATUS")
+    check(st["backend"] == "replay", "activated daemon status %r" % st)
+    m = c.request({"class": "POLL"}, "STATE")
+    check(m["seq"] >= 0, "state from the activated daemon")
+    with open(cfg + ".log") as f:
+        check("socket activation" in f.read(), "daemon did not report socket activation")
+    check(not os.path.exists(os.path.join(WORK, "sa.sock")), "activated daemon created its own socket")
+    p.send_signal(signal.SIGTERM)
+    check(p.wait(5) == 0, "activated daemon exit status")
+    print("ok: READY=1, %d watchdog pings, STOPPING=1; socket activation" % len(dogs))
+
+
 def main():
     global ARGS, WORK
     ap = argparse.ArgumentParser()
