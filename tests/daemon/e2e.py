@@ -299,6 +299,10 @@ def test_backend_end_and_loop():
     while d.status()["backend_state"] != "ended":
         check(time.monotonic() < deadline, "backend never ended")
         time.sleep(0.05)
+    while d.status()["samples"] < n_rows:  # the estimator drains the queue after the end
+        check(time.monotonic() < deadline, "estimator did not catch up: %r" % d.status())
+        time.sleep(0.05)
+    time.sleep(0.1)
     st = d.status()
     check(st["samples"] == n_rows and st["dropped"] == 0, "speed 0 processed %r of %r" % (st["samples"], n_rows))
     c = Conn(sock)
@@ -576,7 +580,11 @@ def test_no_nan_published():
     while d.status()["backend_state"] != "error":
         check(time.monotonic() < deadline, "NaN row did not fail the backend")
         time.sleep(0.05)
+    while d.status()["samples"] < 499:  # the queue drains into the estimator after the failure
+        check(time.monotonic() < deadline, "estimator did not catch up: %r" % d.status())
+        time.sleep(0.05)
     st = d.status()
+    check(st["samples"] == 499, "samples %r" % st["samples"])
     check(nan_log + ":" in st["backend_error"] and "non-finite" in st["backend_error"], "backend_error %r" % st)
     m = Conn(sock).request({"class": "POLL"}, "STATE")  # the last good state is still served, finite
     check(m["seq"] == 498, "last state before the bad row: seq %r" % m["seq"])
@@ -716,6 +724,43 @@ def test_systemd_integration():
     p.send_signal(signal.SIGTERM)
     check(p.wait(5) == 0, "activated daemon exit status")
     print("ok: READY=1, %d watchdog pings, STOPPING=1; socket activation" % len(dogs))
+
+
+def test_realtime_fallback():
+    """Real-time settings the process may not apply give exactly one warning, and the
+    daemon runs on with normal scheduling."""
+    log = gen_log("rt", seconds=20)
+    cfg, sock = write_config("rt", log, speed=2.0,
+                             extra="realtime:\n  priority: 50\n  cpu: 1023\n  mlockall: true\n")
+    global_bin = binary("gfimud")
+    cmd = [global_bin, "--config", cfg]
+    if os.geteuid() == 0 and shutil.which("setpriv"):
+        # As root, drop every capability so SCHED_FIFO is refused as for the gfimu user.
+        cmd = ["setpriv", "--bounding-set=-all", "--inh-caps=-all", "--"] + cmd
+    log_f = open(cfg + ".log", "w")
+    p = subprocess.Popen(cmd, stdout=log_f, stderr=subprocess.STDOUT)
+    PROCS.append(p)
+    deadline = time.monotonic() + 5
+    while True:
+        check(p.poll() is None, "gfimud exited")
+        check(time.monotonic() < deadline, "no socket")
+        try:
+            c = Conn(sock)
+            break
+        except (FileNotFoundError, ConnectionRefusedError):
+            time.sleep(0.05)
+    a = c.request({"class": "POLL"}, "STATE")
+    time.sleep(0.3)
+    b = c.request({"class": "POLL"}, "STATE")
+    check(b["seq"] > a["seq"], "estimation not running after the fallback")
+    p.send_signal(signal.SIGTERM)
+    check(p.wait(5) == 0, "exit status")
+    with open(cfg + ".log") as f:
+        text = f.read()
+    warnings = [l for l in text.splitlines() if "real-time settings not applied" in l]
+    check(len(warnings) == 1, "expected one real-time warning, got %r" % warnings)
+    check("CPU affinity 1023" in warnings[0] and " warn" in warnings[0], "warning %r" % warnings[0])
+    print("ok: %s" % warnings[0])
 
 
 def main():
