@@ -10,8 +10,18 @@ PKGS=(
   python3 python3-numpy python3-yaml python3-matplotlib
 )
 
+# The kernel test tier (tests/kernel): QEMU, a busybox initramfs, the stock tools it
+# carries, and headers + sources to build gpio-sim and the emulated SPI controller.
+# linux-headers-amd64 pulls the headers of the kernel behind linux-image-amd64,
+# which tests/kernel/run-guest.sh fetches with apt-get download (not installed).
+KERNEL_PKGS=(
+  qemu-system-x86 busybox-static cpio kmod xz-utils
+  linux-headers-amd64 linux-source-6.1
+  gpiod i2c-tools can-utils iproute2
+)
+
 missing=()
-for p in "${PKGS[@]}"; do
+for p in "${PKGS[@]}" "${KERNEL_PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
 done
 
