@@ -11,6 +11,9 @@
 #include <stdexcept>
 #include <stop_token>
 #include <string>
+#include <utility>
+#include <vector>
+#include <cstdint>
 
 namespace hal {
 
@@ -44,6 +47,9 @@ class Backend {
   // Blocks until the next sample is due, then fills out. Wakes within ~50 ms of a stop
   // request.
   virtual NextResult next(Sample& out, std::stop_token stop) = 0;
+  // Backend-specific counters for STATUS (dropped epochs, reconfigured chips, bus errors,
+  // error frames ...). Safe to call from any thread.
+  virtual std::vector<std::pair<std::string, std::uint64_t>> counters() const { return {}; }
 };
 
 }  // namespace hal

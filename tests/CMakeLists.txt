@@ -20,4 +20,5 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/daemon/CMakeLists.txt)
   add_subdirectory(daemon)
 endif()
 
+add_subdirectory(hal)
 add_subdirectory(bench)

@@ -161,15 +161,181 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
   if (n["settle_time"]) f.settle_time = c.non_negative(n["settle_time"], "filter.settle_time");
 }
 
-void parse_backend(const Ctx& c, const YAML::Node& n, BackendConfig& b) {
-  c.check_keys(n, "backend", {"type", "file", "speed", "loop", "timeout"});
+// "S3" or "-S3": a sensor name with an optional sign.
+ChannelTarget parse_target(const Ctx& c, const YAML::Node& n, const std::string& key, const Config& cfg) {
+  std::string v = c.str(n, key);
+  ChannelTarget t;
+  if (!v.empty() && (v[0] == '-' || v[0] == '+')) {
+    t.sign = v[0] == '-' ? -1.0 : 1.0;
+    v = v.substr(1);
+  }
+  for (size_t i = 0; i < cfg.sensors.size(); ++i) {
+    if (cfg.sensors[i].name == v) t.index = static_cast<int>(i);
+  }
+  if (t.index < 0) c.fail(n, key, "'" + v + "' is not a sensor of 'sensors:'");
+  t.sensor = v;
+  return t;
+}
+
+unsigned parse_uint(const Ctx& c, const YAML::Node& n, const std::string& key, unsigned long max) {
+  // Accepts decimal or 0x-prefixed hexadecimal (CAN ids, I2C addresses).
+  const std::string v = c.str(n, key);
+  size_t used = 0;
+  unsigned long x = 0;
+  try {
+    x = std::stoul(v, &used, 0);
+  } catch (const std::exception&) {
+    used = 0;
+  }
+  if (used == 0 || used != v.size() || x > max) c.fail(n, key, "'" + v + "' is not an integer 0.." + std::to_string(max));
+  return static_cast<unsigned>(x);
+}
+
+CanSignalConfig parse_signal(const Ctx& c, const YAML::Node& n, const std::string& key, const Config& cfg, bool counter) {
+  c.check_keys(n, key, counter ? std::set<std::string>{"start", "length", "byte_order"}
+                               : std::set<std::string>{"sensor", "start", "length", "byte_order", "signed", "scale", "offset"});
+  CanSignalConfig s;
+  if (!counter) {
+    if (!n["sensor"]) c.fail(n, key + ".sensor", "missing");
+    s.target = parse_target(c, n["sensor"], key + ".sensor", cfg);
+  }
+  if (!n["start"]) c.fail(n, key + ".start", "missing");
+  s.start = static_cast<int>(c.integer(n["start"], key + ".start"));
+  if (n["length"]) s.length = static_cast<int>(c.integer(n["length"], key + ".length"));
+  if (counter) {
+    s.length = n["length"] ? s.length : 8;
+    s.is_signed = false;
+  }
+  if (n["byte_order"]) {
+    const std::string bo = c.str(n["byte_order"], key + ".byte_order");
+    if (bo != "little_endian" && bo != "big_endian") c.fail(n["byte_order"], key + ".byte_order", "must be little_endian or big_endian");
+    s.little_endian = bo == "little_endian";
+  }
+  if (n["signed"]) s.is_signed = c.boolean(n["signed"], key + ".signed");
+  if (n["scale"]) s.scale = c.num(n["scale"], key + ".scale");
+  if (n["offset"]) s.offset = c.num(n["offset"], key + ".offset");
+  if (s.length < 1 || s.length > 64 || s.start < 0 || s.start > 63 || s.scale == 0.0) {
+    c.fail(n, key, "start must be 0..63, length 1..64 and scale non-zero");
+  }
+  return s;
+}
+
+void check_coverage(const Ctx& c, const YAML::Node& n, const Config& cfg, const std::vector<const ChannelTarget*>& targets) {
+  std::vector<int> seen(cfg.sensors.size(), 0);
+  for (const auto* t : targets) {
+    if (++seen[static_cast<size_t>(t->index)] > 1) c.fail(n, "backend", "sensor '" + t->sensor + "' is mapped twice");
+  }
+  for (size_t i = 0; i < seen.size(); ++i) {
+    if (!seen[i]) c.fail(n, "backend", "sensor '" + cfg.sensors[i].name + "' is not mapped to any chip axis or CAN signal");
+  }
+}
+
+void parse_backend(const Ctx& c, const YAML::Node& n, Config& cfg) {
+  BackendConfig& b = cfg.backend;
+  if (!n.IsMap()) c.fail(n, "backend", "must be a mapping");
   if (n["type"]) b.type = c.str(n["type"], "backend.type");
-  if (b.type != "replay") c.fail(n["type"], "backend.type", "'" + b.type + "' is not a known backend (replay)");
+  static const std::set<std::string> kTypes{"replay", "spi", "i2c", "can", "candump"};
+  if (!kTypes.count(b.type)) c.fail(n["type"], "backend.type", "'" + b.type + "' is not a backend (replay, spi, i2c, can, candump)");
+  std::set<std::string> keys{"type", "timeout"};
+  if (b.type == "replay" || b.type == "candump") keys.insert({"file", "speed", "loop"});
+  if (b.type == "spi" || b.type == "i2c") keys.insert({"rate", "range_g", "fifo", "recheck", "data_ready", "nodes"});
+  if (b.type == "spi") keys.insert("spi");
+  if (b.type == "can" || b.type == "candump") keys.insert({"nodes", "epoch_timeout"});
+  if (b.type == "can") keys.insert({"interface", "rate", "sync"});
+  c.check_keys(n, "backend", keys);
+  if (n["timeout"]) b.timeout = c.positive(n["timeout"], "backend.timeout");
   if (n["file"]) b.file = c.path(n["file"], "backend.file");
-  if (b.type == "replay" && b.file.empty()) c.fail(n, "backend.file", "missing (the log CSV to replay)");
+  if ((b.type == "replay" || b.type == "candump") && b.file.empty()) c.fail(n, "backend.file", "missing (the log to replay)");
   if (n["speed"]) b.speed = c.non_negative(n["speed"], "backend.speed");
   if (n["loop"]) b.loop = c.boolean(n["loop"], "backend.loop");
-  if (n["timeout"]) b.timeout = c.positive(n["timeout"], "backend.timeout");
+  if (n["rate"]) b.rate = c.positive(n["rate"], "backend.rate");
+  if (n["epoch_timeout"]) b.epoch_timeout = c.positive(n["epoch_timeout"], "backend.epoch_timeout");
+  std::vector<const ChannelTarget*> targets;
+  if (b.type == "spi" || b.type == "i2c") {
+    if (n["range_g"]) {
+      b.range_g = static_cast<int>(c.integer(n["range_g"], "backend.range_g"));
+      if (b.range_g != 2 && b.range_g != 4 && b.range_g != 8) c.fail(n["range_g"], "backend.range_g", "must be 2, 4 or 8");
+    }
+    if (b.rate > 4000) c.fail(n["rate"], "backend.rate", "the ADXL355 runs at most at 4000 Hz");
+    if (n["fifo"]) b.fifo = c.boolean(n["fifo"], "backend.fifo");
+    if (n["recheck"]) b.recheck = c.positive(n["recheck"], "backend.recheck");
+    if (const auto& d = n["data_ready"]) {
+      c.check_keys(d, "backend.data_ready", {"chip", "line"});
+      if (!d["chip"] || !d["line"]) c.fail(d, "backend.data_ready", "needs chip and line");
+      b.drdy_chip = c.path(d["chip"], "backend.data_ready.chip");
+      b.drdy_line = parse_uint(c, d["line"], "backend.data_ready.line", 1023);
+    }
+    if (const auto& sp = n["spi"]) {
+      c.check_keys(sp, "backend.spi", {"mode", "speed_hz", "bits"});
+      if (sp["mode"]) b.spi_mode = static_cast<std::uint8_t>(parse_uint(c, sp["mode"], "backend.spi.mode", 3));
+      if (sp["speed_hz"]) b.spi_speed_hz = parse_uint(c, sp["speed_hz"], "backend.spi.speed_hz", 100000000);
+      if (sp["bits"]) b.spi_bits = static_cast<std::uint8_t>(parse_uint(c, sp["bits"], "backend.spi.bits", 32));
+    }
+    const auto& nodes = n["nodes"];
+    if (!nodes || !nodes.IsSequence() || nodes.size() == 0) c.fail(n, "backend.nodes", "missing (a list of chips)");
+    for (size_t i = 0; i < nodes.size(); ++i) {
+      const auto& nd = nodes[i];
+      const std::string key = "backend.nodes[" + std::to_string(i) + "]";
+      c.check_keys(nd, key, b.type == "i2c" ? std::set<std::string>{"device", "address", "axes"}
+                                            : std::set<std::string>{"device", "axes"});
+      ChipNodeConfig chip;
+      if (!nd["device"]) c.fail(nd, key + ".device", "missing");
+      chip.device = c.path(nd["device"], key + ".device");
+      if (nd["address"]) chip.address = parse_uint(c, nd["address"], key + ".address", 0x7F);
+      const auto& ax = nd["axes"];
+      if (!ax) c.fail(nd, key + ".axes", "missing (e.g. {x: S1, y: S2, z: -S3})");
+      c.check_keys(ax, key + ".axes", {"x", "y", "z"});
+      const char* names[3] = {"x", "y", "z"};
+      for (int a = 0; a < 3; ++a) {
+        if (ax[names[a]]) chip.axes[static_cast<size_t>(a)] = parse_target(c, ax[names[a]], key + ".axes." + names[a], cfg);
+      }
+      b.chips.push_back(std::move(chip));
+    }
+    for (const auto& chip : b.chips) {
+      for (const auto& t : chip.axes) {
+        if (t) targets.push_back(&*t);
+      }
+    }
+    check_coverage(c, n, cfg, targets);
+  }
+  if (b.type == "can" || b.type == "candump") {
+    if (n["interface"]) b.interface = c.str(n["interface"], "backend.interface");
+    if (const auto& sy = n["sync"]) {
+      c.check_keys(sy, "backend.sync", {"id"});
+      b.sync = true;
+      if (sy["id"]) b.sync_id = parse_uint(c, sy["id"], "backend.sync.id", 0x7FF);
+    }
+    const auto& nodes = n["nodes"];
+    if (!nodes || !nodes.IsSequence() || nodes.size() == 0) c.fail(n, "backend.nodes", "missing (a list of CAN nodes)");
+    for (size_t i = 0; i < nodes.size(); ++i) {
+      const auto& nd = nodes[i];
+      const std::string key = "backend.nodes[" + std::to_string(i) + "]";
+      c.check_keys(nd, key, {"id", "extended", "signals", "counter"});
+      CanNodeConfig node;
+      if (!nd["id"]) c.fail(nd, key + ".id", "missing");
+      if (nd["extended"]) node.extended = c.boolean(nd["extended"], key + ".extended");
+      node.id = parse_uint(c, nd["id"], key + ".id", node.extended ? 0x1FFFFFFF : 0x7FF);
+      const auto& sigs = nd["signals"];
+      if (!sigs || !sigs.IsSequence() || sigs.size() == 0) c.fail(nd, key + ".signals", "missing (a list of signals)");
+      for (size_t k = 0; k < sigs.size(); ++k) {
+        node.signals.push_back(parse_signal(c, sigs[k], key + ".signals[" + std::to_string(k) + "]", cfg, false));
+      }
+      if (nd["counter"]) node.counter = parse_signal(c, nd["counter"], key + ".counter", cfg, true);
+      for (const auto& other : b.can_nodes) {
+        if (other.id == node.id && other.extended == node.extended) c.fail(nd["id"], key + ".id", "duplicate CAN id");
+      }
+      b.can_nodes.push_back(std::move(node));
+    }
+    bool any_counter = false, all_counter = true;
+    for (const auto& nd : b.can_nodes) {
+      any_counter = any_counter || nd.counter.has_value();
+      all_counter = all_counter && nd.counter.has_value();
+      for (const auto& s : nd.signals) targets.push_back(&*s.target);
+    }
+    if (any_counter != all_counter) c.fail(n["nodes"], "backend.nodes", "either every node has a counter or none");
+    if (b.sync && !all_counter) c.fail(n["sync"], "backend.sync", "SYNC needs a counter signal in every node");
+    check_coverage(c, n, cfg, targets);
+  }
 }
 
 void parse_socket(const Ctx& c, const YAML::Node& n, SocketConfig& s) {
@@ -245,7 +411,7 @@ Config parse_config(const std::string& text, const std::string& name) {
     parse_sensors(c, root["sensors"], cfg);
     if (root["calibration"]) parse_calibration(c, root["calibration"], cfg);
     if (root["filter"]) parse_filter(c, root["filter"], cfg.filter);
-    if (root["backend"]) parse_backend(c, root["backend"], cfg.backend);
+    if (root["backend"]) parse_backend(c, root["backend"], cfg);
     if (root["socket"]) parse_socket(c, root["socket"], cfg.socket);
     if (root["realtime"]) parse_realtime(c, root["realtime"], cfg.realtime);
     if (root["recording"]) parse_recording(c, root["recording"], cfg.recording);

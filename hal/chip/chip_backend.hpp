@@ -1,0 +1,72 @@
+// Backend for accelerometer chips on SPI or I2C (type spi | i2c): one data-ready edge (or,
+// without a data-ready line, a timer at the sample rate) triggers a read of every chip;
+// the result is one N-vector with one timestamp, mapped to the configured sensor names
+// with their signs (epoch assembly).
+//   A chip that fails a read drops the whole epoch (counted); a stale value is never fused.
+//   Every `recheck` seconds each chip's configuration table is read back, and a chip that
+//   reset is reconfigured (counted).
+// Threading and errors: see backend.hpp; construction probes every chip and throws
+// naming the device.
+#pragma once
+
+#include "hal/backend.hpp"
+#include "hal/chips/adxl355.hpp"
+#include "hal/gpio/data_ready.hpp"
+
+#include <array>
+#include <atomic>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace hal {
+
+// Where one chip axis goes: the sensor (channel) index in model order and a sign.
+struct AxisMap {
+  int channel = -1;  // -1: axis unused
+  double sign = 1.0;
+};
+
+struct ChipNode {
+  std::unique_ptr<Adxl355> chip;
+  std::array<AxisMap, 3> axes;
+};
+
+struct ChipBackendOptions {
+  std::string type;             // "spi" or "i2c", for name()
+  double rate_hz = 1000;        // sample rate without a data-ready line
+  double recheck_s = 1.0;       // configuration re-check interval
+  std::unique_ptr<DataReady> data_ready;  // optional
+  std::size_t channels = 0;
+};
+
+struct BackendCounters {
+  std::atomic<std::uint64_t> epochs{0};
+  std::atomic<std::uint64_t> dropped{0};          // epochs lost to a failed chip read
+  std::atomic<std::uint64_t> reconfigured{0};     // chips found reset and reconfigured
+  std::atomic<std::uint64_t> missed_edges{0};     // data-ready edges that came while busy
+};
+
+class ChipBackend final : public Backend {
+ public:
+  ChipBackend(std::vector<ChipNode> nodes, ChipBackendOptions opt);
+
+  std::string name() const override { return opt_.type + ":adxl355"; }
+  std::string source() const override;
+  std::size_t channels() const override { return opt_.channels; }
+  bool paced() const override { return true; }
+  NextResult next(Sample& out, std::stop_token stop) override;
+  std::vector<std::pair<std::string, std::uint64_t>> counters() const override;
+
+ private:
+  bool wait_trigger(std::int64_t& t_ns, const std::stop_token& stop);
+
+  std::vector<ChipNode> nodes_;
+  ChipBackendOptions opt_;
+  BackendCounters counters_;
+  std::uint64_t seq_ = 0;
+  std::int64_t next_due_ns_ = 0;
+  std::int64_t next_check_ns_ = 0;
+};
+
+}  // namespace hal

@@ -1,0 +1,101 @@
+#include "hal/chips/adxl355.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <stdexcept>
+#include <system_error>
+
+namespace hal {
+
+using namespace adxl355;
+
+namespace {
+constexpr double kG = 9.80665;
+std::uint8_t u8(Reg r) { return static_cast<std::uint8_t>(r); }
+std::string hex(unsigned v) {
+  char b[8];
+  std::snprintf(b, sizeof b, "0x%02X", v);
+  return b;
+}
+}  // namespace
+
+Adxl355::Adxl355(std::unique_ptr<Device> dev, const Adxl355Config& cfg) : dev_(std::move(dev)), cfg_(cfg) {
+  std::uint8_t range = 0;
+  switch (cfg_.range_g) {
+    case 2: range = kRange2g; break;
+    case 4: range = kRange4g; break;
+    case 8: range = kRange8g; break;
+    default: throw std::runtime_error(dev_->name() + ": ADXL355 range must be 2, 4 or 8 g");
+  }
+  // Datasheet Table 1: 3.9 ug/LSB at +/-2 g, doubling with each range step.
+  scale_ = kUgPerLsb2g * 1e-6 * kG * static_cast<double>(1 << (range - 1));
+  if (!(cfg_.odr_hz > 0)) throw std::runtime_error(dev_->name() + ": ODR must be > 0");
+  odr_code_ = static_cast<int>(std::lround(std::log2(kOdrMaxHz / cfg_.odr_hz)));
+  odr_code_ = std::clamp(odr_code_, 0, 10);
+  // Configuration table, written at start and re-checked while running (PX4 style).
+  table_ = {
+      {Reg::kFilter, static_cast<std::uint8_t>(odr_code_)},  // no high-pass, ODR_LPF
+      {Reg::kRange, static_cast<std::uint8_t>(0x80 | range)},  // I2C high speed, INT active high
+      {Reg::kFifoSamples, 0x60},                               // reset value
+      {Reg::kIntMap, 0x00},
+      {Reg::kSync, 0x00},                                      // internal clock, DRDY output
+      {Reg::kPowerCtl, kPowerTempOff},                          // measurement mode, temperature off
+  };
+}
+
+std::unique_ptr<Adxl355> Adxl355::probe(std::unique_ptr<Device> dev, const Adxl355Config& cfg) {
+  std::uint8_t id[3] = {};
+  dev->read_registers(u8(Reg::kDevIdAd), id);
+  if (id[0] != kDevIdAdValue || id[1] != kDevIdMstValue || id[2] != kPartIdValue) {
+    throw std::runtime_error(dev->name() + ": not an ADXL355: DEVID_AD/DEVID_MST/PARTID read " + hex(id[0]) + " " +
+                             hex(id[1]) + " " + hex(id[2]) + ", expected 0xAD 0x1D 0xED");
+  }
+  return std::unique_ptr<Adxl355>(new Adxl355(std::move(dev), cfg));
+}
+
+void Adxl355::write_table() {
+  // Registers other than POWER_CTL may only be written in standby (datasheet, POWER_CTL).
+  dev_->write_register(u8(Reg::kPowerCtl), kPowerStandby | kPowerTempOff);
+  for (const auto& [reg, value] : table_) dev_->write_register(u8(reg), value);
+}
+
+void Adxl355::configure() {
+  dev_->write_register(u8(Reg::kReset), kResetCode);
+  write_table();
+}
+
+bool Adxl355::verify_and_repair() {
+  for (const auto& [reg, value] : table_) {
+    if (dev_->read_register(u8(reg)) != value) {
+      write_table();
+      ++reconfigurations_;
+      return true;
+    }
+  }
+  return false;
+}
+
+bool Adxl355::read_sample(std::array<double, 3>& out) {
+  try {
+    std::uint8_t b[9];
+    if (!cfg_.fifo) {
+      dev_->read_registers(u8(Reg::kXData3), b);  // one burst: all three axes coherent
+    } else {
+      // FIFO_ENTRIES counts axis entries (3 per sample); read whole samples and keep the newest.
+      const unsigned entries = dev_->read_register(u8(Reg::kFifoEntries)) & 0x7F;
+      const unsigned samples = entries / 3;
+      if (samples == 0) return false;
+      for (unsigned k = 0; k < samples; ++k) {
+        dev_->read_registers(u8(Reg::kFifoData), b);
+        if ((b[2] & kFifoXMarker) == 0 || (b[2] & kFifoEmpty) || (b[8] & kFifoEmpty)) return false;  // out of step
+      }
+    }
+    for (int i = 0; i < 3; ++i) out[static_cast<size_t>(i)] = decode_axis(b + 3 * i) * scale_;
+    return true;
+  } catch (const std::system_error&) {
+    return false;
+  }
+}
+
+}  // namespace hal

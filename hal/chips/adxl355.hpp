@@ -1,0 +1,59 @@
+// ADXL355 three-axis accelerometer driver. It *has* a hal::Device (SPI or I2C or an
+// emulator) and speaks registers only.
+// Threading: one driver per I/O thread. Errors: probe() and configure() throw
+// std::runtime_error / std::system_error naming the device; read_sample() returns false
+// on a bus error (counted by the caller), never throws.
+#pragma once
+
+#include "hal/chips/adxl355_registers.hpp"
+#include "hal/device.hpp"
+
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <utility>
+#include <vector>
+
+namespace hal {
+
+struct Adxl355Config {
+  int range_g = 2;        // 2, 4 or 8
+  double odr_hz = 1000;   // rounded to the nearest 4000 / 2^k
+  bool fifo = false;      // read samples through FIFO_DATA instead of XDATA
+};
+
+class Adxl355 {
+ public:
+  // Checks DEVID_AD, DEVID_MST and PARTID; throws naming the device on a mismatch.
+  static std::unique_ptr<Adxl355> probe(std::unique_ptr<Device> dev, const Adxl355Config& cfg);
+
+  // Software reset (RESET <- 0x52), then writes the configuration table and enters
+  // measurement mode.
+  void configure();
+  // Reads the configuration table back; on a mismatch (a chip that reset or browned out)
+  // writes it again and returns true. Bus errors throw.
+  bool verify_and_repair();
+
+  // Latest sample in m/s^2 (x, y, z). With fifo, the newest complete FIFO entry is taken
+  // and the FIFO drained. Returns false on a bus error or when no new data is available.
+  bool read_sample(std::array<double, 3>& out);
+
+  const std::string& name() const { return dev_->name(); }
+  double odr_hz() const { return 4000.0 / static_cast<double>(1 << odr_code_); }
+  double scale() const { return scale_; }  // m/s^2 per LSB
+  const std::vector<std::pair<adxl355::Reg, std::uint8_t>>& config_table() const { return table_; }
+  std::uint64_t reconfigurations() const { return reconfigurations_; }
+
+ private:
+  Adxl355(std::unique_ptr<Device> dev, const Adxl355Config& cfg);
+  void write_table();
+
+  std::unique_ptr<Device> dev_;
+  Adxl355Config cfg_;
+  int odr_code_ = 2;
+  double scale_ = 0;
+  std::vector<std::pair<adxl355::Reg, std::uint8_t>> table_;
+  std::uint64_t reconfigurations_ = 0;
+};
+
+}  // namespace hal

@@ -1,0 +1,115 @@
+#include "hal/factory.hpp"
+
+#include "hal/can/can_backend.hpp"
+#include "hal/candump/candump.hpp"
+#include "hal/chip/chip_backend.hpp"
+#include "hal/i2cdev/i2c_device.hpp"
+#include "hal/replay/replay_backend.hpp"
+#include "hal/spidev/spi_device.hpp"
+
+#include <system_error>
+
+namespace hal {
+
+namespace {
+
+std::unique_ptr<Backend> make_chip_backend(const gfimu::Config& cfg) {
+  const auto& b = cfg.backend;
+  Adxl355Config chip_cfg;
+  chip_cfg.range_g = b.range_g;
+  chip_cfg.odr_hz = b.rate;
+  chip_cfg.fifo = b.fifo;
+  std::vector<ChipNode> nodes;
+  for (const auto& n : b.chips) {
+    std::unique_ptr<Device> dev;
+    if (b.type == "spi") {
+      SpiOptions so;
+      so.mode = b.spi_mode;
+      so.speed_hz = b.spi_speed_hz;
+      so.bits = b.spi_bits;
+      dev = std::make_unique<SpiDevice>(n.device, so);
+    } else {
+      dev = std::make_unique<I2cDevice>(n.device, static_cast<std::uint16_t>(n.address));
+    }
+    ChipNode node;
+    node.chip = Adxl355::probe(std::move(dev), chip_cfg);
+    for (size_t a = 0; a < 3; ++a) {
+      if (n.axes[a]) node.axes[a] = {n.axes[a]->index, n.axes[a]->sign};
+    }
+    nodes.push_back(std::move(node));
+  }
+  ChipBackendOptions o;
+  o.type = b.type;
+  o.rate_hz = b.rate;
+  o.recheck_s = b.recheck;
+  o.channels = cfg.sensors.size();
+  if (!b.drdy_chip.empty()) o.data_ready = std::make_unique<DataReady>(b.drdy_chip, b.drdy_line);
+  return std::make_unique<ChipBackend>(std::move(nodes), std::move(o));
+}
+
+CanSignal to_signal(const gfimu::CanSignalConfig& s) {
+  CanSignal out;
+  out.start = s.start;
+  out.length = s.length;
+  out.little_endian = s.little_endian;
+  out.is_signed = s.is_signed;
+  out.scale = s.scale;
+  out.offset = s.offset;
+  return out;
+}
+
+EpochAssembler make_assembler(const gfimu::Config& cfg) {
+  std::vector<CanNode> nodes;
+  for (const auto& n : cfg.backend.can_nodes) {
+    CanNode node;
+    node.id = n.id;
+    node.extended = n.extended;
+    for (const auto& s : n.signals) {
+      CanChannel ch;
+      ch.channel = s.target->index;
+      ch.sign = s.target->sign;
+      ch.signal = to_signal(s);
+      try {
+        validate(ch.signal);
+      } catch (const std::invalid_argument& e) {
+        throw BackendError(cfg.path + ": CAN node 0x" + std::to_string(n.id) + " signal for '" + s.target->sensor +
+                           "': " + e.what());
+      }
+      node.channels.push_back(ch);
+    }
+    if (n.counter) node.counter = to_signal(*n.counter);
+    nodes.push_back(std::move(node));
+  }
+  return EpochAssembler(std::move(nodes), cfg.sensors.size(),
+                        static_cast<std::int64_t>(cfg.backend.epoch_timeout * 1e9));
+}
+
+}  // namespace
+
+std::unique_ptr<Backend> make_backend(const gfimu::Config& cfg) {
+  const auto& b = cfg.backend;
+  if (b.type == "replay") {
+    ReplayOptions o;
+    o.file = b.file;
+    for (const auto& s : cfg.sensors) o.channels.push_back(s.name);
+    o.speed = b.speed;
+    o.loop = b.loop;
+    return std::make_unique<ReplayBackend>(std::move(o));
+  }
+  if (b.type == "spi" || b.type == "i2c") return make_chip_backend(cfg);
+  if (b.type == "can") {
+    std::vector<CanFilterId> ids;
+    for (const auto& n : b.can_nodes) ids.push_back({n.id, n.extended});
+    auto sock = std::make_unique<CanSocket>(b.interface, ids);
+    std::optional<CanSyncOptions> sync;
+    if (b.sync) sync = CanSyncOptions{b.sync_id, false, b.rate};
+    return std::make_unique<CanBackend>(std::move(sock), make_assembler(cfg), cfg.sensors.size(), sync);
+  }
+  if (b.type == "candump") {
+    return std::make_unique<CandumpBackend>(CandumpOptions{b.file, b.speed, b.loop}, make_assembler(cfg),
+                                            cfg.sensors.size());
+  }
+  throw BackendError(cfg.path + ": key 'backend.type': '" + b.type + "' is not supported");
+}
+
+}  // namespace hal

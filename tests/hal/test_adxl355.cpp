@@ -1,0 +1,183 @@
+// ADXL355 driver and the SPI/I2C chip backend against a register-level emulator fed by
+// the simulator's motion.
+#include "adxl355_emulator.hpp"
+#include "hal/chip/chip_backend.hpp"
+#include "hal/chips/adxl355.hpp"
+#include "sim/sim.hpp"
+
+#include <catch2/catch.hpp>
+
+#include <random>
+
+using namespace hal;
+
+TEST_CASE("ADXL355 data bytes decode as 20-bit two's complement, left-justified", "[hal][adxl355]") {
+  const std::uint8_t pos[3] = {0x7F, 0xFF, 0xF0};
+  const std::uint8_t neg[3] = {0x80, 0x00, 0x00};
+  const std::uint8_t m1[3] = {0xFF, 0xFF, 0xF0};
+  const std::uint8_t one[3] = {0x00, 0x00, 0x10};
+  REQUIRE(adxl355::decode_axis(pos) == 524287);
+  REQUIRE(adxl355::decode_axis(neg) == -524288);
+  REQUIRE(adxl355::decode_axis(m1) == -1);
+  REQUIRE(adxl355::decode_axis(one) == 1);
+}
+
+TEST_CASE("probe checks the three ID registers and names the device", "[hal][adxl355]") {
+  auto emu = std::make_unique<Adxl355Emulator>("/dev/spidev0.3");
+  emu->state()->regs[0x02] = 0xEC;
+  try {
+    Adxl355::probe(std::move(emu), Adxl355Config{});
+    FAIL("a wrong PARTID was accepted");
+  } catch (const std::runtime_error& e) {
+    REQUIRE_THAT(e.what(), Catch::Contains("/dev/spidev0.3") && Catch::Contains("0xEC") && Catch::Contains("0xED"));
+  }
+  REQUIRE(Adxl355::probe(std::make_unique<Adxl355Emulator>("ok"), Adxl355Config{}) != nullptr);
+}
+
+TEST_CASE("configure writes the register table; a chip that reset is found and reconfigured", "[hal][adxl355]") {
+  auto emu = std::make_unique<Adxl355Emulator>("chip");
+  auto st = emu->state();
+  Adxl355Config cfg;
+  cfg.range_g = 4;
+  cfg.odr_hz = 1000;
+  auto chip = Adxl355::probe(std::move(emu), cfg);
+  chip->configure();
+  REQUIRE(st->regs[0x2C] == 0x82);            // RANGE: +/-4 g
+  REQUIRE((st->regs[0x28] & 0x0F) == 2);       // ODR 4000 / 2^2 = 1000 Hz
+  REQUIRE((st->regs[0x2D] & 0x01) == 0);       // measurement mode
+  REQUIRE(chip->odr_hz() == 1000.0);
+  REQUIRE(chip->scale() == Approx(7.8e-6 * 9.80665));
+  REQUIRE_FALSE(chip->verify_and_repair());
+  // A brown-out: registers back to power-on values.
+  Adxl355Emulator("x", st).power_on();
+  REQUIRE(st->regs[0x2D] == 0x01);
+  REQUIRE(chip->verify_and_repair());
+  REQUIRE(chip->reconfigurations() == 1);
+  REQUIRE(st->regs[0x2C] == 0x82);
+  REQUIRE((st->regs[0x2D] & 0x01) == 0);
+}
+
+TEST_CASE("read_sample returns m/s^2 within one LSB, through XDATA or the FIFO", "[hal][adxl355]") {
+  for (bool fifo : {false, true}) {
+    auto emu = std::make_unique<Adxl355Emulator>("chip");
+    auto st = emu->state();
+    st->samples = {{9.81, -0.5, 0.01}, {-19.0, 3.25, -7.5}};
+    Adxl355Config cfg;
+    cfg.range_g = 2;
+    cfg.fifo = fifo;
+    auto chip = Adxl355::probe(std::move(emu), cfg);
+    chip->configure();
+    for (const auto& want : st->samples) {
+      std::array<double, 3> v{};
+      REQUIRE(chip->read_sample(v));
+      for (int a = 0; a < 3; ++a) REQUIRE(v[static_cast<size_t>(a)] == Approx(want[static_cast<size_t>(a)]).margin(chip->scale()));
+    }
+    st->fail_reads = 1;
+    std::array<double, 3> v{};
+    REQUIRE_FALSE(chip->read_sample(v));  // a bus error is reported, not thrown
+  }
+}
+
+namespace {
+struct Rig {
+  std::vector<std::shared_ptr<Adxl355Emulator::State>> states;
+  std::unique_ptr<ChipBackend> backend;
+  std::vector<double> y;  // the simulator's readings, samples x 12
+  size_t n = 0;
+};
+
+// Four emulated chips holding the paper-like unit's 12 sensors; chip c axis a is sensor
+// 3c + a, except chip 1's y axis, which is mounted reversed (sign -1).
+Rig make_rig(double rate, double recheck_s) {
+  const double L = 0.05;
+  const gfimu::Vec3 nodes[4] = {{L, 0, 0}, {-L / 2, L * 0.866, 0}, {-L / 2, -L * 0.866, 0}, {0, 0, L}};
+  std::vector<gfimu::Sensor> unit;
+  for (const auto& r : nodes) {
+    for (int a = 0; a < 3; ++a) unit.push_back({"S" + std::to_string(unit.size() + 1), r, gfimu::Vec3::Unit(a), 0.05});
+  }
+  Rig rig;
+  const auto tr = gfimu::sim::make_motion("table", 0.2, rate, 5);
+  std::mt19937_64 rng(6);
+  rig.y = gfimu::sim::measure(unit, tr, std::vector<double>(12, 0.0), rng);
+  rig.n = tr.t.size();
+  std::vector<ChipNode> chips;
+  for (int c = 0; c < 4; ++c) {
+    auto emu = std::make_unique<Adxl355Emulator>("/dev/spidev0." + std::to_string(c));
+    auto st = emu->state();
+    for (size_t k = 0; k < rig.n; ++k) {
+      std::array<double, 3> v{};
+      for (int a = 0; a < 3; ++a) {
+        const double sign = (c == 1 && a == 1) ? -1.0 : 1.0;
+        v[static_cast<size_t>(a)] = sign * rig.y[k * 12 + static_cast<size_t>(3 * c + a)];
+      }
+      st->samples.push_back(v);
+    }
+    rig.states.push_back(st);
+    ChipNode node;
+    node.chip = Adxl355::probe(std::move(emu), Adxl355Config{});
+    for (int a = 0; a < 3; ++a) node.axes[static_cast<size_t>(a)] = {3 * c + a, (c == 1 && a == 1) ? -1.0 : 1.0};
+    chips.push_back(std::move(node));
+  }
+  ChipBackendOptions o;
+  o.type = "spi";
+  o.rate_hz = rate;
+  o.recheck_s = recheck_s;
+  o.channels = 12;
+  rig.backend = std::make_unique<ChipBackend>(std::move(chips), std::move(o));
+  return rig;
+}
+}  // namespace
+
+TEST_CASE("epoch assembly: one timestamped 12-vector per trigger, mapped with signs", "[hal][epoch]") {
+  Rig rig = make_rig(2000.0, 1e9);
+  std::stop_source stop;
+  Sample s;
+  double t_prev = 0;
+  for (size_t k = 0; k < 20; ++k) {
+    REQUIRE(rig.backend->next(s, stop.get_token()) == NextResult::kSample);
+    REQUIRE(s.n == 12);
+    REQUIRE(s.seq == k);
+    if (k > 0) REQUIRE(s.t - t_prev == Approx(1.0 / 2000).margin(1e-9));  // timer due times
+    t_prev = s.t;
+    for (size_t i = 0; i < 12; ++i) REQUIRE(s.y[i] == Approx(rig.y[k * 12 + i]).margin(4e-5));
+  }
+}
+
+namespace {
+std::uint64_t counter(const Backend& b, const std::string& k) {
+  for (const auto& [name, v] : b.counters()) {
+    if (name == k) return v;
+  }
+  FAIL("no counter " << k);
+  return 0;
+}
+}  // namespace
+
+TEST_CASE("a chip that fails a read drops the whole epoch; no stale value is fused", "[hal][epoch]") {
+  Rig rig = make_rig(2000.0, 1e9);
+  std::stop_source stop;
+  Sample s;
+  REQUIRE(rig.backend->next(s, stop.get_token()) == NextResult::kSample);
+  rig.states[0]->fail_reads = 1;  // the next data read of chip 0 fails with EIO
+  REQUIRE(rig.backend->next(s, stop.get_token()) == NextResult::kSample);
+  REQUIRE(counter(*rig.backend, "dropped_epochs") == 1);
+  REQUIRE(counter(*rig.backend, "epochs") == 3);
+  REQUIRE(s.seq == 1);  // seq counts delivered samples
+  // The delivered sample is one whole, fresh epoch: every chip's value of sample 1.
+  for (const auto& st : rig.states) REQUIRE(st->next == 2);
+  for (size_t i = 0; i < 12; ++i) REQUIRE(s.y[i] == Approx(rig.y[12 + i]).margin(4e-5));
+}
+
+TEST_CASE("a chip that reset is found by the periodic re-check, reconfigured and counted", "[hal][epoch]") {
+  Rig rig = make_rig(2000.0, 1e-9);  // re-check on every epoch
+  std::stop_source stop;
+  Sample s;
+  REQUIRE(rig.backend->next(s, stop.get_token()) == NextResult::kSample);
+  REQUIRE(counter(*rig.backend, "reconfigured") == 0);
+  Adxl355Emulator("x", rig.states[3]).power_on();  // a brown-out: standby, default range
+  REQUIRE(rig.states[3]->regs[0x2D] == 0x01);
+  REQUIRE(rig.backend->next(s, stop.get_token()) == NextResult::kSample);
+  REQUIRE(counter(*rig.backend, "reconfigured") == 1);
+  REQUIRE((rig.states[3]->regs[0x2D] & 0x01) == 0);
+  for (size_t i = 9; i < 12; ++i) REQUIRE(s.y[i] == Approx(rig.y[12 + i]).margin(4e-5));  // not zeros from standby
+}

@@ -1,0 +1,78 @@
+// The hardware backend sections of the config: the shipped examples load, and mistakes
+// are refused naming the key.
+#include "io/config.hpp"
+
+#include <catch2/catch.hpp>
+
+#include <fstream>
+#include <sstream>
+
+using namespace gfimu;
+
+namespace {
+std::string read(const std::string& rel) {
+  std::ifstream in(std::string(GFIMU_SOURCE_DIR) + "/" + rel);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+std::string error_of(const std::string& text) {
+  try {
+    parse_config(text, "hw.yaml");
+  } catch (const ConfigError& e) {
+    return e.what();
+  }
+  return "";
+}
+std::string replace(std::string s, const std::string& a, const std::string& b) {
+  const auto p = s.find(a);
+  REQUIRE(p != std::string::npos);
+  return s.replace(p, a.size(), b);
+}
+}  // namespace
+
+TEST_CASE("the example hardware configs load", "[hal][config]") {
+  const Config spi = parse_config(read("config/spi-4x-adxl355.yaml"), "spi.yaml");
+  REQUIRE(spi.backend.type == "spi");
+  REQUIRE(spi.backend.chips.size() == 4);
+  REQUIRE(spi.backend.chips[3].device == "/dev/spidev0.3");
+  REQUIRE(spi.backend.chips[3].axes[2]->index == 11);
+  REQUIRE(spi.backend.drdy_chip == "/dev/gpiochip0");
+  REQUIRE(spi.backend.drdy_line == 17);
+  REQUIRE(spi.backend.spi_speed_hz == 5000000);
+
+  const Config i2c = parse_config(read("config/i2c-4x-adxl355.yaml"), "i2c.yaml");
+  REQUIRE(i2c.backend.chips[1].address == 0x53);
+  REQUIRE(i2c.backend.chips[3].axes[0]->sign == -1.0);
+  REQUIRE(i2c.backend.chips[3].axes[0]->sensor == "S10");
+  REQUIRE(i2c.backend.range_g == 4);
+
+  const Config can = parse_config(read("config/can-4-nodes.yaml"), "can.yaml");
+  REQUIRE(can.backend.can_nodes.size() == 4);
+  REQUIRE(can.backend.sync);
+  REQUIRE(can.backend.sync_id == 0x80);
+  REQUIRE(can.backend.can_nodes[2].id == 0x183);
+  REQUIRE(can.backend.can_nodes[2].counter->start == 48);
+  REQUIRE(can.backend.can_nodes[2].signals[1].scale == 0.00980665);
+  REQUIRE(can.backend.can_nodes[2].signals[1].target->index == 7);
+}
+
+TEST_CASE("hardware config mistakes are refused with the key", "[hal][config]") {
+  const std::string spi = read("config/spi-4x-adxl355.yaml");
+  const std::string can = read("config/can-4-nodes.yaml");
+  REQUIRE_THAT(error_of(replace(spi, "z: S12", "z: S99")),
+               Catch::Contains("backend.nodes[3].axes.z") && Catch::Contains("'S99' is not a sensor"));
+  REQUIRE_THAT(error_of(replace(spi, "z: S12", "z: S11")), Catch::Contains("'S11' is mapped twice"));
+  REQUIRE_THAT(error_of(replace(spi, ", z: S12}", "}")), Catch::Contains("'S12' is not mapped"));
+  REQUIRE_THAT(error_of(replace(spi, "range_g: 2 ", "range_g: 3 ")), Catch::Contains("backend.range_g"));
+  REQUIRE_THAT(error_of(replace(spi, "type: spi", "type: usb")), Catch::Contains("'usb' is not a backend"));
+  REQUIRE_THAT(error_of(replace(spi, "fifo: false", "fifo: false\n  speed: 2")),
+               Catch::Contains("key 'backend.speed'") && Catch::Contains("unknown key"));
+  REQUIRE_THAT(error_of(replace(can, "    - id: 0x182\n      counter: {start: 48, length: 8}\n", "    - id: 0x182\n")),
+               Catch::Contains("every node has a counter"));
+  REQUIRE_THAT(error_of(replace(can, "id: 0x182", "id: 0x181")), Catch::Contains("duplicate CAN id"));
+  REQUIRE_THAT(error_of(replace(can, "id: 0x182", "id: 0x982")), Catch::Contains("backend.nodes[1].id"));
+  REQUIRE_THAT(error_of(replace(can, "byte_order: little_endian, signed: true, scale: 0.00980665}\n    - id: 0x182",
+                                "byte_order: middle, signed: true, scale: 0.00980665}\n    - id: 0x182")),
+               Catch::Contains("little_endian or big_endian"));
+}
