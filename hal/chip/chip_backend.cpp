@@ -38,10 +38,17 @@ bool ChipBackend::wait_trigger(std::int64_t& t_ns, const std::stop_token& stop) 
     }
     return false;
   }
-  // No data-ready line: a timer at the sample rate; the due time is the sample time.
+  // No data-ready line: a timer at the sample rate; the due time is the sample time. When
+  // the thread falls behind, the missed ticks are skipped (and counted), so the sample
+  // times stay on the rate's grid.
   const auto period = static_cast<std::int64_t>(1e9 / opt_.rate_hz);
   const std::int64_t now = mono_ns();
-  if (next_due_ns_ == 0 || now - next_due_ns_ > 10 * period) next_due_ns_ = now;  // start or resync
+  if (next_due_ns_ == 0) next_due_ns_ = now;
+  if (now - next_due_ns_ > period) {
+    const std::int64_t missed = (now - next_due_ns_) / period;
+    next_due_ns_ += missed * period;
+    counters_.missed_edges.fetch_add(static_cast<std::uint64_t>(missed), std::memory_order_relaxed);
+  }
   while (!stop.stop_requested()) {
     const std::int64_t left = next_due_ns_ - mono_ns();
     if (left <= 0) {

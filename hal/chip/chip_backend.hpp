@@ -44,7 +44,7 @@ struct BackendCounters {
   std::atomic<std::uint64_t> epochs{0};
   std::atomic<std::uint64_t> dropped{0};          // epochs lost to a failed chip read
   std::atomic<std::uint64_t> reconfigured{0};     // chips found reset and reconfigured
-  std::atomic<std::uint64_t> missed_edges{0};     // data-ready edges that came while busy
+  std::atomic<std::uint64_t> missed_edges{0};     // data-ready edges (or timer ticks) missed while busy
 };
 
 class ChipBackend final : public Backend {

@@ -137,7 +137,11 @@ TEST_CASE("epoch assembly: one timestamped 12-vector per trigger, mapped with si
     REQUIRE(rig.backend->next(s, stop.get_token()) == NextResult::kSample);
     REQUIRE(s.n == 12);
     REQUIRE(s.seq == k);
-    if (k > 0) REQUIRE(s.t - t_prev == Approx(1.0 / 2000).margin(1e-9));  // timer due times
+    if (k > 0) {  // timer due times: on the 2 kHz grid (a busy machine may skip ticks)
+      const double ticks = (s.t - t_prev) * 2000;
+      REQUIRE(ticks >= 0.999);
+      REQUIRE(std::abs(ticks - std::round(ticks)) < 1e-5);
+    }
     t_prev = s.t;
     for (size_t i = 0; i < 12; ++i) REQUIRE(s.y[i] == Approx(rig.y[k * 12 + i]).margin(4e-5));
   }
