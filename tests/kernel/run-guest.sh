@@ -132,24 +132,21 @@ say "assembling the initramfs"
 rm -rf "$ROOT" "$INITRD"
 mkdir -p "$ROOT"/{bin,sbin,usr/bin,usr/sbin,lib64,etc,proc,sys,dev,tmp,run,mnt,root,gfimu/bin,lib/x86_64-linux-gnu}
 cp "$BUSYBOX" "$ROOT/bin/busybox"
-while read -r applet; do
-  [ -n "$applet" ] && [ "$applet" != bin/busybox ] || continue
-  mkdir -p "$ROOT/$(dirname "$applet")"
-  ln -sf /bin/busybox "$ROOT/$applet"
-done < <("$BUSYBOX" --list-full)
+# (the applet links are made by the guest init with busybox --install -s: one
+#  fork per applet here costs seconds; existing files, the real tools, are kept)
 
 # copy FILE (and, for ELF files, every library ldd names plus the loader)
 declare -A copied=()
 copy_libs() {
-  local f=$1 lib
-  ldd "$f" >/dev/null 2>&1 || return 0   # static or not ELF
+  local f=$1 lib out
+  out=$(ldd "$f" 2>/dev/null) || return 0   # static or not ELF
   while read -r lib; do
     [ -n "$lib" ] || continue
     [ -n "${copied[$lib]:-}" ] && continue
     copied[$lib]=1
     mkdir -p "$ROOT$(dirname "$lib")"
     cp -L "$lib" "$ROOT$lib"
-  done < <(ldd "$f" | awk '/=> \//{print $3} /^\t\/[^ ]+ \(/{print $1}')
+  done < <(awk '/=> \//{print $3} /^\t\/[^ ]+ \(/{print $1}' <<< "$out")
 }
 # put a host tool at DEST (path in the guest), replacing a busybox applet of the same name
 add_tool() {
