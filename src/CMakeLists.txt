@@ -26,3 +26,8 @@ endforeach()
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/daemon/CMakeLists.txt)
   add_subdirectory(daemon)
 endif()
+
+# Simulated CAN nodes (needs hal's SocketCAN and the simulator).
+add_executable(gfimu-cansim tools/gfimu_cansim.cpp)
+target_link_libraries(gfimu-cansim PRIVATE gfimu_hal gfimu_sim gfimu_warnings)
+install(TARGETS gfimu-cansim RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
