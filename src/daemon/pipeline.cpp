@@ -201,9 +201,12 @@ void Pipeline::estimation_loop(std::stop_token stop) {
         base.time_faults += old.time_faults;
         base.gaps += old.gaps;
         base.invalid_samples += old.invalid_samples;
-        retired_.store(current_, std::memory_order_release);
+        // active_ moves first: once the control thread sees (and frees) the retired
+        // engine, active() can no longer return it.
+        Engine* old_engine = current_;
         current_ = next;
         active_.store(current_, std::memory_order_release);
+        retired_.store(old_engine, std::memory_order_release);
       }
     }
     const std::uint32_t seen = pushes_.load(std::memory_order_seq_cst);
