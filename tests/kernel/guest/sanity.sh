@@ -40,7 +40,7 @@ spidev-data)
   for d in $GFIMU_KT_SPIDEV; do
     echo 0 > "$GFIMU_KT_SPI_DEBUGFS/cs$c/k" || fail "debugfs k"
     expect "$d sample 0" "$(spi_xfer "$d" r 08 9)" "$(sample $c 0)"
-    expect "$d sample 1" "$(spi_xfer "$d" r 08 9)" "$(sample $c 1)"
+    expect "$d sample 1, address and data in 2 transfers" "$(spi_xfer -2 "$d" r 08 9)" "$(sample $c 1)"
     expect "$d sample 2 X only" "$(spi_xfer "$d" r 08 3)" "$(sample $c 2 | cut -c1-8)"
     # a read that does not start at XDATA3 does not advance k
     expect "$d Y of sample 3" "$(spi_xfer "$d" r 0b 3)" "$(sample $c 3 | cut -c10-17)"
@@ -105,6 +105,15 @@ i2c-ids)
   i2cset -y "$bus" "$GFIMU_KT_I2C_ADDR" 0x0f 0x12 b || fail i2cset
   expect "fed ZDATA2" "$(i2cget -y "$bus" "$GFIMU_KT_I2C_ADDR" 0x0f b)" 0x12
   i2cset -y "$bus" "$GFIMU_KT_I2C_ADDR" 0x0f 0xbb b
+  expect "second chip PARTID" "$(i2cget -y "$bus" "$GFIMU_KT_I2C_ADDR2" 0x02 b)" 0xed
+  expect "second chip XDATA block" "$(i2cget -y "$bus" "$GFIMU_KT_I2C_ADDR2" 0x08 i 9)" \
+    "0x00 0xfa 0x00 0xfe 0xc7 0x80 0x01 0x77 0x00"
+  # i2c-stub is SMBus-only: plain I2C messages (I2C_RDWR) are refused
+  if i2ctransfer -y "$bus" w1@"$GFIMU_KT_I2C_ADDR" 0x00 r3 2>&1; then
+    echo "sanity $check: note: I2C_RDWR works on $GFIMU_KT_I2C"
+  else
+    echo "sanity $check: note: I2C_RDWR refused on $GFIMU_KT_I2C (expected for i2c-stub)"
+  fi
   ;;
 gpio-edge)
   [ -c "$GFIMU_KT_GPIOCHIP" ] || fail "no $GFIMU_KT_GPIOCHIP"

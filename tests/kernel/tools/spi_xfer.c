@@ -8,6 +8,9 @@
  *                                            prints the N bytes read
  *   spi_xfer [-s HZ] [-m MODE] DEV w REG V.. ADXL355-style write: sends
  *                                            REG << 1, then the bytes V..
+ *   -2  sends the command byte (the first) as its own transfer and the rest
+ *       as a second one without a tx buffer, in one SPI_IOC_MESSAGE(2): the
+ *       usual "address, then read" pattern of register drivers
  * Output: space-separated two-digit lowercase hex, one line.
  * Exit status: 0 ok, 1 ioctl/open error (message names the device), 2 usage.
  */
@@ -23,7 +26,7 @@
 
 static int usage(void)
 {
-	fprintf(stderr, "usage: spi_xfer [-s HZ] [-m MODE] DEV (BYTE...|r REG N|w REG V...)\n");
+	fprintf(stderr, "usage: spi_xfer [-2] [-s HZ] [-m MODE] DEV (BYTE...|r REG N|w REG V...)\n");
 	return 2;
 }
 
@@ -44,10 +47,12 @@ int main(int argc, char **argv)
 	uint8_t mode = SPI_MODE_0, bits = 8;
 	uint8_t tx[4096], rx[4096];
 	size_t n = 0, skip = 0;
-	int opt, fd, i;
+	int opt, fd, i, split = 0;
 
-	while ((opt = getopt(argc, argv, "s:m:")) != -1) {
-		if (opt == 's')
+	while ((opt = getopt(argc, argv, "s:m:2")) != -1) {
+		if (opt == '2')
+			split = 1;
+		else if (opt == 's')
 			speed = strtoul(optarg, NULL, 0);
 		else if (opt == 'm')
 			mode = (uint8_t)strtoul(optarg, NULL, 0);
@@ -98,16 +103,24 @@ int main(int argc, char **argv)
 		fprintf(stderr, "spi_xfer: %s: setup: %s\n", dev, strerror(errno));
 		return 1;
 	}
-	struct spi_ioc_transfer xfer;
+	struct spi_ioc_transfer xfer[2];
+	int nx = (split && n > 1) ? 2 : 1;
 
-	memset(&xfer, 0, sizeof(xfer));
-	xfer.tx_buf = (uintptr_t)tx;
-	xfer.rx_buf = (uintptr_t)rx;
-	xfer.len = (uint32_t)n;
-	xfer.speed_hz = speed;
-	xfer.bits_per_word = bits;
-	if (ioctl(fd, SPI_IOC_MESSAGE(1), &xfer) < 0) {
-		fprintf(stderr, "spi_xfer: %s: SPI_IOC_MESSAGE: %s\n", dev, strerror(errno));
+	memset(xfer, 0, sizeof(xfer));
+	memset(rx, 0, sizeof(rx));
+	xfer[0].tx_buf = (uintptr_t)tx;
+	xfer[0].rx_buf = (uintptr_t)rx;
+	xfer[0].len = nx == 2 ? 1 : (uint32_t)n;
+	if (nx == 2) {
+		xfer[1].rx_buf = (uintptr_t)(rx + 1);  /* no tx_buf: zeros are sent */
+		xfer[1].len = (uint32_t)n - 1;
+	}
+	for (i = 0; i < nx; i++) {
+		xfer[i].speed_hz = speed;
+		xfer[i].bits_per_word = bits;
+	}
+	if (ioctl(fd, SPI_IOC_MESSAGE(nx), xfer) < 0) {
+		fprintf(stderr, "spi_xfer: %s: SPI_IOC_MESSAGE(%d): %s\n", dev, nx, strerror(errno));
 		return 1;
 	}
 	close(fd);
