@@ -46,7 +46,10 @@ std::vector<Sensor> paper_unit(int extra_nodes = 0) {
 }
 
 // A plain textbook UKF (Wan & van der Merwe 2000) with dynamic matrices: every sigma point
-// goes through f and through h; nothing exploits the structure of the model.
+// goes through f and through h in y-space; nothing exploits the structure of the model.
+// Its state is ordered [w, a, dw] like gfimu's, because the sigma points (and so the
+// fourth-order terms of the quadratic observation) depend on which square root of P is
+// taken: both use the lower Cholesky factor in that order.
 struct TextbookUkf {
   Eigen::MatrixXd A;
   Eigen::VectorXd ao, R;
@@ -74,11 +77,11 @@ struct TextbookUkf {
   }
   static Eigen::VectorXd f(const Eigen::VectorXd& s, double dt) {  // eq. 4 without noise
     Eigen::VectorXd o = s;
-    o.segment(3, 3) += dt * s.segment(6, 3);
+    o.segment(0, 3) += dt * s.segment(6, 3);
     return o;
   }
   Eigen::VectorXd h(const Eigen::VectorXd& s) const {
-    const Vec3 a = s.segment(0, 3), w = s.segment(3, 3), dw = s.segment(6, 3);
+    const Vec3 w = s.segment(0, 3), a = s.segment(3, 3), dw = s.segment(6, 3);
     Eigen::VectorXd z(12);
     z << a, dw, w(0) * w(0), w(1) * w(1), w(2) * w(2), w(0) * w(1), w(0) * w(2), w(1) * w(2);
     return A * z + ao;
@@ -92,12 +95,12 @@ struct TextbookUkf {
     x = Xp * wm;
     P = Eigen::MatrixXd::Zero(n, n);
     for (int i = 0; i < 2 * n + 1; ++i) P += wc(i) * (Xp.col(i) - x) * (Xp.col(i) - x).transpose();
-    // Q = G Qv G^T with v = [v_a, v_dw, v_w] and G from eq. 4.
+    // Q = G Qv G^T with v = [v_a, v_dw, v_w] and G from eq. 4 (rows w, a, dw).
     Eigen::MatrixXd G = Eigen::MatrixXd::Zero(n, 9);
-    G.block(0, 0, 3, 3).setIdentity();
-    G.block(3, 3, 3, 3) = dt * Eigen::MatrixXd::Identity(3, 3);
+    G.block(3, 0, 3, 3).setIdentity();
+    G.block(0, 3, 3, 3) = dt * Eigen::MatrixXd::Identity(3, 3);
     G.block(6, 3, 3, 3).setIdentity();
-    G.block(3, 6, 3, 3).setIdentity();
+    G.block(0, 6, 3, 3).setIdentity();
     Eigen::VectorXd qv(9);
     qv << Eigen::VectorXd::Constant(3, qa * qa * dt), Eigen::VectorXd::Constant(3, qdw * qdw * dt),
         Eigen::VectorXd::Constant(3, qw * qw * dt);
@@ -228,17 +231,17 @@ TEST_CASE("the UKF converges from a poor start", "[ukf]") {
   Spin other{model, Vec3(0.5, 0.1, 0.2), Vec3(-5, 5, 0)};
   other.a = Vec3(5, 5, 0);
   ukf.init(other.reading());
-  REQUIRE((ukf.x().segment<3>(kXW) - spin.w).norm() > 2.0);
+  REQUIRE((ukf.x().segment<3>(kFW) - spin.w).norm() > 2.0);
   double err_end = 0;
   for (int k = 1; k <= 500; ++k) {  // 2 s at 250 Hz
     spin.w += spin.dw * 0.004;
     ukf.predict(0.004);
     ukf.update(spin.reading());
-    if (k > 375) err_end = std::max(err_end, (ukf.x().segment<3>(kXW) - spin.w).norm());
+    if (k > 375) err_end = std::max(err_end, (ukf.x().segment<3>(kFW) - spin.w).norm());
   }
   REQUIRE(err_end < 0.05);  // rad/s, over the last 0.5 s
-  REQUIRE((ukf.x().segment<3>(kXDw) - spin.dw).norm() < 1.0);
-  REQUIRE((ukf.x().segment<3>(kXA) - spin.a).norm() < 0.1);
+  REQUIRE((ukf.x().segment<3>(kFDw) - spin.dw).norm() < 1.0);
+  REQUIRE((ukf.x().segment<3>(kFA) - spin.a).norm() < 0.1);
 }
 
 TEST_CASE("the estimator picks the right sign of w at start-up from the measured dw", "[ukf][sign]") {

@@ -61,15 +61,15 @@ class UkfEstimator final : public Estimator {
     health_.cholesky_recoveries = after.cholesky_recoveries + alt_.counters().cholesky_recoveries;
     if (started_ && t - t_init_ < cfg_.settle_time) s.flags |= kFlagInitialising;
     const Filter& out = (resolving_ && nis_alt_ < nis_main_) ? alt_ : ukf_;
-    s.x = out.x();
-    s.std = out.P().diagonal().cwiseMax(0.0).cwiseSqrt();
+    s.x = to_published(out.x());
+    s.std = to_published(XVec(out.P().diagonal())).cwiseMax(0.0).cwiseSqrt();
     s.nis = out.nis();
     return s;
   }
 
   const EstimatorHealth& health() const override { return health_; }
   int size() const override { return ukf_.size(); }
-  const XMat& covariance() const override { return ukf_.P(); }
+  XMat covariance() const override { return to_published(ukf_.P()); }
 
  private:
   // (Re)initialise from eq. 3 with two hypotheses, w and -w, which the quadratic terms

@@ -50,8 +50,8 @@ class Estimator {
   virtual State step(double t, std::span<const double> y) = 0;
   virtual const EstimatorHealth& health() const = 0;
   virtual int size() const = 0;
-  // Full covariance of the last state (for smoothing and reports).
-  virtual const XMat& covariance() const = 0;
+  // Full covariance of the last state in the published order [a, w, dw].
+  virtual XMat covariance() const = 0;
 };
 
 std::unique_ptr<Estimator> make_estimator(const Model& model, const FilterConfig& cfg);

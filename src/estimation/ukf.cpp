@@ -7,15 +7,40 @@
 namespace gfimu {
 
 namespace {
-constexpr int kSigma = 2 * kXDim + 1;
-using SigmaX = Eigen::Matrix<double, kXDim, kSigma>;
-using SigmaZ = Eigen::Matrix<double, kZDim, kSigma>;
+using Vec6 = Eigen::Matrix<double, 6, 1>;
+using Mat6 = Eigen::Matrix<double, 6, 6>;
+using Mat63 = Eigen::Matrix<double, 6, 3>;
+
+// The quadratic entries of z (eq. 2) of a vector v: [vx^2, vy^2, vz^2, vxvy, vxvz, vyvz].
+Vec6 quad(const Vec3& v) {
+  Vec6 q;
+  q << v.x() * v.x(), v.y() * v.y(), v.z() * v.z(), v.x() * v.y(), v.x() * v.z(), v.y() * v.z();
+  return q;
+}
 
 template <typename Mat>
 void symmetrise(Mat& P) {
   P = (0.5 * (P + P.transpose())).eval();
 }
+
+// Permutation between [w, a, dw] (filter) and [a, w, dw] (published): swap the first two
+// 3-blocks.
+constexpr int kPerm[9] = {3, 4, 5, 0, 1, 2, 6, 7, 8};
 }  // namespace
+
+XVec to_published(const XVec& xf) {
+  XVec x;
+  for (int i = 0; i < kXDim; ++i) x(i) = xf(kPerm[i]);
+  return x;
+}
+XMat to_published(const XMat& Pf) {
+  XMat P;
+  for (int i = 0; i < kXDim; ++i) {
+    for (int j = 0; j < kXDim; ++j) P(i, j) = Pf(kPerm[i], kPerm[j]);
+  }
+  return P;
+}
+XVec to_filter(const XVec& x) { return to_published(x); }  // the permutation is an involution
 
 template <int N>
 Ukf<N>::Ukf(const Model& model, const FilterConfig& cfg) : cfg_(cfg) {
@@ -25,47 +50,47 @@ Ukf<N>::Ukf(const Model& model, const FilterConfig& cfg) : cfg_(cfg) {
   }
   A_ = model.A();
   offset_ = model.offset();
-  R_ = model.noise_var();
-  pinv_ = model.pinv();
-  Pyy_.resize(n, n);
-  Pxy_.resize(kXDim, n);
-  Kt_.resize(n, kXDim);
-  APzz_.resize(n, kZDim);
-  nu_ = YVec::Zero(n);
-  ybar_ = YVec::Zero(n);
+  // z-space measurement (precomputed per model): Rz = (A^T R^-1 A)^-1 and the
+  // noise-weighted projection of eq. 3, Rz A^T R^-1.
+  const Eigen::VectorXd rinv = model.noise_var().cwiseInverse();
+  const Eigen::MatrixXd info = model.A().transpose() * rinv.asDiagonal() * model.A();
+  Eigen::LLT<Eigen::MatrixXd> llt(info);
+  if (llt.info() != Eigen::Success) throw ModelError("A^T R^-1 A is not positive definite");
+  Rz_ = llt.solve(Eigen::MatrixXd::Identity(kZDim, kZDim));
+  symmetrise(Rz_);
+  proj_ = Rz_ * model.A().transpose() * rinv.asDiagonal();
 
   // Merwe scaled sigma-point weights.
   constexpr double kN = kXDim;
   lambda_ = cfg_.alpha * cfg_.alpha * (kN + cfg_.kappa) - kN;
   if (!(kN + lambda_ > 0.0)) throw ModelError("filter: alpha^2 (9 + kappa) must be > 0");
-  gamma_ = std::sqrt(kN + lambda_);
-  wm0_ = lambda_ / (kN + lambda_);
-  wc0_ = wm0_ + (1.0 - cfg_.alpha * cfg_.alpha + cfg_.beta);
+  gamma2_ = kN + lambda_;
+  wc0_ = lambda_ / (kN + lambda_) + (1.0 - cfg_.alpha * cfg_.alpha + cfg_.beta);
   wi_ = 1.0 / (2.0 * (kN + lambda_));
 
   P0_.setZero();
-  P0_.diagonal().template segment<3>(kXA).setConstant(cfg_.init_std_a * cfg_.init_std_a);
-  P0_.diagonal().template segment<3>(kXW).setConstant(cfg_.init_std_w * cfg_.init_std_w);
-  P0_.diagonal().template segment<3>(kXDw).setConstant(cfg_.init_std_dw * cfg_.init_std_dw);
+  P0_.diagonal().template segment<3>(kFW).setConstant(cfg_.init_std_w * cfg_.init_std_w);
+  P0_.diagonal().template segment<3>(kFA).setConstant(cfg_.init_std_a * cfg_.init_std_a);
+  P0_.diagonal().template segment<3>(kFDw).setConstant(cfg_.init_std_dw * cfg_.init_std_dw);
   P_ = P0_;
 }
 
 template <int N>
 void Ukf<N>::init(const YVec& y) {
-  ZVec z = pinv_ * (y - offset_);  // eq. 3
-  x_.template segment<3>(kXA) = z.template segment<3>(kZA);
-  x_.template segment<3>(kXW) = omega_from_z(z);
-  x_.template segment<3>(kXDw) = z.template segment<3>(kZDw);
+  const ZVec z = proj_ * (y - offset_);  // eq. 3, noise-weighted for N > 12
+  x_.template segment<3>(kFW) = omega_from_z(z);
+  x_.template segment<3>(kFA) = z.template segment<3>(kZA);
+  x_.template segment<3>(kFDw) = z.template segment<3>(kZDw);
   P_ = P0_;
   if (!x_.allFinite()) x_.setZero();
 }
 
 template <int N>
 void Ukf<N>::mirror_w() {
-  x_.template segment<3>(kXW) = -x_.template segment<3>(kXW);
-  // P' = S P S with S = diag(1, -1 on w, 1): flip the w rows and columns.
-  P_.template middleRows<3>(kXW) *= -1.0;
-  P_.template middleCols<3>(kXW) *= -1.0;
+  x_.template segment<3>(kFW) = -x_.template segment<3>(kFW);
+  // P' = S P S with S = diag(-1 on w, 1): flip the w rows and columns.
+  P_.template topRows<3>() *= -1.0;
+  P_.template leftCols<3>() *= -1.0;
 }
 
 template <int N>
@@ -77,108 +102,110 @@ void Ukf<N>::reset_from(const YVec& y) {
 template <int N>
 void Ukf<N>::predict(double dt) {
   // eq. 4: x_k = F x_{k-1}, F = I except dw -> w with gain dT.
-  x_.template segment<3>(kXW) += dt * x_.template segment<3>(kXDw);
+  x_.template segment<3>(kFW) += dt * x_.template segment<3>(kFDw);
   // F P F^T in place: rows, then columns.
-  for (int i = 0; i < 3; ++i) P_.row(kXW + i) += dt * P_.row(kXDw + i);
-  for (int i = 0; i < 3; ++i) P_.col(kXW + i) += dt * P_.col(kXDw + i);
+  P_.template topRows<3>() += dt * P_.template bottomRows<3>();
+  P_.template leftCols<3>() += dt * P_.template rightCols<3>();
   // Q: v_dw enters dw directly and w through dT (eq. 4).
   const double qa = cfg_.q_a * cfg_.q_a * dt;
   const double qdw = cfg_.q_dw * cfg_.q_dw * dt;
   const double qw = cfg_.q_w * cfg_.q_w * dt;
   for (int i = 0; i < 3; ++i) {
-    P_(kXA + i, kXA + i) += qa;
-    P_(kXDw + i, kXDw + i) += qdw;
-    P_(kXW + i, kXW + i) += qdw * dt * dt + qw;
-    P_(kXW + i, kXDw + i) += qdw * dt;
-    P_(kXDw + i, kXW + i) += qdw * dt;
+    P_(kFA + i, kFA + i) += qa;
+    P_(kFDw + i, kFDw + i) += qdw;
+    P_(kFW + i, kFW + i) += qdw * dt * dt + qw;
+    P_(kFW + i, kFDw + i) += qdw * dt;
+    P_(kFDw + i, kFW + i) += qdw * dt;
   }
   symmetrise(P_);
 }
 
 template <int N>
-bool Ukf<N>::factor_sigma(const XMat& P) {
-  llt_x_.compute((kXDim + lambda_) * P);
-  if (llt_x_.info() == Eigen::Success) {
-    L_ = llt_x_.matrixL();
-    return true;
-  }
-  // Repair: symmetrise and add growing diagonal jitter; as a last resort fall back to P0.
+void Ukf<N>::repair_P() {
+  // Symmetrise and add growing diagonal jitter; as a last resort fall back to P0.
   ++counters_.cholesky_recoveries;
-  XMat Pr = 0.5 * (P + P.transpose());
-  const double scale = std::max(1e-12, Pr.diagonal().cwiseAbs().maxCoeff());
+  symmetrise(P_);
+  const double scale = std::max(1e-12, P_.diagonal().cwiseAbs().maxCoeff());
   for (double eps = 1e-12; eps <= 1e-3; eps *= 100.0) {
-    XMat Pj = Pr;
+    XMat Pj = P_;
     Pj.diagonal().array() += eps * scale;
-    llt_x_.compute((kXDim + lambda_) * Pj);
-    if (llt_x_.info() == Eigen::Success && llt_x_.matrixL().toDenseMatrix().allFinite()) {
+    Eigen::LLT<XMat> llt(Pj);
+    if (llt.info() == Eigen::Success && (Pj.diagonal().array() > 0.0).all()) {
       P_ = Pj;
-      L_ = llt_x_.matrixL();
-      return false;
+      return;
     }
   }
   P_ = P0_;
-  llt_x_.compute((kXDim + lambda_) * P_);
-  L_ = llt_x_.matrixL();
-  return false;
 }
 
 template <int N>
 bool Ukf<N>::update(const YVec& y) {
-  bool clean = factor_sigma(P_);
+  bool clean = true;
+  zhat_.noalias() = proj_ * (y - offset_);
 
-  // Sigma points and their images in z (the observation depends on x only through z).
-  SigmaX X;
-  X.col(0) = x_;
-  for (int i = 0; i < kXDim; ++i) {
-    X.col(1 + i) = x_ + L_.col(i);
-    X.col(1 + kXDim + i) = x_ - L_.col(i);
+  // The sigma points are x and x +- gamma L_i, L = chol(P) in the order [w, a, dw]: only
+  // L_0..L_2 move w, and their w-block is chol(P_ww).
+  Eigen::LLT<Eigen::Matrix3d> lw(P_.template topLeftCorner<3, 3>());
+  if (lw.info() != Eigen::Success || !(P_.diagonal().array() > 0.0).all()) {
+    repair_P();
+    clean = false;
+    lw.compute(P_.template topLeftCorner<3, 3>());
   }
-  SigmaZ Z;
-  for (int i = 0; i < kSigma; ++i) {
-    Z.col(i) = z_of(X.col(i).template segment<3>(kXA), X.col(i).template segment<3>(kXW),
-                    X.col(i).template segment<3>(kXDw));
+  const Eigen::Matrix3d Lw = lw.matrixL();
+  const Eigen::Matrix3d Pww = P_.template topLeftCorner<3, 3>();
+  const Vec3 m = x_.template segment<3>(kFW);
+  const Vec6 p(Pww(0, 0), Pww(1, 1), Pww(2, 2), Pww(0, 1), Pww(0, 2), Pww(1, 2));
+  Mat63 J;  // d quad(w) / dw at the mean
+  J << 2 * m.x(), 0, 0, 0, 2 * m.y(), 0, 0, 0, 2 * m.z(), m.y(), m.x(), 0, m.z(), 0, m.x(), 0, m.z(), m.y();
+
+  // Unscented mean of z: the quadratic terms gain the w covariance, E[wi wj] = mi mj + Pij.
+  ZVec zbar;
+  zbar.template head<3>() = x_.template segment<3>(kFA);
+  zbar.template segment<3>(3) = x_.template segment<3>(kFDw);
+  zbar.template tail<6>() = quad(m) + p;
+
+  // Cross-covariance Pxz (9 x 12): exact for the linear entries, P_xw J^T for the quadratic.
+  Eigen::Matrix<double, kXDim, kZDim> Pxz;
+  Pxz.template leftCols<6>() = P_.template rightCols<6>();
+  Pxz.template rightCols<6>().noalias() = P_.template leftCols<3>() * J.transpose();
+
+  // Pzz + Rz. The quadratic block adds to J P_ww J^T the fourth-order terms of the sigma
+  // points: the centre and the 12 points that leave w unchanged deviate by -p, the 6 that
+  // move it by +-gamma J L_i + r_i with r_i = gamma^2 quad(L_i) - p.
+  Mat6 Pqq = J * Pww * J.transpose();
+  Pqq.noalias() += (wc0_ + 12.0 * wi_) * p * p.transpose();
+  for (int i = 0; i < 3; ++i) {
+    const Vec6 r = gamma2_ * quad(Lw.col(i)) - p;
+    Pqq.noalias() += (2.0 * wi_) * r * r.transpose();
   }
-  Eigen::Matrix<double, kSigma, 1> wm, wc;
-  wm.setConstant(wi_);
-  wc.setConstant(wi_);
-  wm(0) = wm0_;
-  wc(0) = wc0_;
-  const ZVec zbar = Z * wm;
-  const XVec xbar = X * wm;
-  SigmaZ Zd = Z.colwise() - zbar;
-  SigmaX Xd = X.colwise() - xbar;
-  const Eigen::Matrix<double, kZDim, kZDim> Pzz = Zd * wc.asDiagonal() * Zd.transpose();
-  const Eigen::Matrix<double, kXDim, kZDim> Pxz = Xd * wc.asDiagonal() * Zd.transpose();
+  ZMat S;
+  S.template topLeftCorner<6, 6>() = P_.template bottomRightCorner<6, 6>();
+  S.template topRightCorner<6, 6>() = Pxz.template bottomRightCorner<6, 6>();
+  S.template bottomLeftCorner<6, 6>() = Pxz.template bottomRightCorner<6, 6>().transpose();
+  S.template bottomRightCorner<6, 6>() = Pqq;
+  S += Rz_;
 
-  // h is linear in z: ybar = A zbar + a_o, Pyy = A Pzz A^T + R, Pxy = Pxz A^T (eq. 2).
-  ybar_.noalias() = A_ * zbar;
-  ybar_ += offset_;
-  APzz_.noalias() = A_ * Pzz;
-  Pyy_.noalias() = APzz_ * A_.transpose();
-  Pyy_.diagonal() += R_;
-  Pxy_.noalias() = Pxz * A_.transpose();
-
-  llt_y_.compute(Pyy_);
-  if (llt_y_.info() != Eigen::Success) {
+  Eigen::LLT<ZMat> ls(S);
+  if (ls.info() != Eigen::Success) {
     ++counters_.cholesky_recoveries;
     clean = false;
-    symmetrise(Pyy_);
-    Pyy_.diagonal() += R_;  // the noise floor alone is positive definite
-    llt_y_.compute(Pyy_);
-    if (llt_y_.info() != Eigen::Success) {
+    symmetrise(S);
+    S += Rz_;  // the measurement noise alone is positive definite
+    ls.compute(S);
+    if (ls.info() != Eigen::Success) {
       reset_from(y);
       return false;
     }
   }
-  nu_ = y - ybar_;
-  Kt_ = Pxy_.transpose();
-  llt_y_.solveInPlace(Kt_);  // K^T = Pyy^-1 Pxy^T
-  x_.noalias() += Kt_.transpose() * nu_;
-  P_.noalias() -= Pxy_ * Kt_;  // P - K Pyy K^T
-  symmetrise(P_);
-  YVec tmp = nu_;
-  llt_y_.matrixL().solveInPlace(tmp);
-  nis_ = tmp.squaredNorm();
+  // With S = L L^T: B = L^-1 [Pxz^T nu] in one triangular solve; then K nu = B_x^T b_nu,
+  // K S K^T = B_x^T B_x and NIS = |b_nu|^2.
+  Eigen::Matrix<double, kZDim, kXDim + 1> B;
+  B.template leftCols<kXDim>() = Pxz.transpose();
+  B.col(kXDim) = zhat_ - zbar;
+  ls.matrixL().solveInPlace(B);
+  x_.noalias() += B.template leftCols<kXDim>().transpose() * B.col(kXDim);
+  P_.noalias() -= B.template leftCols<kXDim>().transpose() * B.template leftCols<kXDim>();
+  nis_ = B.col(kXDim).squaredNorm();
 
   if (!x_.allFinite() || !P_.allFinite() || !std::isfinite(nis_)) {
     reset_from(y);
@@ -186,6 +213,13 @@ bool Ukf<N>::update(const YVec& y) {
     return false;
   }
   return clean;
+}
+
+template <int N>
+typename Ukf<N>::YVec Ukf<N>::residual(const YVec& y) const {
+  YVec r = y - offset_;
+  r.noalias() -= A_ * zhat_;
+  return r;
 }
 
 template class Ukf<12>;

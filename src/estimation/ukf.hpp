@@ -1,9 +1,19 @@
-// Unscented Kalman Filter of section 3 with state x = [a_B, w, dw] (9 entries).
+// Unscented Kalman Filter of section 3.
 //   process (eq. 4):      a_k = a_{k-1} + v_a,  w_k = w_{k-1} + (dw_{k-1} + v_dw) dT,
 //                         dw_k = dw_{k-1} + v_dw
 //   observation (eq. 2):  y_k = A z(x_k) + a_o + n_k
-// N is the number of sensors: 12 (fixed-size) or Eigen::Dynamic (any N up to
-// kMaxSensors, still without heap allocation: storage is sized for kMaxSensors).
+// The filter state is ordered [w, a_B, dw] (kFW, kFA, kFDw), so that the lower-triangular
+// square root of P moves w only in its first three columns: the other twelve sigma points
+// leave the quadratic terms of z unchanged. With that and the linearity of eq. 4 and of
+// y in z, the unscented predict and update have closed forms (docs/filter.md,
+// docs/performance.md), equal to the sigma-point computation up to rounding:
+//   predict: F P F^T + Q;
+//   update in z-space: zhat = Rz A^T R^-1 (y - a_o), Rz = (A^T R^-1 A)^-1, and
+//   K = Pxz (Pzz + Rz)^-1, x+ = x + K (zhat - zbar), P+ = P - K Pxz^T, which equals the
+//   y-space update (push-through identity) for any N >= 12 with A of full column rank.
+// N is the number of sensors: 12 (fixed-size) or Eigen::Dynamic (any N up to kMaxSensors,
+// storage sized at compile time, so no step touches the heap). Only the projection
+// zhat = M (y - a_o) depends on N.
 //
 // Threading: one instance belongs to one thread. Errors: the constructor may throw;
 // predict()/update() never throw, never allocate, and keep x and P finite (a failed
@@ -21,17 +31,27 @@ namespace gfimu {
 
 inline constexpr int kMaxSensors = 64;
 
-// Indices into the state x.
+// Indices into the published state x = [a_B, w, dw] (State::x).
 inline constexpr int kXDim = 9;
 inline constexpr int kXA = 0;
 inline constexpr int kXW = 3;
 inline constexpr int kXDw = 6;
+// Indices into the filter's own state [w, a_B, dw] (Ukf::x()).
+inline constexpr int kFW = 0;
+inline constexpr int kFA = 3;
+inline constexpr int kFDw = 6;
 
 using XVec = Eigen::Matrix<double, kXDim, 1>;
 using XMat = Eigen::Matrix<double, kXDim, kXDim>;
+using ZMat = Eigen::Matrix<double, kZDim, kZDim>;
+
+// Between the filter order [w, a, dw] and the published order [a, w, dw].
+XVec to_published(const XVec& xf);
+XMat to_published(const XMat& Pf);
+XVec to_filter(const XVec& x);
 
 struct UkfCounters {
-  std::uint64_t cholesky_recoveries = 0;  // sigma-point or innovation factorisation repaired
+  std::uint64_t cholesky_recoveries = 0;  // a factorisation of P_ww or of the innovation repaired
   std::uint64_t resets = 0;               // re-initialisations from the direct solution
 };
 
@@ -40,11 +60,8 @@ class Ukf {
  public:
   static constexpr int kMaxN = (N == Eigen::Dynamic) ? kMaxSensors : N;
   using YVec = Eigen::Matrix<double, N, 1, 0, kMaxN, 1>;
-  using YMat = Eigen::Matrix<double, N, N, 0, kMaxN, kMaxN>;
   using AMat = Eigen::Matrix<double, N, kZDim, 0, kMaxN, kZDim>;
-  using PinvMat = Eigen::Matrix<double, kZDim, N, 0, kZDim, kMaxN>;
-  using XYMat = Eigen::Matrix<double, kXDim, N, 0, kXDim, kMaxN>;
-  using YXMat = Eigen::Matrix<double, N, kXDim, 0, kMaxN, kXDim>;
+  using ProjMat = Eigen::Matrix<double, kZDim, N, 0, kZDim, kMaxN>;
 
   Ukf(const Model& model, const FilterConfig& cfg);
 
@@ -60,42 +77,40 @@ class Ukf {
   }
   // eq. 4. The model is linear, so propagating the sigma points is exactly F P F^T + Q.
   void predict(double dt);
-  // Unscented measurement update with y = A z(x) + a_o. Returns false if the step had
-  // to be repaired (factorisation failure or non-finite result).
+  // Unscented measurement update with y = A z(x) + a_o, in z-space. Returns false if the
+  // step had to be repaired (factorisation failure or non-finite result).
   bool update(const YVec& y);
 
+  // State [w, a_B, dw] and covariance in the filter's order (kFW, kFA, kFDw).
   const XVec& x() const { return x_; }
   const XMat& P() const { return P_; }
-  const YVec& innovation() const { return nu_; }
-  // Normalised innovation squared of the last update, nu^T Pyy^-1 nu (chi^2 with N dof).
+  // The z-space measurement zhat of the last update (eq. 3, noise-weighted) and the
+  // normalised innovation squared (zhat - zbar)^T (Pzz + Rz)^-1 (zhat - zbar), chi^2 with
+  // 12 degrees of freedom. It differs from the y-space NIS by a term that does not depend
+  // on the state (the residual of y outside the range of A, see residual()).
+  const ZVec& zhat() const { return zhat_; }
   double nis() const { return nis_; }
+  // y - A zhat - a_o of the last update: what the 12 entries of z cannot explain (zero
+  // for N = 12). Computed on demand, for fault detection.
+  YVec residual(const YVec& y) const;
   const UkfCounters& counters() const { return counters_; }
   int size() const { return static_cast<int>(A_.rows()); }
 
  private:
-  bool factor_sigma(const XMat& P);
   void reset_from(const YVec& y);
+  void repair_P();
 
   AMat A_;
   YVec offset_;
-  YVec R_;  // diagonal of the observation noise covariance
-  PinvMat pinv_;
+  ProjMat proj_;   // Rz A^T R^-1: zhat = proj_ (y - a_o)
+  ZMat Rz_;        // (A^T R^-1 A)^-1
   FilterConfig cfg_;
-  double lambda_ = 0.0, wm0_ = 0.0, wc0_ = 0.0, wi_ = 0.0, gamma_ = 0.0;
+  double lambda_ = 0.0, wc0_ = 0.0, wi_ = 0.0, gamma2_ = 0.0;
 
   XVec x_ = XVec::Zero();
   XMat P_ = XMat::Identity();
   XMat P0_ = XMat::Identity();
-  XMat L_ = XMat::Zero();  // sqrt((n+lambda) P), columns are sigma offsets
-  Eigen::LLT<XMat> llt_x_;
-  // Update workspace (members so that no step allocates for N = Dynamic).
-  YMat Pyy_;
-  XYMat Pxy_;
-  YXMat Kt_;
-  Eigen::Matrix<double, N, kZDim, 0, kMaxN, kZDim> APzz_;
-  Eigen::LLT<YMat> llt_y_;
-  YVec nu_;
-  YVec ybar_;
+  ZVec zhat_ = ZVec::Zero();
   double nis_ = 0.0;
   UkfCounters counters_;
 };
