@@ -21,4 +21,5 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/daemon/CMakeLists.txt)
 endif()
 
 add_subdirectory(hal)
+add_subdirectory(kernel)
 add_subdirectory(bench)

@@ -5,7 +5,7 @@
 #include "daemon/protocol.hpp"
 #include "daemon/recorder.hpp"
 #include "daemon/server.hpp"
-#include "hal/replay/replay_backend.hpp"
+#include "hal/factory.hpp"
 #include "io/config.hpp"
 
 #include <signal.h>
@@ -44,18 +44,6 @@ void setup_logging(const std::string& level) {
 
 namespace {
 
-std::unique_ptr<hal::Backend> make_backend(const Config& cfg) {
-  if (cfg.backend.type == "replay") {
-    hal::ReplayOptions o;
-    o.file = cfg.backend.file;
-    o.channels = sensor_names(cfg);
-    o.speed = cfg.backend.speed;
-    o.loop = cfg.backend.loop;
-    return std::make_unique<hal::ReplayBackend>(std::move(o));
-  }
-  throw std::runtime_error(cfg.path + ": key 'backend.type': '" + cfg.backend.type + "' is not supported");
-}
-
 void append_kv(std::string& out, const char* key, std::uint64_t v) {
   out += ",\"";
   out += key;
@@ -90,7 +78,7 @@ class Daemon {
                  engine->model.from_calibration() ? "calibration block" : "geometry", engine->model.condition_number(),
                  engine->hash);
     names_ = sensor_names(cfg_);
-    auto backend = make_backend(cfg_);
+    auto backend = hal::make_backend(cfg_);
     spdlog::info("backend: {} {} (speed {}, loop {})", backend->name(), backend->source(), cfg_.backend.speed,
                  cfg_.backend.loop);
 
@@ -209,6 +197,16 @@ class Daemon {
     append_kv(out, "backend_source", pipeline_->backend().source());
     append_kv(out, "backend_delivered", pipeline_->delivered());
     if (const std::string err = pipeline_->backend_error(); !err.empty()) append_kv(out, "backend_error", err);
+    // Backend counters: dropped epochs, reconfigured chips, CAN error frames and bus-off ...
+    out += ",\"backend_counters\":{";
+    bool first = true;
+    for (const auto& [name, value] : pipeline_->backend().counters()) {
+      if (!first) out += ',';
+      first = false;
+      append_json_string(out, name);
+      out += ':' + std::to_string(value);
+    }
+    out += '}';
     out += ",\"filter\":{\"resets\":" + std::to_string(h.resets) +
            ",\"cholesky_recoveries\":" + std::to_string(h.cholesky_recoveries) +
            ",\"time_faults\":" + std::to_string(h.time_faults) + ",\"gaps\":" + std::to_string(h.gaps) +

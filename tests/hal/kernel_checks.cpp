@@ -49,11 +49,25 @@ TEST_CASE("spidev: the ADXL355 behind each chip select probes, configures and st
     auto chip = Adxl355::probe(std::make_unique<SpiDevice>(path, SpiOptions{}), cfg);
     chip->configure();
     REQUIRE_FALSE(chip->verify_and_repair());  // the table reads back through spidev
+    // The controller's data (tests/kernel/README.md): raw(c, a, k) = +-((3c + a + 1) 1000 + 7k)
+    // LSB, negative on Y, with k advancing once per XDATA burst.
+    const int c = path.back() - '0';
     std::array<double, 3> a{}, b{};
     REQUIRE(chip->read_sample(a));
     REQUIRE(chip->read_sample(b));
-    REQUIRE(a != b);  // the controller advances one sample per XDATA burst
-    for (double v : a) REQUIRE(std::abs(v) < 8 * 9.81 * 1.01);
+    const double lsb = chip->scale();
+    REQUIRE(lsb == Approx(15.6e-6 * 9.80665));  // +/-8 g
+    // Work modulo 2^20: the 20-bit registers wrap once k is large (earlier tests read too).
+    const auto raw = [&](double v) { return std::lround(v / lsb); };
+    const auto mod20 = [](long v) { return ((v % (1L << 20)) + (1L << 20)) % (1L << 20); };
+    const long k7 = mod20(raw(a[0]) - (3 * c + 1) * 1000);
+    REQUIRE(k7 % 7 == 0);
+    REQUIRE(mod20(-raw(a[1]) - (3 * c + 2) * 1000) == k7);
+    REQUIRE(mod20(raw(a[2]) - (3 * c + 3) * 1000) == k7);
+    REQUIRE(mod20(raw(b[0]) - raw(a[0])) == 7);
+    REQUIRE(mod20(raw(a[1]) - raw(b[1])) == 7);
+    REQUIRE(mod20(raw(b[2]) - raw(a[2])) == 7);
+    for (int i = 0; i < 3; ++i) REQUIRE(std::abs(a[static_cast<size_t>(i)] / lsb - static_cast<double>(raw(a[static_cast<size_t>(i)]))) < 1e-6);
   }
   SECTION("a wrong register protocol fails the probe with the device named") {
     SpiOptions wrong;
@@ -71,8 +85,12 @@ TEST_CASE("i2c-dev on i2c-stub: the SMBus fallback probes and configures an ADXL
   auto chip = Adxl355::probe(std::move(dev), Adxl355Config{});
   chip->configure();
   REQUIRE_FALSE(chip->verify_and_repair());
+  // The guest preloads X = 1000, Y = -2000, Z = 3000 LSB at 0x1d (tests/kernel/README.md).
   std::array<double, 3> a{};
   REQUIRE(chip->read_sample(a));
+  REQUIRE(a[0] / chip->scale() == Approx(1000).margin(1e-6));
+  REQUIRE(a[1] / chip->scale() == Approx(-2000).margin(1e-6));
+  REQUIRE(a[2] / chip->scale() == Approx(3000).margin(1e-6));
   SECTION("an address with no chip is an error naming the bus and address") {
     auto none = std::make_unique<I2cDevice>(bus, 0x2a);
     REQUIRE_THROWS_WITH(Adxl355::probe(std::move(none), Adxl355Config{}), Catch::Contains(bus + "@0x2a"));
