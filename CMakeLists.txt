@@ -28,4 +28,5 @@ if(BUILD_TESTING)
   add_subdirectory(tests)
 endif()
 
-install(FILES config/gfimu.yaml config/paper-unit.yaml DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/gfimu)
+install(FILES config/gfimu.yaml config/paper-unit.yaml config/spi-4x-adxl355.yaml config/i2c-4x-adxl355.yaml
+              config/can-4-nodes.yaml DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/gfimu)

@@ -91,17 +91,44 @@ filter:
   settle_time: 0.2     # s: states this young after (re)initialisation are flagged
                        # "initialising", >= 0
 
-# backend: where samples come from (gfimud only).
+# backend: where samples come from (gfimud only). Keys depend on the type; the
+# hardware types are shown commented out below, with complete examples in
+# config/spi-4x-adxl355.yaml, config/i2c-4x-adxl355.yaml and config/can-4-nodes.yaml.
 backend:
-  type: replay         # replay (this release); spi, i2c, can are planned
-  # file (required for replay): a log CSV in the core format ("t,<sensor names>...").
-  # No default; this path is only an example.
+  type: replay         # replay | spi | i2c | can | candump
+  # file (required for replay and candump): a log CSV in the core format
+  # ("t,<sensor names>...") or a `candump -l` log. No default; this path is an example.
   file: /var/lib/gfimu/sample.csv
-  speed: 1.0           # 1 = the log's own timing, k = k times faster, 0 = as fast as
-                       # the estimator takes samples (back-pressure, nothing dropped)
-  loop: false          # true: start the file again at its end (t keeps increasing);
-                       # false: the backend reports "ended" and gfimud stays up
+  speed: 1.0           # replay, candump: 1 = the log's own timing, k = k times faster,
+                       # 0 = as fast as the estimator takes samples (nothing dropped)
+  loop: false          # replay, candump: true = start the file again at its end (t keeps
+                       # increasing); false = the backend reports "ended", gfimud stays up
   timeout: 0.5         # s without a sample before STATUS shows the backend "stalled", > 0
+  # --- spi / i2c: ADXL355 chips (hal/chips/adxl355.*) ---
+  # rate: 1000         # Hz: the chips' ODR (4000 / 2^k, nearest) and, without
+  #                    # data_ready, the poll timer; at most 4000
+  # range_g: 2         # 2, 4 or 8 (3.9, 7.8, 15.6 ug per LSB)
+  # fifo: false        # read FIFO_DATA instead of XDATA3..ZDATA1
+  # recheck: 1.0       # s between read-backs of each chip's register table; a chip
+  #                    # that reset is reconfigured and counted (STATUS backend_counters)
+  # data_ready: {chip: /dev/gpiochip0, line: 17}   # rising edges, kernel timestamps;
+  #                    # absent = poll at `rate`
+  # spi: {mode: 0, speed_hz: 5000000, bits: 8}      # spi only
+  # nodes:             # one chip each; every sensor mapped exactly once; "-S3" = reversed
+  #   - {device: /dev/spidev0.0, axes: {x: S1, y: S2, z: S3}}              # spi
+  #   - {device: /dev/i2c-1, address: 0x1d, axes: {x: S4, y: S5, z: S6}}  # i2c (0x1d or 0x53)
+  # --- can / candump: CAN nodes, DBC-style frame layouts (hal/can/*) ---
+  # interface: can0    # can only: the SocketCAN interface
+  # rate: 250          # can only: Hz at which the SYNC frame is sent
+  # sync: {id: 0x080}  # can only: send a CANopen-like SYNC (1 counter byte, 1..240);
+  #                    # absent = nodes send on their own, epochs by arrival
+  # epoch_timeout: 0.02  # s an epoch may stay incomplete before it is dropped
+  # nodes:
+  #   - id: 0x181      # 11-bit, or 29-bit with extended: true
+  #     counter: {start: 48, length: 8}   # the echoed SYNC counter (needed with sync)
+  #     signals:       # start bit, length, byte_order little_endian|big_endian, signed,
+  #                    # value = raw * scale + offset (m/s^2)
+  #       - {sensor: S1, start: 0, length: 16, byte_order: little_endian, signed: true, scale: 0.00980665, offset: 0}
 
 # socket: the Unix stream socket clients (gfimuctl) connect to (gfimud only).
 # Under systemd socket activation (gfimud.socket) the socket comes from systemd and

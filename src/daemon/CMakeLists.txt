@@ -28,3 +28,5 @@ set(sysd ${CMAKE_CURRENT_SOURCE_DIR}/../../systemd)
 install(FILES ${sysd}/gfimud.service ${sysd}/gfimud.socket DESTINATION ${GFIMU_SYSTEMD_UNIT_DIR})
 install(FILES ${sysd}/gfimu.sysusers.conf DESTINATION lib/sysusers.d RENAME gfimu.conf)
 install(FILES ${sysd}/gfimu.tmpfiles.conf DESTINATION lib/tmpfiles.d RENAME gfimu.conf)
+# The CAN drop-in and the udev rules are examples for the administrator to enable.
+install(FILES ${sysd}/gfimud-can.conf ${sysd}/60-gfimu.rules DESTINATION ${CMAKE_INSTALL_DOCDIR}/examples)
