@@ -8,10 +8,12 @@
 #include <catch2/catch.hpp>
 
 #include <linux/can.h>
+#include <linux/can/error.h>
 #include <sys/socket.h>
 
 #include <cstring>
 #include <fstream>
+#include <map>
 #include <thread>
 
 using namespace hal;
@@ -214,6 +216,12 @@ TEST_CASE("the SocketCAN backend sends SYNC and assembles the nodes' answers (so
       }
     }
   });
+  // An error frame (bus-off) first: counted, logged, and not taken for data.
+  can_frame err;
+  std::memset(&err, 0, sizeof err);
+  err.can_id = CAN_ERR_FLAG | CAN_ERR_BUSOFF;
+  err.can_dlc = 8;
+  REQUIRE(::send(sv[1], &err, sizeof err, 0) == sizeof err);
   std::stop_source stop;
   Sample s;
   for (int k = 1; k <= 5; ++k) {
@@ -224,9 +232,10 @@ TEST_CASE("the SocketCAN backend sends SYNC and assembles the nodes' answers (so
   nodes_thread.request_stop();
   nodes_thread.join();
   ::close(sv[1]);
-  bool saw = false;
-  for (const auto& [name, v] : backend.counters()) {
-    if (name == "sync_sent") saw = v >= 5;
-  }
-  REQUIRE(saw);
+  std::map<std::string, std::uint64_t> c;
+  for (const auto& [name, v] : backend.counters()) c[name] = v;
+  REQUIRE(c["sync_sent"] >= 5);
+  REQUIRE(c["epochs"] == 5);
+  REQUIRE(c["error_frames"] == 1);
+  REQUIRE(c["bus_off"] == 1);
 }
