@@ -18,10 +18,29 @@ struct FilterConfig {
   double init_std_a = 0.5;   // m/s^2
   double init_std_w = 1.0;   // rad/s
   double init_std_dw = 5.0;  // rad/s^2
+  // Beyond the paper (docs/filter.md, "Beyond the paper"); `model: paper` turns all off.
+  // a_B rotates with the body: da_B/dt = a_B x w (exact for gravity and any world-fixed
+  // specific force), so the turning of gravity in the body frame informs w where the
+  // centripetal terms are weak. The paper's eq. 4 keeps a_B constant.
+  bool rotating_a = false;
+  // Innovation-adaptive process noise: the a_B and dw noise densities are scaled by the
+  // recent normalised innovations of their entries of z (an exponential average over
+  // adapt_tau seconds, clamped to [1, adapt_max]): small while the motion is predictable,
+  // large in fast, jerky motion.
+  bool adaptive = false;
+  double adapt_tau = 0.03;  // s
+  double adapt_max = 100.0;
   // Timestamps: a gap longer than this re-initialises the filter from eq. 3 (s).
   double max_gap = 0.5;
   // States younger than this after an (re)initialisation carry the INITIALISING flag (s).
   double settle_time = 0.2;
 };
+
+// The paper's filter (section 3, eq. 4) with the same noise settings: every extension off.
+inline FilterConfig paper_filter(FilterConfig f) {
+  f.rotating_a = false;
+  f.adaptive = false;
+  return f;
+}
 
 }  // namespace gfimu

@@ -18,6 +18,12 @@ Vec6 quad(const Vec3& v) {
   return q;
 }
 
+Eigen::Matrix3d skew(const Vec3& v) {
+  Eigen::Matrix3d m;
+  m << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
+  return m;
+}
+
 template <typename Mat>
 void symmetrise(Mat& P) {
   P = (0.5 * (P + P.transpose())).eval();
@@ -101,14 +107,30 @@ void Ukf<N>::reset_from(const YVec& y) {
 
 template <int N>
 void Ukf<N>::predict(double dt) {
-  // eq. 4: x_k = F x_{k-1}, F = I except dw -> w with gain dT.
-  x_.template segment<3>(kFW) += dt * x_.template segment<3>(kFDw);
-  // F P F^T in place: rows, then columns.
-  P_.template topRows<3>() += dt * P_.template bottomRows<3>();
-  P_.template leftCols<3>() += dt * P_.template rightCols<3>();
+  if (cfg_.rotating_a) {
+    // a_B rotates with the body, a' = a + dT (a x w); its Jacobian F_aa = I - dT [w]x,
+    // F_aw = dT [a]x propagates P (the bilinear term's second-order effect is O(dT^2)).
+    const Vec3 w = x_.template segment<3>(kFW);
+    const Vec3 a = x_.template segment<3>(kFA);
+    XMat F = XMat::Identity();
+    F.template block<3, 3>(kFW, kFDw).diagonal().setConstant(dt);
+    F.template block<3, 3>(kFA, kFA) -= dt * skew(w);
+    F.template block<3, 3>(kFA, kFW) = dt * skew(a);
+    x_.template segment<3>(kFA) += dt * a.cross(w);
+    x_.template segment<3>(kFW) += dt * x_.template segment<3>(kFDw);
+    const XMat FP = F * P_;
+    P_.noalias() = FP * F.transpose();
+  } else {
+    // eq. 4: x_k = F x_{k-1}, F = I except dw -> w with gain dT.
+    x_.template segment<3>(kFW) += dt * x_.template segment<3>(kFDw);
+    // F P F^T in place: rows, then columns.
+    P_.template topRows<3>() += dt * P_.template bottomRows<3>();
+    P_.template leftCols<3>() += dt * P_.template rightCols<3>();
+  }
   // Q: v_dw enters dw directly and w through dT (eq. 4).
-  const double qa = cfg_.q_a * cfg_.q_a * dt;
-  const double qdw = cfg_.q_dw * cfg_.q_dw * dt;
+  last_dt_ = dt;
+  const double qa = cfg_.q_a * cfg_.q_a * dt * noise_scale_a();
+  const double qdw = cfg_.q_dw * cfg_.q_dw * dt * noise_scale_dw();
   const double qw = cfg_.q_w * cfg_.q_w * dt;
   for (int i = 0; i < 3; ++i) {
     P_(kFA + i, kFA + i) += qa;
@@ -185,6 +207,20 @@ bool Ukf<N>::update(const YVec& y) {
   S.template bottomRightCorner<6, 6>() = Pqq;
   S += Rz_;
 
+  if (cfg_.adaptive && last_dt_ > 0.0) {
+    // Normalised innovations of the a_B and dw entries (per entry, ~1 when consistent).
+    const ZVec nu = zhat_ - zbar;
+    double ea = 0, edw = 0;
+    for (int i = 0; i < 3; ++i) {
+      ea += nu(kZA + i) * nu(kZA + i) / S(kZA + i, kZA + i);
+      edw += nu(kZDw + i) * nu(kZDw + i) / S(kZDw + i, kZDw + i);
+    }
+    // Fast attack (a surprising innovation raises the noise at once), slow release over
+    // adapt_tau, so that the onset of a fast movement is not lagged.
+    const double decay = std::exp(-last_dt_ / cfg_.adapt_tau);
+    eps_a_ = std::max(ea / 3.0 * noise_scale_a(), 1.0 + (eps_a_ - 1.0) * decay);
+    eps_dw_ = std::max(edw / 3.0 * noise_scale_dw(), 1.0 + (eps_dw_ - 1.0) * decay);
+  }
   Eigen::LLT<ZMat> ls(S);
   if (ls.info() != Eigen::Success) {
     ++counters_.cholesky_recoveries;

@@ -25,6 +25,7 @@
 
 #include <Eigen/Dense>
 
+#include <algorithm>
 #include <cstdint>
 
 namespace gfimu {
@@ -94,6 +95,9 @@ class Ukf {
   // for N = 12). Computed on demand, for fault detection.
   YVec residual(const YVec& y) const;
   const UkfCounters& counters() const { return counters_; }
+  // Current multipliers of the a_B and dw process noise (1 unless filter.adaptive).
+  double noise_scale_a() const { return cfg_.adaptive ? std::clamp(eps_a_, 1.0, cfg_.adapt_max) : 1.0; }
+  double noise_scale_dw() const { return cfg_.adaptive ? std::clamp(eps_dw_, 1.0, cfg_.adapt_max) : 1.0; }
   int size() const { return static_cast<int>(A_.rows()); }
 
  private:
@@ -112,6 +116,8 @@ class Ukf {
   XMat P0_ = XMat::Identity();
   ZVec zhat_ = ZVec::Zero();
   double nis_ = 0.0;
+  double eps_a_ = 1.0, eps_dw_ = 1.0;  // averaged normalised innovations (adaptive noise)
+  double last_dt_ = 0.0;
   UkfCounters counters_;
 };
 

@@ -140,7 +140,30 @@ void parse_calibration(const Ctx& c, const YAML::Node& n, Config& cfg) {
 }
 
 void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
-  c.check_keys(n, "filter", {"alpha", "beta", "kappa", "process_noise", "initial_std", "max_gap", "settle_time"});
+  c.check_keys(n, "filter", {"model", "alpha", "beta", "kappa", "process_noise", "initial_std", "max_gap", "settle_time",
+                             "rotating_a", "adaptive"});
+  if (n["model"]) {
+    const std::string m = c.str(n["model"], "filter.model");
+    if (m == "paper") {
+      f = paper_filter(f);
+    } else if (m != "gfimu") {
+      c.fail(n["model"], "filter.model", "must be paper (eq. 4 as published) or gfimu (the default)");
+    }
+  }
+  if (n["rotating_a"]) f.rotating_a = c.boolean(n["rotating_a"], "filter.rotating_a");
+  if (const auto& ad = n["adaptive"]) {
+    if (ad.IsScalar()) {
+      f.adaptive = c.boolean(ad, "filter.adaptive");
+    } else {
+      c.check_keys(ad, "filter.adaptive", {"enabled", "tau", "max"});
+      f.adaptive = ad["enabled"] ? c.boolean(ad["enabled"], "filter.adaptive.enabled") : true;
+      if (ad["tau"]) f.adapt_tau = c.positive(ad["tau"], "filter.adaptive.tau");
+      if (ad["max"]) {
+        f.adapt_max = c.num(ad["max"], "filter.adaptive.max");
+        if (f.adapt_max < 1) c.fail(ad["max"], "filter.adaptive.max", "must be >= 1");
+      }
+    }
+  }
   if (n["alpha"]) f.alpha = c.positive(n["alpha"], "filter.alpha");
   if (n["beta"]) f.beta = c.non_negative(n["beta"], "filter.beta");
   if (n["kappa"]) f.kappa = c.num(n["kappa"], "filter.kappa");

@@ -18,6 +18,8 @@ constexpr double kDeg = kPi / 180.0;
 struct Rate {
   virtual ~Rate() = default;
   virtual void eval(double t, Vec3& w, Vec3& dw) const = 0;
+  // Specific force from linear acceleration (body frame), on top of gravity.
+  virtual Vec3 linear(double) const { return Vec3::Zero(); }
 };
 
 struct Sines final : Rate {
@@ -42,11 +44,12 @@ struct Hand final : Rate {
   struct Pulse {
     double t0, len;
     Vec3 amp;
+    Vec3 acc;  // the hand's linear acceleration during the movement, m/s^2
   };
   std::vector<Pulse> pulses;
+  Sines tremor;  // physiological tremor: a hand is never perfectly still
   void eval(double t, Vec3& w, Vec3& dw) const override {
-    w.setZero();
-    dw.setZero();
+    tremor.eval(t, w, dw);
     for (const auto& p : pulses) {
       if (t < p.t0 || t > p.t0 + p.len) continue;
       // One full sine period: w goes up, reverses and comes back (a swing), smoothed by
@@ -59,6 +62,15 @@ struct Hand final : Rate {
       w += p.amp * (win * s);
       dw += p.amp * (dwin * s + win * ds);
     }
+  }
+  Vec3 linear(double t) const override {
+    Vec3 a = Vec3::Zero();
+    for (const auto& p : pulses) {
+      if (t < p.t0 || t > p.t0 + p.len) continue;
+      const double u = (t - p.t0) / p.len;
+      a += p.acc * (std::sin(kPi * u) * std::sin(kPi * u) * std::sin(2 * kPi * u));
+    }
+    return a;
   }
 };
 
@@ -95,11 +107,17 @@ std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, std::
     }
     return s;
   }
-  if (motion == "hand") {
+  if (motion == "hand" || motion == "hand-busy") {
     auto h = std::make_unique<Hand>();
+    for (int i = 0; i < 3; ++i) {
+      for (int k = 0; k < 3; ++k) {  // 4-12 Hz, about 1 deg/s RMS per axis in all
+        h->tremor.terms[i].push_back({(0.4 + 0.6 * u(rng)) * kDeg, 4.0 + 8.0 * u(rng), 2 * kPi * u(rng)});
+      }
+    }
+    const bool pauses = motion == "hand";
     double t = 0.5;
     while (t < seconds) {
-      const double kind = u(rng);
+      const double kind = pauses ? u(rng) : 0.25 + 0.75 * u(rng);
       double len = 0, amp = 0;
       if (kind < 0.25) {  // pause
         t += 0.5 + 2.0 * u(rng);
@@ -114,7 +132,9 @@ std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, std::
         len = 0.15 + 0.25 * u(rng);
         amp = (400 + 1000 * u(rng)) * kDeg;
       }
-      h->pulses.push_back({t, len, random_unit(rng) * amp});
+      // The hand translates as it turns: about 1 m/s^2 per 100 deg/s, up to ~15 m/s^2.
+      const double acc = std::min(15.0, amp / kDeg / 100.0) * (0.5 + u(rng));
+      h->pulses.push_back({t, len, random_unit(rng) * amp, random_unit(rng) * acc});
       // Overlap some segments so that axes mix.
       t += len * (0.5 + 0.6 * u(rng));
     }
@@ -125,7 +145,7 @@ std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, std::
 
 }  // namespace
 
-std::vector<std::string> motion_names() { return {"zrot", "calibration", "table", "hand", "static"}; }
+std::vector<std::string> motion_names() { return {"zrot", "calibration", "table", "hand", "hand-busy", "static"}; }
 
 Trajectory make_motion(const std::string& motion, double seconds, double rate, std::uint64_t seed) {
   if (!(seconds > 0) || !(rate > 0)) throw std::invalid_argument("seconds and rate must be > 0");
@@ -146,7 +166,7 @@ Trajectory make_motion(const std::string& motion, double seconds, double rate, s
     const double t = static_cast<double>(k) * dt;
     tr.t[k] = t;
     profile->eval(t, tr.w[k], tr.dw[k]);
-    tr.a[k] = q.toRotationMatrix().transpose() * Vec3(0, 0, kGravity);
+    tr.a[k] = q.toRotationMatrix().transpose() * Vec3(0, 0, kGravity) + profile->linear(t);
     for (int s = 0; s < kSub; ++s) {
       Vec3 wm, dwm;
       profile->eval(t + (s + 0.5) * dt / kSub, wm, dwm);

@@ -24,7 +24,9 @@ struct Trajectory {
 // zrot:        the paper's Fig. 4, a rotation about the body z-axis with reversals
 // calibration: an overlay of all rotational freedoms of a 3D rotation table (section 4)
 // table:       one random sinusoid per axis, 60-250 deg/s, 0.1-0.6 Hz
-// hand:        hand-held-like motion: pauses, slow drifts, reversals and fast flicks
+// hand:        hand-held-like motion: pauses, slow drifts, reversals and fast flicks (up
+//              to 1400 deg/s) over a 4-12 Hz tremor of about 1 deg/s
+// hand-busy:   the same without pauses
 // static:      at rest
 std::vector<std::string> motion_names();
 Trajectory make_motion(const std::string& motion, double seconds, double rate, std::uint64_t seed);

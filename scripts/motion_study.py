@@ -1,0 +1,142 @@
+#!/usr/bin/env python3
+"""Realistic-motion study: the paper's UKF against gfimu's estimator on hand-held-like
+motion and the rotation table.
+
+Units: irregular 12-sensor units (four nodes within +-3..5 cm, tilted non-orthogonal
+triads, 0.03 m/s^2 noise) and the paper-like unit. Motions (gfimu-sim): 'hand' (pauses,
+slow drifts, reversals, flicks up to ~1400 deg/s over tremor), 'hand-busy' (no pauses),
+'table'. Rates 286 Hz (hand) and 250 Hz (table).
+
+  motion_study.py --bin build/src --out DIR [--grid] [--filter KEY=VALUE ...]
+
+--grid searches the paper filter's best single constant tuning (process_noise dw and a_B)
+over the whole set. Prints w RMS per log and error by |w| band.
+"""
+import argparse, itertools, json, os, subprocess, sys
+import numpy as np
+
+DEG = 180 / np.pi
+BANDS = [0, 17, 60, 200, 1e9]  # deg/s
+
+
+def run(cmd):
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0:
+        sys.exit('motion_study: %s failed:\n%s' % (' '.join(cmd), r.stderr))
+    return r.stdout
+
+
+def random_unit(rng, path, noise=0.03):
+    L = rng.uniform(0.03, 0.05)
+    while True:
+        nodes = rng.uniform(-L, L, (4, 3))
+        if abs(np.linalg.det(nodes[1:4] - nodes[0])) > 0.2 * L ** 3:
+            break
+    lines = ['# irregular unit: nodes within +-%.3f m, tilted non-orthogonal triads' % L, 'sensors:']
+    k = 1
+    for n in nodes:
+        M = np.eye(3) + rng.normal(0, 0.25, (3, 3))
+        for ax in M:
+            ax = ax / np.linalg.norm(ax)
+            lines += ['  - name: S%d' % k, '    position: [%.6f, %.6f, %.6f]' % tuple(n),
+                      '    axis: [%.6f, %.6f, %.6f]' % tuple(ax), '    noise_std: %g' % noise]
+            k += 1
+    open(path, 'w').write('\n'.join(lines) + '\n')
+
+
+def load(path):
+    with open(path) as f:
+        lines = [l for l in f if l.strip() and not l.startswith('#')]
+    hdr = lines[0].strip().split(',')
+    M = np.loadtxt(lines[1:], delimiter=',', ndmin=2)
+    return {h: M[:, i] for i, h in enumerate(hdr)}
+
+
+def make_set(a):
+    rng = np.random.default_rng(a.seed)
+    logs = []
+    for i in range(a.units):
+        unit = os.path.join(a.out, 'unit%d.yaml' % i)
+        random_unit(rng, unit)
+        for motion in ('hand', 'hand-busy'):
+            name = os.path.join(a.out, '%s%d' % (motion, i))
+            if not os.path.exists(name + '.csv'):
+                run([os.path.join(a.bin, 'gfimu-sim'), '--config', unit, '--out', name, '--motion', motion,
+                     '--seconds', str(a.seconds), '--rate', '286', '--seed', str(10 + i)])
+            logs.append((name, name + '.true.yaml'))
+    name = os.path.join(a.out, 'table')
+    if not os.path.exists(name + '.csv'):
+        run([os.path.join(a.bin, 'gfimu-sim'), '--config', a.plan, '--out', name, '--motion', 'table',
+             '--seconds', str(a.seconds), '--rate', '250', '--seed', '77', '--noise', '0.05'])
+    logs.append((name, name + '.true.yaml'))
+    return logs
+
+
+def score(est, truth, warmup=2.0):
+    E, T = load(est), load(truth)
+    ok = E['t'] >= E['t'][0] + warmup
+    w = np.column_stack([T[k][ok] for k in ('wx', 'wy', 'wz')])
+    ew = np.column_stack([E[k][ok] - T[k][ok] for k in ('wx', 'wy', 'wz')])
+    edw = np.column_stack([E[k][ok] - T[k][ok] for k in ('dwx', 'dwy', 'dwz')])
+    ea = np.column_stack([E[k][ok] - T[k][ok] for k in ('ax', 'ay', 'az')])
+    nw = np.linalg.norm(w, axis=1) * DEG
+    sq = (ew ** 2).sum(1)
+    bands = []
+    for lo, hi in zip(BANDS[:-1], BANDS[1:]):
+        m = (nw >= lo) & (nw < hi)
+        bands.append((float(np.sqrt(sq[m].mean() / 3) * DEG) if m.any() else 0.0, float(sq[m].sum() / sq.sum())))
+    return {'w': float(np.sqrt(sq.mean() / 3) * DEG), 'dw': float(np.sqrt((edw ** 2).mean()) * DEG),
+            'a': float(np.sqrt((ea ** 2).mean())), 'bands': bands}
+
+
+def evaluate(a, logs, filt, tag):
+    res = {}
+    for name, cfg in logs:
+        c = os.path.join(a.out, 'cfg-%s.yaml' % tag)
+        with open(c, 'w') as f:
+            f.write(open(cfg).read())
+            f.write(filt)
+        est = os.path.join(a.out, '%s.%s.est.csv' % (os.path.basename(name), tag))
+        run([os.path.join(a.bin, 'gfimu-replay'), '--quiet', '--config', c, '--input', name + '.csv', '--output', est])
+        res[os.path.basename(name)] = score(est, name + '.truth.csv')
+    return res
+
+
+def total(res):
+    return float(np.sqrt(np.mean([r['w'] ** 2 for r in res.values()])))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('--bin', required=True)
+    ap.add_argument('--plan', default='config/paper-unit.yaml')
+    ap.add_argument('--out', required=True)
+    ap.add_argument('--units', type=int, default=3)
+    ap.add_argument('--seconds', type=float, default=60)
+    ap.add_argument('--seed', type=int, default=5)
+    ap.add_argument('--grid', action='store_true')
+    ap.add_argument('--filter', action='append', default=[], help='extra filter: YAML text appended to each config')
+    a = ap.parse_args()
+    os.makedirs(a.out, exist_ok=True)
+    logs = make_set(a)
+    if a.grid:
+        best = None
+        for qdw, qa in itertools.product([1, 3, 10, 30, 100, 300], [1, 3, 10]):
+            filt = 'filter:\n  process_noise: {a_B: %g, dw: %g}\n' % (qa, qdw)
+            res = evaluate(a, logs, filt, 'grid')
+            t = total(res)
+            print('dw %6g a_B %4g  w RMS %.3f deg/s  ' % (qdw, qa, t) +
+                  ' '.join('%s %.2f' % (k, v['w']) for k, v in res.items()), flush=True)
+            if best is None or t < best[0]:
+                best = (t, qdw, qa)
+        print('best: dw %g a_B %g -> %.3f deg/s' % (best[1], best[2], best[0]))
+    for i, f in enumerate(a.filter):
+        res = evaluate(a, logs, f.replace('\\n', '\n') + '\n', 'f%d' % i)
+        print('filter %r: w RMS %.3f deg/s' % (f, total(res)))
+        for k, v in res.items():
+            print('  %-12s w %.3f dw %.2f a %.4f  bands %s' % (k, v['w'], v['dw'], v['a'],
+                  ' '.join('%.2f(%.0f%%)' % (b[0], 100 * b[1]) for b in v['bands'])))
+
+
+if __name__ == '__main__':
+    main()
