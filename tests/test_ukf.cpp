@@ -282,7 +282,8 @@ TEST_CASE("the estimator never emits NaN or Inf and recovers from bad input", "[
     if (k == 100) REQUIRE((s.flags & kFlagInvalid) != 0);
     if (k == 300) REQUIRE((s.flags & kFlagTimeFault) != 0);
   }
-  REQUIRE(est->health().invalid_samples == 1);
+  REQUIRE(est->health().invalid_samples == 2);  // the NaN, and 1e300 (out of range)
+  REQUIRE(est->health().out_of_range == 1);
   REQUIRE(est->health().time_faults >= 1);
   // A gap longer than max_gap re-initialises from eq. 3.
   const auto resets = est->health().resets;
@@ -331,6 +332,23 @@ TEST_CASE("a steady step performs no heap allocation", "[ukf][alloc]") {
   };
   SECTION("N = 12 (fixed size)") { REQUIRE(check(paper_unit()) == 0); }
   SECTION("N = 24 (dynamic size)") { REQUIRE(check(paper_unit(4)) == 0); }
+  SECTION("N = 24 with a stuck sensor excluded") {
+    const auto unit = paper_unit(4);
+    const Model model(unit);
+    auto est = make_estimator(model, FilterConfig{});
+    const Run run = simulate(unit, "table", 2.0, 4);
+    const size_t N = unit.size();
+    std::vector<double> y(N);
+    long before = 0;
+    for (size_t k = 0; k < 2000; ++k) {
+      if (k == 10) before = g_allocs.load();
+      std::copy_n(&run.y[(k % run.tr.t.size()) * N], N, y.begin());
+      y[5] = 1.0;  // stuck
+      est->step(static_cast<double>(k) * 0.004, y);
+    }
+    REQUIRE(est->health().excluded_mask == (1u << 5));
+    REQUIRE(g_allocs.load() - before == 0);
+  }
   SECTION("the counter itself works") {
     const long before = g_allocs.load();
     auto* p = new std::vector<int>(100);

@@ -42,8 +42,12 @@ class CanBackend final : public Backend {
   std::optional<CanSyncOptions> sync_;
   std::uint8_t sync_counter_ = 1;
   std::int64_t next_sync_ns_ = 0;
+  // SYNC back-off while the bus is off or sends fail: doubling up to 2 s, cleared by the
+  // next frame received.
+  std::int64_t sync_backoff_ns_ = 0;
+  void back_off_sync();
   std::uint64_t seq_ = 0;
-  std::atomic<std::uint64_t> epochs_{0}, dropped_{0}, missing_{0}, error_frames_{0}, bus_off_{0}, sync_sent_{0},
+  std::atomic<std::uint64_t> epochs_{0}, dropped_{0}, missing_{0}, error_frames_{0}, bus_off_{0}, sync_sent_{0}, sync_backoffs_{0},
       send_errors_{0};
 };
 

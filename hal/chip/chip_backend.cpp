@@ -2,6 +2,8 @@
 
 #include <time.h>
 
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <system_error>
 
@@ -64,6 +66,18 @@ bool ChipBackend::wait_trigger(std::int64_t& t_ns, const std::stop_token& stop) 
 
 NextResult ChipBackend::next(Sample& out, std::stop_token stop) {
   for (;;) {
+    if (backoff_ns_ > 0) {
+      // A bus that keeps failing: pause (waking for stop requests), then re-check every
+      // chip before the next read, so a chip that reset is reconfigured.
+      counters_.backoffs.fetch_add(1, std::memory_order_relaxed);
+      for (std::int64_t left = backoff_ns_; left > 0 && !stop.stop_requested(); left -= kStopSliceNs) {
+        timespec ts{0, std::min(left, kStopSliceNs)};
+        ::nanosleep(&ts, nullptr);
+      }
+      if (stop.stop_requested()) return NextResult::kStopped;
+      next_check_ns_ = 0;
+      next_due_ns_ = 0;  // the timer grid restarts: the pause is not counted as missed ticks
+    }
     std::int64_t t_ns = 0;
     if (!wait_trigger(t_ns, stop)) return NextResult::kStopped;
     const std::int64_t now = mono_ns();
@@ -76,14 +90,17 @@ NextResult ChipBackend::next(Sample& out, std::stop_token stop) {
           if (n.chip->verify_and_repair()) counters_.reconfigured.fetch_add(1, std::memory_order_relaxed);
         } catch (const std::system_error&) {
           ok = false;  // a bus error during the check: this epoch is not trusted
+          counters_.bus_errors.fetch_add(1, std::memory_order_relaxed);
         }
       }
     }
     out.n = static_cast<int>(opt_.channels);
     for (auto& n : nodes_) {
       std::array<double, 3> v{};
-      if (!ok || !n.chip->read_sample(v)) {
+      if (!ok) break;
+      if (!n.chip->read_sample(v)) {
         ok = false;
+        counters_.bus_errors.fetch_add(1, std::memory_order_relaxed);
         break;
       }
       for (size_t a = 0; a < 3; ++a) {
@@ -92,7 +109,18 @@ NextResult ChipBackend::next(Sample& out, std::stop_token stop) {
     }
     if (!ok) {
       counters_.dropped.fetch_add(1, std::memory_order_relaxed);  // never fuse a stale value
+      if (++fail_run_ >= kBackoffAfter) {
+        const auto period = static_cast<std::int64_t>(1e9 / opt_.rate_hz);
+        backoff_ns_ = backoff_ns_ == 0 ? period : std::min(2 * backoff_ns_, kMaxBackoffNs);
+        if (fail_run_ == kBackoffAfter) spdlog::warn("{}: {} failed epochs in a row; backing off", name(), fail_run_);
+      }
       continue;
+    }
+    if (fail_run_ > 0) {
+      if (fail_run_ >= kBackoffAfter) spdlog::info("{}: bus reads succeed again after {} failed epochs", name(), fail_run_);
+      counters_.recoveries.fetch_add(1, std::memory_order_relaxed);
+      fail_run_ = 0;
+      backoff_ns_ = 0;
     }
     out.t = static_cast<double>(t_ns) * 1e-9;
     out.seq = seq_++;
@@ -106,7 +134,10 @@ std::vector<std::pair<std::string, std::uint64_t>> ChipBackend::counters() const
   return {{"epochs", counters_.epochs.load()},
           {"dropped_epochs", counters_.dropped.load()},
           {"reconfigured", counters_.reconfigured.load()},
-          {"missed_edges", counters_.missed_edges.load()}};
+          {"missed_edges", counters_.missed_edges.load()},
+          {"bus_errors", counters_.bus_errors.load()},
+          {"backoffs", counters_.backoffs.load()},
+          {"recoveries", counters_.recoveries.load()}};
 }
 
 }  // namespace hal

@@ -45,7 +45,16 @@ struct BackendCounters {
   std::atomic<std::uint64_t> dropped{0};          // epochs lost to a failed chip read
   std::atomic<std::uint64_t> reconfigured{0};     // chips found reset and reconfigured
   std::atomic<std::uint64_t> missed_edges{0};     // data-ready edges (or timer ticks) missed while busy
+  std::atomic<std::uint64_t> bus_errors{0};       // failed transfers (EIO, NACK, SPI error)
+  std::atomic<std::uint64_t> backoffs{0};         // pauses after consecutive failed epochs
+  std::atomic<std::uint64_t> recoveries{0};       // good epochs after a run of failures
 };
+
+// After kBackoffAfter consecutive failed epochs the backend pauses before the next read,
+// doubling from one sample period up to kMaxBackoffNs, re-checks every chip's
+// configuration (a chip that browned out is reconfigured), and tries again.
+inline constexpr int kBackoffAfter = 3;
+inline constexpr std::int64_t kMaxBackoffNs = 1'000'000'000;
 
 class ChipBackend final : public Backend {
  public:
@@ -67,6 +76,8 @@ class ChipBackend final : public Backend {
   std::uint64_t seq_ = 0;
   std::int64_t next_due_ns_ = 0;
   std::int64_t next_check_ns_ = 0;
+  int fail_run_ = 0;              // consecutive failed epochs
+  std::int64_t backoff_ns_ = 0;   // current pause, 0 while reads succeed
 };
 
 }  // namespace hal

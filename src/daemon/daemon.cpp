@@ -14,7 +14,10 @@
 #include <spdlog/spdlog.h>
 #include <systemd/sd-daemon.h>
 
+#include <unistd.h>
+
 #include <cstdlib>
+#include <deque>
 #include <optional>
 #include <stdexcept>
 
@@ -78,6 +81,10 @@ class Daemon {
                  engine->model.from_calibration() ? "calibration block" : "geometry", engine->model.condition_number(),
                  engine->hash);
     names_ = sensor_names(cfg_);
+    if (::geteuid() == 0) {
+      spdlog::warn("running as root: gfimud needs no privileges beyond its devices and socket; run it as an "
+                   "unprivileged user (the systemd unit uses User=gfimu)");
+    }
     auto backend = hal::make_backend(cfg_);
     spdlog::info("backend: {} {} (speed {}, loop {})", backend->name(), backend->source(), cfg_.backend.speed,
                  cfg_.backend.loop);
@@ -124,10 +131,50 @@ class Daemon {
   }
 
  private:
+  // Recent faults for STATUS.events (control thread only), newest last.
+  void event(std::string what) {
+    if (events_.size() == kMaxEvents) events_.pop_front();
+    events_.push_back({static_cast<double>(monotonic_ns() - start_ns_) * 1e-9, std::move(what)});
+    ++events_total_;
+  }
+
+  // Turns counter increments of the estimator into events (and log lines).
+  void health_events(const HealthSnapshot& h) {
+    const HealthSnapshot& o = last_health_;
+    auto count = [&](std::uint64_t now, std::uint64_t before, const char* what) {
+      if (now > before) event(std::string(what) + " (" + std::to_string(now - before) + ")");
+    };
+    count(h.time_faults, o.time_faults, "time_fault: timestamp not increasing");
+    count(h.gaps, o.gaps, "gap: timestamp gap over filter.max_gap, filter re-initialised");
+    count(h.out_of_range, o.out_of_range, "out_of_range: sample refused");
+    count(h.invalid_samples - h.out_of_range, o.invalid_samples - o.out_of_range, "invalid: non-finite sample refused");
+    if (h.divergences > o.divergences) {
+      spdlog::warn("filter diverged (NIS test): re-initialised from the direct solution ({} so far)", h.divergences);
+      count(h.divergences, o.divergences, "diverged: NIS test failed, filter re-initialised");
+    }
+    if (h.faulty_mask != o.faulty_mask || h.excluded_mask != o.excluded_mask) {
+      const std::string now = sensor_list(h.faulty_mask);
+      spdlog::warn("sensor health: faulty [{}], excluded [{}]", now, sensor_list(h.excluded_mask));
+      event("sensors faulty: [" + now + "], excluded: [" + sensor_list(h.excluded_mask) + "]");
+    }
+    last_health_ = h;
+  }
+
+  std::string sensor_list(std::uint64_t mask) const {
+    std::string out;
+    for (std::size_t i = 0; i < names_.size() && i < 64; ++i) {
+      if (!((mask >> i) & 1u)) continue;
+      if (!out.empty()) out += ',';
+      out += names_[i];
+    }
+    return out;
+  }
+
   void tick() {
     pipeline_->reap();
     const HealthSnapshot h = pipeline_->health();
     const BackendState bs = pipeline_->backend_state();
+    health_events(h);
     if (!ready_ && h.samples > 0) {
       ready_ = true;
       spdlog::info("backend delivering; ready");
@@ -138,6 +185,7 @@ class Daemon {
       if (bs == BackendState::kError) spdlog::error("backend failed: {}", pipeline_->backend_error());
       if (bs == BackendState::kStalled) spdlog::warn("backend stalled: no sample for {} s", cfg_.backend.timeout);
       if (bs == BackendState::kRunning && last_backend_state_ == BackendState::kStalled) spdlog::info("backend resumed");
+      event(std::string("backend ") + backend_state_name(bs));
       const std::string st = std::string("STATUS=backend ") + backend_state_name(bs);
       sd_notify(0, st.c_str());
       last_backend_state_ = bs;
@@ -147,6 +195,7 @@ class Daemon {
       if (rs.state == RecorderStatus::State::kError && !recording_error_logged_) {
         recording_error_logged_ = true;
         spdlog::error("recording stopped: {} (estimation continues)", rs.error);
+        event("recording stopped: " + rs.error);
       }
     }
     // Watchdog from the estimation loop's own heartbeat: a stuck estimator stops the
@@ -174,11 +223,13 @@ class Daemon {
       pipeline_->install(std::move(e));
       ++reloads_;
       spdlog::info("SIGHUP: calibration reloaded from {} (hash {})", next.path, hash);
+      event("reload: calibration " + hash);
     } catch (const std::exception& ex) {
       ++reload_errors_;
       last_reload_error_ = ex.what();
       const Engine* a = pipeline_->active();
       spdlog::error("SIGHUP: keeping calibration {}: {}", a ? a->hash : "?", ex.what());
+      event(std::string("reload refused: ") + ex.what());
     }
     sd_notify(0, "READY=1");
   }
@@ -193,7 +244,14 @@ class Daemon {
     append_kv(out, "samples", h.samples);
     append_kv(out, "dropped", pipeline_->dropped());
     append_kv(out, "backend", pipeline_->backend().name());
-    append_kv(out, "backend_state", backend_state_name(pipeline_->backend_state()));
+    const BackendState bs = pipeline_->backend_state();
+    append_kv(out, "backend_state", backend_state_name(bs));
+    // degraded: states are not live (backend stalled or failed) or a sensor is faulty.
+    std::string why;
+    if (bs == BackendState::kStalled || bs == BackendState::kError) why += std::string("backend ") + backend_state_name(bs);
+    if (h.faulty_mask) why += (why.empty() ? "" : "; ") + std::string("faulty sensors ") + sensor_list(h.faulty_mask);
+    append_kv(out, "health", !ready_ ? "starting" : why.empty() ? "ok" : "degraded");
+    if (!why.empty()) append_kv(out, "health_reason", why);
     append_kv(out, "backend_source", pipeline_->backend().source());
     append_kv(out, "backend_delivered", pipeline_->delivered());
     if (const std::string err = pipeline_->backend_error(); !err.empty()) append_kv(out, "backend_error", err);
@@ -211,7 +269,34 @@ class Daemon {
            ",\"cholesky_recoveries\":" + std::to_string(h.cholesky_recoveries) +
            ",\"time_faults\":" + std::to_string(h.time_faults) + ",\"gaps\":" + std::to_string(h.gaps) +
            ",\"invalid_samples\":" + std::to_string(h.invalid_samples) +
-           ",\"nonfinite_suppressed\":" + std::to_string(h.nonfinite_suppressed) + "}";
+           ",\"out_of_range\":" + std::to_string(h.out_of_range) +
+           ",\"divergences\":" + std::to_string(h.divergences) +
+           ",\"sensor_faults\":" + std::to_string(h.sensor_faults) +
+           ",\"sensor_recoveries\":" + std::to_string(h.sensor_recoveries) +
+           ",\"stale_published\":" + std::to_string(h.stale_published) +
+           ",\"nonfinite_suppressed\":" + std::to_string(h.nonfinite_suppressed);
+    out += ",\"faulty_sensors\":[";
+    for (std::size_t i = 0, k = 0; i < names_.size() && i < 64; ++i) {
+      if (!((h.faulty_mask >> i) & 1u)) continue;
+      if (k++) out += ',';
+      append_json_string(out, names_[i]);
+    }
+    out += "],\"excluded_sensors\":[";
+    for (std::size_t i = 0, k = 0; i < names_.size() && i < 64; ++i) {
+      if (!((h.excluded_mask >> i) & 1u)) continue;
+      if (k++) out += ',';
+      append_json_string(out, names_[i]);
+    }
+    out += "]}";
+    append_kv(out, "events_total", events_total_);
+    out += ",\"events\":[";
+    for (std::size_t i = 0; i < events_.size(); ++i) {
+      out += i ? ",{\"uptime\":" : "{\"uptime\":";
+      append_json_number(out, events_[i].uptime);
+      append_kv(out, "event", events_[i].what);
+      out += '}';
+    }
+    out += ']';
     out += ",\"calibration\":{\"file\":";
     append_json_string(out, e ? e->file : "");
     append_kv(out, "hash", e ? e->hash : "");
@@ -228,7 +313,8 @@ class Daemon {
            ",\"messages_dropped\":" + std::to_string(ss.messages_dropped) +
            ",\"bad_requests\":" + std::to_string(ss.bad_requests) +
            ",\"oversized_requests\":" + std::to_string(ss.oversized_requests) +
-           ",\"states_skipped\":" + std::to_string(ss.states_skipped) + "}";
+           ",\"states_skipped\":" + std::to_string(ss.states_skipped) +
+           ",\"rate_limited\":" + std::to_string(ss.rate_limited) + "}";
     out += ",\"recording\":{\"state\":";
     if (!recorder_) {
       out += "\"off\"}";
@@ -326,6 +412,14 @@ class Daemon {
   std::uint64_t generation_ = 1;
   std::uint64_t reloads_ = 0, reload_errors_ = 0;
   std::string last_reload_error_;
+  struct Event {
+    double uptime;
+    std::string what;
+  };
+  static constexpr std::size_t kMaxEvents = 32;
+  std::deque<Event> events_;
+  std::uint64_t events_total_ = 0;
+  HealthSnapshot last_health_;
 };
 
 }  // namespace

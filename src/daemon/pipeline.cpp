@@ -188,6 +188,8 @@ void Pipeline::estimation_loop(std::stop_token stop) {
   std::uint64_t index = 0;
   EstimatorHealth base;
   const std::uint64_t one = 1;
+  bool stale = false;
+  const auto stall_ns = static_cast<std::int64_t>(opt_.stall_timeout * 1e9);
   while (!stop.stop_requested()) {
     heartbeat_.fetch_add(1, std::memory_order_relaxed);
     // Sample boundary: adopt a new calibration if one is waiting and the previous
@@ -201,6 +203,10 @@ void Pipeline::estimation_loop(std::stop_token stop) {
         base.time_faults += old.time_faults;
         base.gaps += old.gaps;
         base.invalid_samples += old.invalid_samples;
+        base.out_of_range += old.out_of_range;
+        base.divergences += old.divergences;
+        base.sensor_faults += old.sensor_faults;
+        base.sensor_recoveries += old.sensor_recoveries;
         // active_ moves first: once the control thread sees (and frees) the retired
         // engine, active() can no longer return it.
         Engine* old_engine = current_;
@@ -212,8 +218,23 @@ void Pipeline::estimation_loop(std::stop_token stop) {
     const std::uint32_t seen = pushes_.load(std::memory_order_seq_cst);
     if (!queue_.try_pop(s)) {
       wait_for_sample(seen);
+      // A silent backend: republish the last state once, flagged invalid and stale.
+      const int bs = backend_state_.load(std::memory_order_acquire);
+      if (index > 0 && !stale && state_is_finite(p) && bs != static_cast<int>(BackendState::kEnded) &&
+          bs != static_cast<int>(BackendState::kStopped) && queue_.empty() &&
+          monotonic_ns() - p.rx_ns > stall_ns) {
+        stale = true;
+        p.index = index++;
+        p.flags |= kFlagInvalid | kFlagStale | kFlagDegraded;
+        p.pub_ns = monotonic_ns();
+        ring_->publish(p);
+        h.stale_published += 1;
+        health_.store(h);
+        [[maybe_unused]] const ssize_t n = ::write(notify_.get(), &one, sizeof one);
+      }
       continue;
     }
+    stale = false;
     const State st = current_->est->step(s.t, std::span<const double>(s.y.data(), static_cast<std::size_t>(s.n)));
     p.index = index;
     p.seq = s.seq;
@@ -223,7 +244,7 @@ void Pipeline::estimation_loop(std::stop_token stop) {
       p.sd[static_cast<std::size_t>(i)] = st.std(i);
     }
     p.flags = st.flags;
-    if ((st.flags & (kFlagRepaired | kFlagTimeFault)) || (s.status & (hal::kSampleOverrun | hal::kSampleLooped))) {
+    if ((st.flags & (kFlagRepaired | kFlagTimeFault | kFlagSensorFault | kFlagDiverged)) || (s.status & (hal::kSampleOverrun | hal::kSampleLooped))) {
       p.flags |= kFlagDegraded;
     }
     p.nis = st.nis;
@@ -245,6 +266,12 @@ void Pipeline::estimation_loop(std::stop_token stop) {
     h.time_faults = base.time_faults + eh.time_faults;
     h.gaps = base.gaps + eh.gaps;
     h.invalid_samples = base.invalid_samples + eh.invalid_samples;
+    h.out_of_range = base.out_of_range + eh.out_of_range;
+    h.divergences = base.divergences + eh.divergences;
+    h.sensor_faults = base.sensor_faults + eh.sensor_faults;
+    h.sensor_recoveries = base.sensor_recoveries + eh.sensor_recoveries;
+    h.faulty_mask = eh.faulty_mask;
+    h.excluded_mask = eh.excluded_mask;
     h.nonfinite_suppressed = nonfinite_;
     h.engine_generation = current_->generation;
     health_.store(h);

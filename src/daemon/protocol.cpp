@@ -277,7 +277,8 @@ void append_flag_names(std::string& out, std::uint32_t flags) {
     std::uint32_t bit;
     const char* name;
   } kNames[] = {{kFlagInitialising, "initialising"}, {kFlagReset, "reset"},     {kFlagRepaired, "repaired"},
-                {kFlagTimeFault, "time_fault"},     {kFlagInvalid, "invalid"}, {kFlagDegraded, "degraded"}};
+                {kFlagTimeFault, "time_fault"},     {kFlagInvalid, "invalid"}, {kFlagSensorFault, "sensor_fault"},
+                {kFlagDiverged, "diverged"},        {kFlagDegraded, "degraded"}, {kFlagStale, "stale"}};
   out.push_back('[');
   bool first = true;
   for (const auto& n : kNames) {

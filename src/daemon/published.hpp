@@ -11,6 +11,9 @@ namespace gfimu::daemon {
 // The estimate is usable but its inputs were not clean (repaired factorisation, time
 // fault, late or looped sample).
 inline constexpr std::uint32_t kFlagDegraded = 1u << 8;
+// No sample for backend.timeout: the last state republished once, flagged invalid, so a
+// client that polls or watches never takes a frozen estimate for a live one.
+inline constexpr std::uint32_t kFlagStale = 1u << 9;
 
 struct PublishedState {
   std::uint64_t index = 0;  // position in the published stream (SeqRing index)
@@ -32,6 +35,13 @@ struct HealthSnapshot {
   std::uint64_t time_faults = 0;
   std::uint64_t gaps = 0;
   std::uint64_t invalid_samples = 0;
+  std::uint64_t out_of_range = 0;
+  std::uint64_t divergences = 0;
+  std::uint64_t sensor_faults = 0;
+  std::uint64_t sensor_recoveries = 0;
+  std::uint64_t faulty_mask = 0;    // of the active engine, now
+  std::uint64_t excluded_mask = 0;  // of the active engine, now
+  std::uint64_t stale_published = 0;       // stale states published (backend silent)
   std::uint64_t nonfinite_suppressed = 0;  // states not published because not finite
   std::uint64_t engine_generation = 0;     // which calibration produced the last state
 };

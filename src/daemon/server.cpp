@@ -13,6 +13,7 @@
 #include <sys/un.h>
 #include <systemd/sd-daemon.h>
 
+#include <algorithm>
 #include <climits>
 #include <cstring>
 #include <stdexcept>
@@ -124,6 +125,8 @@ struct Server::Client {
   bool write_shut = false;
   std::int64_t drain_deadline = 0;
   bool want_out = false;      // EPOLLOUT registered
+  double tokens = kRequestBurst;  // request rate limit
+  std::int64_t tokens_ns = 0;
   std::size_t pending() const { return out.size() - out_off; }
 };
 
@@ -301,6 +304,21 @@ void Server::start_drain(Client& c) {
 
 void Server::handle_line(Client& c, std::string_view line) {
   if (line.empty() || (line.size() == 1 && line[0] == '\r')) return;
+  const std::int64_t now = monotonic_ns();
+  if (c.tokens_ns != 0) {
+    c.tokens = std::min(kRequestBurst, c.tokens + static_cast<double>(now - c.tokens_ns) * 1e-9 * kRequestRate);
+  }
+  c.tokens_ns = now;
+  if (c.tokens < 1.0) {
+    ++stats_.rate_limited;
+    scratch_.clear();
+    format_error(scratch_, "request rate limit: at most " + std::to_string(static_cast<int>(kRequestRate)) +
+                               " requests/s per client");
+    const int fd = c.fd.get();
+    if (enqueue(c, scratch_) && clients_.count(fd)) flush(c);
+    return;
+  }
+  c.tokens -= 1.0;
   const Request req = parse_request(line);
   scratch_.clear();
   using K = Request::Kind;

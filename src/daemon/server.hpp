@@ -26,6 +26,10 @@ namespace gfimu::daemon {
 
 // Per-client output limit: about 0.4 s of full-rate 1 kHz STATE lines.
 inline constexpr std::size_t kClientBufferBytes = 256 * 1024;
+// Per-client request rate limit (token bucket): a burst of kRequestBurst, then
+// kRequestRate requests per second. A request over the limit gets an ERROR, not an answer.
+inline constexpr double kRequestBurst = 64.0;
+inline constexpr double kRequestRate = 200.0;
 
 // Blocks the signals the server reads through its signalfd, and ignores SIGPIPE.
 // Call before starting any thread so every thread inherits the mask.
@@ -60,6 +64,7 @@ struct ServerStats {
   std::uint64_t bad_requests = 0;       // answered with ERROR
   std::uint64_t oversized_requests = 0; // over kMaxRequestBytes: ERROR and disconnect
   std::uint64_t states_skipped = 0;     // states the socket thread fell too far behind for
+  std::uint64_t rate_limited = 0;       // requests refused: over the per-client rate
 };
 
 class Server {

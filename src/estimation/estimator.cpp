@@ -1,5 +1,6 @@
 #include "estimation/estimator.hpp"
 
+#include <array>
 #include <cmath>
 
 namespace gfimu {
@@ -10,8 +11,17 @@ template <int N>
 class UkfEstimator final : public Estimator {
  public:
   using Filter = Ukf<N>;
-  UkfEstimator(const Model& model, const FilterConfig& cfg) : ukf_(model, cfg), alt_(model, cfg), cfg_(cfg) {
+  UkfEstimator(const Model& model, const FilterConfig& cfg, const HealthConfig& hc)
+      : ukf_(model, cfg), alt_(model, cfg), cfg_(cfg), sensors_(model.size(), hc), nis_(hc) {
     y_ = Filter::YVec::Zero(model.size());
+    n_ = model.size();
+    if (n_ > kZDim) {
+      // Hat matrix of the weighted least squares of eq. 3 (H = A A^+), for excluding a
+      // faulty sensor: with y_S replaced by the fit of the others, eq. 3 and the UKF's
+      // z-space update see only the others (docs/filter.md, "Sensor health").
+      hat_ = model.A() * model.pinv();
+      offset_ = model.offset();
+    }
   }
 
   State step(double t, std::span<const double> y) override {
@@ -22,6 +32,15 @@ class UkfEstimator final : public Estimator {
     for (size_t i = 0; finite && i < y.size(); ++i) {
       finite = std::isfinite(y[i]);
       y_(static_cast<Eigen::Index>(i)) = y[i];
+    }
+    if (finite && !sensors_.in_range(y)) {
+      finite = false;
+      ++health_.out_of_range;
+    }
+    if (finite) {
+      if (sensors_.observe(y)) update_exclusion();
+      if (sensors_.faulty_mask()) s.flags |= kFlagSensorFault;
+      if (excluded_k_) exclude();
     }
     const auto before = ukf_.counters();
     if (!finite) {
@@ -53,11 +72,26 @@ class UkfEstimator final : public Estimator {
         ukf_.update(y_);
         s.flags |= kFlagReset;
       }
-      if (resolving_) resolve(t);
+      if (resolving_) {
+        resolve(t);
+        nis_.clear();
+      } else if (nis_.add(ukf_.nis())) {
+        // Innovations inconsistent with P over a whole window: the filter diverged.
+        // Start again from the direct solution (eq. 3) of this sample.
+        ++health_.divergences;
+        nis_.clear();
+        start(t);
+        ukf_.update(y_);
+        resolve(t);
+        s.flags |= kFlagReset | kFlagDiverged;
+      }
     }
     const auto& after = ukf_.counters();
     if (after.cholesky_recoveries != before.cholesky_recoveries) s.flags |= kFlagRepaired;
-    health_.resets = after.resets + health_.gaps;
+    health_.resets = after.resets + health_.gaps + health_.divergences;
+    health_.sensor_faults = sensors_.stuck_events() + sensors_.clip_events();
+    health_.sensor_recoveries = sensors_.recoveries();
+    health_.faulty_mask = sensors_.faulty_mask();
     health_.cholesky_recoveries = after.cholesky_recoveries + alt_.counters().cholesky_recoveries;
     if (started_ && t - t_init_ < cfg_.settle_time) s.flags |= kFlagInitialising;
     const Filter& out = (resolving_ && nis_alt_ < nis_main_) ? alt_ : ukf_;
@@ -94,6 +128,49 @@ class UkfEstimator final : public Estimator {
     }
   }
 
+  // The faulty sensors to exclude (N > 12 only): as many as keep A's remaining rows of
+  // full column rank, up to kMaxExcluded, lowest index first.
+  void update_exclusion() {
+    excluded_k_ = 0;
+    health_.excluded_mask = 0;
+    if (n_ <= kZDim) return;
+    const std::uint64_t faulty = sensors_.faulty_mask();
+    for (int i = 0; i < n_ && excluded_k_ < kMaxExcluded && excluded_k_ < n_ - kZDim; ++i) {
+      if (!((faulty >> i) & 1u)) continue;
+      excluded_[static_cast<std::size_t>(excluded_k_++)] = i;
+      if (!factor_exclusion()) --excluded_k_;  // the others cannot resolve z without it
+    }
+    factor_exclusion();
+    for (int k = 0; k < excluded_k_; ++k) health_.excluded_mask |= std::uint64_t{1} << excluded_[static_cast<std::size_t>(k)];
+  }
+  // LU of (I - H_SS), padded to kMaxExcluded with the identity. False if singular.
+  bool factor_exclusion() {
+    SMat m = SMat::Identity();
+    for (int a = 0; a < excluded_k_; ++a)
+      for (int b = 0; b < excluded_k_; ++b)
+        m(a, b) = (a == b ? 1.0 : 0.0) - hat_(excluded_[static_cast<std::size_t>(a)], excluded_[static_cast<std::size_t>(b)]);
+    lu_.compute(m);
+    return lu_.rank() == kMaxExcluded && lu_.rcond() > 1e-9;
+  }
+  // y_S <- y_S - (I - H_SS)^-1 e_S, e = (I - H)(y - a_o): the value the other sensors'
+  // fit predicts for each excluded sensor, which leaves that fit unchanged.
+  void exclude() {
+    SVec e = SVec::Zero();
+    for (int a = 0; a < excluded_k_; ++a) {
+      const auto i = excluded_[static_cast<std::size_t>(a)];
+      double fit = 0.0;
+      for (int j = 0; j < n_; ++j) fit += hat_(i, j) * (y_(j) - offset_(j));
+      e(a) = (y_(i) - offset_(i)) - fit;
+    }
+    const SVec d = lu_.solve(e);
+    for (int a = 0; a < excluded_k_; ++a) y_(excluded_[static_cast<std::size_t>(a)]) -= d(a);
+  }
+
+  static constexpr int kMaxExcluded = 8;
+  using SMat = Eigen::Matrix<double, kMaxExcluded, kMaxExcluded>;
+  using SVec = Eigen::Matrix<double, kMaxExcluded, 1>;
+  using HatMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxSensors, kMaxSensors>;
+
   Filter ukf_;
   Filter alt_;
   bool resolving_ = false;
@@ -101,6 +178,14 @@ class UkfEstimator final : public Estimator {
   FilterConfig cfg_;
   typename Filter::YVec y_;
   EstimatorHealth health_;
+  SensorHealth sensors_;
+  NisMonitor nis_;
+  int n_ = 0;
+  HatMat hat_;
+  Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxSensors, 1> offset_;
+  std::array<int, kMaxExcluded> excluded_{};
+  int excluded_k_ = 0;
+  Eigen::FullPivLU<SMat> lu_;
   bool started_ = false;
   double t_last_ = 0.0;
   double t_init_ = 0.0;
@@ -108,9 +193,9 @@ class UkfEstimator final : public Estimator {
 
 }  // namespace
 
-std::unique_ptr<Estimator> make_estimator(const Model& model, const FilterConfig& cfg) {
-  if (model.size() == 12) return std::make_unique<UkfEstimator<12>>(model, cfg);
-  return std::make_unique<UkfEstimator<Eigen::Dynamic>>(model, cfg);
+std::unique_ptr<Estimator> make_estimator(const Model& model, const FilterConfig& cfg, const HealthConfig& health) {
+  if (model.size() == 12) return std::make_unique<UkfEstimator<12>>(model, cfg, health);
+  return std::make_unique<UkfEstimator<Eigen::Dynamic>>(model, cfg, health);
 }
 
 }  // namespace gfimu

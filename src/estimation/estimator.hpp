@@ -7,6 +7,7 @@
 #pragma once
 
 #include "estimation/filter_config.hpp"
+#include "estimation/sensor_health.hpp"
 #include "estimation/ukf.hpp"
 #include "model/model.hpp"
 
@@ -23,6 +24,8 @@ enum StateFlag : std::uint32_t {
   kFlagRepaired = 1u << 2,      // a factorisation was repaired in this step
   kFlagTimeFault = 1u << 3,     // timestamp not increasing: no prediction was made
   kFlagInvalid = 1u << 4,       // the sample was not usable; x is the last valid state
+  kFlagSensorFault = 1u << 5,   // a sensor is stuck or clipping (excluded when N > 12)
+  kFlagDiverged = 1u << 6,      // the NIS test found the filter inconsistent: re-initialised
 };
 
 struct EstimatorHealth {
@@ -31,7 +34,13 @@ struct EstimatorHealth {
   std::uint64_t cholesky_recoveries = 0;
   std::uint64_t time_faults = 0;
   std::uint64_t gaps = 0;
-  std::uint64_t invalid_samples = 0;
+  std::uint64_t invalid_samples = 0;  // refused: not finite, wrong size or out of range
+  std::uint64_t out_of_range = 0;     // of those, a reading beyond HealthConfig::max_abs
+  std::uint64_t divergences = 0;      // re-initialisations by the NIS test
+  std::uint64_t sensor_faults = 0;    // sensors found stuck or clipping (events)
+  std::uint64_t sensor_recoveries = 0;
+  std::uint64_t faulty_mask = 0;      // bit i: sensor i is faulty now
+  std::uint64_t excluded_mask = 0;    // bit i: sensor i is excluded from the update now
 };
 
 struct State {
@@ -54,6 +63,7 @@ class Estimator {
   virtual XMat covariance() const = 0;
 };
 
-std::unique_ptr<Estimator> make_estimator(const Model& model, const FilterConfig& cfg);
+std::unique_ptr<Estimator> make_estimator(const Model& model, const FilterConfig& cfg,
+                                          const HealthConfig& health = HealthConfig{});
 
 }  // namespace gfimu

@@ -763,6 +763,268 @@ def test_realtime_fallback():
     print("ok: %s" % warnings[0])
 
 
+def notify_socket(name):
+    path = os.path.join(WORK, name + ".notify")
+    ns = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    ns.bind(path)
+    ns.settimeout(0.05)
+    return ns, path
+
+
+def drain_notify(ns):
+    out = []
+    try:
+        while True:
+            out.append(ns.recv(4096).decode())
+    except socket.timeout:
+        pass
+    return out
+
+
+def test_backend_stall():
+    """A sensor that stops (a 3 s hole in the log at real-time speed): STATUS degraded and
+    backend stalled, one stale state published flagged invalid, the watchdog keeps firing
+    while the process is healthy, and everything recovers when data returns."""
+    log = gen_log("st", seconds=6, rate=250)
+    lines = open(log).read().splitlines()
+    out = []
+    for l in lines:
+        if l and l[0].isdigit():
+            v = l.split(",")
+            t = float(v[0])
+            if 2.0 <= t < 5.0:
+                continue  # the sensor is silent for 3 s
+        out.append(l)
+    hole = os.path.join(WORK, "st.hole.csv")
+    with open(hole, "w") as f:
+        f.write("\n".join(out) + "\n")
+    cfg, sock = write_config("st", hole, speed=1.0)
+    text = open(cfg).read().replace("  loop: false\n", "  loop: false\n  timeout: 0.3\n")
+    open(cfg, "w").write(text)
+    ns, npath = notify_socket("st")
+    env = dict(os.environ, NOTIFY_SOCKET=npath, WATCHDOG_USEC="400000")
+    log_f = open(cfg + ".log", "w")
+    p = subprocess.Popen([binary("gfimud"), "--config", cfg], stdout=log_f, stderr=subprocess.STDOUT, env=env)
+    PROCS.append(p)
+    deadline = time.monotonic() + 10
+    while not os.path.exists(sock):
+        check(time.monotonic() < deadline, "no socket")
+        time.sleep(0.02)
+    time.sleep(0.1)
+    c = Conn(sock)
+    c.request({"class": "WATCH"}, "WATCH")
+    stale = None
+    while stale is None:
+        m = c.recv(5.0)
+        if m["class"] == "STATE" and "stale" in m["flags"]:
+            stale = m
+    check("invalid" in stale["flags"] and stale["t"] < 2.0, "stale state %r" % stale)
+    st = Conn(sock).request({"class": "STATUS"}, "STATUS")
+    check(st["backend_state"] == "stalled" and st["health"] == "degraded", "status while silent %r" % st)
+    check(st["filter"]["stale_published"] == 1, "stale count %r" % st["filter"])
+    drain_notify(ns)
+    time.sleep(1.0)  # still silent: the process is healthy, the watchdog must go on
+    dogs = sum("WATCHDOG=1" in m for m in drain_notify(ns))
+    check(dogs >= 2, "only %d watchdog pings while the backend was silent" % dogs)
+    fresh = None
+    while fresh is None:
+        m = c.recv(5.0)
+        if m["class"] == "STATE" and m["t"] >= 5.0:
+            fresh = m
+    check("invalid" not in fresh["flags"] and "stale" not in fresh["flags"], "after recovery %r" % fresh)
+    check("reset" in fresh["flags"], "the 3 s gap must re-initialise the filter: %r" % fresh)
+    time.sleep(0.2)
+    st = Conn(sock).request({"class": "STATUS"}, "STATUS")
+    check(st["backend_state"] == "running" and st["health"] == "ok", "status after recovery %r" % st)
+    ev = [e["event"] for e in st["events"]]
+    check(any("backend stalled" in e for e in ev) and any(e.startswith("gap") for e in ev), "events %r" % ev)
+    p.send_signal(signal.SIGTERM)
+    check(p.wait(5) == 0, "exit status")
+    print("ok: stalled -> degraded, stale state flagged invalid, %d watchdog pings, recovered; events %r" % (dogs, ev))
+
+
+def test_fault_events():
+    """Timestamps backwards, out-of-range readings and a stuck sensor: refused or flagged,
+    counted in STATUS.filter and listed in STATUS.events; every state stays finite."""
+    log = gen_log("fe", seconds=8)
+    lines = open(log).read().splitlines()
+    out = []
+    k = 0
+    stuck = None
+    for l in lines:
+        if l and l[0].isdigit():
+            k += 1
+            v = l.split(",")
+            if k == 300:
+                v[0] = "0.5"  # backwards
+            if k in (400, 401):
+                v[5] = "1e6"  # out of range
+            if 600 <= k < 900:
+                stuck = stuck or v[3]
+                v[3] = stuck  # S3 stuck
+            l = ",".join(v)
+        out.append(l)
+    bad = os.path.join(WORK, "fe.bad.csv")
+    open(bad, "w").write("\n".join(out) + "\n")
+    cfg, sock = write_config("fe", bad, speed=4.0)
+    d = Daemon(cfg, sock)
+    c = Conn(sock)
+    c.request({"class": "WATCH"}, "WATCH")
+    seen = set()
+    deadline = time.monotonic() + 20
+    faulty = None
+    while d.status()["backend_state"] != "ended":
+        check(time.monotonic() < deadline, "did not end")
+        try:
+            while True:
+                m = c.recv(0.2)
+                if m["class"] == "STATE":
+                    seen |= set(m["flags"])
+        except Fail:
+            pass
+        st = d.status()
+        if st["filter"]["faulty_sensors"]:
+            faulty = st["filter"]["faulty_sensors"]
+            check(st["health"] == "degraded", "a faulty sensor must degrade STATUS: %r" % st)
+    time.sleep(0.3)
+    st = d.status()
+    f = st["filter"]
+    check(f["time_faults"] >= 1 and f["out_of_range"] == 2 and f["invalid_samples"] == 2, "filter %r" % f)
+    check(f["sensor_faults"] == 1 and faulty == ["S3"], "sensor faults %r faulty %r" % (f, faulty))
+    check({"time_fault", "invalid", "sensor_fault"} <= seen, "flags seen %r" % seen)
+    ev = " | ".join(e["event"] for e in st["events"])
+    for want in ("time_fault", "out_of_range", "sensors faulty: [S3]"):
+        check(want in ev, "no %r in events %r" % (want, ev))
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    print("ok: %s" % ev)
+
+
+def test_recording_dir_removed():
+    """The recording folder removed while recording: the recording stops with an error in
+    STATUS at the next rotation; estimation continues."""
+    log = gen_log("rd", seconds=30)
+    recdir = os.path.join(WORK, "recdir")
+    os.mkdir(recdir)
+    rec = os.path.join(recdir, "rec.csv")
+    cfg, sock = write_config("rd", log, speed=2.0,
+                             extra="recording:\n  path: %s\n  max_bytes: 16384\n  max_files: 2\n" % rec)
+    d = Daemon(cfg, sock)
+    deadline = time.monotonic() + 10
+    while d.status()["recording"]["samples"] < 100:
+        check(time.monotonic() < deadline, "not recording: %r" % d.status()["recording"])
+        time.sleep(0.05)
+    shutil.rmtree(recdir)
+    while d.status()["recording"]["state"] != "error":
+        check(time.monotonic() < deadline, "no recording error: %r" % d.status()["recording"])
+        time.sleep(0.05)
+    st1 = d.status()
+    time.sleep(0.5)
+    st2 = d.status()
+    check(st2["samples"] > st1["samples"] + 100 and st2["backend_state"] == "running", "estimation stopped")
+    check(any("recording stopped" in e["event"] for e in st2["events"]), "no event: %r" % st2["events"])
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    print("ok: folder removed -> %r; estimation continues" % st1["recording"]["error"])
+
+
+def test_client_storms():
+    """A request flood from one client is rate limited; a connect/disconnect storm and
+    half-closed sockets leave no client behind; a fresh client is served throughout."""
+    log = gen_log("cs", seconds=30)
+    cfg, sock = write_config("cs", log, speed=1.0)
+    d = Daemon(cfg, sock)
+    # Flood: 5000 POLLs in one write.
+    f = Conn(sock)
+    f.s.sendall(b'{"class":"POLL"}\n' * 5000)
+    errors = states = 0
+    while errors + states < 5000:
+        try:
+            m = f.recv(5.0)
+        except EOFError:
+            break
+        if m["class"] == "ERROR":
+            check("rate limit" in m["message"], "error %r" % m)
+            errors += 1
+        elif m["class"] == "STATE":
+            states += 1
+    check(errors > 0 and states >= 64, "flood: %d states, %d errors" % (states, errors))
+    f.close()
+    # Storm: 300 connect/disconnect cycles, some closing before reading the greeting.
+    for i in range(300):
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        s.connect(sock)
+        if i % 3 == 0:
+            s.sendall(b'{"class":"WATCH"}\n')
+        s.close()
+    # Half-closed: request, then shut our write side; the reply must still arrive.
+    half = []
+    for i in range(20):
+        h = Conn(sock)
+        h.send({"class": "STATUS"})
+        h.s.shutdown(socket.SHUT_WR)
+        check(h.recv(5.0)["class"] == "STATUS", "half-closed client got no reply")
+        half.append(h)
+    g = Conn(sock)
+    a = g.request({"class": "POLL"}, "STATE")
+    for h in half:
+        h.close()
+    deadline = time.monotonic() + 5
+    while True:
+        st = d.status()
+        if st["clients"] == 2:  # g and the STATUS connection itself
+            break
+        check(time.monotonic() < deadline, "clients left behind: %r" % st["clients"])
+        time.sleep(0.05)
+    time.sleep(0.2)
+    b = g.request({"class": "POLL"}, "STATE")
+    check(b["seq"] > a["seq"], "estimation stalled by the storm")
+    cs = st["client_stats"]
+    check(cs["rate_limited"] == errors and cs["total"] >= 322, "client_stats %r" % cs)
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    print("ok: flood %d answered / %d refused; storm and half-closed clients cleaned up" % (states, errors))
+
+
+def test_socket_permissions():
+    """The socket is 0660 and owned by socket.group; a user outside the group is refused,
+    a member is served (users created here; needs root, as in CI). gfimud warns as root."""
+    if os.geteuid() != 0 or not shutil.which("useradd") or not shutil.which("runuser"):
+        print("skip: needs root, useradd and runuser")
+        return
+    group, member, outsider = "gfimutstg", "gfimutstin", "gfimutstout"
+    for u in (member, outsider):
+        subprocess.run(["userdel", u], stderr=subprocess.DEVNULL)
+    subprocess.run(["groupdel", group], stderr=subprocess.DEVNULL)
+    try:
+        check(run(["groupadd", group]).returncode == 0, "groupadd")
+        check(run(["useradd", "-M", "-N", "-G", group, member]).returncode == 0, "useradd member")
+        check(run(["useradd", "-M", "-N", outsider]).returncode == 0, "useradd outsider")
+        os.chmod(WORK, 0o755)  # the folder lets anyone reach the socket: only its mode decides
+        log = gen_log("perm", seconds=20)
+        cfg, sock = write_config("perm", log, speed=1.0, extra="  group: %s\n  mode: \"0660\"\n" % group)
+        d = Daemon(cfg, sock)
+        import grp
+        stt = os.stat(sock)
+        check(stt.st_mode & 0o777 == 0o660, "socket mode %o" % (stt.st_mode & 0o777))
+        check(stt.st_gid == grp.getgrnam(group).gr_gid, "socket group %d" % stt.st_gid)
+        probe = ("import socket,sys\ns=socket.socket(socket.AF_UNIX)\n"
+                 "try:\n s.connect(sys.argv[1]); print('CONNECTED', s.recv(200).decode().strip())\n"
+                 "except OSError as e: print('REFUSED', e.errno); sys.exit(3)\n")
+        r_out = run(["runuser", "-u", outsider, "--", sys.executable, "-c", probe, sock])
+        check(r_out.returncode == 3 and "REFUSED 13" in r_out.stdout, "outsider: %r %r" % (r_out.stdout, r_out.stderr))
+        r_in = run(["runuser", "-u", member, "--", sys.executable, "-c", probe, sock])
+        check(r_in.returncode == 0 and '"VERSION"' in r_in.stdout, "member: %r %r" % (r_in.stdout, r_in.stderr))
+        rc, _ = d.stop()
+        check(rc == 0, "exit %r" % rc)
+        check("running as root" in d.logtext(), "no warning when started as root")
+        print("ok: outsider refused (EACCES), member served, root warned")
+    finally:
+        for u in (member, outsider):
+            subprocess.run(["userdel", u], stderr=subprocess.DEVNULL)
+        subprocess.run(["groupdel", group], stderr=subprocess.DEVNULL)
+
+
 def main():
     global ARGS, WORK
     ap = argparse.ArgumentParser()

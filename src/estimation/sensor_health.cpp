@@ -1,0 +1,79 @@
+#include "estimation/sensor_health.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace gfimu {
+
+SensorHealth::SensorHealth(int n, const HealthConfig& cfg) : n_(std::clamp(n, 0, kMaxHealthSensors)), cfg_(cfg) {}
+
+bool SensorHealth::in_range(std::span<const double> y) const noexcept {
+  for (double v : y)
+    if (!(std::fabs(v) <= cfg_.max_abs)) return false;  // also false for NaN
+  return true;
+}
+
+bool SensorHealth::observe(std::span<const double> y) noexcept {
+  const int n = std::min(n_, static_cast<int>(y.size()));
+  const std::uint64_t before = faulty_;
+  // A sensor only counts as stuck while another one moves: a still unit read by an ideal
+  // (noise-free) source, or a replayed constant, is not a fault of one sensor.
+  bool any_changed = false;
+  if (have_last_) {
+    for (int i = 0; i < n; ++i) any_changed |= y[static_cast<std::size_t>(i)] != last_[static_cast<std::size_t>(i)];
+  }
+  for (int i = 0; i < n; ++i) {
+    const auto k = static_cast<std::size_t>(i);
+    const double v = y[k];
+    const bool same = have_last_ && v == last_[k];
+    same_[k] = (same && any_changed) ? same_[k] + 1 : (same ? same_[k] : 0);
+    const bool clip = cfg_.full_scale > 0.0 && std::fabs(v) >= cfg_.full_scale;
+    clipped_[k] = clip ? clipped_[k] + 1 : 0;
+    last_[k] = v;
+    const bool stuck_now = cfg_.stuck_samples > 0 && same_[k] >= cfg_.stuck_samples;
+    const bool clip_now = cfg_.clip_samples > 0 && clipped_[k] >= cfg_.clip_samples;
+    const std::uint64_t bit = std::uint64_t{1} << i;
+    if (fault_[k] == SensorFault::kNone) {
+      if (clip_now) {
+        fault_[k] = SensorFault::kClipping;
+        ++clip_events_;
+      } else if (stuck_now) {
+        fault_[k] = SensorFault::kStuck;
+        ++stuck_events_;
+      }
+      if (fault_[k] != SensorFault::kNone) {
+        faulty_ |= bit;
+        good_[k] = 0;
+      }
+    } else {
+      good_[k] = (!same && !clip) ? good_[k] + 1 : 0;
+      if (good_[k] >= cfg_.recover_samples) {
+        fault_[k] = SensorFault::kNone;
+        faulty_ &= ~bit;
+        same_[k] = 0;
+        ++recoveries_;
+      }
+    }
+  }
+  have_last_ = true;
+  return faulty_ != before;
+}
+
+bool NisMonitor::add(double nis) noexcept {
+  if (window_ <= 0 || !std::isfinite(nis)) return false;
+  if (count_ == window_) {
+    sum_ -= ring_[static_cast<std::size_t>(next_)];
+  } else {
+    ++count_;
+  }
+  ring_[static_cast<std::size_t>(next_)] = nis;
+  sum_ += nis;
+  next_ = (next_ + 1) % window_;
+  if (next_ == 0 && count_ == window_) {  // once per window: no drift from running sums
+    sum_ = 0.0;
+    for (int i = 0; i < window_; ++i) sum_ += ring_[static_cast<std::size_t>(i)];
+  }
+  return count_ == window_ && sum_ > limit_ * window_;
+}
+
+}  // namespace gfimu

@@ -1,0 +1,90 @@
+// Per-sensor and per-filter health checks used by the Estimator:
+//   - range:    a reading with |y| > max_abs is malformed, the sample is refused;
+//   - stuck:    a sensor whose reading repeats exactly for stuck_samples samples while
+//               other sensors change (so a still or noise-free input is not a fault);
+//   - clipping: |y - 0| >= full_scale for clip_samples consecutive samples;
+//   - recovery: a faulty sensor is trusted again after recover_samples clean samples;
+//   - divergence: the windowed mean of the NIS (chi^2, 12 dof in z-space, mean 12) over
+//               nis_window samples above nis_limit.
+// A faulty sensor is excluded when N > 12 and the remaining rows of A keep full column
+// rank (see Estimator): its reading is replaced by the value the other sensors' weighted
+// least-squares fit (eq. 3) predicts for it, so the update uses only the others.
+//
+// Threading: one instance belongs to one thread. Errors: none; observe() never throws
+// and never allocates (fixed-size storage for kMaxHealthSensors sensors).
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <span>
+
+namespace gfimu {
+
+inline constexpr int kMaxHealthSensors = 64;  // = kMaxSensors (ukf.hpp), one bit each
+
+struct HealthConfig {
+  double max_abs = 1.0e4;     // m/s^2 (about 1000 g): above this a reading is malformed
+  double full_scale = 0.0;    // m/s^2: the sensors' range; 0 disables the clipping check
+  int clip_samples = 3;       // consecutive samples at full scale that mark a sensor faulty
+  int stuck_samples = 50;     // consecutive identical readings that mark it stuck (0: off)
+  int recover_samples = 250;  // consecutive clean samples before a faulty sensor is trusted
+  int nis_window = 100;       // samples in the divergence test (0: off)
+  double nis_limit = 120.0;   // windowed mean NIS above this is divergence (10x its mean)
+};
+
+enum class SensorFault : std::uint8_t { kNone, kStuck, kClipping };
+
+class SensorHealth {
+ public:
+  SensorHealth(int n, const HealthConfig& cfg);
+
+  // Whether every reading is within max_abs (and finite). Does not change the state.
+  bool in_range(std::span<const double> y) const noexcept;
+  // One accepted sample (finite, in range). Returns true if the set of faulty sensors
+  // changed.
+  bool observe(std::span<const double> y) noexcept;
+
+  std::uint64_t faulty_mask() const { return faulty_; }
+  SensorFault fault(int i) const { return fault_[static_cast<std::size_t>(i)]; }
+  std::uint64_t stuck_events() const { return stuck_events_; }
+  std::uint64_t clip_events() const { return clip_events_; }
+  std::uint64_t recoveries() const { return recoveries_; }
+
+ private:
+  int n_;
+  HealthConfig cfg_;
+  bool have_last_ = false;
+  std::array<double, kMaxHealthSensors> last_{};
+  std::array<std::int32_t, kMaxHealthSensors> same_{};
+  std::array<std::int32_t, kMaxHealthSensors> clipped_{};
+  std::array<std::int32_t, kMaxHealthSensors> good_{};
+  std::array<SensorFault, kMaxHealthSensors> fault_{};
+  std::uint64_t faulty_ = 0;
+  std::uint64_t stuck_events_ = 0, clip_events_ = 0, recoveries_ = 0;
+};
+
+// The divergence test: a ring of the last nis_window NIS values and their sum.
+class NisMonitor {
+ public:
+  explicit NisMonitor(const HealthConfig& cfg) : window_(cfg.nis_window), limit_(cfg.nis_limit) {
+    if (window_ > kMaxWindow) window_ = kMaxWindow;
+  }
+  // Adds one NIS; returns true when the window is full and its mean exceeds the limit.
+  bool add(double nis) noexcept;
+  void clear() noexcept {
+    count_ = 0;
+    next_ = 0;
+    sum_ = 0.0;
+  }
+  double mean() const { return count_ ? sum_ / count_ : 0.0; }
+
+ private:
+  static constexpr int kMaxWindow = 1024;
+  int window_;
+  double limit_;
+  std::array<double, kMaxWindow> ring_{};
+  int count_ = 0, next_ = 0;
+  double sum_ = 0.0;
+};
+
+}  // namespace gfimu
