@@ -185,3 +185,21 @@ TEST_CASE("a chip that reset is found by the periodic re-check, reconfigured and
   REQUIRE((rig.states[3]->regs[0x2D] & 0x01) == 0);
   for (size_t i = 9; i < 12; ++i) REQUIRE(s.y[i] == Approx(rig.y[12 + i]).margin(4e-5));  // not zeros from standby
 }
+
+TEST_CASE("a bus that keeps failing (EIO) is counted, backed off, re-checked and recovers", "[hal][epoch][fault]") {
+  Rig rig = make_rig(2000.0, 1e9);
+  std::stop_source stop;
+  Sample s;
+  REQUIRE(rig.backend->next(s, stop.get_token()) == NextResult::kSample);
+  rig.states[0]->fail_reads = 6;  // chip 0 fails its next six register reads
+  REQUIRE(rig.backend->next(s, stop.get_token()) == NextResult::kSample);
+  REQUIRE(counter(*rig.backend, "bus_errors") >= 3);
+  REQUIRE(counter(*rig.backend, "dropped_epochs") >= 3);
+  REQUIRE(counter(*rig.backend, "backoffs") >= 1);
+  REQUIRE(counter(*rig.backend, "recoveries") == 1);
+  REQUIRE(s.seq == 1);
+  // The sample after the failures is one whole, fresh epoch.
+  const std::size_t k = rig.states[0]->next - 1;
+  for (const auto& st : rig.states) REQUIRE(st->next == k + 1);
+  for (size_t i = 0; i < 12; ++i) REQUIRE(s.y[i] == Approx(rig.y[k * 12 + i]).margin(4e-5));
+}

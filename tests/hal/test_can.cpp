@@ -238,4 +238,5 @@ TEST_CASE("the SocketCAN backend sends SYNC and assembles the nodes' answers (so
   REQUIRE(c["epochs"] == 5);
   REQUIRE(c["error_frames"] == 1);
   REQUIRE(c["bus_off"] == 1);
+  REQUIRE(c["sync_backoffs"] == 1);  // SYNC paused after the bus-off, resumed by the answers
 }
