@@ -91,6 +91,18 @@ filter:
   settle_time: 0.2     # s: states this young after (re)initialisation are flagged
                        # "initialising", >= 0
 
+# health: sensor checks and the filter's divergence test (src/estimation/sensor_health.hpp).
+# A faulty sensor is flagged (STATE flag sensor_fault, STATUS.filter.faulty_sensors); with
+# N > 12 it is excluded while the rest keep A of full column rank.
+health:
+  max_abs: 10000.0     # m/s^2: a reading beyond this is malformed, the sample is refused, > 0
+  full_scale: 0.0      # m/s^2: the sensors' range; |y| >= this is clipping (0 = no check)
+  clip_samples: 3      # consecutive samples at full scale that mark a sensor faulty, >= 1
+  stuck_samples: 50    # identical readings in a row (while others change) = stuck; 0 = off
+  recover_samples: 250 # clean samples in a row before a faulty sensor is trusted again
+  nis_window: 100      # samples in the NIS test, 0..1024 (0 = off)
+  nis_limit: 120.0     # window mean of the NIS (chi^2, 12 dof, mean 12) that is divergence
+
 # backend: where samples come from (gfimud only). Keys depend on the type; the
 # hardware types are shown commented out below, with complete examples in
 # config/spi-4x-adxl355.yaml, config/i2c-4x-adxl355.yaml and config/can-4-nodes.yaml.

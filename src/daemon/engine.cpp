@@ -26,7 +26,7 @@ std::string calibration_hash(const Model& m) {
 
 std::unique_ptr<Engine> make_engine(const Config& cfg, std::uint64_t generation) {
   auto e = std::make_unique<Engine>(build_model(cfg), cfg.filter);
-  e->est = make_estimator(e->model, e->filter);
+  e->est = make_estimator(e->model, e->filter, cfg.health);
   e->file = cfg.path;
   e->hash = calibration_hash(e->model);
   e->generation = generation;

@@ -399,6 +399,25 @@ void parse_realtime(const Ctx& c, const YAML::Node& n, RealtimeConfig& r) {
   if (n["mlockall"]) r.mlockall = c.boolean(n["mlockall"], "realtime.mlockall");
 }
 
+void parse_health(const Ctx& c, const YAML::Node& n, HealthConfig& h) {
+  c.check_keys(n, "health", {"max_abs", "full_scale", "clip_samples", "stuck_samples", "recover_samples", "nis_window",
+                             "nis_limit"});
+  const auto count = [&](const char* k, long lo, long hi, int& out) {
+    if (!n[k]) return;
+    const std::string key = std::string("health.") + k;
+    const long v = c.integer(n[k], key);
+    if (v < lo || v > hi) c.fail(n[k], key, "must be " + std::to_string(lo) + ".." + std::to_string(hi));
+    out = static_cast<int>(v);
+  };
+  if (n["max_abs"]) h.max_abs = c.positive(n["max_abs"], "health.max_abs");
+  if (n["full_scale"]) h.full_scale = c.non_negative(n["full_scale"], "health.full_scale");
+  count("clip_samples", 1, 1000000, h.clip_samples);
+  count("stuck_samples", 0, 1000000, h.stuck_samples);
+  count("recover_samples", 1, 1000000, h.recover_samples);
+  count("nis_window", 0, 1024, h.nis_window);
+  if (n["nis_limit"]) h.nis_limit = c.positive(n["nis_limit"], "health.nis_limit");
+}
+
 void parse_recording(const Ctx& c, const YAML::Node& n, RecordingConfig& r) {
   c.check_keys(n, "recording", {"path", "max_bytes", "max_files"});
   if (n["path"]) r.path = c.path(n["path"], "recording.path");
@@ -430,10 +449,12 @@ Config parse_config(const std::string& text, const std::string& name) {
   cfg.path = name;
   if (!root.IsDefined() || root.IsNull()) throw ConfigError(name + ": empty config (need at least 'sensors:')");
   try {
-    c.check_keys(root, "", {"sensors", "calibration", "filter", "backend", "socket", "realtime", "recording", "log_level"});
+    c.check_keys(root, "", {"sensors", "calibration", "filter", "backend", "socket", "realtime", "recording", "log_level",
+                          "health"});
     parse_sensors(c, root["sensors"], cfg);
     if (root["calibration"]) parse_calibration(c, root["calibration"], cfg);
     if (root["filter"]) parse_filter(c, root["filter"], cfg.filter);
+    if (root["health"]) parse_health(c, root["health"], cfg.health);
     if (root["backend"]) parse_backend(c, root["backend"], cfg);
     if (root["socket"]) parse_socket(c, root["socket"], cfg.socket);
     if (root["realtime"]) parse_realtime(c, root["realtime"], cfg.realtime);

@@ -4,6 +4,7 @@
 #pragma once
 
 #include "estimation/filter_config.hpp"
+#include "estimation/sensor_health.hpp"
 #include "model/model.hpp"
 
 #include <Eigen/Dense>
@@ -108,6 +109,7 @@ struct Config {
   std::vector<Sensor> sensors;
   std::optional<CalibrationBlock> calibration;
   FilterConfig filter;
+  HealthConfig health;  // sensor checks and the divergence test (health:)
   BackendConfig backend;
   SocketConfig socket;
   RealtimeConfig realtime;

@@ -11,7 +11,7 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
                        double warmup) {
   LogReader reader(input, sensor_names(cfg));
   EstimateWriter writer(output);
-  auto est = make_estimator(model, cfg.filter);
+  auto est = make_estimator(model, cfg.filter, cfg.health);
   ReplayStats st;
   st.has_ref = reader.has_ref();
   std::array<double, 9> sq{};
