@@ -5,6 +5,7 @@
 // outcome it prevents.
 #include "estimation/estimator.hpp"
 #include "estimation/sensor_health.hpp"
+#include "io/config.hpp"
 #include "sim/sim.hpp"
 
 #include <catch2/catch.hpp>
@@ -277,4 +278,23 @@ TEST_CASE("ordinary motion never trips the divergence test or the sensor checks"
       REQUIRE(est->health().sensor_faults == 0);
     }
   }
+}
+
+TEST_CASE("the health block of the config sets the checks; a bad value names its key", "[health][config]") {
+  std::string sensors = "sensors:\n";
+  for (const Sensor& x : unit_with(0)) {
+    sensors += "  - {name: " + x.name + ", position: [" + std::to_string(x.position.x()) + ", " +
+               std::to_string(x.position.y()) + ", " + std::to_string(x.position.z()) + "], axis: [" +
+               std::to_string(x.axis.x()) + ", " + std::to_string(x.axis.y()) + ", " + std::to_string(x.axis.z()) +
+               "], noise_std: 0.05}\n";
+  }
+  const Config cfg = parse_config(sensors + "health:\n  full_scale: 78.4\n  stuck_samples: 0\n  nis_window: 200\n",
+                                  "h.yaml");
+  REQUIRE(cfg.health.full_scale == 78.4);
+  REQUIRE(cfg.health.stuck_samples == 0);
+  REQUIRE(cfg.health.nis_window == 200);
+  REQUIRE(cfg.health.max_abs == HealthConfig{}.max_abs);
+  REQUIRE_THROWS_WITH(parse_config(sensors + "health:\n  nis_window: 5000\n", "h.yaml"),
+                      Catch::Contains("h.yaml:") && Catch::Contains("key 'health.nis_window'"));
+  REQUIRE_THROWS_WITH(parse_config(sensors + "health:\n  clipping: 3\n", "h.yaml"), Catch::Contains("clipping"));
 }

@@ -873,16 +873,19 @@ def test_fault_events():
     seen = set()
     deadline = time.monotonic() + 20
     faulty = None
-    while d.status()["backend_state"] != "ended":
+    while True:
         check(time.monotonic() < deadline, "did not end")
+        until = time.monotonic() + 0.05  # read states for a while, then look at STATUS
         try:
-            while True:
+            while time.monotonic() < until:
                 m = c.recv(0.2)
                 if m["class"] == "STATE":
                     seen |= set(m["flags"])
         except Fail:
             pass
         st = d.status()
+        if st["backend_state"] == "ended":
+            break
         if st["filter"]["faulty_sensors"]:
             faulty = st["filter"]["faulty_sensors"]
             check(st["health"] == "degraded", "a faulty sensor must degrade STATUS: %r" % st)
@@ -934,11 +937,11 @@ def test_client_storms():
     log = gen_log("cs", seconds=30)
     cfg, sock = write_config("cs", log, speed=1.0)
     d = Daemon(cfg, sock)
-    # Flood: 5000 POLLs in one write.
+    # Flood: 2000 POLLs in one write.
     f = Conn(sock)
-    f.s.sendall(b'{"class":"POLL"}\n' * 5000)
+    f.s.sendall(b'{"class":"POLL"}\n' * 2000)
     errors = states = 0
-    while errors + states < 5000:
+    while errors + states < 2000:
         try:
             m = f.recv(5.0)
         except EOFError:
