@@ -28,6 +28,7 @@ struct FilterConfig {
   // adapt_tau seconds, clamped to [1, adapt_max]): small while the motion is predictable,
   // large in fast, jerky motion.
   bool adaptive = false;
+  bool adapt_dw = true;     // adapt the dw noise too (else only a_B)
   double adapt_tau = 0.03;  // s
   double adapt_max = 100.0;
   // Timestamps: a gap longer than this re-initialises the filter from eq. 3 (s).

@@ -97,7 +97,9 @@ class Ukf {
   const UkfCounters& counters() const { return counters_; }
   // Current multipliers of the a_B and dw process noise (1 unless filter.adaptive).
   double noise_scale_a() const { return cfg_.adaptive ? std::clamp(eps_a_, 1.0, cfg_.adapt_max) : 1.0; }
-  double noise_scale_dw() const { return cfg_.adaptive ? std::clamp(eps_dw_, 1.0, cfg_.adapt_max) : 1.0; }
+  double noise_scale_dw() const {
+    return cfg_.adaptive && cfg_.adapt_dw ? std::clamp(eps_dw_, 1.0, cfg_.adapt_max) : 1.0;
+  }
   int size() const { return static_cast<int>(A_.rows()); }
 
  private:

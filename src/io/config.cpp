@@ -155,7 +155,8 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
     if (ad.IsScalar()) {
       f.adaptive = c.boolean(ad, "filter.adaptive");
     } else {
-      c.check_keys(ad, "filter.adaptive", {"enabled", "tau", "max"});
+      c.check_keys(ad, "filter.adaptive", {"enabled", "tau", "max", "dw"});
+      if (ad["dw"]) f.adapt_dw = c.boolean(ad["dw"], "filter.adaptive.dw");
       f.adaptive = ad["enabled"] ? c.boolean(ad["enabled"], "filter.adaptive.enabled") : true;
       if (ad["tau"]) f.adapt_tau = c.positive(ad["tau"], "filter.adaptive.tau");
       if (ad["max"]) {
