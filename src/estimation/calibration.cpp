@@ -1,5 +1,7 @@
 #include "estimation/calibration.hpp"
 
+#include <Eigen/Householder>
+
 #include <algorithm>
 #include <cmath>
 #include <sstream>
@@ -34,6 +36,21 @@ std::vector<int> unidentifiable(const Eigen::MatrixXd& M) {
   }
   return bad;
 }
+
+// eq. 6 as M X = Y with M = [Z 1] (n x 13); columns scaled to unit RMS for conditioning.
+Eigen::MatrixXd scaled_reference(const Eigen::MatrixXd& Z, Eigen::Matrix<double, kCols, 1>& scale) {
+  const Eigen::Index n = Z.rows();
+  Eigen::MatrixXd M(n, kCols);
+  M.leftCols(kZDim) = Z;
+  M.col(kZDim).setOnes();
+  for (int j = 0; j < kCols; ++j) {
+    const double rms = M.col(j).norm() / std::sqrt(static_cast<double>(n));
+    scale(j) = rms > 0.0 ? rms : 1.0;
+    M.col(j) /= scale(j);
+  }
+  return M;
+}
+
 }  // namespace
 
 RecoveredSensor recover_sensor(const Eigen::Ref<const Eigen::Matrix<double, 1, kZDim>>& row) {
@@ -69,57 +86,53 @@ CalibrationResult calibrate(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, 
   }
   if (!Y.allFinite() || !Z.allFinite()) throw CalibrationError("calibration run contains NaN or Inf");
 
-  // eq. 6 as M X = Y with M = [Z 1] (n x 13); columns scaled to unit RMS for conditioning.
-  Eigen::MatrixXd M(n, kCols);
-  M.leftCols(kZDim) = Z;
-  M.col(kZDim).setOnes();
   Eigen::Matrix<double, kCols, 1> scale;
-  for (int j = 0; j < kCols; ++j) {
-    const double rms = M.col(j).norm() / std::sqrt(static_cast<double>(n));
-    scale(j) = rms > 0.0 ? rms : 1.0;
-    M.col(j) /= scale(j);
-  }
-  Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(M);
-  qr.setThreshold(1e-10);
+  Eigen::MatrixXd M = scaled_reference(Z, scale);
+  // Householder QR of M in place (blocked, no pivoting: the 13 columns are few and the
+  // pivoting QR costs 6x more at n = 30k). M = Q R, so R has the singular values of M, and
+  // the SVD of the 13 x 13 R below is the rank-revealing step.
+  Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> qr(M);
+  const Eigen::Matrix<double, kCols, kCols> R = qr.matrixQR().topRows(kCols).triangularView<Eigen::Upper>();
+  const Eigen::JacobiSVD<Eigen::Matrix<double, kCols, kCols>> svd(R, Eigen::ComputeFullV);
+  const auto& sv = svd.singularValues();
 
-  // Fast identifiability check from R: with unit-RMS columns, the residual of column j
-  // against the others is 1/sqrt((M^T M)^-1_jj) (variance inflation factor).
-  bool ok = qr.rank() == kCols;
+  // Identifiability from the SVD: rank 13 (singular values above 1e-10 of the largest),
+  // and, with unit-RMS columns, the residual of column j against the others,
+  // 1/sqrt((M^T M)^-1_jj) with (M^T M)^-1 = V S^-2 V^T (variance inflation factor).
+  bool ok = sv(kCols - 1) > 1e-10 * sv(0);
   double condition = INFINITY;
   if (ok) {
-    const Eigen::Matrix<double, kCols, kCols> R =
-        qr.matrixR().topLeftCorner(kCols, kCols).triangularView<Eigen::Upper>();
-    const Eigen::Matrix<double, kCols, kCols> Rinv =
-        R.triangularView<Eigen::Upper>().solve(Eigen::Matrix<double, kCols, kCols>::Identity());
-    const Eigen::Matrix<double, kCols, 1> ginv_diag = Rinv.rowwise().squaredNorm();
+    const Eigen::Matrix<double, kCols, 1> ginv_diag =
+        (svd.matrixV().array().square().rowwise() / sv.transpose().array().square()).rowwise().sum();
     for (int j = 0; j < kCols && ok; ++j) {
       const double resid = 1.0 / std::sqrt(ginv_diag(j) * static_cast<double>(n));
       ok = resid >= kIdentTol;
     }
-    Eigen::JacobiSVD<Eigen::Matrix<double, kCols, kCols>> svd(R);
-    condition = svd.singularValues()(0) / svd.singularValues()(kCols - 1);
+    condition = sv(0) / sv(kCols - 1);
   }
   if (!ok) {
     std::ostringstream msg;
     msg << "the calibration run does not excite every entry of z (eq. 7 needs at least 2 distinct values "
            "of each, independent of the others); not identifiable:";
-    for (int j : unidentifiable(M)) msg << ' ' << column_name(j);
+    for (int j : unidentifiable(scaled_reference(Z, scale))) msg << ' ' << column_name(j);
     msg << ". Use a run that rotates about all three axes (for example gfimu-sim --motion calibration)";
     throw CalibrationError(msg.str());
   }
 
-  // eq. 7: [A a_o]^T = M^+ Y, then undo the column scaling.
-  Eigen::MatrixXd X = qr.solve(Y);  // 13 x N
+  // eq. 7: [A a_o]^T = R^-1 (Q^T Y)_top for all sensors at once. Q^T is applied as one block
+  // reflector I - V T^T V^T (two matrix products over the n rows; Eigen's HouseholderSequence
+  // would apply the 13 reflectors one by one, since it blocks only from 48). The rows of
+  // Q^T Y below the top 13 are the residual of eq. 6, exactly.
+  Eigen::MatrixXd QtY = Y;
+  Eigen::internal::apply_block_householder_on_the_left(QtY, qr.matrixQR(), qr.hCoeffs(), false);
+  Eigen::MatrixXd X = R.triangularView<Eigen::Upper>().solve(QtY.topRows(kCols));  // 13 x N
   for (int j = 0; j < kCols; ++j) X.row(j) /= scale(j);
 
   CalibrationResult res;
   res.A = X.topRows(kZDim).transpose();
   res.offset = X.row(kZDim).transpose();
   res.condition = condition;
-  Eigen::MatrixXd E = -(Z * res.A.transpose());
-  E.rowwise() -= res.offset.transpose();
-  E += Y;
-  res.residual_rms = (E.colwise().squaredNorm() / static_cast<double>(n)).cwiseSqrt().transpose();
+  res.residual_rms = (QtY.bottomRows(n - kCols).colwise().squaredNorm() / static_cast<double>(n)).cwiseSqrt().transpose();
   res.sensors.resize(static_cast<size_t>(N));
   for (Eigen::Index i = 0; i < N; ++i) {
     auto& rs = res.sensors[static_cast<size_t>(i)];

@@ -3,3 +3,8 @@ find_package(benchmark REQUIRED)
 add_executable(gfimu-bench gfimu_bench.cpp)
 target_link_libraries(gfimu-bench PRIVATE gfimu_offline gfimu_sim benchmark::benchmark gfimu_warnings)
 install(TARGETS gfimu-bench RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+# The benchmark's straightforward baseline UKF computes the same numbers as Ukf<12>.
+add_executable(gfimu-bench-tests ../main.cpp test_baseline_ukf.cpp)
+target_link_libraries(gfimu-bench-tests PRIVATE gfimu_estimation gfimu_sim Catch2::Catch2 gfimu_warnings)
+catch_discover_tests(gfimu-bench-tests)

@@ -1,8 +1,11 @@
 // gfimu-bench: the cost of one UKF step, a calibration and a replay.
-//   BM_UkfStep      one predict + update, N = 12 (fixed-size path)
+//   BM_UkfStep          one predict + update, N = 12 (fixed-size path)
+//   BM_UkfStepBaseline  the same step by a straightforward fixed-size Eigen UKF
+//                       (baseline_ukf.hpp: 19 sigma points through f and h in y-space)
 //   BM_UkfStepN     the same through the Estimator for N = 12, 15, 24, 48
 //   BM_Calibrate    eq. 7 over 2 min at 250 Hz (30k samples)
 //   BM_Replay       gfimu-replay's job: CSV in, estimate CSV out, samples/s
+#include "baseline_ukf.hpp"
 #include "estimation/calibration.hpp"
 #include "estimation/estimator.hpp"
 #include "estimation/ukf.hpp"
@@ -64,6 +67,25 @@ void BM_UkfStep(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_UkfStep);
+
+void BM_UkfStepBaseline(benchmark::State& state) {
+  const auto unit = unit_with_nodes(4);
+  const Model model(unit);
+  const Data d = simulate(unit, "table", 10.0);
+  Ukf<12> init(model, FilterConfig{});
+  init.init(Eigen::Map<const Ukf<12>::YVec>(d.y.data()));
+  bench::BaselineUkf ukf(model, FilterConfig{});
+  ukf.set(init.x(), init.P());
+  const size_t n = d.tr.t.size();
+  size_t k = 0;
+  for (auto _ : state) {
+    k = (k + 1) % n;
+    ukf.predict(0.004);
+    ukf.update(Eigen::Map<const Ukf<12>::YVec>(&d.y[k * 12]));
+    benchmark::DoNotOptimize(ukf.x().data());
+  }
+}
+BENCHMARK(BM_UkfStepBaseline);
 
 void BM_UkfStepN(benchmark::State& state) {
   const int N = static_cast<int>(state.range(0));
