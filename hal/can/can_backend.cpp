@@ -1,5 +1,7 @@
 #include "hal/can/can_backend.hpp"
 
+#include "hal/clock.hpp"
+
 #include <spdlog/spdlog.h>
 
 #include <time.h>
@@ -8,14 +10,6 @@
 #include <system_error>
 
 namespace hal {
-
-namespace {
-std::int64_t clock_ns(clockid_t c) {
-  timespec ts;
-  ::clock_gettime(c, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
-}  // namespace
 
 CanBackend::CanBackend(std::unique_ptr<CanSocket> sock, EpochAssembler assembler, std::size_t channels,
                        std::optional<CanSyncOptions> sync)

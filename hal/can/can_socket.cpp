@@ -1,5 +1,7 @@
 #include "hal/can/can_socket.hpp"
 
+#include "hal/clock.hpp"
+
 #include <linux/can.h>
 #include <linux/can/error.h>
 #include <linux/can/raw.h>
@@ -13,14 +15,6 @@
 #include <cstring>
 
 namespace hal {
-
-namespace {
-std::int64_t realtime_ns() {
-  timespec ts;
-  ::clock_gettime(CLOCK_REALTIME, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
-}  // namespace
 
 CanSocket::CanSocket(const std::string& ifname, const std::vector<CanFilterId>& ids) : name_(ifname) {
   fd_.reset(::socket(PF_CAN, SOCK_RAW | SOCK_CLOEXEC, CAN_RAW));
@@ -90,7 +84,7 @@ bool CanSocket::receive(CanFrame& f, std::int64_t& t_ns, int timeout_ms) {
       t_ns = static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
     }
   }
-  if (t_ns == 0) t_ns = realtime_ns();  // a socketpair: no kernel timestamp
+  if (t_ns == 0) t_ns = clock_ns(CLOCK_REALTIME);  // a socketpair: no kernel timestamp
   f.error = (cf.can_id & CAN_ERR_FLAG) != 0;
   f.extended = (cf.can_id & CAN_EFF_FLAG) != 0;
   f.rtr = (cf.can_id & CAN_RTR_FLAG) != 0;

@@ -1,5 +1,7 @@
 #include "hal/candump/candump.hpp"
 
+#include "hal/clock.hpp"
+
 #include <time.h>
 
 #include <algorithm>
@@ -19,11 +21,6 @@ int hexval(char c) {
   if (c >= 'a' && c <= 'f') return c - 'a' + 10;
   if (c >= 'A' && c <= 'F') return c - 'A' + 10;
   return -1;
-}
-std::int64_t mono_ns() {
-  timespec ts;
-  ::clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
 }
 constexpr std::uint32_t kErrFlag = 0x20000000u;
 }  // namespace

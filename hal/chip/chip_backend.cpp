@@ -1,5 +1,7 @@
 #include "hal/chip/chip_backend.hpp"
 
+#include "hal/clock.hpp"
+
 #include <time.h>
 
 #include <spdlog/spdlog.h>
@@ -10,11 +12,6 @@
 namespace hal {
 
 namespace {
-std::int64_t mono_ns() {
-  timespec ts;
-  ::clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
 constexpr std::int64_t kStopSliceNs = 50'000'000;  // wake within 50 ms of a stop request
 }  // namespace
 

@@ -27,43 +27,35 @@ SpiDevice::SpiDevice(std::string path, SpiOptions opt) : path_(std::move(path)),
   rx_.reserve(64);
 }
 
+void SpiDevice::message(const char* what) {
+  spi_ioc_transfer xfer;
+  std::memset(&xfer, 0, sizeof xfer);
+  xfer.tx_buf = reinterpret_cast<std::uintptr_t>(tx_.data());
+  xfer.rx_buf = reinterpret_cast<std::uintptr_t>(rx_.data());
+  xfer.len = static_cast<std::uint32_t>(tx_.size());
+  xfer.speed_hz = opt_.speed_hz;
+  xfer.bits_per_word = opt_.bits;
+  if (::ioctl(fd_.get(), SPI_IOC_MESSAGE(1), &xfer) < 0) throw_errno(path_ + ": SPI_IOC_MESSAGE " + what);
+}
+
 void SpiDevice::transfer(std::span<const std::uint8_t> tx, std::span<std::uint8_t> rx) {
   // One full-duplex message of max(tx, rx) bytes (spidev.rst, "Full duplex").
   const size_t n = std::max(tx.size(), rx.size());
   tx_.assign(n, 0);
   rx_.assign(n, 0);
   std::copy(tx.begin(), tx.end(), tx_.begin());
-  spi_ioc_transfer xfer;
-  std::memset(&xfer, 0, sizeof xfer);
-  xfer.tx_buf = reinterpret_cast<std::uintptr_t>(tx_.data());
-  xfer.rx_buf = reinterpret_cast<std::uintptr_t>(rx_.data());
-  xfer.len = static_cast<std::uint32_t>(n);
-  xfer.speed_hz = opt_.speed_hz;
-  xfer.bits_per_word = opt_.bits;
-  if (::ioctl(fd_.get(), SPI_IOC_MESSAGE(1), &xfer) < 0) throw_errno(path_ + ": SPI_IOC_MESSAGE");
+  message("transfer");
   std::copy_n(rx_.begin(), rx.size(), rx.begin());
 }
 
 void SpiDevice::read_registers(std::uint8_t reg, std::span<std::uint8_t> out) {
   // Command byte, then one dummy byte per register; data arrive after the command byte.
-  const size_t n = out.size() + 1;
-  tx_.assign(n, 0);
-  rx_.assign(n, 0);
+  tx_.assign(out.size() + 1, 0);
+  rx_.assign(out.size() + 1, 0);
   tx_[0] = static_cast<std::uint8_t>((reg << opt_.reg_shift) | opt_.read_flag);
-  spi_ioc_transfer xfer;
-  std::memset(&xfer, 0, sizeof xfer);
-  xfer.tx_buf = reinterpret_cast<std::uintptr_t>(tx_.data());
-  xfer.rx_buf = reinterpret_cast<std::uintptr_t>(rx_.data());
-  xfer.len = static_cast<std::uint32_t>(n);
-  xfer.speed_hz = opt_.speed_hz;
-  xfer.bits_per_word = opt_.bits;
-  if (::ioctl(fd_.get(), SPI_IOC_MESSAGE(1), &xfer) < 0) {
-    throw_errno(path_ + ": SPI_IOC_MESSAGE read of register 0x" + [&] {
-      char b[4];
-      std::snprintf(b, sizeof b, "%02x", reg);
-      return std::string(b);
-    }());
-  }
+  char what[32];
+  std::snprintf(what, sizeof what, "read of register 0x%02x", reg);
+  message(what);
   std::copy(rx_.begin() + 1, rx_.end(), out.begin());
 }
 

@@ -32,6 +32,9 @@ class SpiDevice final : public Device {
   void write_register(std::uint8_t reg, std::uint8_t value) override;
 
  private:
+  // One full-duplex SPI_IOC_MESSAGE of tx_.size() bytes into rx_.
+  void message(const char* what);
+
   std::string path_;
   SpiOptions opt_;
   Fd fd_;

@@ -1,47 +1,12 @@
-// RAII ownership of a file descriptor, and the one errno-to-exception helper.
-// Threading: an Fd belongs to one thread at a time. Errors: throw_errno throws
-// std::system_error with "what: strerror".
+// RAII file descriptors and the errno-to-exception helper: the daemon uses hal's
+// (hal/fd.hpp), so there is one of each in the project.
 #pragma once
 
-#include <unistd.h>
-
-#include <cerrno>
-#include <string>
-#include <system_error>
-#include <utility>
+#include "hal/fd.hpp"
 
 namespace gfimu::daemon {
 
-class Fd {
- public:
-  Fd() = default;
-  explicit Fd(int fd) noexcept : fd_(fd) {}
-  ~Fd() { reset(); }
-  Fd(Fd&& o) noexcept : fd_(std::exchange(o.fd_, -1)) {}
-  Fd& operator=(Fd&& o) noexcept {
-    if (this != &o) {
-      reset();
-      fd_ = std::exchange(o.fd_, -1);
-    }
-    return *this;
-  }
-  Fd(const Fd&) = delete;
-  Fd& operator=(const Fd&) = delete;
-
-  int get() const noexcept { return fd_; }
-  explicit operator bool() const noexcept { return fd_ >= 0; }
-  int release() noexcept { return std::exchange(fd_, -1); }
-  void reset(int fd = -1) noexcept {
-    if (fd_ >= 0) ::close(fd_);
-    fd_ = fd;
-  }
-
- private:
-  int fd_ = -1;
-};
-
-[[noreturn]] inline void throw_errno(const std::string& what, int err = errno) {
-  throw std::system_error(err, std::generic_category(), what);
-}
+using hal::Fd;
+using hal::throw_errno;
 
 }  // namespace gfimu::daemon
