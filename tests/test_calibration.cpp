@@ -2,23 +2,16 @@
 // under-excited run.
 #include "estimation/calibration.hpp"
 #include "sim/sim.hpp"
+#include "units.hpp"
 
 #include <catch2/catch.hpp>
 
 #include <random>
 
 using namespace gfimu;
+using test::paper_unit;
 
 namespace {
-std::vector<Sensor> paper_unit() {
-  const double L = 0.05;
-  const Vec3 nodes[4] = {{L, 0, 0}, {-L / 2, L * 0.866, 0}, {-L / 2, -L * 0.866, 0}, {0, 0, L}};
-  std::vector<Sensor> out;
-  for (const auto& r : nodes) {
-    for (int a = 0; a < 3; ++a) out.push_back({"S" + std::to_string(out.size() + 1), r, Vec3::Unit(a), 0.05});
-  }
-  return out;
-}
 
 struct RefRun {
   Eigen::MatrixXd Y, Z;

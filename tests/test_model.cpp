@@ -1,6 +1,7 @@
 // Model: A against eq. 1 evaluated directly, the direct solution (eq. 3) and the
 // refusal of degenerate placements.
 #include "model/model.hpp"
+#include "units.hpp"
 
 #include <catch2/catch.hpp>
 
@@ -8,35 +9,8 @@
 
 using namespace gfimu;
 
-namespace {
-std::vector<Sensor> random_unit(std::mt19937_64& rng, int nodes, double L = 0.05) {
-  std::uniform_real_distribution<double> u(-L, L);
-  std::normal_distribution<double> n(0, 1);
-  std::vector<Sensor> out;
-  for (int k = 0; k < nodes; ++k) {
-    const Vec3 r(u(rng), u(rng), u(rng));
-    for (int a = 0; a < 3; ++a) {
-      Sensor s;
-      s.name = "S" + std::to_string(out.size() + 1);
-      s.position = r;
-      s.axis = (Vec3::Unit(a) + 0.3 * Vec3(n(rng), n(rng), n(rng))).normalized();
-      s.noise_std = 0.01 + 0.05 * std::abs(n(rng));
-      out.push_back(s);
-    }
-  }
-  return out;
-}
-
-std::vector<Sensor> paper_unit() {
-  const double L = 0.05;
-  const Vec3 nodes[4] = {{L, 0, 0}, {-L / 2, L * 0.866, 0}, {-L / 2, -L * 0.866, 0}, {0, 0, L}};
-  std::vector<Sensor> out;
-  for (const auto& r : nodes) {
-    for (int a = 0; a < 3; ++a) out.push_back({"S" + std::to_string(out.size() + 1), r, Vec3::Unit(a), 0.05});
-  }
-  return out;
-}
-}  // namespace
+using test::paper_unit;
+using test::random_unit;
 
 TEST_CASE("A z equals eq. 1 evaluated directly on random geometries", "[model]") {
   std::mt19937_64 rng(42);

@@ -3,6 +3,7 @@
 #include "estimation/estimator.hpp"
 #include "estimation/ukf.hpp"
 #include "sim/sim.hpp"
+#include "units.hpp"
 
 #include <catch2/catch.hpp>
 
@@ -12,6 +13,7 @@
 #include <random>
 
 using namespace gfimu;
+using test::paper_unit;
 
 // Counting global allocator: every operator new in this test binary goes through here.
 namespace {
@@ -46,16 +48,6 @@ void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 
 namespace {
 
-std::vector<Sensor> paper_unit(int extra_nodes = 0) {
-  const double L = 0.05;
-  std::vector<Vec3> nodes = {{L, 0, 0}, {-L / 2, L * 0.866, 0}, {-L / 2, -L * 0.866, 0}, {0, 0, L}};
-  for (int k = 0; k < extra_nodes; ++k) nodes.push_back({0.01 * k, -0.02, -L + 0.01 * k});
-  std::vector<Sensor> out;
-  for (const auto& r : nodes) {
-    for (int a = 0; a < 3; ++a) out.push_back({"S" + std::to_string(out.size() + 1), r, Vec3::Unit(a), 0.05});
-  }
-  return out;
-}
 
 // A plain textbook UKF (Wan & van der Merwe 2000) with dynamic matrices: every sigma point
 // goes through f and through h in y-space; nothing exploits the structure of the model.
