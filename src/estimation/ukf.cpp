@@ -24,6 +24,26 @@ Eigen::Matrix3d skew(const Vec3& v) {
   return m;
 }
 
+// Lower Cholesky factor of a 12x12 symmetric positive-definite matrix (plain loops: for
+// this size they beat Eigen's blocked LLT). False if a pivot is not positive.
+bool cholesky(const ZMat& S, ZMat& L) {
+  L.setZero();
+  for (int j = 0; j < kZDim; ++j) {
+    double d = S(j, j);
+    for (int k = 0; k < j; ++k) d -= L(j, k) * L(j, k);
+    if (!(d > 0.0) || !std::isfinite(d)) return false;
+    const double ljj = std::sqrt(d);
+    L(j, j) = ljj;
+    const double inv = 1.0 / ljj;
+    for (int i = j + 1; i < kZDim; ++i) {
+      double v = S(i, j);
+      for (int k = 0; k < j; ++k) v -= L(i, k) * L(j, k);
+      L(i, j) = v * inv;
+    }
+  }
+  return true;
+}
+
 template <typename Mat>
 void symmetrise(Mat& P) {
   P = (0.5 * (P + P.transpose())).eval();
@@ -221,26 +241,34 @@ bool Ukf<N>::update(const YVec& y) {
     eps_a_ = std::max(ea / 3.0 * noise_scale_a(), 1.0 + (eps_a_ - 1.0) * decay);
     eps_dw_ = std::max(edw / 3.0 * noise_scale_dw(), 1.0 + (eps_dw_ - 1.0) * decay);
   }
-  Eigen::LLT<ZMat> ls(S);
-  if (ls.info() != Eigen::Success) {
+  ZMat L;
+  if (!cholesky(S, L)) {
     ++counters_.cholesky_recoveries;
     clean = false;
     symmetrise(S);
     S += Rz_;  // the measurement noise alone is positive definite
-    ls.compute(S);
-    if (ls.info() != Eigen::Success) {
+    if (!cholesky(S, L)) {
       reset_from(y);
       return false;
     }
   }
-  // With S = L L^T: B = L^-1 [Pxz^T nu] in one triangular solve; then K nu = B_x^T b_nu,
+  // With S = L L^T: B = L^-1 [Pxz^T nu] by forward substitution; then K nu = B_x^T b_nu,
   // K S K^T = B_x^T B_x and NIS = |b_nu|^2.
-  Eigen::Matrix<double, kZDim, kXDim + 1> B;
+  Eigen::Matrix<double, kZDim, kXDim + 1, Eigen::RowMajor> B;
   B.template leftCols<kXDim>() = Pxz.transpose();
   B.col(kXDim) = zhat_ - zbar;
-  ls.matrixL().solveInPlace(B);
+  for (int i = 0; i < kZDim; ++i) {
+    for (int k = 0; k < i; ++k) B.row(i) -= L(i, k) * B.row(k);
+    B.row(i) /= L(i, i);
+  }
   x_.noalias() += B.template leftCols<kXDim>().transpose() * B.col(kXDim);
-  P_.noalias() -= B.template leftCols<kXDim>().transpose() * B.template leftCols<kXDim>();
+  // P - B_x^T B_x, lower triangle, then mirrored (P stays exactly symmetric).
+  for (int j = 0; j < kXDim; ++j) {
+    for (int i = j; i < kXDim; ++i) {
+      P_(i, j) -= B.col(i).dot(B.col(j));
+      P_(j, i) = P_(i, j);
+    }
+  }
   nis_ = B.col(kXDim).squaredNorm();
 
   if (!x_.allFinite() || !P_.allFinite() || !std::isfinite(nis_)) {
