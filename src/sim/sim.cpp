@@ -157,6 +157,7 @@ Trajectory make_motion(const std::string& motion, double seconds, double rate, s
   tr.a.resize(n);
   tr.w.resize(n);
   tr.dw.resize(n);
+  tr.q.resize(n);
   // Orientation body -> world, integrated with 8 midpoint sub-steps per sample; the
   // specific force of a body at rest on the table is R^T [0 0 g] (gravity rotates with it).
   Eigen::Quaterniond q = Eigen::Quaterniond::Identity();
@@ -166,6 +167,7 @@ Trajectory make_motion(const std::string& motion, double seconds, double rate, s
     const double t = static_cast<double>(k) * dt;
     tr.t[k] = t;
     profile->eval(t, tr.w[k], tr.dw[k]);
+    tr.q[k] = q;
     tr.a[k] = q.toRotationMatrix().transpose() * Vec3(0, 0, kGravity) + profile->linear(t);
     for (int s = 0; s < kSub; ++s) {
       Vec3 wm, dwm;

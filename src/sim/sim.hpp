@@ -5,6 +5,8 @@
 
 #include "model/model.hpp"
 
+#include <Eigen/Geometry>
+
 #include <cstdint>
 #include <random>
 #include <string>
@@ -19,6 +21,7 @@ struct Trajectory {
   std::vector<Vec3> a;   // specific force at the body origin, body frame (m/s^2)
   std::vector<Vec3> w;   // rad/s, body frame
   std::vector<Vec3> dw;  // rad/s^2, body frame
+  std::vector<Eigen::Quaterniond> q;  // orientation body -> world (world z up)
 };
 
 // zrot:        the paper's Fig. 4, a rotation about the body z-axis with reversals
