@@ -15,6 +15,39 @@ constexpr int kTime = -2;
 constexpr int kRefBase = 1000;
 constexpr size_t kBlock = 1 << 20;
 
+// Exact powers of ten (10^22 is the largest that a double holds exactly).
+constexpr double kPow10[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8,  1e9,  1e10, 1e11,
+                             1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
+
+// The common case of a log field, [-]digits[.digits] with at most 19 digits and a mantissa
+// below 2^53: one exact integer and one correctly rounded division by an exact power of ten,
+// so the result is the correctly rounded value, as from_chars gives (Clinger's fast path).
+// Anything else (exponents, long mantissas, inf/nan, stray characters) returns false and
+// goes through std::from_chars, which also produces the error messages.
+bool parse_simple(const char* p, const char* e, double& out) {
+  bool neg = false;
+  if (p < e && *p == '-') {
+    neg = true;
+    ++p;
+  }
+  std::uint64_t m = 0;
+  const char* d0 = p;
+  while (p < e && static_cast<unsigned>(*p - '0') < 10u) m = m * 10 + static_cast<unsigned>(*p++ - '0');
+  const auto ni = p - d0;
+  if (ni == 0) return false;
+  std::ptrdiff_t frac = 0;
+  if (p < e && *p == '.') {
+    const char* f0 = ++p;
+    while (p < e && static_cast<unsigned>(*p - '0') < 10u) m = m * 10 + static_cast<unsigned>(*p++ - '0');
+    frac = p - f0;
+    if (frac == 0) return false;
+  }
+  if (p != e || ni + frac > 19 || frac > 22 || m > (std::uint64_t{1} << 53)) return false;
+  const double v = static_cast<double>(m) / kPow10[frac];
+  out = neg ? -v : v;
+  return true;
+}
+
 std::string_view trim(std::string_view s) {
   while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
   while (!s.empty() && (s.back() == ' ' || s.back() == '\t' || s.back() == '\r')) s.remove_suffix(1);
@@ -168,12 +201,14 @@ bool LogReader::next(LogRow& row) {
       const char* fz = fe;
       while (fz > fb && (fz[-1] == ' ' || fz[-1] == '\t' || fz[-1] == '\r')) --fz;
       double v = 0.0;
-      const auto r = std::from_chars(fb, fz, v);
-      if (fb == fz) fail_column(col, "empty field");
-      if (r.ec != std::errc() || r.ptr != fz) {
-        fail_column(col, "'" + std::string(fb, fz) + "' is not a number");
+      if (!parse_simple(fb, fz, v)) {
+        const auto r = std::from_chars(fb, fz, v);
+        if (fb == fz) fail_column(col, "empty field");
+        if (r.ec != std::errc() || r.ptr != fz) {
+          fail_column(col, "'" + std::string(fb, fz) + "' is not a number");
+        }
+        if (!std::isfinite(v)) fail_column(col, "non-finite value '" + std::string(fb, fz) + "'");
       }
-      if (!std::isfinite(v)) fail_column(col, "non-finite value '" + std::string(fb, fz) + "'");
       if (tgt == kTime) {
         row.t = v;
       } else if (tgt >= kRefBase) {
@@ -255,21 +290,64 @@ EstimateWriter::EstimateWriter(const std::string& path) : file_(path) {
       "t,ax,ay,az,wx,wy,wz,dwx,dwy,dwz,sd_ax,sd_ay,sd_az,sd_wx,sd_wy,sd_wz,sd_dwx,sd_dwy,sd_dwz,flags\n");
 }
 
+namespace {
+// A standard deviation (>= 0) with 10 significant digits in scientific notation, the form
+// of to_chars(scientific, 9), without its cost: one correctly rounded scaling by an exact
+// power of ten, so the last digit can differ from correct rounding only when the value lies
+// within an ulp of a half (relative error below 6e-10 either way, inside the 1e-9 to which
+// the daemon's output is compared with replay's). Values outside [1e-13, 1e16) take to_chars.
+constexpr int kSdDigits = 10;
+char* put_sd(char* p, double v) {
+  constexpr long long kLo = 1000000000LL, kHi = 10000000000LL;  // 10^(digits-1), 10^digits
+  if (!(v >= 1e-13 && v < 1e16)) return std::to_chars(p, p + 32, v, std::chars_format::scientific, kSdDigits - 1).ptr;
+  int e = 0;  // decimal exponent: 10^e <= v < 10^(e+1)
+  if (v >= 1.0) {
+    while (e < 15 && v >= kPow10[e + 1]) ++e;
+  } else {
+    while (e > -13 && v * kPow10[-e] < 1.0) --e;
+  }
+  const auto scaled = [v](int ex) {  // v * 10^(digits - 1 - ex), rounded once
+    const int k = kSdDigits - 1 - ex;
+    return std::llround(k >= 0 ? v * kPow10[k] : v / kPow10[-k]);
+  };
+  long long m = scaled(e);
+  if (m >= kHi && e < 15) m = scaled(++e);
+  if (m < kLo && e > -13) m = scaled(--e);
+  if (m >= kHi || m < kLo) return std::to_chars(p, p + 32, v, std::chars_format::scientific, kSdDigits - 1).ptr;
+  char d[kSdDigits];
+  for (int i = kSdDigits - 1; i >= 0; --i) {
+    d[i] = static_cast<char>('0' + m % 10);
+    m /= 10;
+  }
+  *p++ = d[0];
+  *p++ = '.';
+  for (int i = 1; i < kSdDigits; ++i) *p++ = d[i];
+  *p++ = 'e';
+  *p++ = e < 0 ? '-' : '+';
+  const int ae = e < 0 ? -e : e;
+  *p++ = static_cast<char>('0' + ae / 10);
+  *p++ = static_cast<char>('0' + ae % 10);
+  return p;
+}
+}  // namespace
+
 void EstimateWriter::write(const State& s) {
-  line_.clear();
-  append_number(line_, s.t);
+  // The time and the 9 state columns (the contract) are the shortest text that reads back
+  // exactly; the standard deviations carry 10 significant digits.
+  char line[512];
+  char* p = std::to_chars(line, line + 32, s.t).ptr;
   for (int i = 0; i < kXDim; ++i) {
-    line_ += ',';
-    append_number(line_, s.x(i));
+    *p++ = ',';
+    p = std::to_chars(p, p + 32, s.x(i)).ptr;
   }
   for (int i = 0; i < kXDim; ++i) {
-    line_ += ',';
-    append_number(line_, s.std(i));
+    *p++ = ',';
+    p = put_sd(p, s.std(i));
   }
-  line_ += ',';
-  line_ += std::to_string(s.flags);
-  line_ += '\n';
-  file_.write(line_);
+  *p++ = ',';
+  p = std::to_chars(p, p + 16, s.flags).ptr;
+  *p++ = '\n';
+  file_.write(std::string_view(line, static_cast<size_t>(p - line)));
 }
 
 }  // namespace gfimu

@@ -105,7 +105,8 @@ class LogWriter {
   std::string line_;
 };
 
-// Writes estimates: t,ax,ay,az,wx,wy,wz,dwx,dwy,dwz, then sd_* (one std per state), flags.
+// Writes estimates: t,ax,ay,az,wx,wy,wz,dwx,dwy,dwz (shortest exact round trip), then sd_*
+// (one std per state, 10 significant digits), flags.
 class EstimateWriter {
  public:
   explicit EstimateWriter(const std::string& path);
@@ -114,7 +115,6 @@ class EstimateWriter {
 
  private:
   AtomicFile file_;
-  std::string line_;
 };
 
 }  // namespace gfimu

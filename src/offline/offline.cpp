@@ -2,33 +2,139 @@
 
 #include "io/log_csv.hpp"
 
+#include <pthread.h>
+#include <time.h>
+
+#include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdio>
+#include <thread>
+#include <vector>
 
 namespace gfimu {
+
+namespace {
+
+// Replay is pipelined over two threads (the estimator costs about as much as parsing and
+// formatting together): the calling thread parses rows into a ring of batches and formats
+// the estimates that come back, a worker runs the estimator. Batches go around in order,
+// counted by parsed >= estimated >= written, parsed - written <= kSlots.
+constexpr size_t kBatchRows = 1024;
+constexpr std::uint64_t kSlots = 8;
+constexpr std::uint64_t kEndBit = 1ull << 63;  // in Pipeline::parsed: no more batches will come
+
+double thread_cpu_s() {
+  timespec ts{};
+  ::clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+struct Batch {
+  size_t rows = 0;
+  std::vector<double> t, y, ref;
+  std::vector<State> out;
+};
+
+struct Pipeline {
+  std::array<Batch, kSlots> slots;
+  std::atomic<std::uint64_t> parsed{0};  // batch count, | kEndBit at the end or on abort
+  std::atomic<std::uint64_t> estimated{0};
+};
+
+}  // namespace
 
 ReplayStats replay_log(const Config& cfg, const Model& model, const std::string& input, const std::string& output,
                        double warmup) {
   LogReader reader(input, sensor_names(cfg));
   EstimateWriter writer(output);
-  auto est = make_estimator(model, cfg.filter, cfg.health);
+  auto est = make_estimator(model, cfg.filter);
+  const size_t N = static_cast<size_t>(model.size());
   ReplayStats st;
   st.has_ref = reader.has_ref();
   std::array<double, 9> sq{};
-  LogRow row;
-  double t0 = NAN;
-  while (reader.next(row)) {
-    const State s = est->step(row.t, row.y);
-    writer.write(s);
-    ++st.samples;
-    if (std::isnan(t0)) t0 = row.t;
-    if (st.has_ref && row.t >= t0 + warmup) {
-      for (int i = 0; i < 9; ++i) {
-        const double e = s.x(i) - row.ref[static_cast<size_t>(i)];
-        sq[static_cast<size_t>(i)] += e * e;
+
+  Pipeline pl;
+  for (auto& b : pl.slots) {
+    b.t.resize(kBatchRows);
+    b.y.resize(kBatchRows * N);
+    b.ref.resize(st.has_ref ? kBatchRows * 9 : 0);
+    b.out.resize(kBatchRows);
+  }
+  // The estimation thread: step() never throws, so neither does this.
+  const double io_cpu0 = thread_cpu_s();
+  std::thread worker([&] {
+    ::pthread_setname_np(::pthread_self(), "gfimu-estimate");
+    double t0 = NAN;
+    for (std::uint64_t k = 0;; ++k) {
+      for (std::uint64_t p = pl.parsed.load(std::memory_order_acquire); (p & ~kEndBit) == k;
+           p = pl.parsed.load(std::memory_order_acquire)) {
+        if (p & kEndBit) {
+          st.estimate_cpu_s = thread_cpu_s();
+          return;
+        }
+        pl.parsed.wait(p, std::memory_order_acquire);
       }
-      ++st.scored;
+      Batch& b = pl.slots[k % kSlots];
+      for (size_t i = 0; i < b.rows; ++i) {
+        const double t = b.t[i];
+        b.out[i] = est->step(t, std::span<const double>(&b.y[i * N], N));
+        if (std::isnan(t0)) t0 = t;
+        if (st.has_ref && t >= t0 + warmup) {
+          for (size_t j = 0; j < 9; ++j) {
+            const double e = b.out[i].x(static_cast<Eigen::Index>(j)) - b.ref[i * 9 + j];
+            sq[j] += e * e;
+          }
+          ++st.scored;
+        }
+      }
+      st.samples += b.rows;
+      pl.estimated.store(k + 1, std::memory_order_release);
+      pl.estimated.notify_one();
     }
+  });
+  const auto stop_worker = [&] {
+    pl.parsed.fetch_or(kEndBit, std::memory_order_release);
+    pl.parsed.notify_one();
+    worker.join();
+  };
+
+  try {
+    LogRow row;
+    std::uint64_t parsed = 0, written = 0;
+    bool eof = false;
+    for (;;) {
+      const std::uint64_t done = pl.estimated.load(std::memory_order_acquire);
+      if (written < done) {  // format what the estimator finished
+        const Batch& b = pl.slots[written % kSlots];
+        for (size_t i = 0; i < b.rows; ++i) writer.write(b.out[i]);
+        ++written;
+        continue;
+      }
+      if (!eof && parsed - written < kSlots) {  // parse the next batch
+        Batch& b = pl.slots[parsed % kSlots];
+        b.rows = 0;
+        while (b.rows < kBatchRows && reader.next(row)) {
+          b.t[b.rows] = row.t;
+          std::copy(row.y.begin(), row.y.end(), b.y.begin() + static_cast<std::ptrdiff_t>(b.rows * N));
+          if (st.has_ref) std::copy(row.ref.begin(), row.ref.end(), b.ref.begin() + static_cast<std::ptrdiff_t>(b.rows * 9));
+          ++b.rows;
+        }
+        eof = b.rows < kBatchRows;
+        if (b.rows > 0) {
+          pl.parsed.store(++parsed, std::memory_order_release);
+          pl.parsed.notify_one();
+        }
+        continue;
+      }
+      if (eof && written == parsed) break;
+      pl.estimated.wait(done, std::memory_order_acquire);
+    }
+    stop_worker();
+    st.io_cpu_s = thread_cpu_s() - io_cpu0;
+  } catch (...) {
+    stop_worker();
+    throw;
   }
   writer.commit();
   st.health = est->health();

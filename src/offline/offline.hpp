@@ -19,6 +19,9 @@ struct ReplayStats {
   bool has_ref = false;
   std::uint64_t scored = 0;     // samples compared with the reference (after warm-up)
   std::array<double, 9> rms{};  // RMS error of [a, w, dw] against ref_* columns
+  // CPU seconds of the two replay threads: parse + format (the caller's) and estimation.
+  double io_cpu_s = 0.0;
+  double estimate_cpu_s = 0.0;
 };
 
 // Runs the estimator over every row of `input` and writes one EST row per sample.

@@ -35,6 +35,9 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "gfimu-replay: %llu samples in %.3f s (%.0f samples/s), %d sensors, cond(A) %.3g\n",
                    static_cast<unsigned long long>(st.samples), secs, static_cast<double>(st.samples) / secs,
                    model.size(), model.condition_number());
+      std::fprintf(stderr, "gfimu-replay: CPU %.3f s parse + format, %.3f s estimation (%.2f + %.2f us/sample)\n",
+                   st.io_cpu_s, st.estimate_cpu_s, 1e6 * st.io_cpu_s / static_cast<double>(st.samples),
+                   1e6 * st.estimate_cpu_s / static_cast<double>(st.samples));
       std::fprintf(stderr, "gfimu-replay: filter health: resets %llu, cholesky recoveries %llu, time faults %llu\n",
                    static_cast<unsigned long long>(st.health.resets),
                    static_cast<unsigned long long>(st.health.cholesky_recoveries),
