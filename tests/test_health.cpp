@@ -298,3 +298,29 @@ TEST_CASE("the health block of the config sets the checks; a bad value names its
                       Catch::Contains("h.yaml:") && Catch::Contains("key 'health.nis_window'"));
   REQUIRE_THROWS_WITH(parse_config(sensors + "health:\n  clipping: 3\n", "h.yaml"), Catch::Contains("clipping"));
 }
+
+TEST_CASE("a model that is off all the time (uncalibrated unit) is re-initialised O(log t) times, not every window",
+          "[health][divergence]") {
+  // The real unit is 3 mm / 3 deg off its plan with 0.5 m/s^2 offsets; the filter runs on the
+  // plan, so its NIS stays far above 12 however often it restarts.
+  const auto plan = unit_with(0);
+  std::mt19937_64 rng(21);
+  const auto real = sim::perturb(plan, 0.003, 0.05, rng);
+  const Model model(plan);
+  const sim::Trajectory tr = sim::make_motion("table", 40.0, 250.0, 21);
+  std::vector<double> offs(12);
+  std::normal_distribution<double> o(0.0, 0.5);
+  for (auto& v : offs) v = o(rng);
+  const std::vector<double> y = sim::measure(real, tr, offs, rng);
+  auto est = make_estimator(model, FilterConfig{});
+  double nis_sum = 0;
+  for (std::size_t k = 0; k < tr.t.size(); ++k) {
+    const State s = est->step(tr.t[k], std::span<const double>(&y[k * 12], 12));
+    REQUIRE(s.x.allFinite());
+    nis_sum += s.nis;
+  }
+  INFO("mean NIS " << nis_sum / static_cast<double>(tr.t.size()));
+  REQUIRE(nis_sum / static_cast<double>(tr.t.size()) > HealthConfig{}.nis_limit);  // the test does trigger
+  REQUIRE(est->health().divergences >= 1);
+  REQUIRE(est->health().divergences <= 8);  // 10 000 samples, window 100: at most log2(100) + 1
+}

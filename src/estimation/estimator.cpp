@@ -79,7 +79,6 @@ class UkfEstimator final : public Estimator {
         // Innovations inconsistent with P over a whole window: the filter diverged.
         // Start again from the direct solution (eq. 3) of this sample.
         ++health_.divergences;
-        nis_.clear();
         start(t);
         ukf_.update(y_);
         resolve(t);

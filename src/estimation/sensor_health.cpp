@@ -61,6 +61,10 @@ bool SensorHealth::observe(std::span<const double> y) noexcept {
 
 bool NisMonitor::add(double nis) noexcept {
   if (window_ <= 0 || !std::isfinite(nis)) return false;
+  if (holdoff_ > 0) {
+    --holdoff_;
+    return false;
+  }
   if (count_ == window_) {
     sum_ -= ring_[static_cast<std::size_t>(next_)];
   } else {
@@ -73,7 +77,15 @@ bool NisMonitor::add(double nis) noexcept {
     sum_ = 0.0;
     for (int i = 0; i < window_; ++i) sum_ += ring_[static_cast<std::size_t>(i)];
   }
-  return count_ == window_ && sum_ > limit_ * window_;
+  if (count_ < window_) return false;
+  if (sum_ <= limit_ * window_) {
+    if (next_ == 0) strikes_ = 0;  // a whole clean window since the last trigger
+    return false;
+  }
+  clear();
+  holdoff_ = static_cast<long>(window_) * ((1L << std::min(strikes_, 16)) - 1);
+  ++strikes_;
+  return true;
 }
 
 }  // namespace gfimu

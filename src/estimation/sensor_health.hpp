@@ -63,14 +63,19 @@ class SensorHealth {
   std::uint64_t stuck_events_ = 0, clip_events_ = 0, recoveries_ = 0;
 };
 
-// The divergence test: a ring of the last nis_window NIS values and their sum.
+// The divergence test: a ring of the last nis_window NIS values and their sum. After a
+// trigger the next test waits nis_window * 2^k samples (k: triggers since the last window
+// that passed), so a unit whose model is off (an uncalibrated unit has a large NIS all the
+// time, and re-initialising does not help it) is reset O(log t) times, not every window.
 class NisMonitor {
  public:
   explicit NisMonitor(const HealthConfig& cfg) : window_(cfg.nis_window), limit_(cfg.nis_limit) {
     if (window_ > kMaxWindow) window_ = kMaxWindow;
   }
-  // Adds one NIS; returns true when the window is full and its mean exceeds the limit.
+  // Adds one NIS; returns true when the window is full and its mean exceeds the limit
+  // (the caller re-initialises the filter; the window restarts with the hold-off).
   bool add(double nis) noexcept;
+  // Restart the window (a re-initialisation for another reason).
   void clear() noexcept {
     count_ = 0;
     next_ = 0;
@@ -85,6 +90,8 @@ class NisMonitor {
   std::array<double, kMaxWindow> ring_{};
   int count_ = 0, next_ = 0;
   double sum_ = 0.0;
+  long holdoff_ = 0;  // samples to skip before testing again
+  int strikes_ = 0;   // triggers since the last window that passed
 };
 
 }  // namespace gfimu

@@ -763,22 +763,30 @@ def test_realtime_fallback():
     print("ok: %s" % warnings[0])
 
 
-def notify_socket(name):
-    path = os.path.join(WORK, name + ".notify")
-    ns = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    ns.bind(path)
-    ns.settimeout(0.05)
-    return ns, path
+class NotifySocket:
+    """systemd's NOTIFY_SOCKET, read continuously (as systemd does: a datagram queue that
+    nobody reads fills up and blocks the sender)."""
 
+    def __init__(self, name):
+        import threading
+        self.path = os.path.join(WORK, name + ".notify")
+        self.s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.s.bind(self.path)
+        self.s.settimeout(0.05)
+        self.msgs = []  # (monotonic time, text)
+        self.stop = False
+        self.t = threading.Thread(target=self.run, daemon=True)
+        self.t.start()
 
-def drain_notify(ns):
-    out = []
-    try:
-        while True:
-            out.append(ns.recv(4096).decode())
-    except socket.timeout:
-        pass
-    return out
+    def run(self):
+        while not self.stop:
+            try:
+                self.msgs.append((time.monotonic(), self.s.recv(4096).decode()))
+            except socket.timeout:
+                pass
+
+    def count(self, what, since):
+        return sum(1 for t, m in list(self.msgs) if t >= since and what in m)
 
 
 def test_backend_stall():
@@ -801,8 +809,8 @@ def test_backend_stall():
     cfg, sock = write_config("st", hole, speed=1.0)
     text = open(cfg).read().replace("  loop: false\n", "  loop: false\n  timeout: 0.3\n")
     open(cfg, "w").write(text)
-    ns, npath = notify_socket("st")
-    env = dict(os.environ, NOTIFY_SOCKET=npath, WATCHDOG_USEC="400000")
+    ns = NotifySocket("st")
+    env = dict(os.environ, NOTIFY_SOCKET=ns.path, WATCHDOG_USEC="400000")
     log_f = open(cfg + ".log", "w")
     p = subprocess.Popen([binary("gfimud"), "--config", cfg], stdout=log_f, stderr=subprocess.STDOUT, env=env)
     PROCS.append(p)
@@ -822,9 +830,9 @@ def test_backend_stall():
     st = Conn(sock).request({"class": "STATUS"}, "STATUS")
     check(st["backend_state"] == "stalled" and st["health"] == "degraded", "status while silent %r" % st)
     check(st["filter"]["stale_published"] == 1, "stale count %r" % st["filter"])
-    drain_notify(ns)
+    since = time.monotonic()
     time.sleep(1.0)  # still silent: the process is healthy, the watchdog must go on
-    dogs = sum("WATCHDOG=1" in m for m in drain_notify(ns))
+    dogs = ns.count("WATCHDOG=1", since)
     check(dogs >= 2, "only %d watchdog pings while the backend was silent" % dogs)
     fresh = None
     while fresh is None:
@@ -840,6 +848,7 @@ def test_backend_stall():
     check(any("backend stalled" in e for e in ev) and any(e.startswith("gap") for e in ev), "events %r" % ev)
     p.send_signal(signal.SIGTERM)
     check(p.wait(5) == 0, "exit status")
+    ns.stop = True
     print("ok: stalled -> degraded, stale state flagged invalid, %d watchdog pings, recovered; events %r" % (dogs, ev))
 
 
@@ -1014,9 +1023,10 @@ def test_socket_permissions():
         probe = ("import socket,sys\ns=socket.socket(socket.AF_UNIX)\n"
                  "try:\n s.connect(sys.argv[1]); print('CONNECTED', s.recv(200).decode().strip())\n"
                  "except OSError as e: print('REFUSED', e.errno); sys.exit(3)\n")
-        r_out = run(["runuser", "-u", outsider, "--", sys.executable, "-c", probe, sock])
+        py = "/usr/bin/python3"  # not a per-user interpreter the other users cannot reach
+        r_out = run(["runuser", "-u", outsider, "--", py, "-c", probe, sock])
         check(r_out.returncode == 3 and "REFUSED 13" in r_out.stdout, "outsider: %r %r" % (r_out.stdout, r_out.stderr))
-        r_in = run(["runuser", "-u", member, "--", sys.executable, "-c", probe, sock])
+        r_in = run(["runuser", "-u", member, "--", py, "-c", probe, sock])
         check(r_in.returncode == 0 and '"VERSION"' in r_in.stdout, "member: %r %r" % (r_in.stdout, r_in.stderr))
         rc, _ = d.stop()
         check(rc == 0, "exit %r" % rc)
