@@ -147,6 +147,7 @@ void Pipeline::wait_for_sample(std::uint32_t seen) noexcept {
 }
 
 void Pipeline::backend_loop(std::stop_token stop) {
+  ::pthread_setname_np(::pthread_self(), "gfimu-backend");  // for top -H and scripts/bench.sh
   hal::Sample s;
   try {
     for (;;) {
@@ -182,6 +183,7 @@ void Pipeline::backend_loop(std::stop_token stop) {
 }
 
 void Pipeline::estimation_loop(std::stop_token stop) {
+  ::pthread_setname_np(::pthread_self(), "gfimu-estimate");
   hal::Sample s;
   PublishedState p;
   HealthSnapshot h;

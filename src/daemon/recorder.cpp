@@ -3,6 +3,7 @@
 #include "io/log_csv.hpp"
 
 #include <fcntl.h>
+#include <pthread.h>
 #include <sys/stat.h>
 
 #include <chrono>
@@ -104,6 +105,7 @@ bool Recorder::flush() {
 }
 
 void Recorder::run(std::stop_token stop) {
+  ::pthread_setname_np(::pthread_self(), "gfimu-record");
   hal::Sample s;
   std::string line;
   line.reserve(2048);

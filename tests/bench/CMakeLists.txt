@@ -8,3 +8,7 @@ install(TARGETS gfimu-bench RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 add_executable(gfimu-bench-tests ../main.cpp test_baseline_ukf.cpp)
 target_link_libraries(gfimu-bench-tests PRIVATE gfimu_estimation gfimu_sim Catch2::Catch2 gfimu_warnings)
 catch_discover_tests(gfimu-bench-tests)
+
+# gfimu-latency: the C++ watcher client of scripts/bench.sh.
+add_executable(gfimu-latency gfimu_latency.cpp)
+target_link_libraries(gfimu-latency PRIVATE gfimu_warnings)

@@ -1,0 +1,97 @@
+#!/usr/bin/env bash
+# The performance benchmarks of issue 7, in one table each:
+#   1. gfimu-bench (Google Benchmark): BM_UkfStep against BM_UkfStepBaseline (the
+#      straightforward UKF) in the same run, BM_UkfStepN for N = 12/15/24/48, BM_Calibrate,
+#      BM_LogParse; medians of REPS repetitions.
+#   2. gfimu-replay as a whole process over a 10-minute 1 kHz 12-sensor log, against
+#      cat (reading the file) and BM_LogParse (parsing it).
+#   3. gfimud at 1 kHz replay (speed 1.0, real time) with W full-rate C++ watchers
+#      (gfimu-latency): sample -> client latency p50/p99 from the STATE's rx_mono,
+#      estimation-thread CPU (/proc/PID/task/TID of "gfimu-estimate"), RSS.
+#   usage: scripts/bench.sh [BUILD_DIR] [SECONDS] [WATCHERS] [REPS]
+#   BENCH_PARTS="ukf replay daemon" selects the parts. BENCH_RT=P runs gfimud with
+#   realtime.priority P (SCHED_FIFO estimation thread); BENCH_CLIENT_RT=P runs the
+#   client under chrt -f P.
+#   Leaves nothing behind.
+# The figures are wall-clock on whatever else the machine is doing: repeat on a quiet one.
+set -euo pipefail
+ROOT=$(cd "$(dirname "$0")/.." && pwd)
+BUILD=$(cd "${1:-$ROOT/build-perf}" && pwd)
+SECS=${2:-10}
+WATCHERS=${3:-16}
+REPS=${4:-5}
+PARTS=${BENCH_PARTS:-ukf replay daemon}
+W=$(mktemp -d)
+DPID=
+trap '[ -n "$DPID" ] && kill $DPID 2>/dev/null; wait 2>/dev/null; rm -rf "$W"' EXIT
+has() { [[ " $PARTS " == *" $1 "* ]]; }
+
+echo "machine: $(nproc) CPUs, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), load $(cut -d' ' -f1-3 /proc/loadavg)"
+
+if has ukf; then
+  echo
+  echo "## gfimu-bench (median of $REPS repetitions)"
+  "$BUILD/tests/bench/gfimu-bench" --benchmark_filter='BM_UkfStep|BM_Calibrate|BM_LogParse' \
+    --benchmark_repetitions="$REPS" --benchmark_report_aggregates_only=true --benchmark_format=csv 2>/dev/null |
+    python3 -c '
+import csv, sys
+rows = {r["name"][:-len("_median")]: r for r in csv.DictReader(l for l in sys.stdin if l.startswith(("name", "\"BM_")))
+        if r["name"].endswith("_median")}
+base = float(rows["BM_UkfStepBaseline"]["real_time"])
+print("| benchmark | median | vs straightforward UKF |")
+print("|---|---|---|")
+for name, r in rows.items():
+    t, u = float(r["real_time"]), r["time_unit"]
+    ratio = "%.2fx faster" % (base / t) if name.startswith("BM_UkfStep") and u == "ns" and name != "BM_UkfStepBaseline" else ""
+    extra = " (%.2f M items/s)" % (float(r["items_per_second"]) / 1e6) if r.get("items_per_second") else ""
+    print("| %s | %.3g %s%s | %s |" % (name, t, u, extra, ratio))
+'
+fi
+
+if has replay; then
+  echo
+  echo "## gfimu-replay, 10 min at 1 kHz, 12 sensors (median of $REPS runs)"
+  "$BUILD/src/gfimu-sim" --config "$ROOT/config/paper-unit.yaml" --out "$W/ten" --motion table \
+    --seconds 600 --rate 1000 >/dev/null 2>&1
+  python3 - "$BUILD" "$ROOT" "$W" "$REPS" <<'PY'
+import re, statistics, subprocess, sys, time
+build, root, w, reps = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
+log = w + "/ten.csv"
+def wall(cmd):
+    t0 = time.monotonic(); r = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    return time.monotonic() - t0, r.stderr
+cat = statistics.median(wall(["sh", "-c", "cat %s > /dev/null" % log])[0] for _ in range(reps))
+runs = [wall([build + "/src/gfimu-replay", "--config", root + "/config/paper-unit.yaml",
+              "--input", log, "--output", w + "/est.csv"]) for _ in range(reps)]
+t = statistics.median(r[0] for r in runs)
+cpu = [re.search(r"CPU ([\d.]+) s parse \+ format, ([\d.]+) s estimation", r[1]).groups() for r in runs]
+io = statistics.median(float(c[0]) for c in cpu); est = statistics.median(float(c[1]) for c in cpu)
+n = 600000
+print("| step | wall | samples/s |")
+print("|---|---|---|")
+print("| cat log > /dev/null (%.0f MB, page cache) | %.3f s | %.2f M |" % (__import__("os").path.getsize(log) / 1e6, cat, n / cat / 1e6))
+print("| gfimu-replay, whole process (CSV in, CSV out, fsync) | %.3f s | %.2f M |" % (t, n / t / 1e6))
+print("| of which CPU: parse + format thread | %.3f s | %.2f us/sample |" % (io, io / n * 1e6))
+print("| of which CPU: estimation thread | %.3f s | %.2f us/sample |" % (est, est / n * 1e6))
+PY
+fi
+
+if has daemon; then
+  echo
+  echo "## gfimud, 1 kHz replay, $WATCHERS watchers"; echo
+  "$BUILD/src/gfimu-sim" --config "$ROOT/config/paper-unit.yaml" --out "$W/b" --motion table \
+    --seconds $((SECS + 10)) --rate 1000 >/dev/null 2>&1
+  cp "$ROOT/config/paper-unit.yaml" "$W/b.yaml"
+  printf 'backend:\n  type: replay\n  file: %s\n  speed: 1.0\nsocket:\n  path: %s\nlog_level: error\n' \
+    "$W/b.csv" "$W/b.sock" >> "$W/b.yaml"
+  if [ "${BENCH_RT:-0}" -gt 0 ]; then
+    printf 'realtime:\n  priority: %d\n' "$BENCH_RT" >> "$W/b.yaml"
+  fi
+  "$BUILD/src/daemon/gfimud" --config "$W/b.yaml" & DPID=$!
+  for _ in $(seq 100); do [ -S "$W/b.sock" ] && break; sleep 0.05; done
+  CLIENT=()
+  if [ "${BENCH_CLIENT_RT:-0}" -gt 0 ]; then CLIENT=(chrt -f "$BENCH_CLIENT_RT"); fi
+  echo "realtime.priority ${BENCH_RT:-0} (estimation thread)${CLIENT:+, client under ${CLIENT[*]}}"
+  "${CLIENT[@]}" "$BUILD/tests/bench/gfimu-latency" --socket "$W/b.sock" --pid "$DPID" --watchers "$WATCHERS" --seconds "$SECS"
+  kill -TERM $DPID; wait $DPID || true; DPID=
+fi

@@ -1,0 +1,226 @@
+// gfimu-latency: the client side of scripts/bench.sh. Opens W full-rate watchers on a
+// running gfimud, reads their STATE lines for a while and prints a table:
+//   sample -> client latency (CLOCK_MONOTONIC at recv() minus the STATE's rx_mono, the
+//   time the backend delivered the sample; same host, so the clocks are one), the part
+//   spent in the daemon before publication (pub_mono - rx_mono), the CPU share of the
+//   daemon's estimation thread (/proc/PID/task/TID/stat of the thread named
+//   gfimu-estimate), the whole daemon's CPU and its RSS.
+// One thread, epoll, non-blocking sockets; the per-line work is a few memchr/from_chars,
+// so the client adds little to what it measures. Errors: a message and exit status 1.
+#include <sys/epoll.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <charconv>
+#include <cerrno>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <ctime>
+#include <dirent.h>
+#include <fstream>
+#include <map>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace {
+
+std::int64_t mono_ns() {
+  timespec ts{};
+  ::clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
+
+[[noreturn]] void die(const std::string& what) {
+  std::fprintf(stderr, "gfimu-latency: %s\n", what.c_str());
+  std::exit(1);
+}
+
+struct Watcher {
+  int fd = -1;
+  std::string buf;
+  std::uint64_t first_seq = 0, last_seq = 0, received = 0;
+};
+
+// The value after "key": in a STATE line, as a double.
+bool field(std::string_view line, std::string_view key, double& v) {
+  const auto k = line.find(key);
+  if (k == std::string_view::npos) return false;
+  const char* b = line.data() + k + key.size();
+  return std::from_chars(b, line.data() + line.size(), v).ec == std::errc();
+}
+
+// utime + stime (clock ticks) from a /proc .../stat file.
+long long stat_ticks(const std::string& path) {
+  std::ifstream f(path);
+  std::string s((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  const auto r = s.rfind(')');
+  if (r == std::string::npos) die("cannot read " + path);
+  std::vector<std::string> tok;
+  size_t p = r + 2;
+  while (p < s.size()) {
+    const size_t q = s.find(' ', p);
+    tok.push_back(s.substr(p, q - p));
+    if (q == std::string::npos) break;
+    p = q + 1;
+  }
+  if (tok.size() < 13) die("short " + path);
+  return std::stoll(tok[11]) + std::stoll(tok[12]);  // fields 14 and 15 of proc(5)
+}
+
+std::string estimation_tid(int pid) {
+  const std::string dir = "/proc/" + std::to_string(pid) + "/task";
+  DIR* d = ::opendir(dir.c_str());
+  if (!d) die("no process " + std::to_string(pid));
+  std::string found;
+  while (dirent* e = ::readdir(d)) {
+    if (e->d_name[0] == '.') continue;
+    std::ifstream c(dir + "/" + e->d_name + "/comm");
+    std::string name;
+    std::getline(c, name);
+    if (name == "gfimu-estimate") found = e->d_name;
+  }
+  ::closedir(d);
+  if (found.empty()) die("pid " + std::to_string(pid) + " has no thread named gfimu-estimate");
+  return found;
+}
+
+double rss_mib(int pid) {
+  std::ifstream f("/proc/" + std::to_string(pid) + "/status");
+  for (std::string l; std::getline(f, l);) {
+    if (l.rfind("VmRSS:", 0) == 0) return std::stod(l.substr(6)) / 1024.0;
+  }
+  return 0.0;
+}
+
+double pct(std::vector<double>& v, double p) {
+  if (v.empty()) return 0.0;
+  const auto k = static_cast<size_t>(p * static_cast<double>(v.size() - 1) + 0.5);
+  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(k), v.end());
+  return v[k];
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::map<std::string, std::string> opt{{"watchers", "16"}, {"seconds", "10"}, {"warmup", "1"}};
+  for (int i = 1; i + 1 < argc; i += 2) {
+    if (std::strncmp(argv[i], "--", 2) != 0) die(std::string("unexpected argument ") + argv[i]);
+    opt[argv[i] + 2] = argv[i + 1];
+  }
+  if (!opt.count("socket") || !opt.count("pid")) {
+    std::fputs("usage: gfimu-latency --socket PATH --pid PID [--watchers 16] [--seconds 10] [--warmup 1]\n", stderr);
+    return 2;
+  }
+  const int pid = std::stoi(opt["pid"]);
+  const int nw = std::stoi(opt["watchers"]);
+  const double secs = std::stod(opt["seconds"]), warm = std::stod(opt["warmup"]);
+
+  const int ep = ::epoll_create1(EPOLL_CLOEXEC);
+  if (ep < 0) die(std::string("epoll: ") + std::strerror(errno));
+  std::vector<Watcher> ws(static_cast<size_t>(nw));
+  for (size_t i = 0; i < ws.size(); ++i) {
+    auto& w = ws[i];
+    w.fd = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
+    sockaddr_un a{};
+    a.sun_family = AF_UNIX;
+    std::snprintf(a.sun_path, sizeof a.sun_path, "%s", opt["socket"].c_str());
+    if (::connect(w.fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+      die(opt["socket"] + ": connect: " + std::strerror(errno));
+    }
+    const char watch[] = "{\"class\":\"WATCH\",\"enable\":true}\n";
+    if (::send(w.fd, watch, sizeof watch - 1, MSG_NOSIGNAL) != static_cast<ssize_t>(sizeof watch - 1)) die("send");
+    epoll_event ev{};
+    ev.events = EPOLLIN;
+    ev.data.u64 = i;
+    ::epoll_ctl(ep, EPOLL_CTL_ADD, w.fd, &ev);
+  }
+
+  std::vector<double> lat, inner;
+  lat.reserve(static_cast<size_t>(secs * 1000 * nw * 1.2));
+  inner.reserve(lat.capacity());
+  bool measuring = false;
+  const std::int64_t t_start = mono_ns();
+  const std::int64_t t_measure = t_start + static_cast<std::int64_t>(warm * 1e9);
+  const std::int64_t t_end = t_measure + static_cast<std::int64_t>(secs * 1e9);
+  const std::string tid = estimation_tid(pid);
+  const std::string est_stat = "/proc/" + std::to_string(pid) + "/task/" + tid + "/stat";
+  const std::string proc_stat = "/proc/" + std::to_string(pid) + "/stat";
+  long long est0 = 0, proc0 = 0;
+  std::int64_t w0 = 0;
+  char rbuf[1 << 16];
+  epoll_event evs[64];
+  for (;;) {
+    const std::int64_t now0 = mono_ns();
+    if (!measuring && now0 >= t_measure) {
+      measuring = true;
+      est0 = stat_ticks(est_stat);
+      proc0 = stat_ticks(proc_stat);
+      w0 = now0;
+      for (auto& w : ws) w.received = 0, w.first_seq = 0;
+    }
+    if (now0 >= t_end) break;
+    const int n = ::epoll_wait(ep, evs, 64, 100);
+    for (int e = 0; e < n; ++e) {
+      auto& w = ws[evs[e].data.u64];
+      for (;;) {
+        const ssize_t r = ::recv(w.fd, rbuf, sizeof rbuf, 0);
+        if (r < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) break;
+        if (r <= 0) die("the daemon closed a watcher");
+        const std::int64_t now = mono_ns();
+        w.buf.append(rbuf, static_cast<size_t>(r));
+        size_t pos = 0;
+        for (size_t nl; (nl = w.buf.find('\n', pos)) != std::string::npos; pos = nl + 1) {
+          const std::string_view line(w.buf.data() + pos, nl - pos);
+          double rx = 0, pub = 0, seq = 0;
+          if (line.find("\"class\":\"STATE\"") == std::string_view::npos) continue;
+          if (!field(line, "\"rx_mono\":", rx) || !field(line, "\"pub_mono\":", pub) || !field(line, "\"seq\":", seq)) {
+            continue;
+          }
+          if (!measuring) continue;
+          lat.push_back(static_cast<double>(now) * 1e-9 - rx);
+          inner.push_back(pub - rx);
+          const auto sq = static_cast<std::uint64_t>(seq);
+          if (w.received++ == 0) w.first_seq = sq;
+          w.last_seq = sq;
+        }
+        w.buf.erase(0, pos);
+      }
+    }
+  }
+  const double wall = static_cast<double>(mono_ns() - w0) * 1e-9;
+  const double tick = static_cast<double>(::sysconf(_SC_CLK_TCK));
+  const double est_cpu = static_cast<double>(stat_ticks(est_stat) - est0) / tick;
+  const double proc_cpu = static_cast<double>(stat_ticks(proc_stat) - proc0) / tick;
+  std::uint64_t missing = 0, samples = 0;
+  for (const auto& w : ws) {
+    if (w.received == 0) continue;
+    missing += (w.last_seq - w.first_seq + 1) - w.received;
+    samples = std::max<std::uint64_t>(samples, w.last_seq - w.first_seq + 1);
+  }
+  const size_t nmsg = lat.size();
+  const double p50 = pct(lat, 0.50) * 1e6, p99 = pct(lat, 0.99) * 1e6, mx = pct(lat, 1.0) * 1e6;
+  const double i50 = pct(inner, 0.50) * 1e6, i99 = pct(inner, 0.99) * 1e6;
+  std::printf("gfimud benchmark: %d full-rate watchers (C++ client, epoll), %.0f s after %.0f s warm-up, %ld CPUs\n",
+              nw, secs, warm, ::sysconf(_SC_NPROCESSORS_ONLN));
+  std::printf("| metric | value |\n|---|---|\n");
+  std::printf("| samples published | %llu (%.0f /s) |\n", static_cast<unsigned long long>(samples),
+              static_cast<double>(samples) / wall);
+  std::printf("| STATE messages received | %zu (missing in sequence: %llu) |\n", nmsg,
+              static_cast<unsigned long long>(missing));
+  std::printf("| latency sample -> client p50 | %.0f us |\n", p50);
+  std::printf("| latency sample -> client p99 | %.0f us |\n", p99);
+  std::printf("| latency sample -> client max | %.0f us |\n", mx);
+  std::printf("| sample -> published in the daemon p50 / p99 | %.1f / %.1f us |\n", i50, i99);
+  std::printf("| estimation thread CPU | %.2f %% of one core (%.1f us/sample) |\n", 100.0 * est_cpu / wall,
+              samples ? est_cpu / static_cast<double>(samples) * 1e6 : 0.0);
+  std::printf("| daemon CPU, all threads | %.1f %% of one core (%.1f us/sample) |\n", 100.0 * proc_cpu / wall,
+              samples ? proc_cpu / static_cast<double>(samples) * 1e6 : 0.0);
+  std::printf("| daemon RSS | %.1f MiB |\n", rss_mib(pid));
+  return 0;
+}
