@@ -25,3 +25,6 @@ endif()
 add_subdirectory(hal)
 add_subdirectory(kernel)
 add_subdirectory(bench)
+
+# Fuzz targets; without GFIMU_FUZZ, ctest replays their corpora (label fuzz).
+add_subdirectory(fuzz)
