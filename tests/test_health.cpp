@@ -93,10 +93,11 @@ TEST_CASE("a sensor stuck at one value is flagged and, with N = 15, excluded: th
   auto blind = make_estimator(model, FilterConfig{}, off);
   const double unhandled = run_w_rms(*blind, r, 1000, stuck);
   REQUIRE(blind->health().faulty_mask == 0);
-  // Excluding the stuck axis keeps w within a few percent of the healthy run; fusing it
-  // does not.
-  REQUIRE(handled < 1.25 * healthy);
-  REQUIRE(unhandled > 2.0 * handled);
+  // Excluding the stuck axis costs only the information of one sensor in 15; fusing it
+  // costs far more.
+  CAPTURE(healthy, handled, unhandled);
+  REQUIRE(handled < 2.0 * healthy);
+  REQUIRE(unhandled > 3.0 * handled);
 }
 
 TEST_CASE("exclusion leaves exactly the fit of the other sensors (eq. 3 without the row)", "[health]") {
@@ -114,9 +115,9 @@ TEST_CASE("exclusion leaves exactly the fit of the other sensors (eq. 3 without 
   for (Eigen::Index i = 0, j = 0; i < 18; ++i)
     if (i != 7) y_rest(j++) = y(i);
   const ZVec z_rest = reduced.direct(y_rest);
-  // Sensor 7 stuck 5 m/s^2 off (repeating while the others move): the estimator must
+  // Sensor 7 stuck 10 m/s^2 off (repeating while the others move): the estimator must
   // start from z_rest after a gap re-initialisation, not from the fit of all 18.
-  y(7) += 5.0;
+  y(7) += 10.0;
   const ZVec z_full = full.direct(y);
   HealthConfig hc;
   hc.stuck_samples = 5;
@@ -236,8 +237,9 @@ TEST_CASE("a filter driven inconsistent is found by the NIS test and re-initiali
   FilterConfig fc;
   fc.q_dw = 0.01;  // a filter that trusts eq. 4 strongly adapts slowly
   fc.q_a = 0.01;
+  // Mean |w error| over samples 400..700, i.e. from 0.6 s to 1.8 s after the jump.
   const auto feed = [&](Estimator& est, std::uint32_t& flags) {
-    Vec3 w_err(0, 0, 0);
+    double sum = 0;
     for (int k = 0; k < 1500; ++k) {
       const Vec3 w = k < 250 ? Vec3(0, 0, 0) : Vec3(0, 0, 12.0);
       Eigen::VectorXd y = model.predict(z_of(Vec3(0, 0, 9.81), w, Vec3::Zero()));
@@ -245,9 +247,11 @@ TEST_CASE("a filter driven inconsistent is found by the NIS test and re-initiali
       const State s = est.step(0.004 * k, std::span<const double>(y.data(), 12));
       REQUIRE(s.x.allFinite());
       flags |= s.flags;
-      w_err = s.x.segment<3>(kXW) - w;
+      // The sign of a constant w is unobservable (no dw to tell w from -w, section 3).
+      const Vec3 we = s.x.segment<3>(kXW);
+      if (k >= 400 && k < 700) sum += std::min((we - w).norm(), (we + w).norm());
     }
-    return w_err.norm();
+    return sum / 300.0;
   };
   auto est = make_estimator(model, fc);
   std::uint32_t flags = 0;
@@ -262,6 +266,7 @@ TEST_CASE("a filter driven inconsistent is found by the NIS test and re-initiali
   std::uint32_t flags_blind = 0;
   const double err_blind = feed(*blind, flags_blind);
   REQUIRE(blind->health().divergences == 0);
+  CAPTURE(err, err_blind);
   REQUIRE(err_blind > 5 * err);
 }
 

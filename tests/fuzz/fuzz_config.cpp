@@ -1,5 +1,6 @@
 // libFuzzer target: the config loader, YAML text to a validated Config (parse_config and
 // the Model build). Contract: a Config or ConfigError; nothing else escapes.
+#include "estimation/estimator.hpp"
 #include "io/config.hpp"
 
 #include <string>
