@@ -32,18 +32,17 @@ if has ukf; then
   echo
   echo "## gfimu-bench (median of $REPS repetitions)"
   "$BUILD/tests/bench/gfimu-bench" --benchmark_filter='BM_UkfStep|BM_Calibrate|BM_LogParse' \
-    --benchmark_repetitions="$REPS" --benchmark_report_aggregates_only=true --benchmark_format=csv 2>/dev/null |
+    --benchmark_repetitions="$REPS" --benchmark_report_aggregates_only=true --benchmark_format=json 2>/dev/null |
     python3 -c '
-import csv, sys
-rows = {r["name"][:-len("_median")]: r for r in csv.DictReader(l for l in sys.stdin if l.startswith(("name", "\"BM_")))
-        if r["name"].endswith("_median")}
-base = float(rows["BM_UkfStepBaseline"]["real_time"])
+import json, sys
+rows = {b["run_name"]: b for b in json.load(sys.stdin)["benchmarks"] if b.get("aggregate_name") == "median"}
+base = rows["BM_UkfStepBaseline"]["real_time"]
 print("| benchmark | median | vs straightforward UKF |")
 print("|---|---|---|")
 for name, r in rows.items():
-    t, u = float(r["real_time"]), r["time_unit"]
-    ratio = "%.2fx faster" % (base / t) if name.startswith("BM_UkfStep") and u == "ns" and name != "BM_UkfStepBaseline" else ""
-    extra = " (%.2f M items/s)" % (float(r["items_per_second"]) / 1e6) if r.get("items_per_second") else ""
+    t, u = r["real_time"], r["time_unit"]
+    ratio = "%.2fx faster" % (base / t) if name.startswith("BM_UkfStep") and name != "BM_UkfStepBaseline" else ""
+    extra = " (%.2f M rows/s)" % (r["items_per_second"] / 1e6) if "items_per_second" in r else ""
     print("| %s | %.3g %s%s | %s |" % (name, t, u, extra, ratio))
 '
 fi

@@ -1,6 +1,6 @@
 #include "io/atomic_file.hpp"
 
-#include <fcntl.h>
+#include <fcntl.h>  // sync_file_range (_GNU_SOURCE, which g++ defines)
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -47,6 +47,12 @@ void AtomicFile::flush() {
     p += n;
     left -= static_cast<size_t>(n);
   }
+  // Start the write-back of what was just written now, asynchronously, so that the fsync
+  // in commit() finds little left to do (a 150 MB replay output otherwise waits ~0.2 s).
+  // Advisory: a failure here changes nothing, commit()'s fsync still decides.
+  const auto len = static_cast<long long>(buf_.size());
+  ::sync_file_range(fd_, written_, len, SYNC_FILE_RANGE_WRITE);
+  written_ += len;
   buf_.clear();
 }
 

@@ -30,6 +30,7 @@ class AtomicFile {
   int fd_ = -1;
   size_t cap_;
   std::string buf_;
+  long long written_ = 0;  // bytes handed to write(2) so far
   bool committed_ = false;
 };
 

@@ -4,6 +4,7 @@
 //                       (baseline_ukf.hpp: 19 sigma points through f and h in y-space)
 //   BM_UkfStepN     the same through the Estimator for N = 12, 15, 24, 48
 //   BM_Calibrate    eq. 7 over 2 min at 250 Hz (30k samples)
+//   BM_LogParse     LogReader alone over the same log as BM_Replay (parse-only pass)
 //   BM_Replay       gfimu-replay's job: CSV in, estimate CSV out, samples/s
 #include "baseline_ukf.hpp"
 #include "estimation/calibration.hpp"
@@ -148,6 +149,31 @@ void BM_Replay(benchmark::State& state) {
   ::rmdir(base.c_str());
 }
 BENCHMARK(BM_Replay)->Unit(benchmark::kMillisecond);
+
+void BM_LogParse(benchmark::State& state) {
+  const auto unit = unit_with_nodes(4);
+  const Data d = simulate(unit, "table", 60.0);
+  char dir[] = "/tmp/gfimu-bench-XXXXXX";
+  const std::string base = ::mkdtemp(dir);
+  std::vector<std::string> names;
+  for (const auto& s : unit) names.push_back(s.name);
+  {
+    LogWriter w(base + "/log.csv", names, false);
+    for (size_t k = 0; k < d.tr.t.size(); ++k) w.row(d.tr.t[k], &d.y[k * 12]);
+    w.commit();
+  }
+  for (auto _ : state) {
+    LogReader reader(base + "/log.csv", names);
+    LogRow row;
+    double sum = 0;
+    while (reader.next(row)) sum += row.y[0];
+    benchmark::DoNotOptimize(sum);
+  }
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations()) * static_cast<int64_t>(d.tr.t.size()));
+  ::unlink((base + "/log.csv").c_str());
+  ::rmdir(base.c_str());
+}
+BENCHMARK(BM_LogParse)->Unit(benchmark::kMillisecond);
 
 }  // namespace
 
