@@ -38,8 +38,9 @@ struct CalibrationResult {
 };
 
 // Y: n x N measurements; Z: n x 12 reference z (eq. 2) for the same samples; plan: the
-// construction plan, used only to report the deviations. Solves eq. 7 by column-pivoting
-// Householder QR of the column-scaled [Z 1] (never the normal equations).
+// construction plan, used only to report the deviations. Solves eq. 7 by blocked
+// Householder QR of the column-scaled [Z 1], with the rank and condition from an SVD of
+// its 13x13 R (rank-revealing; never the normal equations).
 CalibrationResult calibrate(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, const std::vector<Sensor>& plan);
 
 // Invert one row of A (eq. 1 expanded, see a_row()) into axis, scale and position.
