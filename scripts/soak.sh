@@ -73,7 +73,9 @@ def pump(seconds):
                 continue
             received += data.count(b"\n")
 t0 = time.monotonic()
-while status()["samples"] < min(200000, samples // 10):
+# Start figures after a warm-up of a tenth of the run (first pages of the state ring,
+# client buffers and malloc arenas touched), so that the end - start difference is growth.
+while status()["samples"] < samples // 10:
     pump(0.5)
 rss0, st0 = rss_kib(), status()
 print("soak: start  samples %d  RSS %.2f MiB" % (st0["samples"], rss0 / 1024), flush=True)
