@@ -93,6 +93,8 @@ filter:
     w: 1.0             # rad/s, > 0
     dw: 5.0            # rad/s^2, > 0
   max_gap: 0.5         # s: a longer gap between samples re-initialises the filter, > 0
+  observability_rate: 0.3  # rad/s (17 deg/s): below this |w| states carry the low_rate
+                       # flag (w comes mostly from integrating dw), >= 0
   settle_time: 0.2     # s: states this young after (re)initialisation are flagged
                        # "initialising", >= 0
 

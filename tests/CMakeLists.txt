@@ -9,6 +9,7 @@ add_executable(gfimu-tests
   test_calibration.cpp
   test_io.cpp
   test_orientation.cpp
+  test_sign.cpp
   test_health.cpp)
 target_link_libraries(gfimu-tests PRIVATE gfimu_offline gfimu_sim Catch2::Catch2)
 catch_discover_tests(gfimu-tests)

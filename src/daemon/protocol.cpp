@@ -278,7 +278,8 @@ void append_flag_names(std::string& out, std::uint32_t flags) {
     const char* name;
   } kNames[] = {{kFlagInitialising, "initialising"}, {kFlagReset, "reset"},     {kFlagRepaired, "repaired"},
                 {kFlagTimeFault, "time_fault"},     {kFlagInvalid, "invalid"}, {kFlagSensorFault, "sensor_fault"},
-                {kFlagDiverged, "diverged"},        {kFlagDegraded, "degraded"}, {kFlagStale, "stale"}};
+                {kFlagDiverged, "diverged"},        {kFlagLowRate, "low_rate"},  {kFlagDegraded, "degraded"},
+                {kFlagStale, "stale"}};
   out.push_back('[');
   bool first = true;
   for (const auto& n : kNames) {
@@ -309,6 +310,12 @@ void format_state(std::string& out, const PublishedState& s) {
   out += std::to_string(s.flags);
   out += ",\"nis\":";
   append_json_number(out, s.nis);
+  out += ",\"sign_conf\":[";
+  for (int i = 0; i < 3; ++i) {
+    if (i) out.push_back(',');
+    append_json_number(out, s.sign_conf[static_cast<std::size_t>(i)]);
+  }
+  out.push_back(']');
   // Monotonic times (s) of arrival and publication, for latency measurement on the host.
   out += ",\"rx_mono\":";
   append_json_number(out, static_cast<double>(s.rx_ns) * 1e-9);

@@ -23,6 +23,7 @@ struct PublishedState {
   std::array<double, 9> sd{};  // their standard deviations
   std::uint32_t flags = 0;     // StateFlag bits | kFlagDegraded
   double nis = 0.0;
+  std::array<double, 3> sign_conf{};  // P(sign of w_i is right), State::sign_conf
   std::int64_t rx_ns = 0;   // CLOCK_MONOTONIC when the backend delivered the sample
   std::int64_t pub_ns = 0;  // CLOCK_MONOTONIC when the estimate was published
 };

@@ -97,6 +97,11 @@ class UkfEstimator final : public Estimator {
     s.x = to_published(out.x());
     s.std = to_published(XVec(out.P().diagonal())).cwiseMax(0.0).cwiseSqrt();
     s.nis = out.nis();
+    for (int i = 0; i < 3; ++i) {
+      const double sd = s.std(kXW + i), m = std::abs(s.x(kXW + i));
+      s.sign_conf(i) = sd > 0.0 ? 0.5 * std::erfc(-m / (sd * std::sqrt(2.0))) : 1.0;
+    }
+    if (s.x.segment<3>(kXW).norm() < cfg_.observability_rate) s.flags |= kFlagLowRate;
     return s;
   }
 

@@ -26,6 +26,8 @@ enum StateFlag : std::uint32_t {
   kFlagInvalid = 1u << 4,       // the sample was not usable; x is the last valid state
   kFlagSensorFault = 1u << 5,   // a sensor is stuck or clipping (excluded when N > 12)
   kFlagDiverged = 1u << 6,      // the NIS test found the filter inconsistent: re-initialised
+  kFlagLowRate = 1u << 7,       // |w| below filter.observability_rate: the centripetal terms
+                                // carry little information, w comes mostly from integrating dw
 };
 
 struct EstimatorHealth {
@@ -50,6 +52,8 @@ struct State {
   XVec std = XVec::Zero();  // square roots of diag(P)
   std::uint32_t flags = 0;
   double nis = 0.0;
+  // P(the sign of w_i is right) under the Gaussian posterior: Phi(|w_i| / std(w_i)).
+  Vec3 sign_conf = Vec3::Constant(0.5);
 };
 
 class Estimator {

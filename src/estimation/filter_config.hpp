@@ -31,6 +31,8 @@ struct FilterConfig {
   bool adapt_dw = true;     // adapt the dw noise too (else only a_B)
   double adapt_tau = 0.03;  // s
   double adapt_max = 100.0;
+  // Below this |w| (rad/s; 17 deg/s) a state carries the LOW_RATE observability flag.
+  double observability_rate = 0.3;
   // Timestamps: a gap longer than this re-initialises the filter from eq. 3 (s).
   double max_gap = 0.5;
   // States younger than this after an (re)initialisation carry the INITIALISING flag (s).

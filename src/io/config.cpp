@@ -141,7 +141,8 @@ void parse_calibration(const Ctx& c, const YAML::Node& n, Config& cfg) {
 
 void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
   c.check_keys(n, "filter", {"model", "alpha", "beta", "kappa", "process_noise", "initial_std", "max_gap", "settle_time",
-                             "rotating_a", "adaptive"});
+                             "rotating_a", "adaptive", "observability_rate"});
+  if (n["observability_rate"]) f.observability_rate = c.non_negative(n["observability_rate"], "filter.observability_rate");
   if (n["model"]) {
     const std::string m = c.str(n["model"], "filter.model");
     if (m == "paper") {

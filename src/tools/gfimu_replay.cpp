@@ -13,7 +13,7 @@ constexpr const char* kUsage =
     "\n"
     "Runs the gfimu estimator (the daemon's UKF, section 3 of the paper) over every row of\n"
     "LOG and writes one row per sample to EST:\n"
-    "  t,ax,ay,az,wx,wy,wz,dwx,dwy,dwz,sd_ax..sd_dwz,flags   (SI units)\n"
+    "  t,ax,ay,az,wx,wy,wz,dwx,dwy,dwz,sd_ax..sd_dwz,flags,p_sign_wx..p_sign_wz (SI units)\n"
     "EST appears only when the whole run succeeded (written to a temporary file, then\n"
     "renamed). When LOG has ref_* columns, the RMS error against them is printed.\n";
 }

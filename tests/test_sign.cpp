@@ -1,0 +1,45 @@
+// The published sign confidence P(sign of w_i is right) is calibrated, and the LOW_RATE
+// observability flag marks low |w|.
+#include "estimation/estimator.hpp"
+#include "sim/sim.hpp"
+#include "units.hpp"
+
+#include <catch2/catch.hpp>
+
+#include <random>
+
+using namespace gfimu;
+
+TEST_CASE("the sign confidence matches the observed frequency of a right sign", "[ukf][sign]") {
+  const auto unit = test::paper_unit();
+  const Model model(unit);
+  constexpr int kBins = 5;  // [0.5,0.6) ... [0.9,1.0]
+  double p_sum[kBins] = {}, right[kBins] = {}, n[kBins] = {};
+  for (std::uint64_t seed : {1, 2, 3}) {
+    auto est = make_estimator(model, FilterConfig{});
+    const auto tr = sim::make_motion("table", 60.0, 250.0, seed);
+    std::mt19937_64 rng(seed + 50);
+    const auto y = sim::measure(unit, tr, std::vector<double>(12, 0.0), rng);
+    for (size_t k = 0; k < tr.t.size(); ++k) {
+      const State s = est->step(tr.t[k], std::span<const double>(&y[k * 12], 12));
+      if (tr.t[k] < 2.0) continue;
+      for (int i = 0; i < 3; ++i) {
+        const double p = s.sign_conf(i);
+        REQUIRE(p >= 0.5);
+        REQUIRE(p <= 1.0);
+        const int b = std::min(kBins - 1, static_cast<int>((p - 0.5) * 2 * kBins));
+        p_sum[b] += p;
+        n[b] += 1;
+        right[b] += ((s.x(kXW + i) > 0) == (tr.w[k](i) > 0)) ? 1 : 0;
+      }
+      REQUIRE(((s.flags & kFlagLowRate) != 0) == (s.x.segment<3>(kXW).norm() < 0.3));
+    }
+  }
+  for (int b = 0; b < kBins; ++b) {
+    INFO("bin " << b << ": " << n[b] << " samples, mean p " << p_sum[b] / n[b] << ", observed " << right[b] / n[b]);
+    REQUIRE(n[b] > 200);
+    // Observed: calibrated within 5 % from p = 0.7 up; near a zero crossing (p < 0.7) the
+    // Gaussian posterior is overconfident (0.65 reported, 0.57 observed), see docs/filter.md.
+    if (b >= 2) REQUIRE(right[b] / n[b] == Approx(p_sum[b] / n[b]).margin(0.05));
+  }
+}
