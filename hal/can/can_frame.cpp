@@ -43,10 +43,12 @@ std::uint64_t extract_raw(const CanSignal& s, const std::uint8_t* data) {
 double decode(const CanSignal& s, const std::uint8_t* data) {
   const std::uint64_t raw = extract_raw(s, data);
   double v = 0;
-  if (s.is_signed && s.length < 64 && (raw >> (s.length - 1)) & 1u) {
-    v = static_cast<double>(static_cast<std::int64_t>(raw) - (std::int64_t{1} << s.length));
-  } else if (s.is_signed && s.length == 64) {
-    v = static_cast<double>(static_cast<std::int64_t>(raw));
+  if (s.is_signed) {
+    // Two's complement: extend the sign bit over the upper bits (raw - 2^length would
+    // overflow int64 for a 63-bit signal; found by fuzz-can_frame).
+    const bool negative = s.length < 64 && ((raw >> (s.length - 1)) & 1u);
+    const std::uint64_t ext = negative ? raw | (~std::uint64_t{0} << s.length) : raw;
+    v = static_cast<double>(static_cast<std::int64_t>(ext));
   } else {
     v = static_cast<double>(raw);
   }

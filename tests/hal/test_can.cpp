@@ -11,6 +11,7 @@
 #include <linux/can/error.h>
 #include <sys/socket.h>
 
+#include <cmath>
 #include <cstring>
 #include <fstream>
 #include <map>
@@ -72,6 +73,19 @@ CanFrame frame(std::uint32_t id, double a, double b, int counter = -1) {
   return f;
 }
 }  // namespace
+
+TEST_CASE("wide signed signals sign-extend without overflow (fuzz-can_frame regression)", "[hal][can][fuzz]") {
+  std::uint8_t d[8] = {0, 0, 0, 0, 0, 0, 0, 0x40};  // bit 62 set
+  CanSignal s{0, 63, true, true, 1.0, 0.0};
+  REQUIRE(decode(s, d) == -std::ldexp(1.0, 62));  // -2^62: the sign bit of a 63-bit value
+  d[7] = 0x3F;
+  d[0] = 0x01;
+  REQUIRE(decode(s, d) == static_cast<double>((std::uint64_t{63} << 56) + 1));  // positive: bit 62 clear
+  CanSignal full{0, 64, true, true, 1.0, 0.0};
+  std::uint8_t ones[8] = {0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF};
+  REQUIRE(decode(full, ones) == -1.0);
+  REQUIRE(decode(s, ones) == -1.0);
+}
 
 TEST_CASE("epoch assembly by SYNC counter: complete, missing node, late node", "[hal][can][epoch]") {
   EpochAssembler a(nodes(true), 6, 10'000'000);
