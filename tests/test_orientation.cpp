@@ -1,6 +1,10 @@
 // Orientation: quaternion integration of w with gravity-aided tilt correction.
 #include "estimation/orientation.hpp"
+#include "estimation/estimator.hpp"
 #include "sim/sim.hpp"
+#include "units.hpp"
+
+#include <random>
 
 #include <catch2/catch.hpp>
 
@@ -57,4 +61,24 @@ TEST_CASE("roll, pitch and yaw follow the ZYX convention", "[orientation]") {
   for (int k = 0; k < 100; ++k) o.update(0.01, Vec3(0, 0, 3.14159265358979 / 2), Vec3::Zero(), Vec3(0, 0, 1e3));
   REQUIRE(o.rpy().z() == Approx(3.14159265358979 / 2).margin(1e-9));
   REQUIRE(o.rpy().x() == Approx(0).margin(1e-9));
+}
+
+TEST_CASE("the estimator's orientation holds roll and pitch from its own w", "[orientation]") {
+  const auto unit = gfimu::test::paper_unit();
+  const Model model(unit);
+  auto est = make_estimator(model, FilterConfig{});
+  const auto tr = sim::make_motion("table", 60.0, 250.0, 12);
+  std::mt19937_64 rng(13);
+  const auto y = sim::measure(unit, tr, std::vector<double>(12, 0.0), rng);
+  double worst = 0;
+  for (size_t k = 0; k < tr.t.size(); ++k) {
+    const State s = est->step(tr.t[k], std::span<const double>(&y[k * 12], 12));
+    const Eigen::Quaterniond q(s.q(0), s.q(1), s.q(2), s.q(3));
+    REQUIRE(std::abs(q.norm() - 1.0) < 1e-9);
+    if (tr.t[k] > 1.0) worst = std::max(worst, tilt_error(q, tr.q[k]));
+  }
+  INFO("worst tilt error " << worst * 57.3 << " deg");
+  // The stated bound: table motion hardly rests, so the tilt follows the integrated
+  // estimated w (about 1 deg/s RMS error) with few gravity corrections.
+  REQUIRE(worst < 15.0 / 57.3);
 }

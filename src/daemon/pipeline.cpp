@@ -250,7 +250,12 @@ void Pipeline::estimation_loop(std::stop_token stop) {
       p.flags |= kFlagDegraded;
     }
     p.nis = st.nis;
-    for (int i = 0; i < 3; ++i) p.sign_conf[static_cast<std::size_t>(i)] = st.sign_conf(i);
+    for (int i = 0; i < 3; ++i) {
+      p.sign_conf[static_cast<std::size_t>(i)] = st.sign_conf(i);
+      p.rpy[static_cast<std::size_t>(i)] = st.rpy(i);
+    }
+    for (int i = 0; i < 4; ++i) p.q[static_cast<std::size_t>(i)] = st.q(i);
+    p.yaw_std = st.yaw_std;
     p.rx_ns = s.rx_ns;
     p.pub_ns = monotonic_ns();
     const EstimatorHealth& eh = current_->est->health();

@@ -310,12 +310,21 @@ void format_state(std::string& out, const PublishedState& s) {
   out += std::to_string(s.flags);
   out += ",\"nis\":";
   append_json_number(out, s.nis);
-  out += ",\"sign_conf\":[";
-  for (int i = 0; i < 3; ++i) {
-    if (i) out.push_back(',');
-    append_json_number(out, s.sign_conf[static_cast<std::size_t>(i)]);
-  }
-  out.push_back(']');
+  const auto array = [&out](const char* key, const double* v, int n) {
+    out += ",\"";
+    out += key;
+    out += "\":[";
+    for (int i = 0; i < n; ++i) {
+      if (i) out.push_back(',');
+      append_json_number(out, v[i]);
+    }
+    out.push_back(']');
+  };
+  array("sign_conf", s.sign_conf.data(), 3);
+  array("q", s.q.data(), 4);
+  array("rpy", s.rpy.data(), 3);
+  out += ",\"yaw_std\":";
+  append_json_number(out, s.yaw_std);
   // Monotonic times (s) of arrival and publication, for latency measurement on the host.
   out += ",\"rx_mono\":";
   append_json_number(out, static_cast<double>(s.rx_ns) * 1e-9);

@@ -43,6 +43,7 @@ class UkfEstimator final : public Estimator {
       if (excluded_k_) exclude();
     }
     const auto before = ukf_.counters();
+    double step_dt = 0.0;
     if (!finite) {
       ++health_.invalid_samples;
       s.flags |= kFlagInvalid | (started_ ? 0u : kFlagInitialising);
@@ -62,6 +63,7 @@ class UkfEstimator final : public Estimator {
       } else {
         ukf_.predict(dt);
         if (resolving_) alt_.predict(dt);
+        step_dt = dt;
       }
     }
     if (finite) {
@@ -102,6 +104,18 @@ class UkfEstimator final : public Estimator {
       s.sign_conf(i) = sd > 0.0 ? 0.5 * std::erfc(-m / (sd * std::sqrt(2.0))) : 1.0;
     }
     if (s.x.segment<3>(kXW).norm() < cfg_.observability_rate) s.flags |= kFlagLowRate;
+    // Orientation: levelled on the first sample, then integrated (heading kept across
+    // filter re-initialisations).
+    if (finite && !orient_started_) {
+      orient_.reset(s.x.segment<3>(kXA));
+      orient_started_ = true;
+    } else if (finite && step_dt > 0.0) {
+      orient_.update(step_dt, s.x.segment<3>(kXW), s.std.segment<3>(kXW), s.x.segment<3>(kXA));
+    }
+    const Eigen::Quaterniond& q = orient_.q();
+    s.q = Eigen::Vector4d(q.w(), q.x(), q.y(), q.z());
+    s.rpy = orient_.rpy();
+    s.yaw_std = orient_.yaw_std();
     return s;
   }
 
@@ -177,6 +191,8 @@ class UkfEstimator final : public Estimator {
 
   Filter ukf_;
   Filter alt_;
+  Orientation orient_;
+  bool orient_started_ = false;
   bool resolving_ = false;
   double nis_main_ = 0.0, nis_alt_ = 0.0;
   FilterConfig cfg_;

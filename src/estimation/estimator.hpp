@@ -7,6 +7,7 @@
 #pragma once
 
 #include "estimation/filter_config.hpp"
+#include "estimation/orientation.hpp"
 #include "estimation/sensor_health.hpp"
 #include "estimation/ukf.hpp"
 #include "model/model.hpp"
@@ -54,6 +55,12 @@ struct State {
   double nis = 0.0;
   // P(the sign of w_i is right) under the Gaussian posterior: Phi(|w_i| / std(w_i)).
   Vec3 sign_conf = Vec3::Constant(0.5);
+  // Orientation body -> world integrated from w with gravity-aided tilt correction
+  // (estimation/orientation.hpp): quaternion [w x y z], roll/pitch/yaw (rad), and the
+  // bound on the heading drift (rad).
+  Eigen::Vector4d q = Eigen::Vector4d(1, 0, 0, 0);
+  Vec3 rpy = Vec3::Zero();
+  double yaw_std = 0.0;
 };
 
 class Estimator {

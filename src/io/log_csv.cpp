@@ -287,7 +287,8 @@ void LogWriter::row(double t, const double* y, const double* ref) {
 
 EstimateWriter::EstimateWriter(const std::string& path) : file_(path) {
   file_.write(
-      "t,ax,ay,az,wx,wy,wz,dwx,dwy,dwz,sd_ax,sd_ay,sd_az,sd_wx,sd_wy,sd_wz,sd_dwx,sd_dwy,sd_dwz,flags,p_sign_wx,p_sign_wy,p_sign_wz\n");
+      "t,ax,ay,az,wx,wy,wz,dwx,dwy,dwz,sd_ax,sd_ay,sd_az,sd_wx,sd_wy,sd_wz,sd_dwx,sd_dwy,sd_dwz,flags,p_sign_wx,p_sign_wy,p_sign_wz,"
+      "qw,qx,qy,qz,roll,pitch,yaw,yaw_std\n");
 }
 
 namespace {
@@ -350,6 +351,16 @@ void EstimateWriter::write(const State& s) {
     *p++ = ',';
     p = put_sd(p, s.sign_conf(i));
   }
+  for (int i = 0; i < 4; ++i) {
+    *p++ = ',';
+    p = put_sd(p, s.q(i));
+  }
+  for (int i = 0; i < 3; ++i) {
+    *p++ = ',';
+    p = put_sd(p, s.rpy(i));
+  }
+  *p++ = ',';
+  p = put_sd(p, s.yaw_std);
   *p++ = '\n';
   file_.write(std::string_view(line, static_cast<size_t>(p - line)));
 }
