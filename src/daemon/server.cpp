@@ -389,6 +389,9 @@ void Server::flush(Client& c) {
   if (c.pending() == 0) {
     c.out.clear();
     c.out_off = 0;
+    // A burst (a client that fell behind) leaves a large buffer: give it back, so memory
+    // follows the clients' current backlog, not their worst one (soak: RSS stays flat).
+    if (c.out.capacity() > kClientKeepBytes) std::string().swap(c.out);
     if (c.draining && !c.write_shut) {
       ::shutdown(fd, SHUT_WR);  // the ERROR is out; the client sees EOF after it
       c.write_shut = true;

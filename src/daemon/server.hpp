@@ -26,6 +26,8 @@ namespace gfimu::daemon {
 
 // Per-client output limit: about 0.4 s of full-rate 1 kHz STATE lines.
 inline constexpr std::size_t kClientBufferBytes = 256 * 1024;
+// An emptied output buffer larger than this is released.
+inline constexpr std::size_t kClientKeepBytes = 16 * 1024;
 // Per-client request rate limit (token bucket): a burst of kRequestBurst, then
 // kRequestRate requests per second. A request over the limit gets an ERROR, not an answer.
 inline constexpr double kRequestBurst = 64.0;
