@@ -335,7 +335,9 @@ char* put_sd(char* p, double v) {
 void EstimateWriter::write(const State& s) {
   // The time and the 9 state columns (the contract) are the shortest text that reads back
   // exactly; the standard deviations carry 10 significant digits.
-  char line[512];
+  // Worst case: 31 fields of at most 32 characters each plus separators (ASan found 512
+  // overflowing once the orientation columns came in).
+  char line[1024];
   char* p = std::to_chars(line, line + 32, s.t).ptr;
   for (int i = 0; i < kXDim; ++i) {
     *p++ = ',';
