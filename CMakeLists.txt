@@ -19,7 +19,7 @@ find_package(PkgConfig REQUIRED)
 
 # Warnings for our own targets only.
 add_library(gfimu_warnings INTERFACE)
-target_compile_options(gfimu_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion -Wno-restrict)
+target_compile_options(gfimu_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion $<$<CXX_COMPILER_ID:GNU>:-Wno-restrict>)
 
 add_subdirectory(src)
 add_subdirectory(hal)
