@@ -15,15 +15,11 @@ over the whole set. Prints w RMS per log and error by |w| band.
 import argparse, itertools, json, os, subprocess, sys
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from accuracy_report import load, run  # noqa: E402  (one log reader and runner for both)
+
 DEG = 180 / np.pi
 BANDS = [0, 17, 60, 200, 1e9]  # deg/s
-
-
-def run(cmd):
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    if r.returncode != 0:
-        sys.exit('motion_study: %s failed:\n%s' % (' '.join(cmd), r.stderr))
-    return r.stdout
 
 
 def random_unit(rng, path, noise=0.03):
@@ -42,14 +38,6 @@ def random_unit(rng, path, noise=0.03):
                       '    axis: [%.6f, %.6f, %.6f]' % tuple(ax), '    noise_std: %g' % noise]
             k += 1
     open(path, 'w').write('\n'.join(lines) + '\n')
-
-
-def load(path):
-    with open(path) as f:
-        lines = [l for l in f if l.strip() and not l.startswith('#')]
-    hdr = lines[0].strip().split(',')
-    M = np.loadtxt(lines[1:], delimiter=',', ndmin=2)
-    return {h: M[:, i] for i, h in enumerate(hdr)}
 
 
 def make_set(a):

@@ -125,53 +125,51 @@ void BM_Calibrate(benchmark::State& state) {
 }
 BENCHMARK(BM_Calibrate)->Unit(benchmark::kMillisecond);
 
-void BM_Replay(benchmark::State& state) {
-  const auto unit = unit_with_nodes(4);
-  const Data d = simulate(unit, "table", 60.0);
-  char dir[] = "/tmp/gfimu-bench-XXXXXX";
-  const std::string base = ::mkdtemp(dir);
+// A 60 s, 250 Hz table-motion log of the paper-like unit in a fresh temporary folder;
+// the destructor removes the folder and what the benchmark wrote there.
+struct TempLog {
+  std::vector<Sensor> unit = unit_with_nodes(4);
+  Data d = simulate(unit, "table", 60.0);
   std::vector<std::string> names;
-  for (const auto& s : unit) names.push_back(s.name);
-  {
-    LogWriter w(base + "/log.csv", names, false);
+  std::string base;
+  TempLog() {
+    char dir[] = "/tmp/gfimu-bench-XXXXXX";
+    base = ::mkdtemp(dir);
+    for (const auto& s : unit) names.push_back(s.name);
+    LogWriter w(log(), names, false);
     for (size_t k = 0; k < d.tr.t.size(); ++k) w.row(d.tr.t[k], &d.y[k * 12]);
     w.commit();
   }
-  const Config cfg = parse_config(sensors_yaml(unit), "bench.yaml");
+  ~TempLog() {
+    ::unlink(log().c_str());
+    ::unlink((base + "/est.csv").c_str());
+    ::rmdir(base.c_str());
+  }
+  std::string log() const { return base + "/log.csv"; }
+};
+
+void BM_Replay(benchmark::State& state) {
+  const TempLog tl;
+  const Config cfg = parse_config(sensors_yaml(tl.unit), "bench.yaml");
   const Model model = build_model(cfg);
   for (auto _ : state) {
-    const ReplayStats st = replay_log(cfg, model, base + "/log.csv", base + "/est.csv");
+    const ReplayStats st = replay_log(cfg, model, tl.log(), tl.base + "/est.csv");
     benchmark::DoNotOptimize(st.samples);
   }
-  state.SetItemsProcessed(static_cast<int64_t>(state.iterations()) * static_cast<int64_t>(d.tr.t.size()));
-  ::unlink((base + "/log.csv").c_str());
-  ::unlink((base + "/est.csv").c_str());
-  ::rmdir(base.c_str());
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations()) * static_cast<int64_t>(tl.d.tr.t.size()));
 }
 BENCHMARK(BM_Replay)->Unit(benchmark::kMillisecond);
 
 void BM_LogParse(benchmark::State& state) {
-  const auto unit = unit_with_nodes(4);
-  const Data d = simulate(unit, "table", 60.0);
-  char dir[] = "/tmp/gfimu-bench-XXXXXX";
-  const std::string base = ::mkdtemp(dir);
-  std::vector<std::string> names;
-  for (const auto& s : unit) names.push_back(s.name);
-  {
-    LogWriter w(base + "/log.csv", names, false);
-    for (size_t k = 0; k < d.tr.t.size(); ++k) w.row(d.tr.t[k], &d.y[k * 12]);
-    w.commit();
-  }
+  const TempLog tl;
   for (auto _ : state) {
-    LogReader reader(base + "/log.csv", names);
+    LogReader reader(tl.log(), tl.names);
     LogRow row;
     double sum = 0;
     while (reader.next(row)) sum += row.y[0];
     benchmark::DoNotOptimize(sum);
   }
-  state.SetItemsProcessed(static_cast<int64_t>(state.iterations()) * static_cast<int64_t>(d.tr.t.size()));
-  ::unlink((base + "/log.csv").c_str());
-  ::rmdir(base.c_str());
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations()) * static_cast<int64_t>(tl.d.tr.t.size()));
 }
 BENCHMARK(BM_LogParse)->Unit(benchmark::kMillisecond);
 
