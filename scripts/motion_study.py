@@ -45,7 +45,11 @@ def make_set(a):
     logs = []
     for i in range(a.units):
         unit = os.path.join(a.out, 'unit%d.yaml' % i)
-        random_unit(rng, unit)
+        random_unit(rng, unit + '.new')  # drawn every run, so the rng sequence stays the same
+        if os.path.exists(unit):
+            os.remove(unit + '.new')  # keep the unit the cached logs were simulated from
+        else:
+            os.rename(unit + '.new', unit)
         for motion in ('hand', 'hand-busy'):
             name = os.path.join(a.out, '%s%d' % (motion, i))
             if not os.path.exists(name + '.csv'):
