@@ -107,15 +107,19 @@ def main():
     ap.add_argument('--seconds', type=float, default=60)
     ap.add_argument('--seed', type=int, default=5)
     ap.add_argument('--grid', action='store_true')
+    ap.add_argument('--grid-dw', default='1,3,10,30,100,300,1000,3000,10000', help='process_noise.dw values')
+    ap.add_argument('--grid-a', default='1,3,10,30', help='process_noise.a_B values')
+    ap.add_argument('--grid-base', default='', help='filter keys (YAML, two-space indent) for every grid point, e.g. "  model: paper\\n"')
+    ap.add_argument('--tag', default='', help='prefix of the output names (to run several studies at once)')
     ap.add_argument('--filter', action='append', default=[], help='extra filter: YAML text appended to each config')
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     logs = make_set(a)
     if a.grid:
         best = None
-        for qdw, qa in itertools.product([1, 3, 10, 30, 100, 300], [1, 3, 10]):
-            filt = 'filter:\n  process_noise: {a_B: %g, dw: %g}\n' % (qa, qdw)
-            res = evaluate(a, logs, filt, 'grid')
+        for qdw, qa in itertools.product([float(v) for v in a.grid_dw.split(',')], [float(v) for v in a.grid_a.split(',')]):
+            filt = 'filter:\n%s  process_noise: {a_B: %g, dw: %g}\n' % (a.grid_base.replace('\\n', '\n'), qa, qdw)
+            res = evaluate(a, logs, filt, a.tag + 'grid')
             t = total(res)
             print('dw %6g a_B %4g  w RMS %.3f deg/s  ' % (qdw, qa, t) +
                   ' '.join('%s %.2f' % (k, v['w']) for k, v in res.items()), flush=True)
@@ -123,7 +127,7 @@ def main():
                 best = (t, qdw, qa)
         print('best: dw %g a_B %g -> %.3f deg/s' % (best[1], best[2], best[0]))
     for i, f in enumerate(a.filter):
-        res = evaluate(a, logs, f.replace('\\n', '\n') + '\n', 'f%d' % i)
+        res = evaluate(a, logs, f.replace('\\n', '\n') + '\n', '%sf%d' % (a.tag, i))
         print('filter %r: w RMS %.3f deg/s' % (f, total(res)))
         for k, v in res.items():
             print('  %-12s w %.3f dw %.2f a %.4f  bands %s' % (k, v['w'], v['dw'], v['a'],

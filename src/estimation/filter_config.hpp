@@ -23,6 +23,15 @@ struct FilterConfig {
   // specific force), so the turning of gravity in the body frame informs w where the
   // centripetal terms are weak. The paper's eq. 4 keeps a_B constant.
   bool rotating_a = false;
+  // Discretisation of w = integral of dw (docs/filter.md, "The dw process model"). The
+  // paper's eq. 4 puts the dw noise into w with gain dT, so once the update has measured
+  // dw_k the filter integrates w_k = w_{k-1} + dT dw_k (backward Euler), which runs ahead
+  // of the truth by dT/2 times the change of dw: about 30 deg/s in a 20000 deg/s^2 flick
+  // at 286 Hz, while P_ww claims under 1 deg/s. white_jerk takes dw as the integral of
+  // white jerk (continuous time), whose exact discrete Q is
+  //   Q_ww = q^2 dT^3/3, Q_w,dw = q^2 dT^2/2, Q_dw,dw = q^2 dT,
+  // so that the measured change of dw moves w with gain dT/2 (the trapezoid rule).
+  bool white_jerk = false;
   // Innovation-adaptive process noise: the a_B and dw noise densities are scaled by the
   // recent normalised innovations of their entries of z (an exponential average over
   // adapt_tau seconds, clamped to [1, adapt_max]): small while the motion is predictable,
@@ -42,6 +51,7 @@ struct FilterConfig {
 // The paper's filter (section 3, eq. 4) with the same noise settings: every extension off.
 inline FilterConfig paper_filter(FilterConfig f) {
   f.rotating_a = false;
+  f.white_jerk = false;
   f.adaptive = false;
   return f;
 }

@@ -152,12 +152,14 @@ void Ukf<N>::predict(double dt) {
   const double qa = cfg_.q_a * cfg_.q_a * dt * noise_scale_a();
   const double qdw = cfg_.q_dw * cfg_.q_dw * dt * noise_scale_dw();
   const double qw = cfg_.q_w * cfg_.q_w * dt;
+  // white_jerk: the exact discretisation of white jerk (filter_config.hpp).
+  const double gw = cfg_.white_jerk ? dt / 2 : dt, vw = cfg_.white_jerk ? dt * dt / 3 : dt * dt;
   for (int i = 0; i < 3; ++i) {
     P_(kFA + i, kFA + i) += qa;
     P_(kFDw + i, kFDw + i) += qdw;
-    P_(kFW + i, kFW + i) += qdw * dt * dt + qw;
-    P_(kFW + i, kFDw + i) += qdw * dt;
-    P_(kFDw + i, kFW + i) += qdw * dt;
+    P_(kFW + i, kFW + i) += qdw * vw + qw;
+    P_(kFW + i, kFDw + i) += qdw * gw;
+    P_(kFDw + i, kFW + i) += qdw * gw;
   }
   symmetrise(P_);
 }
