@@ -54,7 +54,7 @@ def make_set(a):
             name = os.path.join(a.out, '%s%d' % (motion, i))
             if not os.path.exists(name + '.csv'):
                 run([os.path.join(a.bin, 'gfimu-sim'), '--config', unit, '--out', name, '--motion', motion,
-                     '--seconds', str(a.seconds), '--rate', '286', '--seed', str(10 + i)])
+                     '--seconds', str(a.seconds), '--rate', '286', '--seed', str(10 + i), '--linear', str(a.linear)])
             logs.append((name, name + '.true.yaml'))
     name = os.path.join(a.out, 'table')
     if not os.path.exists(name + '.csv'):
@@ -106,6 +106,7 @@ def main():
     ap.add_argument('--units', type=int, default=3)
     ap.add_argument('--seconds', type=float, default=60)
     ap.add_argument('--seed', type=int, default=5)
+    ap.add_argument('--linear', type=float, default=1.0, help="scale of the hand's linear acceleration (gfimu-sim --linear)")
     ap.add_argument('--grid', action='store_true')
     ap.add_argument('--grid-dw', default='1,3,10,30,100,300,1000,3000,10000', help='process_noise.dw values')
     ap.add_argument('--grid-a', default='1,3,10,30', help='process_noise.a_B values')

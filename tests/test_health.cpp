@@ -234,7 +234,7 @@ TEST_CASE("a filter driven inconsistent is found by the NIS test and re-initiali
   const Model model(unit);
   std::mt19937_64 rng(9);
   std::normal_distribution<double> noise(0.0, 0.05);
-  FilterConfig fc;
+  FilterConfig fc = paper_defaults();  // gfimu's adaptive noise is tested below
   fc.q_dw = 0.01;  // a filter that trusts eq. 4 strongly adapts slowly
   fc.q_a = 0.01;
   // Mean |w error| over samples 400..700, i.e. from 0.6 s to 1.8 s after the jump.
@@ -268,6 +268,17 @@ TEST_CASE("a filter driven inconsistent is found by the NIS test and re-initiali
   REQUIRE(blind->health().divergences == 0);
   CAPTURE(err, err_blind);
   REQUIRE(err_blind > 5 * err);
+
+  // gfimu's default model finds the same divergence.
+  FilterConfig g;
+  g.q_dw = fc.q_dw;
+  g.q_a = fc.q_a;
+  auto est_g = make_estimator(model, g);
+  std::uint32_t flags_g = 0;
+  const double err_g = feed(*est_g, flags_g);
+  CAPTURE(err_g);
+  REQUIRE(est_g->health().divergences >= 1);
+  REQUIRE(err_g < 0.2);
 }
 
 TEST_CASE("ordinary motion never trips the divergence test or the sensor checks", "[health][divergence]") {

@@ -19,10 +19,17 @@ double tilt_error(const Eigen::Quaterniond& a, const Eigen::Quaterniond& b) {
 }  // namespace
 
 TEST_CASE("orientation tracks a simulated rotation from the true rate", "[orientation]") {
+  {  // levelled exactly from gravity alone
+    const auto still = sim::make_motion("static", 1.0, 286.0, 4);
+    Orientation o;
+    o.reset(still.a[0]);
+    REQUIRE(tilt_error(o.q(), still.q[0]) < 1e-9);
+  }
+  // The hand motion carries the hand's linear acceleration, which the tilt correction
+  // sees as a tilt: levelling and correction are off by up to about 1.5 deg from it.
   const auto tr = sim::make_motion("hand", 60.0, 286.0, 4);
   Orientation o;
   o.reset(tr.a[0]);
-  REQUIRE(tilt_error(o.q(), tr.q[0]) < 1e-9);
   double worst = 0;
   for (size_t k = 1; k < tr.t.size(); ++k) {
     o.update(tr.t[k] - tr.t[k - 1], tr.w[k - 1], Vec3::Constant(0.01), tr.a[k]);

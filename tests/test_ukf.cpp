@@ -146,7 +146,7 @@ Run simulate(const std::vector<Sensor>& unit, const std::string& motion, double 
 template <int N>
 void compare_with_textbook(const std::vector<Sensor>& unit, double alpha, double beta, double kappa) {
   const Model model(unit);
-  FilterConfig cfg;
+  FilterConfig cfg = paper_defaults();  // the textbook UKF implements eq. 4 as published
   cfg.alpha = alpha;
   cfg.beta = beta;
   cfg.kappa = kappa;

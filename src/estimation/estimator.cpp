@@ -81,7 +81,9 @@ class UkfEstimator final : public Estimator {
         // Innovations inconsistent with P over a whole window: the filter diverged.
         // Start again from the direct solution (eq. 3) of this sample.
         ++health_.divergences;
+        const Vec3 w_before = ukf_.x().template segment<3>(kFW);
         start(t);
+        if (cfg_.keep_sign) keep_sign(w_before);
         ukf_.update(y_);
         resolve(t);
         s.flags |= kFlagReset | kFlagDiverged;
@@ -95,7 +97,7 @@ class UkfEstimator final : public Estimator {
     health_.faulty_mask = sensors_.faulty_mask();
     health_.cholesky_recoveries = after.cholesky_recoveries + alt_.counters().cholesky_recoveries;
     if (started_ && t - t_init_ < cfg_.settle_time) s.flags |= kFlagInitialising;
-    const Filter& out = (resolving_ && nis_alt_ < nis_main_) ? alt_ : ukf_;
+    const Filter& out = (resolving_ && nis_alt_ + main_bias_ < nis_main_) ? alt_ : ukf_;
     s.x = to_published(out.x());
     s.std = to_published(XVec(out.P().diagonal())).cwiseMax(0.0).cwiseSqrt();
     s.nis = out.nis();
@@ -134,14 +136,26 @@ class UkfEstimator final : public Estimator {
     alt_.mirror_w();
     resolving_ = true;
     nis_main_ = nis_alt_ = 0.0;
+    main_bias_ = 0.0;
     t_init_ = t;
+  }
+  // filter.keep_sign: a divergence re-initialisation keeps the sign the filter had. The
+  // divergence test fires on model mismatch too (a violent flick), where w was mostly
+  // right; starting both hypotheses afresh there published -w for a few samples. The
+  // mirrored hypothesis still wins if its innovations fit better by sign_margin.
+  void keep_sign(const Vec3& w_before) {
+    if (ukf_.x().template segment<3>(kFW).dot(w_before) < 0.0) {
+      ukf_.mirror_w();
+      alt_.mirror_w();
+    }
+    main_bias_ = cfg_.sign_margin;
   }
   void resolve(double t) {
     alt_.update(y_);
     nis_main_ += ukf_.nis();
     nis_alt_ += alt_.nis();
     if (t - t_init_ >= cfg_.settle_time) {
-      if (nis_alt_ < nis_main_) ukf_.adopt(alt_);
+      if (nis_alt_ + main_bias_ < nis_main_) ukf_.adopt(alt_);
       resolving_ = false;
     }
   }
@@ -195,6 +209,7 @@ class UkfEstimator final : public Estimator {
   bool orient_started_ = false;
   bool resolving_ = false;
   double nis_main_ = 0.0, nis_alt_ = 0.0;
+  double main_bias_ = 0.0;  // summed-NIS head start of the main hypothesis (keep_sign)
   FilterConfig cfg_;
   typename Filter::YVec y_;
   EstimatorHealth health_;

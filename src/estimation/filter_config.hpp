@@ -11,8 +11,10 @@ struct FilterConfig {
   double kappa = 0.0;
   // Process noise of eq. 4 as white-noise densities, so that the per-step variance is
   // q^2 * dt whatever the sample rate: v_aB ~ N(0, q_a^2 dt), v_dw ~ N(0, q_dw^2 dt).
-  double q_a = 2.0;    // (m/s^2)/sqrt(s): how fast a_B may change
-  double q_dw = 5.0;   // (rad/s^2)/sqrt(s): how fast dw may change
+  // gfimu's defaults come from the grid search of docs/filter.md over hand-held-like and
+  // rotation-table logs; paper_defaults() has the paper model's (table-tuned) values.
+  double q_a = 0.5;    // (m/s^2)/sqrt(s): how fast a_B may change
+  double q_dw = 10.0;  // (rad/s^2)/sqrt(s): how fast dw may change
   double q_w = 0.0;    // (rad/s)/sqrt(s): extra random walk on w beyond eq. 4 (0 = paper)
   // Initial standard deviations around the direct solution (eq. 3).
   double init_std_a = 0.5;   // m/s^2
@@ -22,7 +24,7 @@ struct FilterConfig {
   // a_B rotates with the body: da_B/dt = a_B x w (exact for gravity and any world-fixed
   // specific force), so the turning of gravity in the body frame informs w where the
   // centripetal terms are weak. The paper's eq. 4 keeps a_B constant.
-  bool rotating_a = false;
+  bool rotating_a = true;
   // Discretisation of w = integral of dw (docs/filter.md, "The dw process model"). The
   // paper's eq. 4 puts the dw noise into w with gain dT, so once the update has measured
   // dw_k the filter integrates w_k = w_{k-1} + dT dw_k (backward Euler), which runs ahead
@@ -31,12 +33,16 @@ struct FilterConfig {
   // white jerk (continuous time), whose exact discrete Q is
   //   Q_ww = q^2 dT^3/3, Q_w,dw = q^2 dT^2/2, Q_dw,dw = q^2 dT,
   // so that the measured change of dw moves w with gain dT/2 (the trapezoid rule).
-  bool white_jerk = false;
+  bool white_jerk = true;
+  // A re-initialisation by the divergence test keeps the sign of w; the mirrored
+  // hypothesis must then fit better by sign_margin (summed NIS over settle_time) to win.
+  bool keep_sign = true;
+  double sign_margin = 20.0;
   // Innovation-adaptive process noise: the a_B and dw noise densities are scaled by the
   // recent normalised innovations of their entries of z (an exponential average over
   // adapt_tau seconds, clamped to [1, adapt_max]): small while the motion is predictable,
   // large in fast, jerky motion.
-  bool adaptive = false;
+  bool adaptive = true;
   bool adapt_dw = true;     // adapt the dw noise too (else only a_B)
   double adapt_tau = 0.03;  // s
   double adapt_max = 100.0;
@@ -52,8 +58,18 @@ struct FilterConfig {
 inline FilterConfig paper_filter(FilterConfig f) {
   f.rotating_a = false;
   f.white_jerk = false;
+  f.keep_sign = false;
   f.adaptive = false;
   return f;
+}
+
+// `filter.model: paper`: the paper's filter with the noise it had as gfimu's default
+// before the extensions (tuned on the rotation table, docs/filter.md).
+inline FilterConfig paper_defaults() {
+  FilterConfig f;
+  f.q_a = 2.0;
+  f.q_dw = 5.0;
+  return paper_filter(f);
 }
 
 }  // namespace gfimu

@@ -140,12 +140,15 @@ void Ukf<N>::predict(double dt) {
     x_.template segment<3>(kFW) += dt * x_.template segment<3>(kFDw);
     const XMat FP = F * P_;
     P_.noalias() = FP * F.transpose();
+    F_ = F;  // for the smoother (smoother.hpp)
   } else {
     // eq. 4: x_k = F x_{k-1}, F = I except dw -> w with gain dT.
     x_.template segment<3>(kFW) += dt * x_.template segment<3>(kFDw);
     // F P F^T in place: rows, then columns.
     P_.template topRows<3>() += dt * P_.template bottomRows<3>();
     P_.template leftCols<3>() += dt * P_.template rightCols<3>();
+    F_.setIdentity();  // for the smoother (smoother.hpp)
+    F_.template block<3, 3>(kFW, kFDw).diagonal().setConstant(dt);
   }
   // Q: v_dw enters dw directly and w through dT (eq. 4).
   last_dt_ = dt;
@@ -153,13 +156,15 @@ void Ukf<N>::predict(double dt) {
   const double qdw = cfg_.q_dw * cfg_.q_dw * dt * noise_scale_dw();
   const double qw = cfg_.q_w * cfg_.q_w * dt;
   // white_jerk: the exact discretisation of white jerk (filter_config.hpp).
-  const double gw = cfg_.white_jerk ? dt / 2 : dt, vw = cfg_.white_jerk ? dt * dt / 3 : dt * dt;
+  // The paper's terms keep their arithmetic, so that model: paper stays bit-identical.
+  const double qww = cfg_.white_jerk ? qdw * dt * dt / 3.0 : qdw * dt * dt;
+  const double qwdw = cfg_.white_jerk ? qdw * dt / 2.0 : qdw * dt;
   for (int i = 0; i < 3; ++i) {
     P_(kFA + i, kFA + i) += qa;
     P_(kFDw + i, kFDw + i) += qdw;
-    P_(kFW + i, kFW + i) += qdw * vw + qw;
-    P_(kFW + i, kFDw + i) += qdw * gw;
-    P_(kFDw + i, kFW + i) += qdw * gw;
+    P_(kFW + i, kFW + i) += qww + qw;
+    P_(kFW + i, kFDw + i) += qwdw;
+    P_(kFDw + i, kFW + i) += qwdw;
   }
   symmetrise(P_);
 }

@@ -141,18 +141,21 @@ void parse_calibration(const Ctx& c, const YAML::Node& n, Config& cfg) {
 
 void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
   c.check_keys(n, "filter", {"model", "alpha", "beta", "kappa", "process_noise", "initial_std", "max_gap", "settle_time",
-                             "rotating_a", "white_jerk", "adaptive", "observability_rate"});
+                             "rotating_a", "white_jerk", "keep_sign", "adaptive", "observability_rate"});
   if (n["observability_rate"]) f.observability_rate = c.non_negative(n["observability_rate"], "filter.observability_rate");
   if (n["model"]) {
     const std::string m = c.str(n["model"], "filter.model");
     if (m == "paper") {
-      f = paper_filter(f);
+      const double obs = f.observability_rate;
+      f = paper_defaults();
+      f.observability_rate = obs;
     } else if (m != "gfimu") {
       c.fail(n["model"], "filter.model", "must be paper (eq. 4 as published) or gfimu (the default)");
     }
   }
   if (n["rotating_a"]) f.rotating_a = c.boolean(n["rotating_a"], "filter.rotating_a");
   if (n["white_jerk"]) f.white_jerk = c.boolean(n["white_jerk"], "filter.white_jerk");
+  if (n["keep_sign"]) f.keep_sign = c.boolean(n["keep_sign"], "filter.keep_sign");
   if (const auto& ad = n["adaptive"]) {
     if (ad.IsScalar()) {
       f.adaptive = c.boolean(ad, "filter.adaptive");

@@ -48,6 +48,8 @@ struct Hand final : Rate {
   };
   std::vector<Pulse> pulses;
   Sines tremor;  // physiological tremor: a hand is never perfectly still
+  Sines sway;    // the hand's slow translation, m/s^2 (the Sines 'w' is the acceleration)
+  double linear_scale = 1.0;
   void eval(double t, Vec3& w, Vec3& dw) const override {
     tremor.eval(t, w, dw);
     for (const auto& p : pulses) {
@@ -64,13 +66,14 @@ struct Hand final : Rate {
     }
   }
   Vec3 linear(double t) const override {
-    Vec3 a = Vec3::Zero();
+    Vec3 a, unused;
+    sway.eval(t, a, unused);
     for (const auto& p : pulses) {
       if (t < p.t0 || t > p.t0 + p.len) continue;
       const double u = (t - p.t0) / p.len;
       a += p.acc * (std::sin(kPi * u) * std::sin(kPi * u) * std::sin(2 * kPi * u));
     }
-    return a;
+    return linear_scale * a;
   }
 };
 
@@ -80,7 +83,7 @@ Vec3 random_unit(std::mt19937_64& rng) {
   return v.normalized();
 }
 
-std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, std::mt19937_64& rng) {
+std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, double linear_scale, std::mt19937_64& rng) {
   std::uniform_real_distribution<double> u(0, 1);
   if (motion == "static") return std::make_unique<Sines>();
   if (motion == "zrot") {
@@ -114,6 +117,12 @@ std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, std::
         h->tremor.terms[i].push_back({(0.4 + 0.6 * u(rng)) * kDeg, 4.0 + 8.0 * u(rng), 2 * kPi * u(rng)});
       }
     }
+    for (int i = 0; i < 3; ++i) {
+      for (int k = 0; k < 3; ++k) {  // 0.2-2 Hz, about 0.15 m/s^2 RMS per axis
+        h->sway.terms[i].push_back({0.05 + 0.1 * u(rng), 0.2 + 1.8 * u(rng), 2 * kPi * u(rng)});
+      }
+    }
+    h->linear_scale = linear_scale;
     const bool pauses = motion == "hand";
     double t = 0.5;
     while (t < seconds) {
@@ -147,10 +156,11 @@ std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, std::
 
 std::vector<std::string> motion_names() { return {"zrot", "calibration", "table", "hand", "hand-busy", "static"}; }
 
-Trajectory make_motion(const std::string& motion, double seconds, double rate, std::uint64_t seed) {
+Trajectory make_motion(const std::string& motion, double seconds, double rate, std::uint64_t seed,
+                       double linear_scale) {
   if (!(seconds > 0) || !(rate > 0)) throw std::invalid_argument("seconds and rate must be > 0");
   std::mt19937_64 rng(seed);
-  const auto profile = make_rate(motion, seconds, rng);
+  const auto profile = make_rate(motion, seconds, linear_scale, rng);
   const auto n = static_cast<size_t>(std::llround(seconds * rate));
   Trajectory tr;
   tr.t.resize(n);

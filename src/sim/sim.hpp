@@ -32,7 +32,9 @@ struct Trajectory {
 // hand-busy:   the same without pauses
 // static:      at rest
 std::vector<std::string> motion_names();
-Trajectory make_motion(const std::string& motion, double seconds, double rate, std::uint64_t seed);
+// linear_scale multiplies the hand motions' linear acceleration (sway and movements).
+Trajectory make_motion(const std::string& motion, double seconds, double rate, std::uint64_t seed,
+                       double linear_scale = 1.0);
 
 // A "real" unit that differs from its construction plan: positions moved by N(0, pos_std)
 // (m) per axis, axes tilted by N(0, ang_std) (rad) about a random perpendicular.

@@ -32,6 +32,7 @@ constexpr const char* kUsage =
     "  --perturb-mm MM   real positions differ from the plan by N(0, MM) mm per axis\n"
     "  --perturb-deg DEG real axes differ from the plan by N(0, DEG) degrees\n"
     "  --offset-std SD   per-sensor offsets a_o ~ N(0, SD), m/s^2\n"
+    "  --linear SCALE    hand, hand-busy: scale of the hand's linear acceleration (default 1)\n"
     "  --seed N          seed of the motion and the noise (default 1)\n"
     "  --geom-seed N     seed of the real unit: perturbation and offsets (default 1000);\n"
     "                    keep it fixed to simulate several runs of one unit\n"
@@ -42,7 +43,7 @@ int main(int argc, char** argv) {
   using namespace gfimu;
   try {
     const cli::Args args(argc, argv,
-                         {"config", "out", "motion", "seconds", "rate", "noise", "perturb-mm", "perturb-deg",
+                         {"config", "out", "motion", "seconds", "rate", "noise", "linear", "perturb-mm", "perturb-deg",
                           "offset-std", "seed", "geom-seed"},
                          {"help", "with-ref"});
     if (args.has("help")) {
@@ -73,7 +74,9 @@ int main(int argc, char** argv) {
     const double off_sd = args.number("offset-std", 0);
     for (auto& o : offset) o = off_sd * nd(grng);
 
-    const sim::Trajectory tr = sim::make_motion(motion, seconds, rate, seed);
+    const double linear = args.number("linear", 1.0);
+    if (!(linear >= 0)) throw cli::UsageError("--linear must be >= 0");
+    const sim::Trajectory tr = sim::make_motion(motion, seconds, rate, seed, linear);
     std::mt19937_64 nrng(seed * 7919 + 17);
     const std::vector<double> y = sim::measure(unit, tr, offset, nrng);
 
