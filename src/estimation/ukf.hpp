@@ -95,6 +95,9 @@ class Ukf {
   // for N = 12). Computed on demand, for fault detection.
   YVec residual(const YVec& y) const;
   const UkfCounters& counters() const { return counters_; }
+  // The transition matrix of the last predict(): F of eq. 4, or its Jacobian under
+  // filter.rotating_a (for the RTS smoother, smoother.hpp).
+  const XMat& last_F() const { return F_; }
   // Current multipliers of the a_B and dw process noise (1 unless filter.adaptive).
   double noise_scale_a() const { return cfg_.adaptive ? std::clamp(eps_a_, 1.0, cfg_.adapt_max) : 1.0; }
   double noise_scale_dw() const {
@@ -120,6 +123,7 @@ class Ukf {
   double nis_ = 0.0;
   double eps_a_ = 1.0, eps_dw_ = 1.0;  // averaged normalised innovations (adaptive noise)
   double last_dt_ = 0.0;
+  XMat F_ = XMat::Identity();
   UkfCounters counters_;
 };
 
