@@ -113,6 +113,7 @@ def main():
         ('positions recovered within 0.2 mm', bool(pos_err.max() <= 0.2e-3)),
         ('axes recovered within 0.1 deg', bool(ax_err.max() <= 0.1)),
     ]
+    checks += realistic(a)
     print('w improvement by calibration: x %.2f  y %.2f  z %.2f' % tuple(w_i / w_ii))
     for label, ok in checks:
         print('%-4s %s' % ('ok' if ok else 'FAIL', label))
@@ -121,6 +122,66 @@ def main():
 
     plots(a, o, b, unit, ppos, rec_pos, tpos)
     return 0 if all(ok for _, ok in checks) else 1
+
+
+def realistic(a):
+    """Beyond the paper: the paper's UKF at its best single constant tuning (grid search
+    over the whole set) against gfimu's default filter, zero-lag and RTS-smoothed, on the
+    realistic-motion set of scripts/motion_study.py (hand-held-like motion on irregular
+    units, and the rotation table). Returns the checks."""
+    import types
+    import motion_study as ms
+    s = types.SimpleNamespace(bin=a.bin, plan=a.plan, out=os.path.join(a.out, 'realistic'), units=3, seconds=60.0,
+                              seed=5, linear=1.0)
+    os.makedirs(s.out, exist_ok=True)
+    logs = ms.make_set(s)
+    best = None
+    for qdw in (100, 300, 1000, 3000, 10000):
+        for qa in (1, 3, 10):
+            filt = 'filter:\n  model: paper\n  process_noise: {a_B: %g, dw: %g}\n' % (qa, qdw)
+            res = ms.evaluate(s, logs, filt, 'paper-grid')
+            if best is None or ms.total(res) < best[0]:
+                best = (ms.total(res), qdw, qa, filt)
+    paper = ms.evaluate(s, logs, best[3], 'paper', consistent=True)
+    gfimu = ms.evaluate(s, logs, '', 'gfimu', consistent=True)
+    smooth = ms.evaluate(s, logs, '', 'smooth', replay_args=['--smooth'], consistent=True)
+    tp, tg, ts = ms.total(paper), ms.total(gfimu), ms.total(smooth)
+
+    print()
+    print('Realistic motion (scripts/motion_study.py set: %d irregular units x hand, hand-busy at 286 Hz; '
+          'paper unit on the table at 250 Hz; %.0f s each)' % (s.units, s.seconds))
+    print('baseline: paper UKF at its best single constant tuning over the set: process_noise dw %g, a_B %g'
+          % (best[1], best[2]))
+    print('%-12s %27s %27s %27s' % ('', 'paper (tuned) w/dw/a_B', 'gfimu default w/dw/a_B', 'gfimu --smooth w/dw/a_B'))
+    for k in paper:
+        print('%-12s ' % k + ' '.join('%9.3f %8.2f %8.4f' % (r[k]['w'], r[k]['dw'], r[k]['a']) for r in (paper, gfimu, smooth)))
+    print('%-12s %9.3f %27.3f %27.3f   (w RMS over the set, deg/s; dw deg/s^2, a_B m/s^2)' % ('set', tp, tg, ts))
+    print('gfimu / paper: %.2f (target <= 0.80); smoothed / zero-lag: %.2f' % (tg / tp, ts / tg))
+    print('w error by |w| band (deg/s RMS, share of the squared error), hand-held logs pooled:')
+    hand = [k for k in paper if k != 'table']
+    for label, r in (('paper', paper), ('gfimu', gfimu), ('smooth', smooth)):
+        cells = []
+        for j, (lo, hi) in enumerate(zip(ms.BANDS[:-1], ms.BANDS[1:])):
+            rms = np.sqrt(np.mean([r[k]['bands'][j][0] ** 2 for k in hand]))
+            share = np.mean([r[k]['bands'][j][1] for k in hand])
+            cells.append('%g-%s: %.2f (%.0f%%)' % (lo, '%g' % hi if hi < 1e8 else 'inf', rms, 100 * share))
+        print('  %-7s %s' % (label, '   '.join(cells)))
+    print('consistency of the published standard deviations (gfimu default; 95.4%% within 2 sd if honest):')
+    for k, v in gfimu.items():
+        c = v['consistency']
+        print('  %-12s within 2 sd: a_B %.3f w %.3f dw %.3f   NEES/dof: a_B %.2f w %.2f dw %.2f   NIS mean %.1f '
+              '(12), below chi2_12(95%%) %.3f' % (k, c['a']['within_2sd'], c['w']['within_2sd'], c['dw']['within_2sd'],
+                                                c['a']['nees'], c['w']['nees'], c['dw']['nees'], c['nis']['mean'],
+                                                c['nis']['below_95']))
+    cover = [v['consistency'][b]['within_2sd'] for v in gfimu.values() for b in ('a', 'w', 'dw')]
+    json.dump({'baseline': {'dw': best[1], 'a_B': best[2]}, 'paper': paper, 'gfimu': gfimu, 'smooth': smooth},
+              open(os.path.join(a.out, 'realistic.json'), 'w'), indent=1)
+    return [
+        ('(realistic) gfimu w RMS <= 0.8x the best-tuned paper UKF', bool(tg <= 0.8 * tp)),
+        ('(realistic) gfimu never worse than it on any log', all(gfimu[k]['w'] <= paper[k]['w'] for k in paper)),
+        ('(realistic) RTS smoother beats the zero-lag filter', bool(ts < tg)),
+        ('(realistic) 90-99% of the errors within 2 sd (a_B, w, dw, every log)', bool(min(cover) >= 0.9 and max(cover) <= 0.99)),
+    ]
 
 
 def plots(a, o, b, unit, ppos, rec_pos, tpos):

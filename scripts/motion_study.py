@@ -81,7 +81,29 @@ def score(est, truth, warmup=2.0):
             'a': float(np.sqrt((ea ** 2).mean())), 'bands': bands}
 
 
-def evaluate(a, logs, filt, tag):
+CHI2_12_95 = 21.026  # 95 % quantile of chi^2 with 12 degrees of freedom (the z-space NIS)
+
+
+def consistency(est, truth, warmup=2.0):
+    """Are the published standard deviations honest? Share of errors within 2 sigma per
+    state block (95.4 % if Gaussian and consistent), mean normalised error squared per
+    component (NEES per degree of freedom, 1 if consistent) and the z-space NIS (chi^2 with
+    12 dof: mean 12, 95 % below 21.03)."""
+    E, T = load(est), load(truth)
+    ok = E['t'] >= E['t'][0] + warmup
+    out = {}
+    for blk, keys in (('a', ('ax', 'ay', 'az')), ('w', ('wx', 'wy', 'wz')), ('dw', ('dwx', 'dwy', 'dwz'))):
+        e = np.column_stack([E[k][ok] - T[k][ok] for k in keys])
+        sd = np.column_stack([E['sd_' + k][ok] for k in keys])
+        r = (e / sd) ** 2
+        out[blk] = {'within_2sd': float((r <= 4).mean()), 'nees': float(r.mean())}
+    if 'nis' in E:
+        nis = E['nis'][ok]
+        out['nis'] = {'mean': float(nis.mean()), 'below_95': float((nis <= CHI2_12_95).mean())}
+    return out
+
+
+def evaluate(a, logs, filt, tag, replay_args=(), consistent=False):
     res = {}
     for name, cfg in logs:
         c = os.path.join(a.out, 'cfg-%s.yaml' % tag)
@@ -89,8 +111,11 @@ def evaluate(a, logs, filt, tag):
             f.write(open(cfg).read())
             f.write(filt)
         est = os.path.join(a.out, '%s.%s.est.csv' % (os.path.basename(name), tag))
-        run([os.path.join(a.bin, 'gfimu-replay'), '--quiet', '--config', c, '--input', name + '.csv', '--output', est])
+        run([os.path.join(a.bin, 'gfimu-replay'), '--quiet', '--config', c, '--input', name + '.csv', '--output', est]
+            + list(replay_args))
         res[os.path.basename(name)] = score(est, name + '.truth.csv')
+        if consistent:
+            res[os.path.basename(name)]['consistency'] = consistency(est, name + '.truth.csv')
     return res
 
 
@@ -128,11 +153,13 @@ def main():
                 best = (t, qdw, qa)
         print('best: dw %g a_B %g -> %.3f deg/s' % (best[1], best[2], best[0]))
     for i, f in enumerate(a.filter):
-        res = evaluate(a, logs, f.replace('\\n', '\n') + '\n', '%sf%d' % (a.tag, i))
+        res = evaluate(a, logs, f.replace('\\n', '\n') + '\n', '%sf%d' % (a.tag, i), consistent=True)
         print('filter %r: w RMS %.3f deg/s' % (f, total(res)))
         for k, v in res.items():
-            print('  %-12s w %.3f dw %.2f a %.4f  bands %s' % (k, v['w'], v['dw'], v['a'],
-                  ' '.join('%.2f(%.0f%%)' % (b[0], 100 * b[1]) for b in v['bands'])))
+            c = v['consistency']
+            print('  %-12s w %.3f dw %.2f a %.4f  bands %s  2sd a/w/dw %.2f/%.2f/%.2f' % (k, v['w'], v['dw'], v['a'],
+                  ' '.join('%.2f(%.0f%%)' % (b[0], 100 * b[1]) for b in v['bands']),
+                  c['a']['within_2sd'], c['w']['within_2sd'], c['dw']['within_2sd']))
 
 
 if __name__ == '__main__':

@@ -10,7 +10,8 @@ add_executable(gfimu-tests
   test_io.cpp
   test_orientation.cpp
   test_sign.cpp
-  test_health.cpp)
+  test_health.cpp
+  test_smoother.cpp)
 target_link_libraries(gfimu-tests PRIVATE gfimu_offline gfimu_sim Catch2::Catch2)
 catch_discover_tests(gfimu-tests)
 
@@ -18,6 +19,9 @@ catch_discover_tests(gfimu-tests)
 add_test(NAME cli.end_to_end
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/end_to_end.sh $<TARGET_FILE_DIR:gfimu-replay> ${CMAKE_SOURCE_DIR}/config/paper-unit.yaml)
 set_tests_properties(cli.end_to_end PROPERTIES LABELS cli)
+add_test(NAME cli.paper_golden
+  COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/paper_golden.sh $<TARGET_FILE_DIR:gfimu-replay> ${CMAKE_SOURCE_DIR})
+set_tests_properties(cli.paper_golden PROPERTIES LABELS cli)
 
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/daemon/CMakeLists.txt)
   add_subdirectory(daemon)

@@ -288,7 +288,7 @@ void LogWriter::row(double t, const double* y, const double* ref) {
 EstimateWriter::EstimateWriter(const std::string& path) : file_(path) {
   file_.write(
       "t,ax,ay,az,wx,wy,wz,dwx,dwy,dwz,sd_ax,sd_ay,sd_az,sd_wx,sd_wy,sd_wz,sd_dwx,sd_dwy,sd_dwz,flags,p_sign_wx,p_sign_wy,p_sign_wz,"
-      "qw,qx,qy,qz,roll,pitch,yaw,yaw_std\n");
+      "qw,qx,qy,qz,roll,pitch,yaw,yaw_std,nis\n");
 }
 
 namespace {
@@ -335,7 +335,7 @@ char* put_sd(char* p, double v) {
 void EstimateWriter::write(const State& s) {
   // The time and the 9 state columns (the contract) are the shortest text that reads back
   // exactly; the standard deviations carry 10 significant digits.
-  // Worst case: 31 fields of at most 32 characters each plus separators (ASan found 512
+  // Worst case: 32 fields of at most 32 characters each plus separators (ASan found 512
   // overflowing once the orientation columns came in).
   char line[1024];
   char* p = std::to_chars(line, line + 32, s.t).ptr;
@@ -363,6 +363,8 @@ void EstimateWriter::write(const State& s) {
   }
   *p++ = ',';
   p = put_sd(p, s.yaw_std);
+  *p++ = ',';
+  p = put_sd(p, s.nis);
   *p++ = '\n';
   file_.write(std::string_view(line, static_cast<size_t>(p - line)));
 }

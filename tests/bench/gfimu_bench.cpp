@@ -1,10 +1,13 @@
 // gfimu-bench: the cost of one UKF step, a calibration and a replay.
-//   BM_UkfStep          one predict + update, N = 12 (fixed-size path)
+//   BM_UkfStep          one predict + update, N = 12 (fixed-size path), the paper's model
 //   BM_UkfStepBaseline  the same step by a straightforward fixed-size Eigen UKF
 //                       (baseline_ukf.hpp: 19 sigma points through f and h in y-space)
-//   BM_UkfStepN     the same through the Estimator for N = 12, 15, 24, 48
-//   BM_Calibrate    eq. 7 over 2 min at 250 Hz (30k samples)
-//   BM_LogParse     LogReader alone over the same log as BM_Replay (parse-only pass)
+//   BM_UkfStepGfimu     the same step with gfimu's default model (white jerk, rotating a_B, adaptive noise)
+//   BM_UkfStepN         one Estimator step (default model) for N = 12, 15, 24, 48
+//   BM_FixedLag         one FixedLagSmoother::push (smoother.hpp) at lag 5, 20, 100, 400
+//                       (the records are the Estimator's, taken beforehand)
+//   BM_Calibrate        eq. 7 over 2 min at 250 Hz (30k samples)
+//   BM_LogParse         LogReader alone over the same log as BM_Replay (parse-only pass)
 //   BM_Replay       gfimu-replay's job: CSV in, estimate CSV out, samples/s
 #include "baseline_ukf.hpp"
 #include "estimation/calibration.hpp"
@@ -52,11 +55,14 @@ Data simulate(const std::vector<Sensor>& unit, const std::string& motion, double
   return d;
 }
 
-void BM_UkfStep(benchmark::State& state) {
+// BM_UkfStep and BM_UkfStepBaseline run the same model, the paper's eq. 4
+// (paper_defaults()); BM_UkfStepGfimu is gfimu's default model (white jerk, rotating a_B,
+// adaptive noise), whose predict is a full F P F^T.
+void ukf_step(benchmark::State& state, const FilterConfig& cfg) {
   const auto unit = unit_with_nodes(4);
   const Model model(unit);
   const Data d = simulate(unit, "table", 10.0);
-  Ukf<12> ukf(model, FilterConfig{});
+  Ukf<12> ukf(model, cfg);
   ukf.init(Eigen::Map<const Ukf<12>::YVec>(d.y.data()));
   const size_t n = d.tr.t.size();
   size_t k = 0;
@@ -67,15 +73,18 @@ void BM_UkfStep(benchmark::State& state) {
     benchmark::DoNotOptimize(ukf.x().data());
   }
 }
+void BM_UkfStep(benchmark::State& state) { ukf_step(state, paper_defaults()); }
 BENCHMARK(BM_UkfStep);
+void BM_UkfStepGfimu(benchmark::State& state) { ukf_step(state, FilterConfig{}); }
+BENCHMARK(BM_UkfStepGfimu);
 
 void BM_UkfStepBaseline(benchmark::State& state) {
   const auto unit = unit_with_nodes(4);
   const Model model(unit);
   const Data d = simulate(unit, "table", 10.0);
-  Ukf<12> init(model, FilterConfig{});
+  Ukf<12> init(model, paper_defaults());
   init.init(Eigen::Map<const Ukf<12>::YVec>(d.y.data()));
-  bench::BaselineUkf ukf(model, FilterConfig{});
+  bench::BaselineUkf ukf(model, paper_defaults());
   ukf.set(init.x(), init.P());
   const size_t n = d.tr.t.size();
   size_t k = 0;
@@ -105,6 +114,27 @@ void BM_UkfStepN(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_UkfStepN)->Arg(12)->Arg(15)->Arg(24)->Arg(48);
+
+void BM_FixedLag(benchmark::State& state) {
+  const auto unit = unit_with_nodes(4);
+  const Model model(unit);
+  const Data d = simulate(unit, "hand", 4.0);
+  auto est = make_estimator(model, FilterConfig{});
+  est->set_recording(true);
+  std::vector<StepRecord> recs;
+  for (size_t k = 0; k < d.tr.t.size(); ++k) {
+    est->step(d.tr.t[k], std::span<const double>(&d.y[k * 12], 12));
+    recs.push_back(est->record());
+  }
+  FixedLagSmoother fl(static_cast<int>(state.range(0)));
+  size_t k = 0;
+  for (auto _ : state) {
+    k = k + 1 < recs.size() ? k + 1 : 1;  // record 0 starts a segment, once
+    const auto s = fl.push(recs[k]);
+    benchmark::DoNotOptimize(s);
+  }
+}
+BENCHMARK(BM_FixedLag)->Arg(5)->Arg(20)->Arg(100)->Arg(400);
 
 void BM_Calibrate(benchmark::State& state) {
   const auto unit = unit_with_nodes(4);

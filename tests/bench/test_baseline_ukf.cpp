@@ -51,7 +51,7 @@ void compare(const std::string& motion, double rate, const FilterConfig& cfg) {
 }  // namespace
 
 TEST_CASE("the benchmark's straightforward UKF equals Ukf<12> to 1e-9", "[bench][ukf]") {
-  FilterConfig cfg;
+  FilterConfig cfg = paper_defaults();  // the baseline implements eq. 4 as published
   cfg.q_w = 0.01;
   SECTION("table motion at 1 kHz") { compare("table", 1000.0, cfg); }
   SECTION("calibration motion at 250 Hz") { compare("calibration", 250.0, cfg); }
