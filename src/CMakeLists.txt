@@ -4,7 +4,7 @@ target_include_directories(gfimu_model PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(gfimu_model PUBLIC Eigen3::Eigen PRIVATE gfimu_warnings)
 
 add_library(gfimu_estimation estimation/ukf.cpp estimation/estimator.cpp estimation/sensor_health.cpp
-  estimation/calibration.cpp estimation/orientation.cpp)
+  estimation/calibration.cpp estimation/orientation.cpp estimation/smoother.cpp)
 target_link_libraries(gfimu_estimation PUBLIC gfimu_model PRIVATE gfimu_warnings)
 
 add_library(gfimu_io io/config.cpp io/config_writer.cpp io/log_csv.cpp io/atomic_file.cpp)

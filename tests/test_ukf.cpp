@@ -353,6 +353,23 @@ TEST_CASE("a steady step performs no heap allocation", "[ukf][alloc]") {
     REQUIRE(est->health().excluded_mask == (1u << 5));
     REQUIRE(g_allocs.load() - before == 0);
   }
+  SECTION("N = 12 with recording and a fixed-lag smoother (lag 20)") {
+    const auto unit = paper_unit();
+    const Model model(unit);
+    auto est = make_estimator(model, FilterConfig{});
+    est->set_recording(true);
+    FixedLagSmoother fl(20);
+    const Run run = simulate(unit, "table", 2.0, 4);
+    long before = 0;
+    int outputs = 0;
+    for (size_t k = 0; k < 2000; ++k) {
+      if (k == 10) before = g_allocs.load();
+      est->step(static_cast<double>(k) * 0.004, std::span<const double>(&run.y[(k % run.tr.t.size()) * 12], 12));
+      outputs += fl.push(est->record()) ? 1 : 0;
+    }
+    REQUIRE(outputs > 1900);
+    REQUIRE(g_allocs.load() - before == 0);
+  }
   SECTION("the counter itself works") {
     const long before = g_allocs.load();
     auto* p = new std::vector<int>(100);

@@ -64,6 +64,7 @@ class UkfEstimator final : public Estimator {
         ukf_.predict(dt);
         if (resolving_) alt_.predict(dt);
         step_dt = dt;
+        if (recording_) capture_prediction();
       }
     }
     if (finite) {
@@ -98,6 +99,7 @@ class UkfEstimator final : public Estimator {
     health_.cholesky_recoveries = after.cholesky_recoveries + alt_.counters().cholesky_recoveries;
     if (started_ && t - t_init_ < cfg_.settle_time) s.flags |= kFlagInitialising;
     const Filter& out = (resolving_ && nis_alt_ + main_bias_ < nis_main_) ? alt_ : ukf_;
+    if (recording_) finish_record(s, out, &out == &alt_ ? hyp_alt_ : hyp_main_, finite, step_dt > 0.0);
     s.x = to_published(out.x());
     s.std = to_published(XVec(out.P().diagonal())).cwiseMax(0.0).cwiseSqrt();
     s.nis = out.nis();
@@ -124,6 +126,8 @@ class UkfEstimator final : public Estimator {
   const EstimatorHealth& health() const override { return health_; }
   int size() const override { return ukf_.size(); }
   XMat covariance() const override { return to_published(ukf_.P()); }
+  void set_recording(bool on) override { recording_ = on; }
+  const StepRecord& record() const override { return rec_; }
 
  private:
   // (Re)initialise from eq. 3 with two hypotheses, w and -w, which the quadratic terms
@@ -134,6 +138,8 @@ class UkfEstimator final : public Estimator {
     ukf_.init(y_);
     alt_.adopt(ukf_);
     alt_.mirror_w();
+    hyp_main_ = ++hyp_count_;
+    hyp_alt_ = ++hyp_count_;
     resolving_ = true;
     nis_main_ = nis_alt_ = 0.0;
     main_bias_ = 0.0;
@@ -155,8 +161,53 @@ class UkfEstimator final : public Estimator {
     nis_main_ += ukf_.nis();
     nis_alt_ += alt_.nis();
     if (t - t_init_ >= cfg_.settle_time) {
-      if (nis_alt_ + main_bias_ < nis_main_) ukf_.adopt(alt_);
+      if (nis_alt_ + main_bias_ < nis_main_) {
+        ukf_.adopt(alt_);
+        hyp_main_ = hyp_alt_;
+      }
       resolving_ = false;
+    }
+  }
+
+  // The smoother's record. Each (re)start numbers its two hypotheses; a record links to
+  // the previous one only if the same hypothesis was published and predicted from it.
+  void capture_prediction() {
+    rec_.x_pred = ukf_.x();
+    rec_.P_pred = ukf_.P();
+    rec_.F = ukf_.last_F();
+    pred_hyp_main_ = hyp_main_;
+    pred_hyp_alt_ = 0;
+    if (resolving_) {
+      alt_x_pred_ = alt_.x();
+      alt_P_pred_ = alt_.P();
+      alt_F_ = alt_.last_F();
+      pred_hyp_alt_ = hyp_alt_;
+    }
+  }
+  void finish_record(const State& s, const Filter& out, std::uint64_t hyp, bool finite, bool predicted) {
+    rec_.t = s.t;
+    rec_.seq = s.seq;
+    rec_.x_filt = out.x();
+    rec_.P_filt = out.P();
+    const bool same = hyp == last_hyp_;
+    last_hyp_ = hyp;
+    if (!finite) {
+      // Nothing happened to the state: an exact link with F = I and no noise.
+      rec_.segment_start = !same;
+      rec_.x_pred = rec_.x_filt;
+      rec_.P_pred = rec_.P_filt;
+      rec_.F.setIdentity();
+    } else if (!predicted || !same) {
+      rec_.segment_start = true;  // a (re)start, a time fault or a switch of hypothesis
+    } else if (hyp == pred_hyp_main_) {
+      rec_.segment_start = false;
+    } else if (hyp == pred_hyp_alt_) {
+      rec_.segment_start = false;
+      rec_.x_pred = alt_x_pred_;
+      rec_.P_pred = alt_P_pred_;
+      rec_.F = alt_F_;
+    } else {
+      rec_.segment_start = true;
     }
   }
 
@@ -210,6 +261,14 @@ class UkfEstimator final : public Estimator {
   bool resolving_ = false;
   double nis_main_ = 0.0, nis_alt_ = 0.0;
   double main_bias_ = 0.0;  // summed-NIS head start of the main hypothesis (keep_sign)
+  // Smoother records (set_recording).
+  bool recording_ = false;
+  StepRecord rec_;
+  std::uint64_t hyp_count_ = 0, hyp_main_ = 0, hyp_alt_ = 0, last_hyp_ = ~std::uint64_t{0};
+  std::uint64_t pred_hyp_main_ = 0, pred_hyp_alt_ = 0;
+  XVec alt_x_pred_ = XVec::Zero();
+  XMat alt_P_pred_ = XMat::Identity();
+  XMat alt_F_ = XMat::Identity();
   FilterConfig cfg_;
   typename Filter::YVec y_;
   EstimatorHealth health_;

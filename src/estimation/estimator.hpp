@@ -9,6 +9,7 @@
 #include "estimation/filter_config.hpp"
 #include "estimation/orientation.hpp"
 #include "estimation/sensor_health.hpp"
+#include "estimation/smoother.hpp"
 #include "estimation/ukf.hpp"
 #include "model/model.hpp"
 
@@ -72,6 +73,10 @@ class Estimator {
   virtual int size() const = 0;
   // Full covariance of the last state in the published order [a, w, dw].
   virtual XMat covariance() const = 0;
+  // The smoother's input (smoother.hpp): while recording is on (off by default), each
+  // step fills record() with the published filter's prediction, update and F.
+  virtual void set_recording(bool on) = 0;
+  virtual const StepRecord& record() const = 0;
 };
 
 std::unique_ptr<Estimator> make_estimator(const Model& model, const FilterConfig& cfg,

@@ -1,0 +1,180 @@
+#include "estimation/smoother.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace gfimu {
+
+namespace {
+
+template <typename Mat>
+void symmetrise(Mat& P) {
+  P = (0.5 * (P + P.transpose())).eval();
+}
+
+// a <- a o b: (u_a + G_a u_b, U_a + G_a U_b G_a^T, G_a G_b).
+void compose_right(RtsMap& a, const RtsMap& b) {
+  a.u.noalias() += a.G * b.u;
+  const XMat GU = a.G * b.U;
+  a.U.noalias() += GU * a.G.transpose();
+  const XMat GG = a.G * b.G;
+  a.G = GG;
+}
+
+// out = a o b.
+void compose(const RtsMap& a, const RtsMap& b, RtsMap& out) {
+  out.u.noalias() = a.u + a.G * b.u;
+  const XMat GU = a.G * b.U;
+  out.U.noalias() = a.U + GU * a.G.transpose();
+  out.G.noalias() = a.G * b.G;
+}
+
+// (x, P) <- Phi(x, P).
+void apply(const RtsMap& m, XVec& x, XMat& P) {
+  x = (m.u + m.G * x).eval();
+  const XMat GP = m.G * P;
+  P.noalias() = m.U + GP * m.G.transpose();
+}
+
+SmoothedState published(double t, std::uint64_t seq, const XVec& xf, const XVec& var_f) {
+  SmoothedState s;
+  s.t = t;
+  s.seq = seq;
+  s.x = to_published(xf);
+  s.std = to_published(var_f).cwiseMax(0.0).cwiseSqrt();
+  return s;
+}
+
+}  // namespace
+
+bool rts_map(const XVec& x_filt, const XMat& P_filt, const StepRecord& next, RtsMap& out) {
+  if (!next.segment_start) {
+    // G = P_f F^T P_p^-1, solved as G^T = P_p^-1 (F P_f) with a Cholesky factor of P_p.
+    const XMat FP = next.F * P_filt;
+    const Eigen::LLT<XMat> llt(next.P_pred);
+    if (llt.info() == Eigen::Success) {
+      out.G = llt.solve(FP).transpose();
+      out.u.noalias() = x_filt - out.G * next.x_pred;
+      out.U.noalias() = P_filt - out.G * FP;  // P_f - G P_p G^T, since P_p G^T = F P_f
+      symmetrise(out.U);
+      if (out.G.allFinite() && out.u.allFinite() && out.U.allFinite()) return true;
+    }
+  }
+  out.u = x_filt;
+  out.U = P_filt;
+  out.G.setZero();
+  return false;
+}
+
+// ------------------------------------------------------------------------- RtsSmoother
+void RtsSmoother::add(const StepRecord& r) {
+  if (has_last_) {
+    steps_.push_back(Step{last_.t, last_.seq, RtsMap{}});
+    rts_map(last_.x_filt, last_.P_filt, r, steps_.back().map);
+  }
+  last_ = r;
+  has_last_ = true;
+}
+
+std::vector<SmoothedState> RtsSmoother::smooth() const {
+  std::vector<SmoothedState> out(size());
+  if (!has_last_) return out;
+  // Backward pass (RTS 1965): from the newest record's filtered state.
+  XVec x = last_.x_filt;
+  XMat P = last_.P_filt;
+  out.back() = published(last_.t, last_.seq, x, P.diagonal());
+  for (std::size_t k = steps_.size(); k-- > 0;) {
+    apply(steps_[k].map, x, P);
+    out[k] = published(steps_[k].t, steps_[k].seq, x, P.diagonal());
+  }
+  return out;
+}
+
+// -------------------------------------------------------------------- FixedLagSmoother
+FixedLagSmoother::FixedLagSmoother(int lag) : FixedLagSmoother(0.0, std::max(lag, 1)) { set_lag(max_lag_); }
+
+FixedLagSmoother::FixedLagSmoother(double seconds, int max_lag) : seconds_(seconds), max_lag_(std::max(max_lag, 1)) {
+  const auto blocks = static_cast<std::size_t>((max_lag_ + 1) / 2);
+  for (int p = 0; p < 2; ++p) {
+    raw_[p].resize(blocks);
+    suf_[p].resize(blocks);
+  }
+  t_.resize(static_cast<std::size_t>(max_lag_) + 1);
+  seq_.resize(t_.size());
+}
+
+void FixedLagSmoother::set_lag(int lag) {
+  lag_ = std::clamp(lag, 1, max_lag_);
+  b_ = (lag_ + 1) / 2;  // lag <= 2b: the window spans at most a suffix, a block and a prefix
+}
+
+// Map m = count_ - 2 (from record m to m + 1) of the segment. Block beta = m / b, offset o.
+void FixedLagSmoother::append(const RtsMap& m) {
+  const std::int64_t k = count_ - 2;
+  const std::int64_t beta = k / b_;
+  const int o = static_cast<int>(k % b_);
+  const int p = static_cast<int>(beta & 1);
+  raw_[p][static_cast<std::size_t>(o)] = m;
+  if (o == 0) {
+    pre_ = m;
+  } else {
+    compose_right(pre_, m);
+  }
+  if (o == b_ - 1) suf_[p][0] = pre_;  // the whole block
+  // One suffix of the previous block per step, from its right end: by offset o, entries
+  // b-1-o .. b-1 exist; the window needs entry i >= 1 from offset lag - b - 1 + i on.
+  if (beta >= 1 && o <= b_ - 2) {
+    const int q = p ^ 1;
+    const auto i = static_cast<std::size_t>(b_ - 1 - o);
+    if (o == 0) {
+      suf_[q][i] = raw_[q][i];
+    } else {
+      compose(raw_[q][i], suf_[q][i + 1], suf_[q][i]);
+    }
+  }
+}
+
+const RtsMap& FixedLagSmoother::suffix(std::int64_t j) const {
+  const std::int64_t beta = j / b_;
+  return suf_[beta & 1][static_cast<std::size_t>(j - beta * b_)];
+}
+
+std::optional<SmoothedState> FixedLagSmoother::push(const StepRecord& r) {
+  const bool linked = count_ > 0 && !r.segment_start;
+  if (linked && lag_ == 0 && r.t > t_last_) set_lag(static_cast<int>(std::lround(seconds_ / (r.t - t_last_))));
+  if (linked && lag_ > 0 && rts_map(x_last_, P_last_, r, map_)) {
+    ++count_;
+    append(map_);
+  } else {
+    count_ = 1;  // r starts a segment
+  }
+  x_last_ = r.x_filt;
+  P_last_ = r.P_filt;
+  t_last_ = r.t;
+  const auto ring = static_cast<std::int64_t>(t_.size());
+  t_[static_cast<std::size_t>((count_ - 1) % ring)] = r.t;
+  seq_[static_cast<std::size_t>((count_ - 1) % ring)] = r.seq;
+  if (lag_ == 0 || count_ <= lag_) return std::nullopt;
+
+  // The window Phi_j o ... o Phi_m (m = count_ - 2, j = m + 1 - lag) applied to the newest
+  // record's filtered state: prefix of block m / b, the whole block before if the window
+  // spans three, then the suffix from j (only the diagonal of P at the end).
+  const std::int64_t m = count_ - 2, j = m + 1 - lag_;
+  const std::int64_t bm = m / b_, bj = j / b_;
+  XVec x = x_last_;
+  XMat P = P_last_;
+  const RtsMap* last = &pre_;
+  if (bm != bj) {
+    apply(pre_, x, P);
+    if (bm - bj == 2) apply(suf_[(bm - 1) & 1][0], x, P);
+    last = &suffix(j);
+  }
+  const XMat GP = last->G * P;
+  XVec var;
+  for (int i = 0; i < kXDim; ++i) var(i) = last->U(i, i) + GP.row(i).dot(last->G.row(i));
+  x = (last->u + last->G * x).eval();
+  const auto at = static_cast<std::size_t>(j % ring);
+  return published(t_[at], seq_[at], x, var);
+}
+
+}  // namespace gfimu

@@ -1,0 +1,124 @@
+// Rauch-Tung-Striebel smoothing of the UKF's estimates (Rauch, Tung & Striebel 1965).
+// eq. 4 is linear (under filter.rotating_a, linearised with its Jacobian F), so the
+// unscented RTS smoother equals the linear one:
+//   G_k   = P_f,k F_{k+1}^T P_p,k+1^-1
+//   x_s,k = x_f,k + G_k (x_s,k+1 - x_p,k+1)
+//   P_s,k = P_f,k + G_k (P_s,k+1 - P_p,k+1) G_k^T
+// Both smoothers hold step k as the affine map Phi_k(x, P) = (u_k + G_k x,
+// U_k + G_k P G_k^T) with u_k = x_f,k - G_k x_p,k+1 and U_k = P_f,k - G_k F_{k+1} P_f,k
+// (= P_f,k - G_k P_p,k+1 G_k^T), so that (x_s,k, P_s,k) = Phi_k(x_s,k+1, P_s,k+1). The
+// last step of a segment has G = 0: nothing is smoothed across a segment start.
+//
+// Threading: one instance belongs to one thread. Errors: none; RtsSmoother::add allocates
+// (it keeps every step), FixedLagSmoother allocates only in its constructor.
+#pragma once
+
+#include "estimation/ukf.hpp"
+
+#include <cstddef>
+#include <cstdint>
+#include <optional>
+#include <vector>
+
+namespace gfimu {
+
+// One filter step as the smoother needs it, in the filter's order [w, a_B, dw] (Ukf::x()).
+struct StepRecord {
+  double t = 0.0;
+  std::uint64_t seq = 0;
+  // No link to the previous record: the first sample, a reset or re-initialisation, a
+  // switch of the published sign hypothesis, or a time fault (no prediction was made).
+  bool segment_start = true;
+  XVec x_pred = XVec::Zero();  // after predict, before update (eq. 4)
+  XMat P_pred = XMat::Identity();
+  XVec x_filt = XVec::Zero();  // after update: what the State published
+  XMat P_filt = XMat::Identity();
+  XMat F = XMat::Identity();   // transition of this step's predict (x_pred ~ F x_filt,prev)
+};
+
+// A smoothed state in the published order [a_B, w, dw], as State::x and State::std.
+struct SmoothedState {
+  double t = 0.0;
+  std::uint64_t seq = 0;
+  XVec x = XVec::Zero();
+  XVec std = XVec::Zero();  // square roots of diag P_s
+};
+
+// Phi_k of the header comment.
+struct RtsMap {
+  XVec u = XVec::Zero();
+  XMat U = XMat::Zero();
+  XMat G = XMat::Zero();
+};
+
+// Phi_k from record k's filtered state and record k+1. False (and the map of a segment's
+// last step, G = 0) when next starts a segment or P_p,k+1 is not positive definite.
+bool rts_map(const XVec& x_filt, const XMat& P_filt, const StepRecord& next, RtsMap& out);
+
+// The fixed-interval smoother: keeps every step (about 1.4 KB each), one backward pass.
+class RtsSmoother {
+ public:
+  void reserve(std::size_t n) { steps_.reserve(n); }
+  void add(const StepRecord& r);
+  std::size_t size() const { return steps_.size() + (has_last_ ? 1 : 0); }
+  // The smoothed states of all records so far, in order.
+  std::vector<SmoothedState> smooth() const;
+
+ private:
+  struct Step {
+    double t;
+    std::uint64_t seq;
+    RtsMap map;
+  };
+  std::vector<Step> steps_;  // every record but the last, with its map
+  bool has_last_ = false;
+  StepRecord last_;
+};
+
+// The fixed-lag smoother for the daemon: after each record, the smoothed state of the
+// sample `lag` records back, given everything up to the newest, which equals
+// RtsSmoother::smooth() over the records so far at that sample. Nothing until lag + 1
+// records of one segment have arrived.
+//
+// The window's maps Phi_j .. Phi_n-1 are composed by blocks of b = ceil(lag / 2) steps
+// (running prefix of the newest block, whole previous block, suffixes of the block before,
+// built one per step from its right end), so that a step costs about a dozen 9x9 products
+// whatever the lag; the suffixes of a block are complete before the window needs them.
+class FixedLagSmoother {
+ public:
+  // A lag of `lag` >= 1 records.
+  explicit FixedLagSmoother(int lag);
+  // A lag of `seconds`, converted to records from the first interval between two linked
+  // records (round(seconds / dt), 1..max_lag); storage for max_lag is allocated here.
+  FixedLagSmoother(double seconds, int max_lag);
+
+  std::optional<SmoothedState> push(const StepRecord& r);
+  int lag() const { return lag_; }  // 0 until known
+  int max_lag() const { return max_lag_; }
+
+ private:
+  void set_lag(int lag);
+  const RtsMap& suffix(std::int64_t j) const;
+  void append(const RtsMap& m);
+
+  double seconds_ = 0.0;
+  int max_lag_ = 0;
+  int lag_ = 0;
+  int b_ = 0;  // block size
+  // The newest record (filtered) and the count of records of its segment.
+  XVec x_last_ = XVec::Zero();
+  XMat P_last_ = XMat::Identity();
+  double t_last_ = 0.0;
+  std::int64_t count_ = 0;
+  std::vector<double> t_;  // t and seq of the last max_lag + 1 records
+  std::vector<std::uint64_t> seq_;
+  // Maps of the current and previous blocks (by block parity), suffix compositions
+  // Phi_i o ... o Phi_end of the previous two blocks (entry 0: the whole block), and the
+  // running prefix of the current block.
+  std::vector<RtsMap> raw_[2];
+  std::vector<RtsMap> suf_[2];
+  RtsMap pre_;
+  RtsMap map_;  // scratch
+};
+
+}  // namespace gfimu
