@@ -226,6 +226,39 @@ struct Spin {
 };
 }  // namespace
 
+TEST_CASE("the predict of each process model is F P F^T + Q", "[ukf]") {
+  // With the process noise off, P after predict must be exactly F P F^T for last_F():
+  // eq. 4 (paper, white jerk) and the rotating-a_B Jacobian, whose in-place block product
+  // is checked against the plain 9x9 one.
+  const auto unit = paper_unit();
+  const Model model(unit);
+  Spin spin{model, Vec3(3.0, 1.0, 0.5), Vec3(2.0, -1.5, 1.0)};
+  for (const bool rotating : {false, true}) {
+    FilterConfig cfg = paper_defaults();
+    cfg.rotating_a = rotating;
+    cfg.q_a = cfg.q_dw = 0.0;
+    Ukf<12> ukf(model, cfg);
+    ukf.init(spin.reading());
+    for (int k = 0; k < 20; ++k) {  // a P with all correlations
+      ukf.predict(0.004);
+      ukf.update(spin.reading());
+    }
+    const XMat P = ukf.P();
+    const XVec x = ukf.x();
+    ukf.predict(0.01);
+    const XMat& F = ukf.last_F();
+    CAPTURE(rotating);
+    REQUIRE((F.block<3, 3>(kFW, kFDw) - 0.01 * Eigen::Matrix3d::Identity()).norm() < 1e-15);
+    if (rotating) {
+      const Vec3 w = x.segment<3>(kFW), a = x.segment<3>(kFA);
+      REQUIRE((F.block<3, 3>(kFA, kFW) * Vec3(1, 2, 3) - 0.01 * a.cross(Vec3(1, 2, 3))).norm() < 1e-12);
+      REQUIRE((F.block<3, 3>(kFA, kFA) * Vec3(1, 2, 3) - (Vec3(1, 2, 3) + 0.01 * Vec3(1, 2, 3).cross(w))).norm() < 1e-12);
+    }
+    const XMat expect = F * P * F.transpose();
+    REQUIRE((ukf.P() - expect).cwiseAbs().maxCoeff() < 1e-12 * P.cwiseAbs().maxCoeff());
+  }
+}
+
 TEST_CASE("the UKF converges from a poor start", "[ukf]") {
   const auto unit = paper_unit();
   const Model model(unit);

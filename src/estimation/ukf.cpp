@@ -132,15 +132,23 @@ void Ukf<N>::predict(double dt) {
     // F_aw = dT [a]x propagates P (the bilinear term's second-order effect is O(dT^2)).
     const Vec3 w = x_.template segment<3>(kFW);
     const Vec3 a = x_.template segment<3>(kFA);
-    XMat F = XMat::Identity();
-    F.template block<3, 3>(kFW, kFDw).diagonal().setConstant(dt);
-    F.template block<3, 3>(kFA, kFA) -= dt * skew(w);
-    F.template block<3, 3>(kFA, kFW) = dt * skew(a);
+    const Eigen::Matrix3d Faa = Eigen::Matrix3d::Identity() - dt * skew(w), Faw = dt * skew(a);
     x_.template segment<3>(kFA) += dt * a.cross(w);
     x_.template segment<3>(kFW) += dt * x_.template segment<3>(kFDw);
-    const XMat FP = F * P_;
-    P_.noalias() = FP * F.transpose();
-    F_ = F;  // for the smoother (smoother.hpp)
+    // F P F^T in place, by blocks of F = [I 0 dT I; Faw Faa 0; 0 0 I]: rows, then columns,
+    // each a-block from the old w and a blocks (a quarter of the flops of two 9x9 products).
+    const Eigen::Matrix<double, 3, kXDim> Ra =
+        (Faw * P_.template topRows<3>()).eval() + Faa * P_.template middleRows<3>(kFA);
+    P_.template topRows<3>() += dt * P_.template bottomRows<3>();
+    P_.template middleRows<3>(kFA) = Ra;
+    const Eigen::Matrix<double, kXDim, 3> Ca =
+        (P_.template leftCols<3>() * Faw.transpose()).eval() + P_.template middleCols<3>(kFA) * Faa.transpose();
+    P_.template leftCols<3>() += dt * P_.template rightCols<3>();
+    P_.template middleCols<3>(kFA) = Ca;
+    F_.setIdentity();  // for the smoother (smoother.hpp)
+    F_.template block<3, 3>(kFW, kFDw).diagonal().setConstant(dt);
+    F_.template block<3, 3>(kFA, kFA) = Faa;
+    F_.template block<3, 3>(kFA, kFW) = Faw;
   } else {
     // eq. 4: x_k = F x_{k-1}, F = I except dw -> w with gain dT.
     x_.template segment<3>(kFW) += dt * x_.template segment<3>(kFDw);
