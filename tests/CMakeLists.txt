@@ -19,6 +19,10 @@ catch_discover_tests(gfimu-tests)
 add_test(NAME cli.end_to_end
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/end_to_end.sh $<TARGET_FILE_DIR:gfimu-replay> ${CMAKE_SOURCE_DIR}/config/paper-unit.yaml)
 set_tests_properties(cli.end_to_end PROPERTIES LABELS cli)
+# gfimu-replay --smooth: the filter's rows, a lower error against the simulator's truth.
+add_test(NAME cli.smooth
+  COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/smooth.sh $<TARGET_FILE_DIR:gfimu-replay> ${CMAKE_SOURCE_DIR}/config/paper-unit.yaml)
+set_tests_properties(cli.smooth PROPERTIES LABELS cli)
 add_test(NAME cli.paper_golden
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/paper_golden.sh $<TARGET_FILE_DIR:gfimu-replay> ${CMAKE_SOURCE_DIR})
 set_tests_properties(cli.paper_golden PROPERTIES LABELS cli)

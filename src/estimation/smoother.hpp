@@ -15,8 +15,11 @@
 
 #include "estimation/ukf.hpp"
 
+#include <algorithm>
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <deque>
 #include <optional>
 #include <vector>
 
@@ -58,7 +61,6 @@ bool rts_map(const XVec& x_filt, const XMat& P_filt, const StepRecord& next, Rts
 // The fixed-interval smoother: keeps every step (about 1.4 KB each), one backward pass.
 class RtsSmoother {
  public:
-  void reserve(std::size_t n) { steps_.reserve(n); }
   void add(const StepRecord& r);
   std::size_t size() const { return steps_.size() + (has_last_ ? 1 : 0); }
   // The smoothed states of all records so far, in order.
@@ -70,7 +72,7 @@ class RtsSmoother {
     std::uint64_t seq;
     RtsMap map;
   };
-  std::vector<Step> steps_;  // every record but the last, with its map
+  std::deque<Step> steps_;  // every record but the last, with its map (no reallocation)
   bool has_last_ = false;
   StepRecord last_;
 };
@@ -91,6 +93,10 @@ class FixedLagSmoother {
   // A lag of `seconds`, converted to records from the first interval between two linked
   // records (round(seconds / dt), 1..max_lag); storage for max_lag is allocated here.
   FixedLagSmoother(double seconds, int max_lag);
+
+  // Storage for a lag of `seconds` at sample rates up to kMaxRate.
+  static constexpr double kMaxRate = 4000.0;  // Hz (the ADXL355's highest data rate)
+  static int max_lag_for(double seconds) { return std::max(1, static_cast<int>(std::ceil(seconds * kMaxRate))); }
 
   std::optional<SmoothedState> push(const StepRecord& r);
   int lag() const { return lag_; }  // 0 until known

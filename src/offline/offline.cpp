@@ -9,6 +9,8 @@
 #include <atomic>
 #include <cmath>
 #include <cstdio>
+#include <deque>
+#include <optional>
 #include <thread>
 #include <vector>
 
@@ -36,6 +38,35 @@ struct Batch {
   std::vector<State> out;
 };
 
+// --smooth: every State and reference row, and the smoother fed by the estimation thread.
+struct Smoothing {
+  std::deque<State> states;  // deques: no reallocation of what may be gigabytes
+  std::deque<double> refs;
+  RtsSmoother rts;
+  std::optional<FixedLagSmoother> fixed;
+  std::uint64_t count = 0;
+
+  void add(const State& s, const StepRecord& r, const double* ref) {
+    states.push_back(s);
+    if (ref) refs.insert(refs.end(), ref, ref + 9);
+    if (!fixed) {
+      rts.add(r);
+    } else if (const auto o = fixed->push(r)) {
+      set(*o);
+    }
+  }
+  void set(const SmoothedState& o) {
+    State& s = states[o.seq];
+    s.x = o.x;
+    s.std = o.std;
+    for (int i = 0; i < 3; ++i) {
+      const double sd = s.std(kXW + i), m = std::abs(s.x(kXW + i));
+      s.sign_conf(i) = sd > 0.0 ? 0.5 * std::erfc(-m / (sd * std::sqrt(2.0))) : 1.0;
+    }
+    ++count;
+  }
+};
+
 struct Pipeline {
   std::array<Batch, kSlots> slots;
   std::atomic<std::uint64_t> parsed{0};  // batch count, | kEndBit at the end or on abort
@@ -45,14 +76,22 @@ struct Pipeline {
 }  // namespace
 
 ReplayStats replay_log(const Config& cfg, const Model& model, const std::string& input, const std::string& output,
-                       double warmup) {
+                       const ReplayOptions& opt) {
   LogReader reader(input, sensor_names(cfg));
   EstimateWriter writer(output);
   auto est = make_estimator(model, cfg.filter);
   const size_t N = static_cast<size_t>(model.size());
+  const double warmup = opt.warmup;
   ReplayStats st;
   st.has_ref = reader.has_ref();
   std::array<double, 9> sq{};
+  // Smoothing: the worker keeps every State (and reference row) and feeds the smoother;
+  // the rows are written once the whole log has been filtered.
+  Smoothing sm;
+  if (opt.smooth) {
+    est->set_recording(true);
+    if (opt.lag > 0.0) sm.fixed.emplace(opt.lag, FixedLagSmoother::max_lag_for(opt.lag));
+  }
 
   Pipeline pl;
   for (auto& b : pl.slots) {
@@ -87,6 +126,7 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
           }
           ++st.scored;
         }
+        if (opt.smooth) sm.add(b.out[i], est->record(), st.has_ref ? &b.ref[i * 9] : nullptr);
       }
       st.samples += b.rows;
       pl.estimated.store(k + 1, std::memory_order_release);
@@ -107,7 +147,9 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
       const std::uint64_t done = pl.estimated.load(std::memory_order_acquire);
       if (written < done) {  // format what the estimator finished
         const Batch& b = pl.slots[written % kSlots];
-        for (size_t i = 0; i < b.rows; ++i) writer.write(b.out[i]);
+        if (!opt.smooth) {
+          for (size_t i = 0; i < b.rows; ++i) writer.write(b.out[i]);
+        }
         ++written;
         continue;
       }
@@ -136,11 +178,37 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
     stop_worker();
     throw;
   }
+  if (st.scored > 0) {
+    for (size_t i = 0; i < 9; ++i) st.rms_filter[i] = std::sqrt(sq[i] / static_cast<double>(st.scored));
+  }
+  st.rms = st.rms_filter;
+  if (opt.smooth) {
+    // The smoothed states in the filter's rows: t, state and sd; p_sign follows them, the
+    // flags, orientation and nis stay the filter's.
+    if (!sm.fixed) {
+      const std::vector<SmoothedState> s = sm.rts.smooth();
+      for (size_t k = 0; k < s.size(); ++k) sm.set(s[k]);
+    }
+    std::array<double, 9> sq_s{};
+    std::uint64_t scored = 0;
+    for (size_t k = 0; k < sm.states.size(); ++k) {
+      const State& s = sm.states[k];
+      if (st.has_ref && s.t >= sm.states.front().t + warmup) {
+        for (size_t j = 0; j < 9; ++j) {
+          const double e = s.x(static_cast<Eigen::Index>(j)) - sm.refs[k * 9 + j];
+          sq_s[j] += e * e;
+        }
+        ++scored;
+      }
+      writer.write(s);
+    }
+    st.smoothed = sm.count;
+    if (scored > 0) {
+      for (size_t i = 0; i < 9; ++i) st.rms[i] = std::sqrt(sq_s[i] / static_cast<double>(scored));
+    }
+  }
   writer.commit();
   st.health = est->health();
-  if (st.scored > 0) {
-    for (size_t i = 0; i < 9; ++i) st.rms[i] = std::sqrt(sq[i] / static_cast<double>(st.scored));
-  }
   return st;
 }
 

@@ -18,15 +18,26 @@ struct ReplayStats {
   EstimatorHealth health;
   bool has_ref = false;
   std::uint64_t scored = 0;     // samples compared with the reference (after warm-up)
-  std::array<double, 9> rms{};  // RMS error of [a, w, dw] against ref_* columns
+  std::array<double, 9> rms{};  // RMS error of [a, w, dw] against ref_* columns (of EST)
+  std::array<double, 9> rms_filter{};  // the same for the zero-lag filter (= rms unless smoothing)
+  std::uint64_t smoothed = 0;          // rows of EST that carry a smoothed state
   // CPU seconds of the two replay threads: parse + format (the caller's) and estimation.
   double io_cpu_s = 0.0;
   double estimate_cpu_s = 0.0;
 };
 
+struct ReplayOptions {
+  double warmup = 2.0;  // s from the first sample before the RMS scoring starts
+  // Write smoothed states (estimation/smoother.hpp) instead of the filter's: the full RTS
+  // smoother over the whole log (lag 0; memory about 1.7 KB per sample), or the daemon's
+  // fixed-lag smoother with a lag in seconds (rows it has no output for keep the filter's).
+  bool smooth = false;
+  double lag = 0.0;
+};
+
 // Runs the estimator over every row of `input` and writes one EST row per sample.
 ReplayStats replay_log(const Config& cfg, const Model& model, const std::string& input, const std::string& output,
-                       double warmup = 2.0);
+                       const ReplayOptions& opt = {});
 
 // eq. 7 from a log with ref_* columns, for the sensors of cfg.
 CalibrationResult calibrate_log(const Config& cfg, const std::string& input);
