@@ -145,18 +145,23 @@ def realistic(a):
     paper = ms.evaluate(s, logs, best[3], 'paper', consistent=True)
     gfimu = ms.evaluate(s, logs, '', 'gfimu', consistent=True)
     smooth = ms.evaluate(s, logs, '', 'smooth', replay_args=['--smooth'], consistent=True)
-    tp, tg, ts = ms.total(paper), ms.total(gfimu), ms.total(smooth)
+    lag = ms.evaluate(s, logs, '', 'lag20ms', replay_args=['--smooth', '--lag', '0.02'])
+    tp, tg, ts, tl = ms.total(paper), ms.total(gfimu), ms.total(smooth), ms.total(lag)
 
     print()
     print('Realistic motion (scripts/motion_study.py set: %d irregular units x hand, hand-busy at 286 Hz; '
           'paper unit on the table at 250 Hz; %.0f s each)' % (s.units, s.seconds))
     print('baseline: paper UKF at its best single constant tuning over the set: process_noise dw %g, a_B %g'
           % (best[1], best[2]))
-    print('%-12s %27s %27s %27s' % ('', 'paper (tuned) w/dw/a_B', 'gfimu default w/dw/a_B', 'gfimu --smooth w/dw/a_B'))
+    print('%-12s %27s %27s %27s %27s' % ('', 'paper (tuned) w/dw/a_B', 'gfimu default w/dw/a_B',
+                                          'fixed lag 20 ms w/dw/a_B', 'RTS --smooth w/dw/a_B'))
     for k in paper:
-        print('%-12s ' % k + ' '.join('%9.3f %8.2f %8.4f' % (r[k]['w'], r[k]['dw'], r[k]['a']) for r in (paper, gfimu, smooth)))
-    print('%-12s %9.3f %27.3f %27.3f   (w RMS over the set, deg/s; dw deg/s^2, a_B m/s^2)' % ('set', tp, tg, ts))
-    print('gfimu / paper: %.2f (target <= 0.80); smoothed / zero-lag: %.2f' % (tg / tp, ts / tg))
+        print('%-12s ' % k + ' '.join('%9.3f %8.2f %8.4f' % (r[k]['w'], r[k]['dw'], r[k]['a'])
+                                      for r in (paper, gfimu, lag, smooth)))
+    print('%-12s %9.3f %27.3f %27.3f %27.3f   (w RMS over the set, deg/s; dw deg/s^2, a_B m/s^2)'
+          % ('set', tp, tg, tl, ts))
+    print('gfimu / paper: %.2f (target <= 0.80); fixed lag 20 ms / zero-lag: %.2f; RTS / zero-lag: %.2f'
+          % (tg / tp, tl / tg, ts / tg))
     print('w error by |w| band (deg/s RMS, share of the squared error), hand-held logs pooled:')
     hand = [k for k in paper if k != 'table']
     for label, r in (('paper', paper), ('gfimu', gfimu), ('smooth', smooth)):
@@ -166,7 +171,7 @@ def realistic(a):
             share = np.mean([r[k]['bands'][j][1] for k in hand])
             cells.append('%g-%s: %.2f (%.0f%%)' % (lo, '%g' % hi if hi < 1e8 else 'inf', rms, 100 * share))
         print('  %-7s %s' % (label, '   '.join(cells)))
-    print('consistency of the published standard deviations (gfimu default; 95.4%% within 2 sd if honest):')
+    print('consistency of the published standard deviations (gfimu default; 95.4% within 2 sd if honest):')
     for k, v in gfimu.items():
         c = v['consistency']
         print('  %-12s within 2 sd: a_B %.3f w %.3f dw %.3f   NEES/dof: a_B %.2f w %.2f dw %.2f   NIS mean %.1f '
@@ -174,13 +179,16 @@ def realistic(a):
                                                 c['a']['nees'], c['w']['nees'], c['dw']['nees'], c['nis']['mean'],
                                                 c['nis']['below_95']))
     cover = [v['consistency'][b]['within_2sd'] for v in gfimu.values() for b in ('a', 'w', 'dw')]
-    json.dump({'baseline': {'dw': best[1], 'a_B': best[2]}, 'paper': paper, 'gfimu': gfimu, 'smooth': smooth},
+    json.dump({'baseline': {'dw': best[1], 'a_B': best[2]}, 'paper': paper, 'gfimu': gfimu, 'lag20ms': lag,
+               'smooth': smooth},
               open(os.path.join(a.out, 'realistic.json'), 'w'), indent=1)
     return [
         ('(realistic) gfimu w RMS <= 0.8x the best-tuned paper UKF', bool(tg <= 0.8 * tp)),
         ('(realistic) gfimu never worse than it on any log', all(gfimu[k]['w'] <= paper[k]['w'] for k in paper)),
-        ('(realistic) RTS smoother beats the zero-lag filter', bool(ts < tg)),
-        ('(realistic) 90-99% of the errors within 2 sd (a_B, w, dw, every log)', bool(min(cover) >= 0.9 and max(cover) <= 0.99)),
+        ('(realistic) RTS smoother and 20 ms fixed lag beat the zero-lag filter', bool(ts < tl < tg)),
+        # Honest or slightly conservative: w is conservative in quiet stretches (docs/filter.md).
+        ('(realistic) 93-99.5% of the errors within 2 sd (a_B, w, dw, every log)',
+         bool(min(cover) >= 0.93 and max(cover) <= 0.995)),
     ]
 
 
