@@ -169,6 +169,15 @@ realtime:
   cpu: -1              # pin the estimation thread to this CPU; -1 = any
   mlockall: false      # lock all memory (no page faults on the real-time path)
 
+# smoothing: a fixed-lag smoothed state (Rauch-Tung-Striebel, src/estimation/smoother.hpp)
+# published in every STATE as "smoothed", beside the zero-lag one: the state of the
+# sample `lag` seconds back, using the samples since (docs/filter.md, "Smoothing"). The
+# lag is converted to samples from the mean of the first 8 sample intervals (at most
+# lag x 4000 samples); nothing is smoothed across a reset. a_B and dw gain within 0.02 s,
+# w needs 0.5-1 s. Costs about 4 us per sample whatever the lag.
+smoothing:
+  lag: 0               # s, 0..1; 0 = off (STATE has no "smoothed")
+
 # recording: raw samples to a log CSV in the core format, with size rotation
 # (PATH, PATH.1 ... PATH.max_files), off the real-time thread (gfimud only).
 # A write error (full disk) stops the recording, shown in STATUS; estimation goes on.

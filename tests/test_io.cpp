@@ -172,6 +172,23 @@ TEST_CASE("config: filter.model selects gfimu's model or the paper's, keys overr
   REQUIRE_THAT(error_of([&] { with("  model: kalman\n"); }), Catch::Contains("filter.model"));
 }
 
+TEST_CASE("config: smoothing.lag is seconds, 0 or absent is off; bad values and keys are named", "[io][config]") {
+  const auto lag = [](const std::string& text) { return parse_config(sensors_text() + text, "u.yaml").smoothing.lag; };
+  REQUIRE(lag("") == 0.0);
+  REQUIRE(lag("smoothing:\n  lag: 0.02\n") == 0.02);
+  REQUIRE(lag("smoothing: {lag: 0}\n") == 0.0);
+  REQUIRE(lag("smoothing: {}\n") == 0.0);
+  REQUIRE_THAT(error_of([&] { lag("smoothing:\n  lag: -0.1\n"); }),
+               Catch::Contains("u.yaml:51:") && Catch::Contains("key 'smoothing.lag'") && Catch::Contains(">= 0"));
+  REQUIRE_THAT(error_of([&] { lag("smoothing:\n  lag: 2\n"); }),
+               Catch::Contains("key 'smoothing.lag'") && Catch::Contains("0..1 s"));
+  REQUIRE_THAT(error_of([&] { lag("smoothing:\n  lag: soon\n"); }),
+               Catch::Contains("key 'smoothing.lag'") && Catch::Contains("not a finite number"));
+  REQUIRE_THAT(error_of([&] { lag("smoothing:\n  lags: 0.1\n"); }),
+               Catch::Contains("key 'smoothing.lags'") && Catch::Contains("unknown key (allowed: lag)"));
+  REQUIRE_THAT(error_of([&] { lag("smoothing: 0.1\n"); }), Catch::Contains("key 'smoothing'") && Catch::Contains("mapping"));
+}
+
 TEST_CASE("config errors name the file, the line and the key", "[io][config]") {
   SECTION("unknown top-level key") {
     REQUIRE_THAT(error_of([] { parse_config(sensors_text() + "filtr:\n  alpha: 1\n", "u.yaml"); }),

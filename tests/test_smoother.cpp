@@ -181,30 +181,30 @@ TEST_CASE("the fixed-lag smoother equals the full RTS smoother run up to the cur
   }
 }
 
-TEST_CASE("a lag in seconds is converted to records from the first sample interval", "[smoother]") {
-  StepRecord r;
+TEST_CASE("a lag in seconds is converted to records from the first sample intervals", "[smoother]") {
+  // Eight intervals with jitter, mean 4 ms: 0.02 s is 5 records. A segment start in
+  // between does not count as an interval.
   FixedLagSmoother fl(0.02, 100);
-  REQUIRE(fl.lag() == 0);
-  REQUIRE(!fl.push(r));
-  r.t = 0.004;
-  r.seq = 1;
-  r.segment_start = false;
-  fl.push(r);
-  REQUIRE(fl.lag() == 5);  // 0.02 s at 250 Hz
   FixedLagSmoother capped(1.0, 40);
-  r.segment_start = true;
-  capped.push(r);
-  r.t = 0.005;
-  r.segment_start = false;
-  capped.push(r);
-  REQUIRE(capped.lag() == 40);
+  StepRecord r;
+  const double t[] = {0, 0.0035, 0.0085, 0.012, 0.0165, 0.020, 1.0, 1.004, 1.008, 1.012, 1.016};
+  for (int k = 0; k < 11; ++k) {
+    r.t = t[k];
+    r.seq = static_cast<std::uint64_t>(k);
+    r.segment_start = k == 0 || k == 6;
+    REQUIRE(fl.lag() == (k < 10 ? 0 : 5));
+    REQUIRE(!fl.push(r));
+    capped.push(r);
+  }
+  REQUIRE(fl.lag() == 5);
+  REQUIRE(capped.lag() == 40);  // 250 records, capped at max_lag
 }
 
 TEST_CASE("smoothing lowers the w, dw and a_B error of the filter on hand-held motion", "[smoother]") {
   const auto unit = test::paper_unit();
   const Model model(unit);
   const size_t N = unit.size();
-  const int L = 5;  // 0.02 s at 250 Hz, the daemon's example lag
+  const int L = 50;  // 0.2 s at 250 Hz: w gains over seconds, a_B and dw within 0.02 s
   Rms f_w, f_dw, f_a, s_w, s_dw, s_a, l_w;
   for (const std::uint64_t seed : {1, 2}) {
     const Run run = simulate(unit, "hand", 30.0, 250.0, seed);
@@ -236,9 +236,9 @@ TEST_CASE("smoothing lowers the w, dw and a_B error of the filter on hand-held m
                         << " " << l_w.value() * kDeg << " (" << rl << "x)");
   INFO("dw RMS: filter " << f_dw.value() * kDeg << " deg/s^2, RTS " << s_dw.value() * kDeg << " (" << rdw << "x)");
   INFO("a_B RMS: filter " << f_a.value() << " m/s^2, RTS " << s_a.value() << " (" << ra << "x)");
-  CHECK(rw < 0.8);
-  CHECK(rdw < 1.0);
-  CHECK(ra < 1.0);
-  CHECK(rl < 1.0);
-  WARN("ratios w " << rw << " dw " << rdw << " a " << ra << " lag " << rl);
+  // Measured: w 0.72, dw 0.80, a_B 0.82, w at lag 0.2 s 0.90 (docs/filter.md, "Smoothing").
+  CHECK(rw < 0.77);
+  CHECK(rdw < 0.86);
+  CHECK(ra < 0.88);
+  CHECK(rl < 0.95);
 }

@@ -388,6 +388,8 @@ class Daemon {
     append_kd(out, "q_dw", f.q_dw);
     append_kd(out, "max_gap", f.max_gap);
     append_kd(out, "settle_time", f.settle_time);
+    out += "},\"smoothing\":{\"lag\":";
+    append_json_number(out, e->smoothing_lag);
     out += "},\"backend\":{\"type\":";
     append_json_string(out, cfg_.backend.type);
     append_kv(out, "file", cfg_.backend.file);

@@ -27,6 +27,12 @@ std::string calibration_hash(const Model& m) {
 std::unique_ptr<Engine> make_engine(const Config& cfg, std::uint64_t generation) {
   auto e = std::make_unique<Engine>(build_model(cfg), cfg.filter);
   e->est = make_estimator(e->model, e->filter, cfg.health);
+  if (cfg.smoothing.lag > 0.0) {
+    e->smoothing_lag = cfg.smoothing.lag;
+    e->smoother = std::make_unique<FixedLagSmoother>(cfg.smoothing.lag, FixedLagSmoother::max_lag_for(cfg.smoothing.lag));
+    e->est->set_recording(true);
+    e->backend_seq.resize(static_cast<std::size_t>(e->smoother->max_lag()) + 1);
+  }
   e->file = cfg.path;
   e->hash = calibration_hash(e->model);
   e->generation = generation;

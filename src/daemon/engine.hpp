@@ -13,6 +13,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <vector>
 
 namespace gfimu::daemon {
 
@@ -21,6 +22,10 @@ struct Engine {
   Model model;
   FilterConfig filter;
   std::unique_ptr<Estimator> est;  // built from model (which it may reference) and filter
+  // smoothing.lag > 0: the fixed-lag smoother fed with est's records (estimation thread).
+  double smoothing_lag = 0.0;
+  std::unique_ptr<FixedLagSmoother> smoother;
+  std::vector<std::uint64_t> backend_seq;  // by estimator sample count mod max_lag + 1
   std::string file;                // config file the calibration came from
   std::string hash;                // calibration_hash(model)
   std::uint64_t generation = 0;    // 1 for the first engine, +1 per successful reload

@@ -39,6 +39,22 @@ namespace {
 // The estimation thread wakes at least this often without samples, so the watchdog sees
 // a live loop and stop requests are honoured.
 constexpr long kIdleWakeNs = 100'000'000;
+
+// The engine's fixed-lag smoother after a step: the smoothed state of the sample lag back,
+// if there is one (and it is finite), with that sample's backend counter.
+void publish_smoothed(Engine& e, std::uint64_t est_seq, std::uint64_t backend_seq, PublishedSmoothed& out) {
+  const std::size_t n = e.backend_seq.size();
+  e.backend_seq[est_seq % n] = backend_seq;
+  const auto o = e.smoother->push(e.est->record());
+  if (!o || !o->x.allFinite() || !o->std.allFinite() || !std::isfinite(o->t)) return;
+  out.valid = true;
+  out.seq = e.backend_seq[o->seq % n];
+  out.t = o->t;
+  for (int i = 0; i < 9; ++i) {
+    out.x[static_cast<std::size_t>(i)] = o->x(i);
+    out.sd[static_cast<std::size_t>(i)] = o->std(i);
+  }
+}
 }  // namespace
 
 Pipeline::Pipeline(std::unique_ptr<hal::Backend> backend, std::unique_ptr<Engine> engine, PipelineOptions opt,
@@ -228,6 +244,7 @@ void Pipeline::estimation_loop(std::stop_token stop) {
         stale = true;
         p.index = index++;
         p.flags |= kFlagInvalid | kFlagStale | kFlagDegraded;
+        p.smoothed.valid = false;
         p.pub_ns = monotonic_ns();
         ring_->publish(p);
         h.stale_published += 1;
@@ -257,6 +274,9 @@ void Pipeline::estimation_loop(std::stop_token stop) {
     for (int i = 0; i < 4; ++i) p.q[static_cast<std::size_t>(i)] = st.q(i);
     p.yaw_std = st.yaw_std;
     p.rx_ns = s.rx_ns;
+    p.smoothing = current_->smoother != nullptr;
+    p.smoothed.valid = false;
+    if (p.smoothing) publish_smoothed(*current_, st.seq, s.seq, p.smoothed);
     p.pub_ns = monotonic_ns();
     const EstimatorHealth& eh = current_->est->health();
     // Never publish a non-finite state (the estimator promises finiteness; this is the

@@ -330,6 +330,25 @@ void format_state(std::string& out, const PublishedState& s) {
   append_json_number(out, static_cast<double>(s.rx_ns) * 1e-9);
   out += ",\"pub_mono\":";
   append_json_number(out, static_cast<double>(s.pub_ns) * 1e-9);
+  // Last, so that the top-level members come first for simple readers (gfimuctl --csv).
+  if (s.smoothing) {
+    const PublishedSmoothed& m = s.smoothed;
+    if (!m.valid) {
+      out += ",\"smoothed\":null";
+    } else {
+      out += ",\"smoothed\":{\"seq\":";
+      out += std::to_string(m.seq);
+      out += ",\"t\":";
+      append_json_number(out, m.t);
+      append_vec3(out, "a", m.x, 0);
+      append_vec3(out, "w", m.x, 3);
+      append_vec3(out, "dw", m.x, 6);
+      append_vec3(out, "a_std", m.sd, 0);
+      append_vec3(out, "w_std", m.sd, 3);
+      append_vec3(out, "dw_std", m.sd, 6);
+      out.push_back('}');
+    }
+  }
   out += "}\n";
 }
 

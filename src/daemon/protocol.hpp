@@ -16,7 +16,7 @@
 namespace gfimu::daemon {
 
 inline constexpr int kProtoMajor = 1;
-inline constexpr int kProtoMinor = 0;
+inline constexpr int kProtoMinor = 1;  // 1.1: STATE "smoothed", CONFIG "smoothing"
 // A request line longer than this (excluding the newline) is refused and the client
 // disconnected.
 inline constexpr std::size_t kMaxRequestBytes = 4096;

@@ -15,6 +15,15 @@ inline constexpr std::uint32_t kFlagDegraded = 1u << 8;
 // client that polls or watches never takes a frozen estimate for a live one.
 inline constexpr std::uint32_t kFlagStale = 1u << 9;
 
+// The fixed-lag smoothed state of an earlier sample (smoothing.lag), in STATE "smoothed".
+struct PublishedSmoothed {
+  bool valid = false;  // false: none for this sample (the first lag samples of a segment)
+  std::uint64_t seq = 0;  // the smoothed sample's backend counter
+  double t = 0.0;
+  std::array<double, 9> x{};
+  std::array<double, 9> sd{};
+};
+
 struct PublishedState {
   std::uint64_t index = 0;  // position in the published stream (SeqRing index)
   std::uint64_t seq = 0;    // the sample's backend counter
@@ -29,6 +38,8 @@ struct PublishedState {
   double yaw_std = 0.0;
   std::int64_t rx_ns = 0;   // CLOCK_MONOTONIC when the backend delivered the sample
   std::int64_t pub_ns = 0;  // CLOCK_MONOTONIC when the estimate was published
+  bool smoothing = false;   // the engine smooths: STATE carries "smoothed" (null when !valid)
+  PublishedSmoothed smoothed;
 };
 
 // Filter health plus pipeline counters, republished after every sample.

@@ -141,8 +141,11 @@ const RtsMap& FixedLagSmoother::suffix(std::int64_t j) const {
 
 std::optional<SmoothedState> FixedLagSmoother::push(const StepRecord& r) {
   const bool linked = count_ > 0 && !r.segment_start;
-  if (linked && lag_ == 0 && r.t > t_last_) set_lag(static_cast<int>(std::lround(seconds_ / (r.t - t_last_))));
-  if (linked && lag_ > 0 && rts_map(x_last_, P_last_, r, map_)) {
+  if (lag_ == 0 && linked && r.t > t_last_) {
+    probe_dt_ += r.t - t_last_;
+    if (++probe_n_ == kProbe) set_lag(static_cast<int>(std::lround(seconds_ * kProbe / probe_dt_)));
+    count_ = 1;  // the window starts after the probe
+  } else if (linked && lag_ > 0 && rts_map(x_last_, P_last_, r, map_)) {
     ++count_;
     append(map_);
   } else {

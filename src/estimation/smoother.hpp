@@ -90,8 +90,9 @@ class FixedLagSmoother {
  public:
   // A lag of `lag` >= 1 records.
   explicit FixedLagSmoother(int lag);
-  // A lag of `seconds`, converted to records from the first interval between two linked
-  // records (round(seconds / dt), 1..max_lag); storage for max_lag is allocated here.
+  // A lag of `seconds`, converted to records from the mean of the first kProbe intervals
+  // between linked records (round(seconds / dt), 1..max_lag); storage for max_lag is
+  // allocated here.
   FixedLagSmoother(double seconds, int max_lag);
 
   // Storage for a lag of `seconds` at sample rates up to kMaxRate.
@@ -116,6 +117,9 @@ class FixedLagSmoother {
   XMat P_last_ = XMat::Identity();
   double t_last_ = 0.0;
   std::int64_t count_ = 0;
+  static constexpr int kProbe = 8;
+  int probe_n_ = 0;
+  double probe_dt_ = 0.0;
   std::vector<double> t_;  // t and seq of the last max_lag + 1 records
   std::vector<std::uint64_t> seq_;
   // Maps of the current and previous blocks (by block parity), suffix compositions

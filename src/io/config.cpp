@@ -439,6 +439,14 @@ void parse_recording(const Ctx& c, const YAML::Node& n, RecordingConfig& r) {
   }
 }
 
+void parse_smoothing(const Ctx& c, const YAML::Node& n, SmoothingConfig& sm) {
+  c.check_keys(n, "smoothing", {"lag"});
+  if (n["lag"]) {
+    sm.lag = c.non_negative(n["lag"], "smoothing.lag");
+    if (sm.lag > 1.0) c.fail(n["lag"], "smoothing.lag", "must be 0..1 s (0 = off)");
+  }
+}
+
 }  // namespace
 
 Config parse_config(const std::string& text, const std::string& name) {
@@ -456,7 +464,7 @@ Config parse_config(const std::string& text, const std::string& name) {
   if (!root.IsDefined() || root.IsNull()) throw ConfigError(name + ": empty config (need at least 'sensors:')");
   try {
     c.check_keys(root, "", {"sensors", "calibration", "filter", "backend", "socket", "realtime", "recording", "log_level",
-                          "health"});
+                          "health", "smoothing"});
     parse_sensors(c, root["sensors"], cfg);
     if (root["calibration"]) parse_calibration(c, root["calibration"], cfg);
     if (root["filter"]) parse_filter(c, root["filter"], cfg.filter);
@@ -465,6 +473,7 @@ Config parse_config(const std::string& text, const std::string& name) {
     if (root["socket"]) parse_socket(c, root["socket"], cfg.socket);
     if (root["realtime"]) parse_realtime(c, root["realtime"], cfg.realtime);
     if (root["recording"]) parse_recording(c, root["recording"], cfg.recording);
+    if (root["smoothing"]) parse_smoothing(c, root["smoothing"], cfg.smoothing);
     if (root["log_level"]) {
       cfg.log_level = c.str(root["log_level"], "log_level");
       static const std::set<std::string> levels{"trace", "debug", "info", "warn", "error", "critical", "off"};

@@ -104,6 +104,12 @@ struct RecordingConfig {
   int max_files = 8;                        // keep this many rotated files
 };
 
+// The daemon's fixed-lag smoothed state (estimation/smoother.hpp), published beside the
+// zero-lag one in STATE.
+struct SmoothingConfig {
+  double lag = 0.0;  // s; 0 = off. Converted to samples from the observed sample interval.
+};
+
 struct Config {
   std::string path;  // the file it was read from
   std::vector<Sensor> sensors;
@@ -114,6 +120,7 @@ struct Config {
   SocketConfig socket;
   RealtimeConfig realtime;
   RecordingConfig recording;
+  SmoothingConfig smoothing;
   std::string log_level = "info";
   double publish_rate = 0.0;  // unused by the core; reserved
 };

@@ -57,7 +57,7 @@ class Conn:
         self.buf = b""
         if read_version:
             v = self.recv()
-            check(v["class"] == "VERSION" and v["proto_major"] == 1 and v["proto_minor"] == 0 and "release" in v,
+            check(v["class"] == "VERSION" and v["proto_major"] == 1 and v["proto_minor"] == 1 and "release" in v,
                   "first message is not VERSION: %r" % v)
 
     def send(self, obj_or_text):
@@ -1036,6 +1036,52 @@ def test_socket_permissions():
         for u in (member, outsider):
             subprocess.run(["userdel", u], stderr=subprocess.DEVNULL)
         subprocess.run(["groupdel", group], stderr=subprocess.DEVNULL)
+
+
+def test_smoothed_state():
+    """STATE carries "smoothed" only with smoothing.lag: then the fixed-lag state of the sample
+    lag back, equal to gfimu-replay --smooth --lag's row for that t; CONFIG shows the lag."""
+    log = gen_log("sm", seconds=20, motion="hand")
+    cfg, sock = write_config("plain", log, speed=4.0)
+    d = Daemon(cfg, sock)
+    c = Conn(sock)
+    c.request({"class": "WATCH", "enable": True}, "WATCH")
+    check(all("smoothed" not in s for s in c.states(50)), "STATE has \"smoothed\" without smoothing.lag")
+    check(c.request({"class": "CONFIG"}, "CONFIG")["smoothing"] == {"lag": 0}, "CONFIG smoothing without smoothing.lag")
+    c.close()
+    d.stop()
+
+    est = os.path.join(WORK, "sm.est.csv")
+    r = run([tool("gfimu-replay"), "--config", ARGS.plan, "--input", log, "--output", est, "--quiet", "--smooth",
+             "--lag", "0.02"])
+    check(r.returncode == 0, "gfimu-replay --smooth --lag failed: " + r.stderr)
+    rows = read_est(est)
+    cfg, sock = write_config("smooth", log, speed=4.0, extra="smoothing:\n  lag: 0.02\n")
+    d = Daemon(cfg, sock)
+    c = Conn(sock)
+    check(c.request({"class": "CONFIG"}, "CONFIG")["smoothing"] == {"lag": 0.02}, "CONFIG smoothing.lag")
+    c.request({"class": "WATCH", "enable": True}, "WATCH")
+    states = c.states(300)
+    check(all("smoothed" in s for s in states), "STATE without \"smoothed\" under smoothing.lag")
+    got = [s for s in states if s["smoothed"] is not None]
+    check(len(got) >= 250, "only %d of 300 states carry a smoothed state" % len(got))  # probe 8 + lag 5 at the start
+    for s in got:
+        m = s["smoothed"]
+        check(m["seq"] == s["seq"] - 5 and m["t"] < s["t"], "smoothed seq %r t %r for STATE seq %r t %r (lag 5 at 250 Hz)"
+              % (m["seq"], m["t"], s["seq"], s["t"]))
+        check(m["t"] in rows, "smoothed t=%r not in gfimu-replay's output" % m["t"])
+        x, sd, _ = rows[m["t"]]
+        for i, v in enumerate(m["a"] + m["w"] + m["dw"]):
+            check(close(v, x[i]), "t=%r smoothed x[%d]: daemon %r vs replay --smooth %r" % (m["t"], i, v, x[i]))
+        for i, v in enumerate(m["a_std"] + m["w_std"] + m["dw_std"]):
+            check(close(v, sd[i], 1e-8), "t=%r smoothed sd[%d]: daemon %r vs replay --smooth %r" % (m["t"], i, v, sd[i]))
+    r = run([binary("gfimuctl"), "--socket", sock, "watch", "-n", "3", "--csv"])
+    lines = r.stdout.splitlines()
+    check(r.returncode == 0 and len(lines) == 4 and all(len(l.split(",")) == 21 for l in lines),
+          "watch --csv with smoothing: %r" % r.stdout)
+    rc, _ = d.stop()
+    check(rc == 0, "exit status %r" % rc)
+    print("ok: no \"smoothed\" by default; with lag 0.02 s, %d smoothed states equal gfimu-replay --smooth --lag" % len(got))
 
 
 def main():

@@ -59,7 +59,7 @@ TEST_CASE("formatters write one JSON line and escape strings", "[daemon][protoco
   std::string out;
   SECTION("VERSION names the protocol version") {
     format_version(out, "1.2.3");
-    CHECK(out == "{\"class\":\"VERSION\",\"release\":\"1.2.3\",\"proto_major\":1,\"proto_minor\":0}\n");
+    CHECK(out == "{\"class\":\"VERSION\",\"release\":\"1.2.3\",\"proto_major\":1,\"proto_minor\":1}\n");
   }
   SECTION("ERROR escapes quotes, backslashes and control characters") {
     format_error(out, "bad \"x\"\\\n\x01");
@@ -95,6 +95,25 @@ TEST_CASE("a STATE line carries seq, t, a, w, dw, their stds and named flags", "
     CHECK_THAT(row, Catch::StartsWith("0.1,42,0.5,1.5,2.5,3.5,4.5,5.5,6.5,7.5,8.5,0.01,0.02,0.03,"));
     CHECK_THAT(row, Catch::EndsWith(",257\n"));
     CHECK(message_class(out) == "STATE");
+  }
+  SECTION("\"smoothed\" only with smoothing: null until a state exists, then an object at the end") {
+    CHECK(out.find("smoothed") == std::string::npos);
+    s.smoothing = true;
+    std::string none;
+    format_state(none, s);
+    CHECK_THAT(none, Catch::EndsWith(",\"smoothed\":null}\n"));
+    s.smoothed.valid = true;
+    s.smoothed.seq = 37;
+    s.smoothed.t = 0.08;
+    s.smoothed.x[3] = 2.0;
+    s.smoothed.sd[8] = 0.25;
+    std::string with;
+    format_state(with, s);
+    CHECK_THAT(with, Catch::EndsWith(",\"smoothed\":{\"seq\":37,\"t\":0.08,\"a\":[0,0,0],\"w\":[2,0,0],\"dw\":[0,0,0],"
+                                     "\"a_std\":[0,0,0],\"w_std\":[0,0,0],\"dw_std\":[0,0,0.25]}}\n"));
+    std::string row;
+    REQUIRE(state_csv_row(with, row));
+    CHECK_THAT(row, Catch::StartsWith("0.1,42,0.5,1.5,2.5,"));  // the zero-lag state, not the smoothed one
   }
 }
 
