@@ -174,7 +174,7 @@ realtime:
 # sample `lag` seconds back, using the samples since (docs/filter.md, "Smoothing"). The
 # lag is converted to samples from the mean of the first 8 sample intervals (at most
 # lag x 4000 samples); nothing is smoothed across a reset. a_B and dw gain within 0.02 s,
-# w needs 0.5-1 s. Costs about 4 us per sample whatever the lag.
+# w needs 0.5-1 s. Costs about 3 us per sample whatever the lag.
 smoothing:
   lag: 0               # s, 0..1; 0 = off (STATE has no "smoothed")
 

@@ -12,28 +12,29 @@ void symmetrise(Mat& P) {
   P = (0.5 * (P + P.transpose())).eval();
 }
 
+// 9 x 9 products as coefficient-wise (lazy) products: Eigen sends A * B of this size to its
+// blocked GEMM, which costs 2.3 times as much here.
+XMat mul(const XMat& a, const XMat& b) { return a.lazyProduct(b); }
+XMat mul_t(const XMat& a, const XMat& b) { return a.lazyProduct(b.transpose()); }  // a b^T
+
 // a <- a o b: (u_a + G_a u_b, U_a + G_a U_b G_a^T, G_a G_b).
 void compose_right(RtsMap& a, const RtsMap& b) {
   a.u.noalias() += a.G * b.u;
-  const XMat GU = a.G * b.U;
-  a.U.noalias() += GU * a.G.transpose();
-  const XMat GG = a.G * b.G;
-  a.G = GG;
+  a.U += mul_t(mul(a.G, b.U), a.G);
+  a.G = mul(a.G, b.G);
 }
 
 // out = a o b.
 void compose(const RtsMap& a, const RtsMap& b, RtsMap& out) {
   out.u.noalias() = a.u + a.G * b.u;
-  const XMat GU = a.G * b.U;
-  out.U.noalias() = a.U + GU * a.G.transpose();
-  out.G.noalias() = a.G * b.G;
+  out.U = a.U + mul_t(mul(a.G, b.U), a.G);
+  out.G = mul(a.G, b.G);
 }
 
 // (x, P) <- Phi(x, P).
 void apply(const RtsMap& m, XVec& x, XMat& P) {
   x = (m.u + m.G * x).eval();
-  const XMat GP = m.G * P;
-  P.noalias() = m.U + GP * m.G.transpose();
+  P = m.U + mul_t(mul(m.G, P), m.G);
 }
 
 SmoothedState published(double t, std::uint64_t seq, const XVec& xf, const XVec& var_f) {
@@ -50,12 +51,12 @@ SmoothedState published(double t, std::uint64_t seq, const XVec& xf, const XVec&
 bool rts_map(const XVec& x_filt, const XMat& P_filt, const StepRecord& next, RtsMap& out) {
   if (!next.segment_start) {
     // G = P_f F^T P_p^-1, solved as G^T = P_p^-1 (F P_f) with a Cholesky factor of P_p.
-    const XMat FP = next.F * P_filt;
+    const XMat FP = mul(next.F, P_filt);
     const Eigen::LLT<XMat> llt(next.P_pred);
     if (llt.info() == Eigen::Success) {
       out.G = llt.solve(FP).transpose();
       out.u.noalias() = x_filt - out.G * next.x_pred;
-      out.U.noalias() = P_filt - out.G * FP;  // P_f - G P_p G^T, since P_p G^T = F P_f
+      out.U = P_filt - mul(out.G, FP);  // P_f - G P_p G^T, since P_p G^T = F P_f
       symmetrise(out.U);
       if (out.G.allFinite() && out.u.allFinite() && out.U.allFinite()) return true;
     }
@@ -172,7 +173,7 @@ std::optional<SmoothedState> FixedLagSmoother::push(const StepRecord& r) {
     if (bm - bj == 2) apply(suf_[(bm - 1) & 1][0], x, P);
     last = &suffix(j);
   }
-  const XMat GP = last->G * P;
+  const XMat GP = mul(last->G, P);
   XVec var;
   for (int i = 0; i < kXDim; ++i) var(i) = last->U(i, i) + GP.row(i).dot(last->G.row(i));
   x = (last->u + last->G * x).eval();
