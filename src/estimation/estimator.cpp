@@ -126,7 +126,10 @@ class UkfEstimator final : public Estimator {
   const EstimatorHealth& health() const override { return health_; }
   int size() const override { return ukf_.size(); }
   XMat covariance() const override { return to_published(ukf_.P()); }
-  void set_recording(bool on) override { recording_ = on; }
+  void set_recording(bool on) override {
+    recording_ = on;
+    last_hyp_ = ~std::uint64_t{0};  // the next record starts a segment
+  }
   const StepRecord& record() const override { return rec_; }
 
  private:
