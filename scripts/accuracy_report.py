@@ -132,7 +132,7 @@ def realistic(a):
     import types
     import motion_study as ms
     s = types.SimpleNamespace(bin=a.bin, plan=a.plan, out=os.path.join(a.out, 'realistic'), units=3, seconds=60.0,
-                              seed=5, linear=1.0)
+                              seed=5, linear=1.0, motions=ms.MOTIONS)
     os.makedirs(s.out, exist_ok=True)
     logs = ms.make_set(s)
     best = None
@@ -149,8 +149,8 @@ def realistic(a):
     tp, tg, ts, tl = ms.total(paper), ms.total(gfimu), ms.total(smooth), ms.total(lag)
 
     print()
-    print('Realistic motion (scripts/motion_study.py set: %d irregular units x hand, hand-busy at 286 Hz; '
-          'paper unit on the table at 250 Hz; %.0f s each)' % (s.units, s.seconds))
+    print('Realistic motion (scripts/motion_study.py set: %d irregular units x %s at 286 Hz; '
+          'paper unit on the table at 250 Hz; %.0f s each)' % (s.units, s.motions, s.seconds))
     print('baseline: paper UKF at its best single constant tuning over the set: process_noise dw %g, a_B %g'
           % (best[1], best[2]))
     print('%-12s %27s %27s %27s %27s' % ('', 'paper (tuned) w/dw/a_B', 'gfimu default w/dw/a_B',

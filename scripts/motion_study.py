@@ -5,7 +5,7 @@ motion and the rotation table.
 Units: irregular 12-sensor units (four nodes within +-3..5 cm, tilted non-orthogonal
 triads, 0.03 m/s^2 noise) and the paper-like unit. Motions (gfimu-sim): 'hand' (pauses,
 slow drifts, reversals, flicks up to ~1400 deg/s over tremor), 'hand-busy' (no pauses),
-'table'. Rates 286 Hz (hand) and 250 Hz (table).
+'hand-translate' (slow turns, translations of 1-6 m/s^2), 'table'. Rates 286 Hz (hand) and 250 Hz (table).
 
   motion_study.py --bin build/src --out DIR [--grid] [--filter KEY=VALUE ...]
 
@@ -20,6 +20,7 @@ from accuracy_report import load, run  # noqa: E402  (one log reader and runner 
 
 DEG = 180 / np.pi
 BANDS = [0, 17, 60, 200, 1e9]  # deg/s
+MOTIONS = 'hand,hand-busy,hand-translate'
 
 
 def random_unit(rng, path, noise=0.03):
@@ -50,7 +51,7 @@ def make_set(a):
             os.remove(unit + '.new')  # keep the unit the cached logs were simulated from
         else:
             os.rename(unit + '.new', unit)
-        for motion in ('hand', 'hand-busy'):
+        for motion in a.motions.split(','):
             name = os.path.join(a.out, '%s%d' % (motion, i))
             if not os.path.exists(name + '.csv'):
                 run([os.path.join(a.bin, 'gfimu-sim'), '--config', unit, '--out', name, '--motion', motion,
@@ -131,6 +132,7 @@ def main():
     ap.add_argument('--units', type=int, default=3)
     ap.add_argument('--seconds', type=float, default=60)
     ap.add_argument('--seed', type=int, default=5)
+    ap.add_argument('--motions', default=MOTIONS, help='gfimu-sim motions on each irregular unit')
     ap.add_argument('--linear', type=float, default=1.0, help="scale of the hand's linear acceleration (gfimu-sim --linear)")
     ap.add_argument('--grid', action='store_true')
     ap.add_argument('--grid-dw', default='1,3,10,30,100,300,1000,3000,10000', help='process_noise.dw values')

@@ -155,20 +155,22 @@ TEST_CASE("config: filter.model selects gfimu's model or the paper's, keys overr
     return parse_config("sensors:\n" + sensors_text().substr(9) + "filter:\n" + f, "unit.yaml").filter;
   };
   const FilterConfig g = parse_config(sensors_text(), "unit.yaml").filter;
-  REQUIRE((g.white_jerk && g.rotating_a && g.adaptive && g.keep_sign));
+  using I = FilterConfig::Integration;
+  REQUIRE((g.integration == I::kTrapezoid && g.rotating_a && g.adaptive && g.keep_sign));
   REQUIRE(g.q_dw == FilterConfig{}.q_dw);
   const FilterConfig p = with("  model: paper\n");
-  REQUIRE_FALSE((p.white_jerk || p.rotating_a || p.adaptive || p.keep_sign));
+  REQUIRE(p.integration == I::kEuler);
+  REQUIRE_FALSE((p.rotating_a || p.adaptive || p.keep_sign));
   REQUIRE(p.q_a == 2.0);
   REQUIRE(p.q_dw == 5.0);
-  const FilterConfig p2 = with("  model: paper\n  process_noise: {dw: 3000}\n  white_jerk: true\n");
+  const FilterConfig p2 = with("  model: paper\n  process_noise: {dw: 3000}\n  integration: white_jerk\n");
   REQUIRE(p2.q_dw == 3000.0);
-  REQUIRE(p2.white_jerk);
+  REQUIRE(p2.integration == I::kWhiteJerk);
   REQUIRE_FALSE(p2.rotating_a);
   const FilterConfig g2 = with("  keep_sign: false\n  adaptive: {tau: 0.1, max: 10}\n");
   REQUIRE_FALSE(g2.keep_sign);
   REQUIRE((g2.adaptive && g2.adapt_tau == 0.1 && g2.adapt_max == 10.0));
-  REQUIRE_THAT(error_of([&] { with("  white_jerk: maybe\n"); }), Catch::Contains("filter.white_jerk"));
+  REQUIRE_THAT(error_of([&] { with("  integration: simpson\n"); }), Catch::Contains("filter.integration"));
   REQUIRE_THAT(error_of([&] { with("  model: kalman\n"); }), Catch::Contains("filter.model"));
 }
 

@@ -11,6 +11,8 @@
 #include <cstdlib>
 #include <new>
 #include <random>
+#include <tuple>
+#include <utility>
 
 using namespace gfimu;
 using test::paper_unit;
@@ -233,9 +235,11 @@ TEST_CASE("the predict of each process model is F P F^T + Q", "[ukf]") {
   const auto unit = paper_unit();
   const Model model(unit);
   Spin spin{model, Vec3(3.0, 1.0, 0.5), Vec3(2.0, -1.5, 1.0)};
-  for (const bool rotating : {false, true}) {
+  using I = FilterConfig::Integration;
+  for (const auto& [rotating, integration] : {std::pair{false, I::kEuler}, std::pair{true, I::kTrapezoid}}) {
     FilterConfig cfg = paper_defaults();
     cfg.rotating_a = rotating;
+    cfg.integration = integration;
     cfg.q_a = cfg.q_dw = 0.0;
     Ukf<12> ukf(model, cfg);
     ukf.init(spin.reading());
@@ -259,6 +263,33 @@ TEST_CASE("the predict of each process model is F P F^T + Q", "[ukf]") {
   }
 }
 
+TEST_CASE("the process noise Q of each integration of w", "[ukf]") {
+  // Q = P(after predict) - F P F^T; per axis [w, dw] block q^2 dT [[c dT^2, g dT], [g dT, 1]]:
+  // euler (eq. 4) c = 1, g = 1; trapezoid c = 1/4, g = 1/2 (rank one); white jerk c = 1/3, g = 1/2.
+  const auto unit = paper_unit();
+  const Model model(unit);
+  Spin spin{model, Vec3(3.0, 1.0, 0.5), Vec3(2.0, -1.5, 1.0)};
+  using I = FilterConfig::Integration;
+  for (const auto& [integration, c, g] : {std::tuple{I::kEuler, 1.0, 1.0}, std::tuple{I::kTrapezoid, 0.25, 0.5},
+                                         std::tuple{I::kWhiteJerk, 1.0 / 3.0, 0.5}}) {
+    FilterConfig cfg = paper_defaults();
+    cfg.integration = integration;
+    cfg.q_dw = 30.0;
+    cfg.q_a = 0.0;
+    Ukf<12> ukf(model, cfg);
+    ukf.init(spin.reading());
+    const XMat P = ukf.P();
+    const double dt = 0.004, q2 = 900.0;
+    ukf.predict(dt);
+    const XMat Q = ukf.P() - ukf.last_F() * P * ukf.last_F().transpose();
+    for (int i = 0; i < 3; ++i) {
+      REQUIRE(Q(kFW + i, kFW + i) == Approx(q2 * dt * c * dt * dt).epsilon(1e-9));
+      REQUIRE(Q(kFW + i, kFDw + i) == Approx(q2 * dt * g * dt).epsilon(1e-9));
+      REQUIRE(Q(kFDw + i, kFDw + i) == Approx(q2 * dt).epsilon(1e-9));
+    }
+  }
+}
+
 TEST_CASE("the UKF converges from a poor start", "[ukf]") {
   const auto unit = paper_unit();
   const Model model(unit);
@@ -277,7 +308,11 @@ TEST_CASE("the UKF converges from a poor start", "[ukf]") {
     if (k > 375) err_end = std::max(err_end, (ukf.x().segment<3>(kFW) - spin.w).norm());
   }
   REQUIRE(err_end < 0.05);  // rad/s, over the last 0.5 s
-  REQUIRE((ukf.x().segment<3>(kFDw) - spin.dw).norm() < 1.0);
+  // dw within 3 of its own standard deviations (the default lets dw change fast, so it
+  // stays close to the measurement's noise, about 0.7 rad/s^2 per axis here).
+  const double sd_dw = std::sqrt(ukf.P().block<3, 3>(kFDw, kFDw).trace());
+  REQUIRE(sd_dw < 2.0);
+  REQUIRE((ukf.x().segment<3>(kFDw) - spin.dw).norm() < 3.0 * sd_dw);
   REQUIRE((ukf.x().segment<3>(kFA) - spin.a).norm() < 0.1);
 }
 

@@ -13,8 +13,8 @@ struct FilterConfig {
   // q^2 * dt whatever the sample rate: v_aB ~ N(0, q_a^2 dt), v_dw ~ N(0, q_dw^2 dt).
   // gfimu's defaults come from the grid search of docs/filter.md over hand-held-like and
   // rotation-table logs; paper_defaults() has the paper model's (table-tuned) values.
-  double q_a = 0.5;    // (m/s^2)/sqrt(s): how fast a_B may change
-  double q_dw = 10.0;  // (rad/s^2)/sqrt(s): how fast dw may change
+  double q_a = 1.0;     // (m/s^2)/sqrt(s): how fast a_B may change
+  double q_dw = 1000.0;  // (rad/s^2)/sqrt(s): how fast dw may change
   double q_w = 0.0;    // (rad/s)/sqrt(s): extra random walk on w beyond eq. 4 (0 = paper)
   // Initial standard deviations around the direct solution (eq. 3).
   double init_std_a = 0.5;   // m/s^2
@@ -25,15 +25,20 @@ struct FilterConfig {
   // specific force), so the turning of gravity in the body frame informs w where the
   // centripetal terms are weak. The paper's eq. 4 keeps a_B constant.
   bool rotating_a = true;
-  // Discretisation of w = integral of dw (docs/filter.md, "The dw process model"). The
-  // paper's eq. 4 puts the dw noise into w with gain dT, so once the update has measured
-  // dw_k the filter integrates w_k = w_{k-1} + dT dw_k (backward Euler), which runs ahead
-  // of the truth by dT/2 times the change of dw: about 30 deg/s in a 20000 deg/s^2 flick
-  // at 286 Hz, while P_ww claims under 1 deg/s. white_jerk takes dw as the integral of
-  // white jerk (continuous time), whose exact discrete Q is
-  //   Q_ww = q^2 dT^3/3, Q_w,dw = q^2 dT^2/2, Q_dw,dw = q^2 dT,
-  // so that the measured change of dw moves w with gain dT/2 (the trapezoid rule).
-  bool white_jerk = true;
+  // Discretisation of w = integral of dw (docs/filter.md, "Where the paper's filter loses
+  // accuracy"). All three share the mean prediction w += dT dw and differ in Q:
+  //   kEuler (eq. 4 as published): v_dw enters w with gain dT, Q_ww = q^2 dT^3, so once
+  //     the update has measured dw_k the filter integrates w_k = w_{k-1} + dT dw_k
+  //     (backward Euler), which runs ahead of the truth by dT/2 times the change of dw:
+  //     about 35 deg/s in a 20000 deg/s^2 flick at 286 Hz, while P_ww claims under 1 deg/s.
+  //   kTrapezoid: the same rank-one noise with gain dT/2 (Q_ww = q^2 dT^3/4,
+  //     Q_w,dw = q^2 dT^2/2): the measured change of dw moves w by the trapezoid rule,
+  //     w_k = w_{k-1} + dT (dw_{k-1} + dw_k)/2, and w gets no noise of its own.
+  //   kWhiteJerk: dw the integral of continuous white jerk, Q_ww = q^2 dT^3/3: the
+  //     trapezoid gain plus an independent w noise of q^2 dT^3/12, which makes w a random
+  //     walk when q is large.
+  enum class Integration { kEuler, kTrapezoid, kWhiteJerk };
+  Integration integration = Integration::kTrapezoid;
   // A re-initialisation by the divergence test keeps the sign of w; the mirrored
   // hypothesis must then fit better by sign_margin (summed NIS over settle_time) to win.
   bool keep_sign = true;
@@ -57,7 +62,7 @@ struct FilterConfig {
 // The paper's filter (section 3, eq. 4) with the same noise settings: every extension off.
 inline FilterConfig paper_filter(FilterConfig f) {
   f.rotating_a = false;
-  f.white_jerk = false;
+  f.integration = FilterConfig::Integration::kEuler;
   f.keep_sign = false;
   f.adaptive = false;
   return f;

@@ -163,10 +163,13 @@ void Ukf<N>::predict(double dt) {
   const double qa = cfg_.q_a * cfg_.q_a * dt * noise_scale_a();
   const double qdw = cfg_.q_dw * cfg_.q_dw * dt * noise_scale_dw();
   const double qw = cfg_.q_w * cfg_.q_w * dt;
-  // white_jerk: the exact discretisation of white jerk (filter_config.hpp).
-  // The paper's terms keep their arithmetic, so that model: paper stays bit-identical.
-  const double qww = cfg_.white_jerk ? qdw * dt * dt / 3.0 : qdw * dt * dt;
-  const double qwdw = cfg_.white_jerk ? qdw * dt / 2.0 : qdw * dt;
+  // The integration of w (filter_config.hpp): eq. 4's backward Euler, the trapezoid rule
+  // or white jerk. The paper's terms keep their arithmetic (model: paper bit-identical).
+  using I = FilterConfig::Integration;
+  const double qww = cfg_.integration == I::kEuler       ? qdw * dt * dt
+                     : cfg_.integration == I::kTrapezoid ? qdw * dt * dt / 4.0
+                                                         : qdw * dt * dt / 3.0;
+  const double qwdw = cfg_.integration == I::kEuler ? qdw * dt : qdw * dt / 2.0;
   for (int i = 0; i < 3; ++i) {
     P_(kFA + i, kFA + i) += qa;
     P_(kFDw + i, kFDw + i) += qdw;

@@ -141,7 +141,7 @@ void parse_calibration(const Ctx& c, const YAML::Node& n, Config& cfg) {
 
 void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
   c.check_keys(n, "filter", {"model", "alpha", "beta", "kappa", "process_noise", "initial_std", "max_gap", "settle_time",
-                             "rotating_a", "white_jerk", "keep_sign", "adaptive", "observability_rate"});
+                             "rotating_a", "integration", "keep_sign", "adaptive", "observability_rate"});
   if (n["observability_rate"]) f.observability_rate = c.non_negative(n["observability_rate"], "filter.observability_rate");
   if (n["model"]) {
     const std::string m = c.str(n["model"], "filter.model");
@@ -154,7 +154,18 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
     }
   }
   if (n["rotating_a"]) f.rotating_a = c.boolean(n["rotating_a"], "filter.rotating_a");
-  if (n["white_jerk"]) f.white_jerk = c.boolean(n["white_jerk"], "filter.white_jerk");
+  if (n["integration"]) {
+    const std::string m = c.str(n["integration"], "filter.integration");
+    if (m == "euler") {
+      f.integration = FilterConfig::Integration::kEuler;
+    } else if (m == "trapezoid") {
+      f.integration = FilterConfig::Integration::kTrapezoid;
+    } else if (m == "white_jerk") {
+      f.integration = FilterConfig::Integration::kWhiteJerk;
+    } else {
+      c.fail(n["integration"], "filter.integration", "must be euler (eq. 4), trapezoid (the default) or white_jerk");
+    }
+  }
   if (n["keep_sign"]) f.keep_sign = c.boolean(n["keep_sign"], "filter.keep_sign");
   if (const auto& ad = n["adaptive"]) {
     if (ad.IsScalar()) {

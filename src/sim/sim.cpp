@@ -110,7 +110,11 @@ std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, doubl
     }
     return s;
   }
-  if (motion == "hand" || motion == "hand-busy") {
+  if (motion == "hand" || motion == "hand-busy" || motion == "hand-translate") {
+    // hand-translate: the hand moves the body about more than it turns it (slow turns to
+    // 80 deg/s, no flicks, translations of 1-6 m/s^2 and a 0.75 m/s^2 sway), the hard case
+    // for a filter that reads the turning of gravity.
+    const bool translate = motion == "hand-translate";
     auto h = std::make_unique<Hand>();
     for (int i = 0; i < 3; ++i) {
       for (int k = 0; k < 3; ++k) {  // 4-12 Hz, about 1 deg/s RMS per axis in all
@@ -119,11 +123,12 @@ std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, doubl
     }
     for (int i = 0; i < 3; ++i) {
       for (int k = 0; k < 3; ++k) {  // 0.2-2 Hz, about 0.15 m/s^2 RMS per axis
-        h->sway.terms[i].push_back({0.05 + 0.1 * u(rng), 0.2 + 1.8 * u(rng), 2 * kPi * u(rng)});
+        h->sway.terms[i].push_back({(0.05 + 0.1 * u(rng)) * (translate ? 5.0 : 1.0), 0.2 + 1.8 * u(rng),
+                                    2 * kPi * u(rng)});
       }
     }
     h->linear_scale = linear_scale;
-    const bool pauses = motion == "hand";
+    const bool pauses = motion != "hand-busy";
     double t = 0.5;
     while (t < seconds) {
       const double kind = pauses ? u(rng) : 0.25 + 0.75 * u(rng);
@@ -134,15 +139,15 @@ std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, doubl
       } else if (kind < 0.5) {  // slow drift, a few deg/s
         len = 2.0 + 4.0 * u(rng);
         amp = (2 + 15 * u(rng)) * kDeg;
-      } else if (kind < 0.85) {  // swing with reversal
+      } else if (kind < 0.85 || translate) {  // swing with reversal
         len = 0.6 + 1.5 * u(rng);
-        amp = (40 + 300 * u(rng)) * kDeg;
+        amp = (translate ? 20 + 60 * u(rng) : 40 + 300 * u(rng)) * kDeg;
       } else {  // fast flick
         len = 0.15 + 0.25 * u(rng);
         amp = (400 + 1000 * u(rng)) * kDeg;
       }
       // The hand translates as it turns: about 1 m/s^2 per 100 deg/s, up to ~15 m/s^2.
-      const double acc = std::min(15.0, amp / kDeg / 100.0) * (0.5 + u(rng));
+      const double acc = translate ? 1.0 + 5.0 * u(rng) : std::min(15.0, amp / kDeg / 100.0) * (0.5 + u(rng));
       h->pulses.push_back({t, len, random_unit(rng) * amp, random_unit(rng) * acc});
       // Overlap some segments so that axes mix.
       t += len * (0.5 + 0.6 * u(rng));
@@ -154,7 +159,9 @@ std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, doubl
 
 }  // namespace
 
-std::vector<std::string> motion_names() { return {"zrot", "calibration", "table", "hand", "hand-busy", "static"}; }
+std::vector<std::string> motion_names() {
+  return {"zrot", "calibration", "table", "hand", "hand-busy", "hand-translate", "static"};
+}
 
 Trajectory make_motion(const std::string& motion, double seconds, double rate, std::uint64_t seed,
                        double linear_scale) {
