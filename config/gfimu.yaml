@@ -79,8 +79,9 @@ filter:
   model: gfimu         # gfimu | paper. paper: eq. 4 as published, every extension below
                        # off, process_noise a_B 2.0 and dw 5.0 (the paper filter's own
                        # table-tuned defaults); keys given here still override them
-  white_jerk: true     # dw is integrated white jerk (exact discrete Q): w follows the
-                       # trapezoid rule instead of eq. 4's backward Euler (docs/filter.md)
+  integration: trapezoid  # euler | trapezoid | white_jerk: how w integrates dw. euler is
+                       # eq. 4 (backward Euler); trapezoid the same rank-one noise with the
+                       # trapezoid rule's gain; white_jerk continuous white jerk (docs/filter.md)
   rotating_a: true     # a_B rotates with the body (da/dt = a x w) instead of eq. 4's constant
   adaptive: true       # innovation-adaptive a_B and dw noise; or a mapping:
                        # {enabled: true, tau: 0.03 (s, > 0), max: 100 (>= 1), dw: true}
@@ -89,9 +90,9 @@ filter:
   beta: 2.0            # prior-distribution parameter, >= 0 (2 is optimal for Gaussians)
   kappa: 0.0           # secondary scaling; alpha^2 (9 + kappa) must be > 0
   process_noise:       # white-noise densities of eq. 4 (per-step variance q^2 dt)
-    a_B: 0.5           # (m/s^2)/sqrt(s): how fast a_B may change, >= 0
+    a_B: 1.0           # (m/s^2)/sqrt(s): how fast a_B may change, >= 0
     w: 0.0             # (rad/s)/sqrt(s): extra random walk on w beyond eq. 4 (0 = paper)
-    dw: 10.0           # (rad/s^2)/sqrt(s): how fast dw may change, >= 0
+    dw: 1000.0         # (rad/s^2)/sqrt(s): how fast dw may change, >= 0
   initial_std:         # standard deviations around the direct solution (eq. 3) at start
     a_B: 0.5           # m/s^2, > 0
     w: 1.0             # rad/s, > 0
