@@ -2,7 +2,7 @@
 //   BM_UkfStep          one predict + update, N = 12 (fixed-size path), the paper's model
 //   BM_UkfStepBaseline  the same step by a straightforward fixed-size Eigen UKF
 //                       (baseline_ukf.hpp: 19 sigma points through f and h in y-space)
-//   BM_UkfStepGfimu     the same step with gfimu's default model (white jerk, rotating a_B, adaptive noise)
+//   BM_UkfStepGfimu     the same step with gfimu's default model (trapezoid, rotating a_B, adaptive noise)
 //   BM_UkfStepN         one Estimator step (default model) for N = 12, 15, 24, 48
 //   BM_FixedLag         one FixedLagSmoother::push (smoother.hpp) at lag 5, 20, 100, 400
 //                       (the records are the Estimator's, taken beforehand)
@@ -56,7 +56,7 @@ Data simulate(const std::vector<Sensor>& unit, const std::string& motion, double
 }
 
 // BM_UkfStep and BM_UkfStepBaseline run the same model, the paper's eq. 4
-// (paper_defaults()); BM_UkfStepGfimu is gfimu's default model (white jerk, rotating a_B,
+// (paper_defaults()); BM_UkfStepGfimu is gfimu's default model (trapezoid, rotating a_B,
 // adaptive noise), whose predict is a full F P F^T.
 void ukf_step(benchmark::State& state, const FilterConfig& cfg) {
   const auto unit = unit_with_nodes(4);
