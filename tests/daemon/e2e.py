@@ -713,7 +713,16 @@ def test_systemd_integration():
     while not os.path.exists(asock):
         check(time.monotonic() < deadline, "systemd-socket-activate made no socket")
         time.sleep(0.02)
-    c = Conn(asock)  # the first connection starts gfimud
+    # The socket file appears at bind(), a moment before listen(): until then a connect
+    # is refused, so retry briefly (seen once under TSan, where everything is slower).
+    deadline = time.monotonic() + 5
+    while True:
+        try:
+            c = Conn(asock)  # the first connection starts gfimud
+            break
+        except ConnectionRefusedError:
+            check(time.monotonic() < deadline, "systemd-socket-activate never listened on %s" % asock)
+            time.sleep(0.02)
     st = c.request({"class": "STATUS"}, "STATUS")
     check(st["backend"] == "replay", "activated daemon status %r" % st)
     m = c.request({"class": "POLL"}, "STATE")
