@@ -92,7 +92,7 @@ filter:
   process_noise:       # white-noise densities of eq. 4 (per-step variance q^2 dt)
     a_B: 1.0           # (m/s^2)/sqrt(s): how fast a_B may change, >= 0
     w: 0.0             # (rad/s)/sqrt(s): extra random walk on w beyond eq. 4 (0 = paper)
-    dw: 1000.0         # (rad/s^2)/sqrt(s): how fast dw may change, >= 0
+    dw: 1200.0         # (rad/s^2)/sqrt(s): how fast dw may change, >= 0
   initial_std:         # standard deviations around the direct solution (eq. 3) at start
     a_B: 0.5           # m/s^2, > 0
     w: 1.0             # rad/s, > 0

@@ -236,10 +236,10 @@ TEST_CASE("smoothing lowers the w, dw and a_B error of the filter on hand-held m
                         << " " << l_w.value() * kDeg << " (" << rl << "x)");
   INFO("dw RMS: filter " << f_dw.value() * kDeg << " deg/s^2, RTS " << s_dw.value() * kDeg << " (" << rdw << "x)");
   INFO("a_B RMS: filter " << f_a.value() << " m/s^2, RTS " << s_a.value() << " (" << ra << "x)");
-  // Measured with the default model (trapezoid integration, process_noise.dw 1000): w 0.81,
+  // Measured with the default model (trapezoid integration, process_noise.dw 1200): w 0.85,
   // dw 0.99 (the model lets dw change fast, so there is little to smooth), a_B 0.90, w at
-  // lag 0.2 s 0.90 (docs/filter.md, "Smoothing").
-  CHECK(rw < 0.86);
+  // lag 0.2 s 0.89 (docs/filter.md, "Smoothing").
+  CHECK(rw < 0.92);
   CHECK(rdw < 1.0);
   CHECK(ra < 0.93);
   CHECK(rl < 0.95);

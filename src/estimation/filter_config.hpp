@@ -14,7 +14,7 @@ struct FilterConfig {
   // gfimu's defaults come from the grid search of docs/filter.md over hand-held-like and
   // rotation-table logs; paper_defaults() has the paper model's (table-tuned) values.
   double q_a = 1.0;     // (m/s^2)/sqrt(s): how fast a_B may change
-  double q_dw = 1000.0;  // (rad/s^2)/sqrt(s): how fast dw may change
+  double q_dw = 1200.0;  // (rad/s^2)/sqrt(s): how fast dw may change
   double q_w = 0.0;    // (rad/s)/sqrt(s): extra random walk on w beyond eq. 4 (0 = paper)
   // Initial standard deviations around the direct solution (eq. 3).
   double init_std_a = 0.5;   // m/s^2
