@@ -270,6 +270,16 @@ void append_vec3(std::string& out, const char* key, const std::array<double, 9>&
   }
   out.push_back(']');
 }
+
+// "a", "w", "dw" and their "_std" members of a state in the published order [a, w, dw].
+void append_state_vectors(std::string& out, const std::array<double, 9>& x, const std::array<double, 9>& sd) {
+  append_vec3(out, "a", x, 0);
+  append_vec3(out, "w", x, 3);
+  append_vec3(out, "dw", x, 6);
+  append_vec3(out, "a_std", sd, 0);
+  append_vec3(out, "w_std", sd, 3);
+  append_vec3(out, "dw_std", sd, 6);
+}
 }  // namespace
 
 void append_flag_names(std::string& out, std::uint32_t flags) {
@@ -298,12 +308,7 @@ void format_state(std::string& out, const PublishedState& s) {
   out += std::to_string(s.seq);
   out += ",\"t\":";
   append_json_number(out, s.t);
-  append_vec3(out, "a", s.x, 0);
-  append_vec3(out, "w", s.x, 3);
-  append_vec3(out, "dw", s.x, 6);
-  append_vec3(out, "a_std", s.sd, 0);
-  append_vec3(out, "w_std", s.sd, 3);
-  append_vec3(out, "dw_std", s.sd, 6);
+  append_state_vectors(out, s.x, s.sd);
   out += ",\"flags\":";
   append_flag_names(out, s.flags);
   out += ",\"flag_bits\":";
@@ -340,12 +345,7 @@ void format_state(std::string& out, const PublishedState& s) {
       out += std::to_string(m.seq);
       out += ",\"t\":";
       append_json_number(out, m.t);
-      append_vec3(out, "a", m.x, 0);
-      append_vec3(out, "w", m.x, 3);
-      append_vec3(out, "dw", m.x, 6);
-      append_vec3(out, "a_std", m.sd, 0);
-      append_vec3(out, "w_std", m.sd, 3);
-      append_vec3(out, "dw_std", m.sd, 6);
+      append_state_vectors(out, m.x, m.sd);
       out.push_back('}');
     }
   }
