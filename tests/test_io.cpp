@@ -8,6 +8,10 @@
 
 #include <unistd.h>
 
+#include <random>
+#include <regex>
+#include <sstream>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 
@@ -120,6 +124,79 @@ TEST_CASE("log CSV errors name the file, the line and the column", "[io][csv]") 
     const auto p = d.write("noref.csv", header + good);
     REQUIRE_THAT(error_of([&] { read_log(p, names12(), true); }),
                  Catch::Contains("noref.csv:1:") && Catch::Contains("ref_ax"));
+  }
+}
+
+TEST_CASE("estimate CSV: contract columns read back exactly, the others to 10 significant digits", "[io][csv]") {
+  // The 10 contract columns are shortest round trip; the 22 others (sd, p_sign, q, rpy,
+  // yaw_std, nis) come from the fast fixed-digit formatter (log_csv.cpp, put_sd), which
+  // must keep the form d.ddddddddde[+-]dd and a relative error below 6e-10 for every sign,
+  // zero and magnitude, including the to_chars fallback outside [1e-13, 1e16).
+  TempDir d;
+  const std::string path = (d.dir / "est.csv").string();
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> mant(-1.0, 1.0);
+  std::uniform_int_distribution<int> ex(-16, 18);
+  const std::vector<double> special = {0.0, -0.0, 1.0, -1.0, 9.9999999995, 0.99999999995, 9.99999999949,
+                                       1e-13, -1e-13, 9.99e-14, 1e16, -1e16, 123456789012345.0, 5e-324, 1.7e308};
+  std::vector<State> rows;
+  for (int r = 0; r < 400; ++r) {
+    State s;
+    auto next = [&](int k) { return k < static_cast<int>(special.size()) ? special[static_cast<size_t>(k)] : mant(rng) * std::pow(10.0, ex(rng)); };
+    int k = r * 32 % 97;  // cycles through the special values, then random ones
+    s.t = 0.001 * r + mant(rng) * 1e-7;
+    for (int i = 0; i < 9; ++i) s.x(i) = next(k++);
+    for (int i = 0; i < 9; ++i) s.std(i) = next(k++);
+    s.flags = static_cast<std::uint32_t>(r);
+    for (int i = 0; i < 3; ++i) s.sign_conf(i) = next(k++);
+    for (int i = 0; i < 4; ++i) s.q(i) = next(k++);
+    for (int i = 0; i < 3; ++i) s.rpy(i) = next(k++);
+    s.yaw_std = next(k++);
+    s.nis = next(k++);
+    rows.push_back(s);
+  }
+  {
+    EstimateWriter w(path);
+    for (const auto& s : rows) w.write(s);
+    w.commit();
+  }
+  std::ifstream in(path);
+  std::string line;
+  std::getline(in, line);
+  REQUIRE(line.rfind("t,ax,ay,az,", 0) == 0);
+  const std::regex fixed(R"(-?[0-9]\.[0-9]{9}e[+-][0-9]{2,3})");
+  for (const auto& s : rows) {
+    REQUIRE(std::getline(in, line));
+    std::vector<std::string> f;
+    std::stringstream ss(line);
+    for (std::string c; std::getline(ss, c, ',');) f.push_back(c);
+    REQUIRE(f.size() == 32);
+    std::vector<double> want = {s.t};
+    for (int i = 0; i < 9; ++i) want.push_back(s.x(i));
+    for (size_t i = 0; i < 10; ++i) {
+      CAPTURE(line, i);
+      REQUIRE(std::strtod(f[i].c_str(), nullptr) == want[i]);  // exact
+    }
+    REQUIRE(f[19] == std::to_string(s.flags));
+    std::vector<double> rest;
+    for (int i = 0; i < 9; ++i) rest.push_back(s.std(i));
+    for (int i = 0; i < 3; ++i) rest.push_back(s.sign_conf(i));
+    for (int i = 0; i < 4; ++i) rest.push_back(s.q(i));
+    for (int i = 0; i < 3; ++i) rest.push_back(s.rpy(i));
+    rest.push_back(s.yaw_std);
+    rest.push_back(s.nis);
+    for (size_t i = 0; i < rest.size(); ++i) {
+      const std::string& c = f[i < 9 ? 10 + i : 11 + i];
+      CAPTURE(line, c, rest[i]);
+      REQUIRE(std::regex_match(c, fixed));
+      const double v = std::strtod(c.c_str(), nullptr);
+      REQUIRE(std::signbit(v) == std::signbit(rest[i]));
+      if (rest[i] == 0.0 || std::abs(rest[i]) < 1e-300) {
+        REQUIRE(std::abs(v) <= std::abs(rest[i]) * (1 + 1e-9) + 1e-310);
+      } else {
+        REQUIRE(std::abs(v - rest[i]) <= 6e-10 * std::abs(rest[i]));
+      }
+    }
   }
 }
 

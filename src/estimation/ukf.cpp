@@ -145,19 +145,16 @@ void Ukf<N>::predict(double dt) {
         (P_.template leftCols<3>() * Faw.transpose()).eval() + P_.template middleCols<3>(kFA) * Faa.transpose();
     P_.template leftCols<3>() += dt * P_.template rightCols<3>();
     P_.template middleCols<3>(kFA) = Ca;
-    F_.setIdentity();  // for the smoother (smoother.hpp)
-    F_.template block<3, 3>(kFW, kFDw).diagonal().setConstant(dt);
-    F_.template block<3, 3>(kFA, kFA) = Faa;
-    F_.template block<3, 3>(kFA, kFW) = Faw;
+    F_w_ = w;  // for last_F()
+    F_a_ = a;
   } else {
     // eq. 4: x_k = F x_{k-1}, F = I except dw -> w with gain dT.
     x_.template segment<3>(kFW) += dt * x_.template segment<3>(kFDw);
     // F P F^T in place: rows, then columns.
     P_.template topRows<3>() += dt * P_.template bottomRows<3>();
     P_.template leftCols<3>() += dt * P_.template rightCols<3>();
-    F_.setIdentity();  // for the smoother (smoother.hpp)
-    F_.template block<3, 3>(kFW, kFDw).diagonal().setConstant(dt);
   }
+  F_dt_ = dt;
   // Q: v_dw enters dw directly and w through dT (eq. 4).
   last_dt_ = dt;
   const double qa = cfg_.q_a * cfg_.q_a * dt * noise_scale_a();
@@ -181,6 +178,17 @@ void Ukf<N>::predict(double dt) {
 }
 
 template <int N>
+XMat Ukf<N>::last_F() const {
+  XMat F = XMat::Identity();
+  F.template block<3, 3>(kFW, kFDw).diagonal().setConstant(F_dt_);
+  if (cfg_.rotating_a) {
+    F.template block<3, 3>(kFA, kFA) = Eigen::Matrix3d::Identity() - F_dt_ * skew(F_w_);
+    F.template block<3, 3>(kFA, kFW) = F_dt_ * skew(F_a_);
+  }
+  return F;
+}
+
+template <int N>
 void Ukf<N>::repair_P() {
   // Symmetrise and add growing diagonal jitter; as a last resort fall back to P0.
   ++counters_.cholesky_recoveries;
@@ -201,7 +209,9 @@ void Ukf<N>::repair_P() {
 template <int N>
 bool Ukf<N>::update(const YVec& y) {
   bool clean = true;
-  zhat_.noalias() = proj_ * (y - offset_);
+  // Coefficient-based products: for these fixed sizes Eigen's GEMV kernel costs more than
+  // the arithmetic (same sums, same order).
+  zhat_.noalias() = proj_.lazyProduct(y - offset_);
 
   // The sigma points are x and x +- gamma L_i, L = chol(P) in the order [w, a, dw]: only
   // L_0..L_2 move w, and their w-block is chol(P_ww).
@@ -255,7 +265,11 @@ bool Ukf<N>::update(const YVec& y) {
     }
     // Fast attack (a surprising innovation raises the noise at once), slow release over
     // adapt_tau, so that the onset of a fast movement is not lagged.
-    const double decay = std::exp(-last_dt_ / cfg_.adapt_tau);
+    if (last_dt_ != decay_dt_) {  // a fixed rate computes the exponential once
+      decay_dt_ = last_dt_;
+      decay_ = std::exp(-last_dt_ / cfg_.adapt_tau);
+    }
+    const double decay = decay_;
     eps_a_ = std::max(ea / 3.0 * noise_scale_a(), 1.0 + (eps_a_ - 1.0) * decay);
     eps_dw_ = std::max(edw / 3.0 * noise_scale_dw(), 1.0 + (eps_dw_ - 1.0) * decay);
   }

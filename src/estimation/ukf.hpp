@@ -96,8 +96,10 @@ class Ukf {
   YVec residual(const YVec& y) const;
   const UkfCounters& counters() const { return counters_; }
   // The transition matrix of the last predict(): F of eq. 4, or its Jacobian under
-  // filter.rotating_a (for the RTS smoother, smoother.hpp).
-  const XMat& last_F() const { return F_; }
+  // filter.rotating_a (for the RTS smoother, smoother.hpp). Built on demand from what
+  // predict() kept (dT and, under rotating_a, the w and a_B it linearised about), so the
+  // hot path stores six numbers instead of a 9x9 matrix.
+  XMat last_F() const;
   // Current multipliers of the a_B and dw process noise (1 unless filter.adaptive).
   double noise_scale_a() const { return cfg_.adaptive ? std::clamp(eps_a_, 1.0, cfg_.adapt_max) : 1.0; }
   double noise_scale_dw() const {
@@ -123,7 +125,9 @@ class Ukf {
   double nis_ = 0.0;
   double eps_a_ = 1.0, eps_dw_ = 1.0;  // averaged normalised innovations (adaptive noise)
   double last_dt_ = 0.0;
-  XMat F_ = XMat::Identity();
+  double decay_dt_ = -1.0, decay_ = 0.0;  // exp(-dT / adapt_tau) for the dT it was taken at
+  double F_dt_ = 0.0;            // last_F(): dT of the last predict (0: none yet)
+  Vec3 F_w_ = Vec3::Zero(), F_a_ = Vec3::Zero();  // and w, a_B before it (rotating_a)
   UkfCounters counters_;
 };
 

@@ -292,14 +292,25 @@ EstimateWriter::EstimateWriter(const std::string& path) : file_(path) {
 }
 
 namespace {
-// A standard deviation (>= 0) with 10 significant digits in scientific notation, the form
+// A value (standard deviation, probability, quaternion, angle) with 10 significant digits
+// in scientific notation, the form
 // of to_chars(scientific, 9), without its cost: one correctly rounded scaling by an exact
 // power of ten, so the last digit can differ from correct rounding only when the value lies
 // within an ulp of a half (relative error below 6e-10 either way, inside the 1e-9 to which
-// the daemon's output is compared with replay's). Values outside [1e-13, 1e16) take to_chars.
+// the daemon's output is compared with replay's). Magnitudes outside [1e-13, 1e16) take
+// to_chars; zeros and negative values stay on the fast path.
 constexpr int kSdDigits = 10;
 char* put_sd(char* p, double v) {
   constexpr long long kLo = 1000000000LL, kHi = 10000000000LL;  // 10^(digits-1), 10^digits
+  if (v == 0.0) {  // both zeros, as to_chars writes them
+    if (std::signbit(v)) *p++ = '-';
+    std::memcpy(p, "0.000000000e+00", 15);
+    return p + 15;
+  }
+  if (v < 0.0 && v > -1e16) {  // quaternion, angles, ... : the sign, then the magnitude
+    *p++ = '-';
+    v = -v;
+  }
   if (!(v >= 1e-13 && v < 1e16)) return std::to_chars(p, p + 32, v, std::chars_format::scientific, kSdDigits - 1).ptr;
   int e = 0;  // decimal exponent: 10^e <= v < 10^(e+1)
   if (v >= 1.0) {
@@ -307,9 +318,12 @@ char* put_sd(char* p, double v) {
   } else {
     while (e > -13 && v * kPow10[-e] < 1.0) --e;
   }
-  const auto scaled = [v](int ex) {  // v * 10^(digits - 1 - ex), rounded once
+  const auto scaled = [v](int ex) {  // v * 10^(digits - 1 - ex), rounded once, half away from 0
     const int k = kSdDigits - 1 - ex;
-    return std::llround(k >= 0 ? v * kPow10[k] : v / kPow10[-k]);
+    const double x = k >= 0 ? v * kPow10[k] : v / kPow10[-k];
+    auto m = static_cast<long long>(x);  // x < 2^53, so x - m is exact
+    if (x - static_cast<double>(m) >= 0.5) ++m;
+    return m;
   };
   long long m = scaled(e);
   if (m >= kHi && e < 15) m = scaled(++e);
@@ -322,7 +336,8 @@ char* put_sd(char* p, double v) {
   }
   *p++ = d[0];
   *p++ = '.';
-  for (int i = 1; i < kSdDigits; ++i) *p++ = d[i];
+  std::memcpy(p, d + 1, kSdDigits - 1);
+  p += kSdDigits - 1;
   *p++ = 'e';
   *p++ = e < 0 ? '-' : '+';
   const int ae = e < 0 ? -e : e;

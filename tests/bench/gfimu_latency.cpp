@@ -73,6 +73,17 @@ long long stat_ticks(const std::string& path) {
   return std::stoll(tok[11]) + std::stoll(tok[12]);  // fields 14 and 15 of proc(5)
 }
 
+// Time on the CPU in seconds from a /proc .../schedstat file (proc(5): the scheduler's
+// sum_exec_runtime in ns). Exact, unlike the tick-sampled utime + stime of stat, which at
+// 100 ticks/s can misattribute a thread that wakes once a millisecond. -1 if the kernel
+// has no schedstat (CONFIG_SCHED_INFO off).
+double schedstat_s(const std::string& path) {
+  std::ifstream f(path);
+  long long ns = -1;
+  if (!(f >> ns)) return -1.0;
+  return static_cast<double>(ns) * 1e-9;
+}
+
 std::string estimation_tid(int pid) {
   const std::string dir = "/proc/" + std::to_string(pid) + "/task";
   DIR* d = ::opendir(dir.c_str());
@@ -151,7 +162,9 @@ int main(int argc, char** argv) {
   const std::string tid = estimation_tid(pid);
   const std::string est_stat = "/proc/" + std::to_string(pid) + "/task/" + tid + "/stat";
   const std::string proc_stat = "/proc/" + std::to_string(pid) + "/stat";
+  const std::string est_sched = "/proc/" + std::to_string(pid) + "/task/" + tid + "/schedstat";
   long long est0 = 0, proc0 = 0;
+  double est_run0 = 0.0;
   std::int64_t w0 = 0;
   char rbuf[1 << 16];
   epoll_event evs[64];
@@ -160,6 +173,7 @@ int main(int argc, char** argv) {
     if (!measuring && now0 >= t_measure) {
       measuring = true;
       est0 = stat_ticks(est_stat);
+      est_run0 = schedstat_s(est_sched);
       proc0 = stat_ticks(proc_stat);
       w0 = now0;
       for (auto& w : ws) w.received = 0, w.first_seq = 0;
@@ -197,6 +211,7 @@ int main(int argc, char** argv) {
   const double tick = static_cast<double>(::sysconf(_SC_CLK_TCK));
   const double est_cpu = static_cast<double>(stat_ticks(est_stat) - est0) / tick;
   const double proc_cpu = static_cast<double>(stat_ticks(proc_stat) - proc0) / tick;
+  const double est_run1 = schedstat_s(est_sched);
   std::uint64_t missing = 0, samples = 0;
   for (const auto& w : ws) {
     if (w.received == 0) continue;
@@ -217,7 +232,12 @@ int main(int argc, char** argv) {
   std::printf("| latency sample -> client p99 | %.0f us |\n", p99);
   std::printf("| latency sample -> client max | %.0f us |\n", mx);
   std::printf("| sample -> published in the daemon p50 / p99 | %.1f / %.1f us |\n", i50, i99);
-  std::printf("| estimation thread CPU | %.2f %% of one core (%.1f us/sample) |\n", 100.0 * est_cpu / wall,
+  if (est_run0 >= 0.0 && est_run1 >= 0.0) {
+    const double run = est_run1 - est_run0;
+    std::printf("| estimation thread CPU (schedstat, exact) | %.2f %% of one core (%.1f us/sample) |\n", 100.0 * run / wall,
+                samples ? run / static_cast<double>(samples) * 1e6 : 0.0);
+  }
+  std::printf("| estimation thread CPU (stat, tick-sampled) | %.2f %% of one core (%.1f us/sample) |\n", 100.0 * est_cpu / wall,
               samples ? est_cpu / static_cast<double>(samples) * 1e6 : 0.0);
   std::printf("| daemon CPU, all threads | %.1f %% of one core (%.1f us/sample) |\n", 100.0 * proc_cpu / wall,
               samples ? proc_cpu / static_cast<double>(samples) * 1e6 : 0.0);
