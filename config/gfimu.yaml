@@ -167,7 +167,10 @@ socket:
 # (CAP_SYS_NICE, CAP_IPC_LOCK or rlimits) gfimud logs one warning and runs normally.
 realtime:
   priority: 0          # SCHED_FIFO priority 1..99; 0 = normal scheduling
-  cpu: -1              # pin the estimation thread to this CPU; -1 = any
+  cpu: -1              # pin the sample path (backend, estimation and socket threads) to
+                       # this CPU; -1 = any. One CPU for all three keeps each hand-off a
+                       # local wake-up: on the 2-vCPU test machine the estimation thread
+                       # went from 2.3 to 0.9 % of a core (docs/performance.md)
   mlockall: false      # lock all memory (no page faults on the real-time path)
 
 # smoothing: a fixed-lag smoothed state (Rauch-Tung-Striebel, src/estimation/smoother.hpp)

@@ -11,7 +11,10 @@
 #   usage: scripts/bench.sh [BUILD_DIR] [SECONDS] [WATCHERS] [REPS]
 #   BENCH_PARTS="ukf replay daemon" selects the parts. BENCH_RT=P runs gfimud with
 #   realtime.priority P (SCHED_FIFO estimation thread); BENCH_CLIENT_RT=P runs the
-#   client under chrt -f P.
+#   client under chrt -f P. BENCH_CPUS lists the daemon placements to measure, each a
+#   table: "any" (no pinning) or a CPU number N (realtime.cpu: N, the sample path on
+#   CPU N; docs/performance.md "CPU placement"). Default: "any" and the last CPU.
+#   BENCH_CLIENT_CPU=N runs the client under taskset -c N.
 #   Leaves nothing behind.
 # The figures are wall-clock on whatever else the machine is doing: repeat on a quiet one.
 set -euo pipefail
@@ -77,20 +80,24 @@ fi
 
 if has daemon; then
   echo
-  echo "## gfimud, 1 kHz replay, $WATCHERS watchers"; echo
   "$BUILD/src/gfimu-sim" --config "$ROOT/config/paper-unit.yaml" --out "$W/b" --motion table \
     --seconds $((SECS + 10)) --rate 1000 >/dev/null 2>&1
-  cp "$ROOT/config/paper-unit.yaml" "$W/b.yaml"
-  printf 'backend:\n  type: replay\n  file: %s\n  speed: 1.0\nsocket:\n  path: %s\nlog_level: error\n' \
-    "$W/b.csv" "$W/b.sock" >> "$W/b.yaml"
-  if [ "${BENCH_RT:-0}" -gt 0 ]; then
-    printf 'realtime:\n  priority: %d\n' "$BENCH_RT" >> "$W/b.yaml"
-  fi
-  "$BUILD/src/daemon/gfimud" --config "$W/b.yaml" & DPID=$!
-  for _ in $(seq 100); do [ -S "$W/b.sock" ] && break; sleep 0.05; done
-  CLIENT=()
-  if [ "${BENCH_CLIENT_RT:-0}" -gt 0 ]; then CLIENT=(chrt -f "$BENCH_CLIENT_RT"); fi
-  echo "realtime.priority ${BENCH_RT:-0} (estimation thread)${CLIENT:+, client under ${CLIENT[*]}}"
-  "${CLIENT[@]}" "$BUILD/tests/bench/gfimu-latency" --socket "$W/b.sock" --pid "$DPID" --watchers "$WATCHERS" --seconds "$SECS"
-  kill -TERM $DPID; wait $DPID || true; DPID=
+  for place in ${BENCH_CPUS:-any $(($(nproc) - 1))}; do
+    echo
+    echo "## gfimud, 1 kHz replay, $WATCHERS watchers, realtime.cpu ${place/any/-1 (not pinned)}"; echo
+    cp "$ROOT/config/paper-unit.yaml" "$W/b.yaml"
+    printf 'backend:\n  type: replay\n  file: %s\n  speed: 1.0\nsocket:\n  path: %s\nlog_level: error\nrealtime:\n' \
+      "$W/b.csv" "$W/b.sock" >> "$W/b.yaml"
+    printf '  priority: %d\n' "${BENCH_RT:-0}" >> "$W/b.yaml"
+    [ "$place" = any ] || printf '  cpu: %d\n' "$place" >> "$W/b.yaml"
+    rm -f "$W/b.sock"
+    "$BUILD/src/daemon/gfimud" --config "$W/b.yaml" & DPID=$!
+    for _ in $(seq 100); do [ -S "$W/b.sock" ] && break; sleep 0.05; done
+    CLIENT=()
+    if [ -n "${BENCH_CLIENT_CPU:-}" ]; then CLIENT+=(taskset -c "$BENCH_CLIENT_CPU"); fi
+    if [ "${BENCH_CLIENT_RT:-0}" -gt 0 ]; then CLIENT+=(chrt -f "$BENCH_CLIENT_RT"); fi
+    echo "realtime.priority ${BENCH_RT:-0} (estimation thread)${CLIENT:+, client under ${CLIENT[*]}}"
+    "${CLIENT[@]}" "$BUILD/tests/bench/gfimu-latency" --socket "$W/b.sock" --pid "$DPID" --watchers "$WATCHERS" --seconds "$SECS"
+    kill -TERM $DPID; wait $DPID || true; DPID=
+  done
 fi

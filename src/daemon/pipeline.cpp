@@ -97,12 +97,17 @@ std::string Pipeline::start() {
     }
   }
   if (rt.cpu >= 0) {
+    // The whole sample path on one CPU: backend, estimation and the calling (socket)
+    // thread. Each hand-off is then a local wake-up; one to another CPU costs an
+    // inter-processor interrupt and that CPU's exit from idle, which dominated the
+    // estimation thread's CPU time and the latency (docs/performance.md, "CPU placement").
     cpu_set_t set;
     CPU_ZERO(&set);
     CPU_SET(static_cast<unsigned>(rt.cpu), &set);
-    if (const int e = pthread_setaffinity_np(estimation_.native_handle(), sizeof set, &set); e != 0) {
-      warn += "CPU affinity " + std::to_string(rt.cpu) + ": " + std::strerror(e) + "; ";
-    }
+    int e = pthread_setaffinity_np(estimation_.native_handle(), sizeof set, &set);
+    if (e == 0) e = pthread_setaffinity_np(backend_thread_.native_handle(), sizeof set, &set);
+    if (e == 0) e = pthread_setaffinity_np(::pthread_self(), sizeof set, &set);
+    if (e != 0) warn += "CPU affinity " + std::to_string(rt.cpu) + ": " + std::strerror(e) + "; ";
   }
   if (!warn.empty()) {
     warn.resize(warn.size() - 2);

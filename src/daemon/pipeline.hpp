@@ -50,6 +50,7 @@ class Pipeline {
 
   // Starts both threads. Returns an empty string, or the one warning to log when the
   // real-time settings could not all be applied (the threads then run normally).
+  // realtime.cpu pins both threads and the calling thread (the socket thread).
   std::string start();
   void stop();
 

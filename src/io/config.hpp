@@ -94,7 +94,7 @@ struct SocketConfig {
 
 struct RealtimeConfig {
   int priority = 0;   // SCHED_FIFO priority of the estimation thread; 0 = normal scheduling
-  int cpu = -1;       // CPU affinity of the estimation thread; -1 = any
+  int cpu = -1;       // CPU of the backend, estimation and socket threads; -1 = any
   bool mlockall = false;
 };
 

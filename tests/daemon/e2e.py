@@ -772,6 +772,33 @@ def test_realtime_fallback():
     print("ok: %s" % warnings[0])
 
 
+def test_realtime_cpu():
+    """realtime.cpu puts the whole sample path on that CPU: the backend, estimation and
+    socket threads (the recorder may stay anywhere), and estimation runs on."""
+    log = gen_log("cpu", seconds=20)
+    cfg, sock = write_config("cpu", log, speed=2.0, extra="realtime:\n  cpu: 0\n")
+    d = Daemon(cfg, sock)
+    pid = d.p.pid
+    allowed = {}
+    for tid in os.listdir("/proc/%d/task" % pid):
+        with open("/proc/%d/task/%s/comm" % (pid, tid)) as f:
+            name = f.read().strip()
+        with open("/proc/%d/task/%s/status" % (pid, tid)) as f:
+            allowed[name] = [l.split(":")[1].strip() for l in f if l.startswith("Cpus_allowed_list")][0]
+    for name in ("gfimud", "gfimu-estimate", "gfimu-backend"):
+        check(allowed.get(name) == "0", "thread %s: Cpus_allowed_list %r, want '0' (all: %r)" % (name, allowed.get(name), allowed))
+    c = Conn(sock)
+    a = c.request({"class": "POLL"}, "STATE")
+    time.sleep(0.3)
+    b = c.request({"class": "POLL"}, "STATE")
+    check(b["seq"] > a["seq"], "estimation not running on CPU 0")
+    check("real-time settings not applied" not in d.logtext(), "warning for a valid CPU: %s" % d.logtext())
+    c.close()
+    rc, _ = d.stop()
+    check(rc == 0, "exit status %r" % rc)
+    print("ok: %s" % ", ".join("%s on %s" % kv for kv in sorted(allowed.items())))
+
+
 class NotifySocket:
     """systemd's NOTIFY_SOCKET, read continuously (as systemd does: a datagram queue that
     nobody reads fills up and blocks the sender)."""
