@@ -85,7 +85,9 @@ filter:
   rotating_a: true     # a_B rotates with the body (da/dt = a x w) instead of eq. 4's constant
   adaptive: true       # innovation-adaptive a_B and dw noise; or a mapping:
                        # {enabled: true, tau: 0.03 (s, > 0), max: 100 (>= 1), dw: true}
-  keep_sign: true      # a re-initialisation by the divergence test keeps the sign of w
+  keep_sign: true      # a re-initialisation by the divergence test keeps the sign of w;
+                       # or {enabled: true, margin: 20 (summed NIS by which the mirrored
+                       # sign must fit better over settle_time to win, >= 0)}
   alpha: 0.5           # sigma-point spread (Merwe scaled sigma points), > 0
   beta: 2.0            # prior-distribution parameter, >= 0 (2 is optimal for Gaussians)
   kappa: 0.0           # secondary scaling; alpha^2 (9 + kappa) must be > 0

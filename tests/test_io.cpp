@@ -247,6 +247,12 @@ TEST_CASE("config: filter.model selects gfimu's model or the paper's, keys overr
   const FilterConfig g2 = with("  keep_sign: false\n  adaptive: {tau: 0.1, max: 10}\n");
   REQUIRE_FALSE(g2.keep_sign);
   REQUIRE((g2.adaptive && g2.adapt_tau == 0.1 && g2.adapt_max == 10.0));
+  REQUIRE(g2.sign_margin == FilterConfig{}.sign_margin);
+  const FilterConfig g3 = with("  keep_sign: {margin: 5}\n");
+  REQUIRE((g3.keep_sign && g3.sign_margin == 5.0));
+  REQUIRE_FALSE(with("  keep_sign: {enabled: false}\n").keep_sign);
+  REQUIRE_THAT(error_of([&] { with("  keep_sign: {margin: -1}\n"); }), Catch::Contains("filter.keep_sign.margin"));
+  REQUIRE_THAT(error_of([&] { with("  keep_sign: {margn: 1}\n"); }), Catch::Contains("margn"));
   REQUIRE_THAT(error_of([&] { with("  integration: simpson\n"); }), Catch::Contains("filter.integration"));
   REQUIRE_THAT(error_of([&] { with("  model: kalman\n"); }), Catch::Contains("filter.model"));
 }

@@ -166,7 +166,15 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
       c.fail(n["integration"], "filter.integration", "must be euler (eq. 4), trapezoid (the default) or white_jerk");
     }
   }
-  if (n["keep_sign"]) f.keep_sign = c.boolean(n["keep_sign"], "filter.keep_sign");
+  if (const auto& ks = n["keep_sign"]) {
+    if (ks.IsScalar()) {
+      f.keep_sign = c.boolean(ks, "filter.keep_sign");
+    } else {
+      c.check_keys(ks, "filter.keep_sign", {"enabled", "margin"});
+      f.keep_sign = ks["enabled"] ? c.boolean(ks["enabled"], "filter.keep_sign.enabled") : true;
+      if (ks["margin"]) f.sign_margin = c.non_negative(ks["margin"], "filter.keep_sign.margin");
+    }
+  }
   if (const auto& ad = n["adaptive"]) {
     if (ad.IsScalar()) {
       f.adaptive = c.boolean(ad, "filter.adaptive");

@@ -4,11 +4,7 @@
 # clobbered output).  usage: end_to_end.sh BIN_DIR PLAN_CONFIG
 set -u
 BIN=$1 PLAN=$2
-W=$(mktemp -d /tmp/gfimu-e2e-XXXXXX); trap 'rm -rf "$W"' EXIT
-fails=0 passes=0
-ok() { passes=$((passes + 1)); echo "ok   $1"; }
-bad() { fails=$((fails + 1)); echo "FAIL $1"; }
-expect() { if eval "$2"; then ok "$1"; else bad "$1"; fi; }
+. "$(dirname "$0")/lib.sh" e2e
 
 "$BIN/gfimu-sim" --config "$PLAN" --out "$W/cal" --motion calibration --seconds 60 --perturb-mm 0.5 --perturb-deg 0.5 \
   --offset-std 0.1 --geom-seed 7 --seed 1 --with-ref 2>/dev/null
@@ -75,5 +71,4 @@ for t in gfimu-replay gfimu-calibrate gfimu-sim; do
   "$BIN/$t" --help > "$W/help" 2>&1; expect "$t --help" '[ $? = 0 ] && grep -q "^usage: $t" "$W/help"'
 done
 
-echo "$passes passed, $fails failed"
-[ "$fails" = 0 ]
+finish

@@ -4,11 +4,7 @@
 # contract (usage errors, no partial output).  usage: smooth.sh BIN_DIR PLAN_CONFIG
 set -u
 BIN=$1 PLAN=$2
-W=$(mktemp -d /tmp/gfimu-smooth-XXXXXX); trap 'rm -rf "$W"' EXIT
-fails=0 passes=0
-ok() { passes=$((passes + 1)); echo "ok   $1"; }
-bad() { fails=$((fails + 1)); echo "FAIL $1"; }
-expect() { if eval "$2"; then ok "$1"; else bad "$1"; fi; }
+. "$(dirname "$0")/lib.sh" smooth
 
 "$BIN/gfimu-sim" --config "$PLAN" --out "$W/run" --motion hand --seconds 20 --seed 3 2>/dev/null
 "$BIN/gfimu-replay" --config "$PLAN" --input "$W/run.csv" --output "$W/f.csv" > "$W/f.out" 2>&1
@@ -48,5 +44,4 @@ expect "a failed --smooth run leaves the existing output and no temporary file" 
 "$BIN/gfimu-replay" --help > "$W/help" 2>&1
 expect "--help documents --smooth and --lag" 'grep -q "^  --smooth" "$W/help" && grep -q "^  --lag S" "$W/help"'
 
-echo "$passes passed, $fails failed"
-[ "$fails" = 0 ]
+finish
