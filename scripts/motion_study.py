@@ -97,7 +97,7 @@ def consistency(est, truth, warmup=2.0):
         e = np.column_stack([E[k][ok] - T[k][ok] for k in keys])
         sd = np.column_stack([E['sd_' + k][ok] for k in keys])
         r = (e / sd) ** 2
-        out[blk] = {'within_2sd': float((r <= 4).mean()), 'nees': float(r.mean())}
+        out[blk] = {'within_2sd': float((r <= 4).mean()), 'nees': float(r.mean()), 'n': int(r.size)}
     if 'nis' in E:
         nis = E['nis'][ok]
         out['nis'] = {'mean': float(nis.mean()), 'below_95': float((nis <= CHI2_12_95).mean())}
