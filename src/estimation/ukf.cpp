@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <string>
+#include <utility>
 
 namespace gfimu {
 
@@ -26,22 +27,32 @@ Eigen::Matrix3d skew(const Vec3& v) {
 
 // Lower Cholesky factor of a 12x12 symmetric positive-definite matrix (plain loops: for
 // this size they beat Eigen's blocked LLT). False if a pivot is not positive.
+// Column J is S(:,J) - sum_k L(:,k) L(J,k), k in increasing order: each entry sees the
+// operations of its own dot product in the same order (bit-identical to that form), but
+// down the column at once, a fixed-size segment from the even row at or above J that
+// vectorises (the one entry above the diagonal it may include is dropped).
+template <int J>
+bool cholesky_column(const ZMat& S, ZMat& L) {
+  constexpr int kStart = J & ~1, kLen = kZDim - kStart;
+  Eigen::Matrix<double, kLen, 1> acc = S.col(J).template tail<kLen>();
+  for (int k = 0; k < J; ++k) acc -= L.col(k).template tail<kLen>() * L(J, k);
+  const double d = acc(J - kStart);
+  if (!(d > 0.0) || !std::isfinite(d)) return false;
+  const double ljj = std::sqrt(d);
+  L(J, J) = ljj;
+  const double inv = 1.0 / ljj;
+  for (int i = J + 1; i < kZDim; ++i) L(i, J) = acc(i - kStart) * inv;
+  return true;
+}
+
+template <int... J>
+bool cholesky_columns(const ZMat& S, ZMat& L, std::integer_sequence<int, J...>) {
+  return (cholesky_column<J>(S, L) && ...);  // in order, stopping at the first failure
+}
+
 bool cholesky(const ZMat& S, ZMat& L) {
   L.setZero();
-  for (int j = 0; j < kZDim; ++j) {
-    double d = S(j, j);
-    for (int k = 0; k < j; ++k) d -= L(j, k) * L(j, k);
-    if (!(d > 0.0) || !std::isfinite(d)) return false;
-    const double ljj = std::sqrt(d);
-    L(j, j) = ljj;
-    const double inv = 1.0 / ljj;
-    for (int i = j + 1; i < kZDim; ++i) {
-      double v = S(i, j);
-      for (int k = 0; k < j; ++k) v -= L(i, k) * L(j, k);
-      L(i, j) = v * inv;
-    }
-  }
-  return true;
+  return cholesky_columns(S, L, std::make_integer_sequence<int, kZDim>{});
 }
 
 template <typename Mat>
