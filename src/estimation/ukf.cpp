@@ -55,6 +55,33 @@ bool cholesky(const ZMat& S, ZMat& L) {
   return cholesky_columns(S, L, std::make_integer_sequence<int, kZDim>{});
 }
 
+// The update's B = L^-1 [Pxz^T nu] (12 x 10, row-major).
+using BMat = Eigen::Matrix<double, kZDim, kXDim + 1, Eigen::RowMajor>;
+
+// P(i,J) -= (B^T B)(i,J) for i >= J, mirrored. Each entry is the sum that Eigen's
+// B.col(i).dot(B.col(J)) forms, its 12 products added in that reduction's fixed tree
+// ((0 + (1 + 2)) + (3 + (4 + 5))) + ((6 + (7 + 8)) + (9 + (10 + 11))) (Redux.h,
+// redux_novec_unroller), but for all i at once along B's contiguous rows: bit-identical
+// to the per-entry dot products, and vectorised (from the even row at or above J).
+template <int J>
+void subtract_gram_column(const BMat& B, XMat& P) {
+  static_assert(kZDim == 12, "the summation tree is the one Eigen uses for 12 terms");
+  constexpr int kStart = J & ~1, kLen = kXDim - kStart;
+  using V = Eigen::Matrix<double, kLen, 1>;
+  const auto a = [&B](int k) -> V { return B.row(k).template segment<kLen>(kStart).transpose() * B(k, J); };
+  const auto t3 = [&a](int s) -> V { return a(s) + (a(s + 1) + a(s + 2)); };
+  const V g = (t3(0) + t3(3)) + (t3(6) + t3(9));
+  for (int i = J; i < kXDim; ++i) {
+    P(i, J) -= g(i - kStart);
+    P(J, i) = P(i, J);
+  }
+}
+
+template <int... J>
+void subtract_gram(const BMat& B, XMat& P, std::integer_sequence<int, J...>) {
+  (subtract_gram_column<J>(B, P), ...);
+}
+
 template <typename Mat>
 void symmetrise(Mat& P) {
   P = (0.5 * (P + P.transpose())).eval();
@@ -297,7 +324,7 @@ bool Ukf<N>::update(const YVec& y) {
   }
   // With S = L L^T: B = L^-1 [Pxz^T nu] by forward substitution; then K nu = B_x^T b_nu,
   // K S K^T = B_x^T B_x and NIS = |b_nu|^2.
-  Eigen::Matrix<double, kZDim, kXDim + 1, Eigen::RowMajor> B;
+  BMat B;
   B.template leftCols<kXDim>() = Pxz.transpose();
   B.col(kXDim) = zhat_ - zbar;
   for (int i = 0; i < kZDim; ++i) {
@@ -306,12 +333,7 @@ bool Ukf<N>::update(const YVec& y) {
   }
   x_.noalias() += B.template leftCols<kXDim>().transpose() * B.col(kXDim);
   // P - B_x^T B_x, lower triangle, then mirrored (P stays exactly symmetric).
-  for (int j = 0; j < kXDim; ++j) {
-    for (int i = j; i < kXDim; ++i) {
-      P_(i, j) -= B.col(i).dot(B.col(j));
-      P_(j, i) = P_(i, j);
-    }
-  }
+  subtract_gram(B, P_, std::make_integer_sequence<int, kXDim>{});
   nis_ = B.col(kXDim).squaredNorm();
 
   if (!x_.allFinite() || !P_.allFinite() || !std::isfinite(nis_)) {
