@@ -3,8 +3,10 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 
 namespace gfimu {
@@ -299,7 +301,11 @@ namespace {
 // within an ulp of a half (relative error below 6e-10 either way, inside the 1e-9 to which
 // the daemon's output is compared with replay's). Magnitudes outside [1e-13, 1e16) take
 // to_chars; zeros and negative values stay on the fast path.
-constexpr int kSdDigits = 10;
+constexpr int kSdDigits = 10;  // put5() below writes exactly 10
+constexpr char kDigitPairs[] =
+    "00010203040506070809101112131415161718192021222324252627282930313233343536373839"
+    "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
+    "8081828384858687888990919293949596979899";
 char* put_sd(char* p, double v) {
   constexpr long long kLo = 1000000000LL, kHi = 10000000000LL;  // 10^(digits-1), 10^digits
   if (v == 0.0) {  // both zeros, as to_chars writes them
@@ -312,11 +318,22 @@ char* put_sd(char* p, double v) {
     v = -v;
   }
   if (!(v >= 1e-13 && v < 1e16)) return std::to_chars(p, p + 32, v, std::chars_format::scientific, kSdDigits - 1).ptr;
-  int e = 0;  // decimal exponent: 10^e <= v < 10^(e+1)
+  // Decimal exponent e: for v >= 1 the largest e <= 15 with v >= 10^e; below 1 the largest
+  // e >= -13 with v 10^-e >= 1 (both tests monotone in e). A first guess from the binary
+  // exponent (log10 2 ~ 1233/4096, at most one off) is walked to the boundary by the same
+  // tests, so e is exactly what a walk from 0 would give.
+  std::uint64_t bits;
+  std::memcpy(&bits, &v, sizeof bits);
+  int e = ((static_cast<int>((bits >> 52) & 0x7ff) - 1023) * 1233) >> 12;
   if (v >= 1.0) {
+    e = std::clamp(e, 0, 15);
     while (e < 15 && v >= kPow10[e + 1]) ++e;
+    while (e > 0 && v < kPow10[e]) --e;
   } else {
-    while (e > -13 && v * kPow10[-e] < 1.0) --e;
+    const auto at_least_one = [v](int ex) { return v * kPow10[-ex] >= 1.0; };
+    e = std::clamp(e, -13, 0);
+    while (e < 0 && at_least_one(e + 1)) ++e;
+    while (e > -13 && !at_least_one(e)) --e;
   }
   const auto scaled = [v](int ex) {  // v * 10^(digits - 1 - ex), rounded once, half away from 0
     const int k = kSdDigits - 1 - ex;
@@ -329,11 +346,17 @@ char* put_sd(char* p, double v) {
   if (m >= kHi && e < 15) m = scaled(++e);
   if (m < kLo && e > -13) m = scaled(--e);
   if (m >= kHi || m < kLo) return std::to_chars(p, p + 32, v, std::chars_format::scientific, kSdDigits - 1).ptr;
+  // The 10 digits as two 5-digit halves in 32-bit arithmetic, two digits at a time.
   char d[kSdDigits];
-  for (int i = kSdDigits - 1; i >= 0; --i) {
-    d[i] = static_cast<char>('0' + m % 10);
-    m /= 10;
-  }
+  const auto put5 = [](char* q, std::uint32_t x) {
+    const std::uint32_t a = x / 1000, b = x % 1000;
+    std::memcpy(q, kDigitPairs + 2 * a, 2);
+    q[2] = static_cast<char>('0' + b / 100);
+    std::memcpy(q + 3, kDigitPairs + 2 * (b % 100), 2);
+  };
+  const auto um = static_cast<std::uint64_t>(m);
+  put5(d, static_cast<std::uint32_t>(um / 100000));
+  put5(d + 5, static_cast<std::uint32_t>(um % 100000));
   *p++ = d[0];
   *p++ = '.';
   std::memcpy(p, d + 1, kSdDigits - 1);
