@@ -295,12 +295,12 @@ EstimateWriter::EstimateWriter(const std::string& path) : file_(path) {
 
 namespace {
 // A value (standard deviation, probability, quaternion, angle) with 10 significant digits
-// in scientific notation, the form
-// of to_chars(scientific, 9), without its cost: one correctly rounded scaling by an exact
-// power of ten, so the last digit can differ from correct rounding only when the value lies
-// within an ulp of a half (relative error below 6e-10 either way, inside the 1e-9 to which
-// the daemon's output is compared with replay's). Magnitudes outside [1e-13, 1e16) take
-// to_chars; zeros and negative values stay on the fast path.
+// in scientific notation, the form of to_chars(scientific, 9), without its cost: one
+// correctly rounded scaling by an exact power of ten, so the last digit can differ from
+// correct rounding only when the value lies within an ulp of a half (relative error below
+// 6e-10 either way, inside the 1e-9 to which the daemon's output is compared with
+// replay's). Magnitudes outside [1e-13, 1e16) take to_chars; zeros and negative values
+// stay on the fast path.
 constexpr int kSdDigits = 10;  // put5() below writes exactly 10
 constexpr char kDigitPairs[] =
     "00010203040506070809101112131415161718192021222324252627282930313233343536373839"

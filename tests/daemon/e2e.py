@@ -776,7 +776,8 @@ def test_realtime_cpu():
     """realtime.cpu puts the whole sample path on that CPU: the backend, estimation and
     socket threads (the recorder may stay anywhere), and estimation runs on."""
     log = gen_log("cpu", seconds=20)
-    cfg, sock = write_config("cpu", log, speed=2.0, extra="realtime:\n  cpu: 0\n")
+    cpu = max(os.sched_getaffinity(0))  # one this process may use (a cpuset may exclude 0)
+    cfg, sock = write_config("cpu", log, speed=2.0, extra="realtime:\n  cpu: %d\n" % cpu)
     d = Daemon(cfg, sock)
     pid = d.p.pid
     allowed = {}
@@ -786,12 +787,13 @@ def test_realtime_cpu():
         with open("/proc/%d/task/%s/status" % (pid, tid)) as f:
             allowed[name] = [l.split(":")[1].strip() for l in f if l.startswith("Cpus_allowed_list")][0]
     for name in ("gfimud", "gfimu-estimate", "gfimu-backend"):
-        check(allowed.get(name) == "0", "thread %s: Cpus_allowed_list %r, want '0' (all: %r)" % (name, allowed.get(name), allowed))
+        check(allowed.get(name) == str(cpu), "thread %s: Cpus_allowed_list %r, want '%d' (all: %r)"
+              % (name, allowed.get(name), cpu, allowed))
     c = Conn(sock)
     a = c.request({"class": "POLL"}, "STATE")
     time.sleep(0.3)
     b = c.request({"class": "POLL"}, "STATE")
-    check(b["seq"] > a["seq"], "estimation not running on CPU 0")
+    check(b["seq"] > a["seq"], "estimation not running on CPU %d" % cpu)
     check("real-time settings not applied" not in d.logtext(), "warning for a valid CPU: %s" % d.logtext())
     c.close()
     rc, _ = d.stop()
