@@ -115,7 +115,9 @@ health:
   stuck_samples: 50    # identical readings in a row (while others change) = stuck; 0 = off
   recover_samples: 250 # clean samples in a row before a faulty sensor is trusted again
   nis_window: 100      # samples in the NIS test, 0..1024 (0 = off)
-  nis_limit: 120.0     # window mean of the NIS (chi^2, 12 dof, mean 12) that is divergence
+  nis_limit: 120.0     # window mean of the NIS (chi^2, 12 dof, mean 12) that is divergence;
+                       # the default model's mean is about 6.5 (its dw noise is sized for
+                       # flicks, docs/filter.md), so 120 is about 18x the usual mean
 
 # backend: where samples come from (gfimud only). Keys depend on the type; the
 # hardware types are shown commented out below, with complete examples in

@@ -31,6 +31,27 @@ std::string replace(std::string s, const std::string& a, const std::string& b) {
 }
 }  // namespace
 
+TEST_CASE("config/gfimu.yaml, the annotated example, loads and states the built-in defaults", "[hal][config]") {
+  // Every value the example writes out is the default it documents: a change of a default
+  // in the code that the example does not follow fails here.
+  const Config c = parse_config(read("config/gfimu.yaml"), "gfimu.yaml");
+  const FilterConfig f, &g = c.filter;
+  REQUIRE((g.integration == f.integration && g.rotating_a == f.rotating_a && g.adaptive == f.adaptive &&
+           g.keep_sign == f.keep_sign && g.sign_margin == f.sign_margin));
+  REQUIRE((g.alpha == f.alpha && g.beta == f.beta && g.kappa == f.kappa));
+  REQUIRE((g.q_a == f.q_a && g.q_w == f.q_w && g.q_dw == f.q_dw));
+  REQUIRE((g.init_std_a == f.init_std_a && g.init_std_w == f.init_std_w && g.init_std_dw == f.init_std_dw));
+  REQUIRE((g.max_gap == f.max_gap && g.settle_time == f.settle_time));
+  const HealthConfig h, &k = c.health;
+  REQUIRE((k.max_abs == h.max_abs && k.full_scale == h.full_scale && k.clip_samples == h.clip_samples &&
+           k.stuck_samples == h.stuck_samples && k.recover_samples == h.recover_samples &&
+           k.nis_window == h.nis_window && k.nis_limit == h.nis_limit));
+  const RealtimeConfig r;
+  REQUIRE((c.realtime.priority == r.priority && c.realtime.cpu == r.cpu && c.realtime.mlockall == r.mlockall));
+  REQUIRE(c.smoothing.lag == SmoothingConfig{}.lag);
+  REQUIRE(c.sensors.size() >= 12);
+}
+
 TEST_CASE("the example hardware configs load", "[hal][config]") {
   const Config spi = parse_config(read("config/spi-4x-adxl355.yaml"), "spi.yaml");
   REQUIRE(spi.backend.type == "spi");
