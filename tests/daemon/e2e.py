@@ -784,9 +784,13 @@ def test_realtime_cpu():
     for tid in os.listdir("/proc/%d/task" % pid):
         with open("/proc/%d/task/%s/comm" % (pid, tid)) as f:
             name = f.read().strip()
+        if tid == str(pid):
+            name = "main (socket)"  # by thread id: a sanitizer's own threads share its name
+        elif not name.startswith("gfimu-"):
+            continue
         with open("/proc/%d/task/%s/status" % (pid, tid)) as f:
             allowed[name] = [l.split(":")[1].strip() for l in f if l.startswith("Cpus_allowed_list")][0]
-    for name in ("gfimud", "gfimu-estimate", "gfimu-backend"):
+    for name in ("main (socket)", "gfimu-estimate", "gfimu-backend"):
         check(allowed.get(name) == str(cpu), "thread %s: Cpus_allowed_list %r, want '%d' (all: %r)"
               % (name, allowed.get(name), cpu, allowed))
     c = Conn(sock)
