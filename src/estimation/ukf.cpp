@@ -192,7 +192,6 @@ void Ukf<N>::predict(double dt) {
     P_.template topRows<3>() += dt * P_.template bottomRows<3>();
     P_.template leftCols<3>() += dt * P_.template rightCols<3>();
   }
-  F_dt_ = dt;
   // Q: v_dw enters dw directly and w through dT (eq. 4).
   last_dt_ = dt;
   const double qa = cfg_.q_a * cfg_.q_a * dt * noise_scale_a();
@@ -218,10 +217,10 @@ void Ukf<N>::predict(double dt) {
 template <int N>
 XMat Ukf<N>::last_F() const {
   XMat F = XMat::Identity();
-  F.template block<3, 3>(kFW, kFDw).diagonal().setConstant(F_dt_);
+  F.template block<3, 3>(kFW, kFDw).diagonal().setConstant(last_dt_);
   if (cfg_.rotating_a) {
-    F.template block<3, 3>(kFA, kFA) = Eigen::Matrix3d::Identity() - F_dt_ * skew(F_w_);
-    F.template block<3, 3>(kFA, kFW) = F_dt_ * skew(F_a_);
+    F.template block<3, 3>(kFA, kFA) = Eigen::Matrix3d::Identity() - last_dt_ * skew(F_w_);
+    F.template block<3, 3>(kFA, kFW) = last_dt_ * skew(F_a_);
   }
   return F;
 }
@@ -303,11 +302,7 @@ bool Ukf<N>::update(const YVec& y) {
     }
     // Fast attack (a surprising innovation raises the noise at once), slow release over
     // adapt_tau, so that the onset of a fast movement is not lagged.
-    if (last_dt_ != decay_dt_) {  // a fixed rate computes the exponential once
-      decay_dt_ = last_dt_;
-      decay_ = std::exp(-last_dt_ / cfg_.adapt_tau);
-    }
-    const double decay = decay_;
+    const double decay = std::exp(-last_dt_ / cfg_.adapt_tau);
     eps_a_ = std::max(ea / 3.0 * noise_scale_a(), 1.0 + (eps_a_ - 1.0) * decay);
     eps_dw_ = std::max(edw / 3.0 * noise_scale_dw(), 1.0 + (eps_dw_ - 1.0) * decay);
   }

@@ -125,9 +125,7 @@ class Ukf {
   double nis_ = 0.0;
   double eps_a_ = 1.0, eps_dw_ = 1.0;  // averaged normalised innovations (adaptive noise)
   double last_dt_ = 0.0;
-  double decay_dt_ = -1.0, decay_ = 0.0;  // exp(-dT / adapt_tau) for the dT it was taken at
-  double F_dt_ = 0.0;            // last_F(): dT of the last predict (0: none yet)
-  Vec3 F_w_ = Vec3::Zero(), F_a_ = Vec3::Zero();  // and w, a_B before it (rotating_a)
+  Vec3 F_w_ = Vec3::Zero(), F_a_ = Vec3::Zero();  // last_F(): w, a_B before the last predict
   UkfCounters counters_;
 };
 
