@@ -7,6 +7,7 @@
 #include <charconv>
 #include <cstring>
 #include <ctime>
+#include <iterator>
 
 namespace gfimu::daemon {
 
@@ -114,19 +115,61 @@ std::string_view raw_member(std::string_view line, std::string_view key) {
 }
 }  // namespace
 
-const char* state_csv_header() {
-  return "t,seq,ax,ay,az,wx,wy,wz,dwx,dwy,dwz,sd_ax,sd_ay,sd_az,sd_wx,sd_wy,sd_wz,sd_dwx,sd_dwy,sd_dwz,flags\n";
+namespace {
+constexpr const char* kStateKeys[] = {"t", "seq", "a", "w", "dw", "a_std", "w_std", "dw_std", "flag_bits",
+                                      "sign_conf", "q", "rpy", "yaw_std", "nis"};
+constexpr const char* kSmoothedKeys[] = {"seq", "t", "a", "w", "dw", "a_std", "w_std", "dw_std"};
+constexpr int kSmoothedFields = 2 + 6 * 3;
+
+// The "smoothed" object of a STATE line ("" when it is null or absent). It is the last
+// member, so everything from its opening brace on belongs to it.
+std::string_view smoothed_member(std::string_view line) {
+  constexpr std::string_view pat = "\"smoothed\":";
+  const auto p = line.find(pat);
+  if (p == std::string_view::npos || p + pat.size() >= line.size() || line[p + pat.size()] != '{') return {};
+  return line.substr(p + pat.size());
 }
 
-bool state_csv_row(std::string_view line, std::string& out) {
-  if (message_class(line) != "STATE") return false;
-  std::string row;
-  const char* keys[] = {"t", "seq", "a", "w", "dw", "a_std", "w_std", "dw_std", "flag_bits"};
-  for (const char* k : keys) {
-    const std::string_view v = raw_member(line, k);
+bool append_members(std::string_view obj, const char* const* keys, std::size_t n, std::string& row) {
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::string_view v = raw_member(obj, keys[i]);
     if (v.empty()) return false;
     if (!row.empty()) row.push_back(',');
     row.append(v);
+  }
+  return true;
+}
+}  // namespace
+
+std::string state_csv_header(bool smoothed) {
+  std::string h =
+      "t,seq,ax,ay,az,wx,wy,wz,dwx,dwy,dwz,sd_ax,sd_ay,sd_az,sd_wx,sd_wy,sd_wz,sd_dwx,sd_dwy,sd_dwz,flags,"
+      "p_sign_wx,p_sign_wy,p_sign_wz,qw,qx,qy,qz,roll,pitch,yaw,yaw_std,nis";
+  if (smoothed) {
+    h += ",s_seq,s_t,s_ax,s_ay,s_az,s_wx,s_wy,s_wz,s_dwx,s_dwy,s_dwz,s_sd_ax,s_sd_ay,s_sd_az,s_sd_wx,s_sd_wy,s_sd_wz,"
+         "s_sd_dwx,s_sd_dwy,s_sd_dwz";
+  }
+  h.push_back('\n');
+  return h;
+}
+
+bool state_has_smoothed(std::string_view line) { return line.find("\"smoothed\":") != std::string_view::npos; }
+
+bool state_csv_row(std::string_view line, std::string& out, bool smoothed) {
+  if (message_class(line) != "STATE") return false;
+  std::string row;
+  // The top-level members all come before "smoothed", so the first match is theirs.
+  if (!append_members(line, kStateKeys, std::size(kStateKeys), row)) return false;
+  if (smoothed) {
+    const std::string_view sm = smoothed_member(line);
+    if (sm.empty()) {
+      row.append(kSmoothedFields, ',');  // null or absent: empty fields
+    } else {
+      std::string s;
+      if (!append_members(sm, kSmoothedKeys, std::size(kSmoothedKeys), s)) return false;
+      row.push_back(',');
+      row += s;
+    }
   }
   out += row;
   out.push_back('\n');

@@ -39,9 +39,14 @@ std::string message_class(std::string_view line);
 // A string member of a protocol line (for ERROR's "message"), unescaped only for \" and \\.
 std::string string_member(std::string_view line, std::string_view key);
 
-// CSV for gfimuctl watch --csv.
-const char* state_csv_header();  // "t,seq,ax,...,sd_dwz,flags\n"
-// One CSV row from a STATE line; false if the line is not a well-formed STATE.
-bool state_csv_row(std::string_view line, std::string& out);
+// CSV for gfimuctl watch --csv: the columns of gfimu-replay's estimate CSV with the
+// sample counter after t (t,seq,ax,...,sd_dwz,flags,p_sign_w*,q*,roll,pitch,yaw,yaw_std,nis),
+// then, with `smoothed`, the fixed-lag smoothed state as s_seq,s_t,s_ax,...,s_sd_dwz.
+std::string state_csv_header(bool smoothed);
+// Whether a STATE line carries the "smoothed" member (the daemon runs smoothing.lag > 0).
+bool state_has_smoothed(std::string_view line);
+// One CSV row from a STATE line; false if the line is not a well-formed STATE. With
+// `smoothed`, a STATE whose "smoothed" is null or absent gets empty smoothed fields.
+bool state_csv_row(std::string_view line, std::string& out, bool smoothed = false);
 
 }  // namespace gfimu::daemon

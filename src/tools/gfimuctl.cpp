@@ -17,7 +17,9 @@ constexpr const char* kUsage =
     "  status                           the daemon's STATUS\n"
     "  config                           geometry and calibration summary (CONFIG)\n"
     "\n"
-    "Prints protocol JSON, one object per line (pipe into jq), or CSV rows with --csv.\n"
+    "Prints protocol JSON, one object per line (pipe into jq), or CSV rows with --csv:\n"
+    "gfimu-replay's estimate columns with seq after t, then the smoothed state\n"
+    "(s_seq,s_t,s_ax,...) when the daemon publishes one (empty fields while it has none).\n"
     "PATH defaults to /run/gfimu/gfimu.sock. --timeout: seconds to wait for a reply\n"
     "(default 5; for watch, the longest gap between states, default 10; 0 = forever).\n"
     "Exit status: 0 ok, 1 daemon not reachable or replied ERROR, 2 usage.\n";
@@ -79,7 +81,8 @@ int main(int argc, char** argv) {
 
     Client client(path);
     client.send_line(request);
-    if (csv) std::fputs(state_csv_header(), stdout);
+    // The CSV header comes with the first STATE, which shows whether the daemon smooths.
+    bool header = false, smoothed = false;
     unsigned long long got = 0;
     std::string row;
     for (;;) {
@@ -89,8 +92,13 @@ int main(int argc, char** argv) {
       if (cls == "ERROR") return fail("gfimud: " + string_member(*line, "message"));
       if (cls != want) continue;  // VERSION, the WATCH acknowledgement
       if (csv) {
+        if (!header) {
+          smoothed = state_has_smoothed(*line);
+          std::fputs(state_csv_header(smoothed).c_str(), stdout);
+          header = true;
+        }
         row.clear();
-        if (state_csv_row(*line, row)) std::fputs(row.c_str(), stdout);
+        if (state_csv_row(*line, row, smoothed)) std::fputs(row.c_str(), stdout);
       } else {
         std::fwrite(line->data(), 1, line->size(), stdout);
         std::fputc('\n', stdout);

@@ -278,10 +278,26 @@ def test_requests():
         lines = r.stdout.splitlines()
         check(r.returncode == 0 and len(lines) == 1 and parse(lines[0])["class"] == cls,
               "gfimuctl %s: rc %d out %r err %r" % (cmd, r.returncode, r.stdout[:200], r.stderr))
-    r = run([binary("gfimuctl"), "--socket", sock, "watch", "-n", "5", "--csv"])
+    # watch --csv: gfimu-replay's estimate columns with seq after t, and the same numbers.
+    est = os.path.join(WORK, "q.est.csv")
+    rr = run([tool("gfimu-replay"), "--config", ARGS.plan, "--input", log, "--output", est, "--quiet"])
+    check(rr.returncode == 0, "gfimu-replay failed: " + rr.stderr)
+    with open(est) as f:
+        est_header = f.readline().strip().split(",")
+        est_rows = {float(l.split(",")[0]): [float(v) for v in l.strip().split(",")] for l in f}
+    r = run([binary("gfimuctl"), "--socket", sock, "watch", "-n", "20", "--csv"])
     lines = r.stdout.splitlines()
-    check(r.returncode == 0 and len(lines) == 6 and lines[0].startswith("t,seq,ax,"), "watch --csv: %r" % r.stdout)
-    check(all(len(l.split(",")) == 21 for l in lines), "CSV rows of 21 columns")
+    check(r.returncode == 0 and len(lines) == 21, "watch --csv: %r" % r.stdout[:300])
+    header = lines[0].split(",")
+    check(header == est_header[:1] + ["seq"] + est_header[1:], "watch --csv header %r vs gfimu-replay's %r" % (header, est_header))
+    for l in lines[1:]:
+        v = [float(x) for x in l.split(",")]
+        check(len(v) == len(header) and v[0] in est_rows, "watch --csv row %r" % l)
+        ref = est_rows[v[0]]
+        for i, name in enumerate(est_header):
+            got = v[0] if i == 0 else v[i + 1]
+            if name != "flags":
+                check(close(got, ref[i]), "watch --csv t=%r %s: %r vs gfimu-replay %r" % (v[0], name, got, ref[i]))
     r = run([binary("gfimuctl"), "--socket", sock, "frobnicate"])
     check(r.returncode == 2 and "unknown command" in r.stderr, "gfimuctl bad command: %r" % r.stderr)
     rc, _ = d.stop()
@@ -1117,10 +1133,20 @@ def test_smoothed_state():
             check(close(v, x[i]), "t=%r smoothed x[%d]: daemon %r vs replay --smooth %r" % (m["t"], i, v, x[i]))
         for i, v in enumerate(m["a_std"] + m["w_std"] + m["dw_std"]):
             check(close(v, sd[i], 1e-8), "t=%r smoothed sd[%d]: daemon %r vs replay --smooth %r" % (m["t"], i, v, sd[i]))
-    r = run([binary("gfimuctl"), "--socket", sock, "watch", "-n", "3", "--csv"])
+    # watch --csv appends the smoothed state: s_seq, s_t, s_ax, ... (the same numbers).
+    r = run([binary("gfimuctl"), "--socket", sock, "watch", "-n", "20", "--csv"])
     lines = r.stdout.splitlines()
-    check(r.returncode == 0 and len(lines) == 4 and all(len(l.split(",")) == 21 for l in lines),
-          "watch --csv with smoothing: %r" % r.stdout)
+    header = lines[0].split(",") if lines else []
+    check(r.returncode == 0 and len(lines) == 21 and header[33:36] == ["s_seq", "s_t", "s_ax"] and len(header) == 53
+          and header[-1] == "s_sd_dwz", "watch --csv with smoothing: %r" % r.stdout[:400])
+    for l in lines[1:]:
+        v = l.split(",")
+        check(len(v) == 53 and v[34] != "", "watch --csv smoothed fields: %r" % l)
+        check(int(v[33]) == int(v[1]) - 5, "watch --csv s_seq %r for seq %r" % (v[33], v[1]))
+        x, sd, _ = rows[float(v[34])]
+        for i in range(9):
+            check(close(float(v[35 + i]), x[i]) and close(float(v[44 + i]), sd[i], 1e-8),
+                  "watch --csv smoothed column %d at t=%r" % (i, v[34]))
     rc, _ = d.stop()
     check(rc == 0, "exit status %r" % rc)
     print("ok: no \"smoothed\" by default; with lag 0.02 s, %d smoothed states equal gfimu-replay --smooth --lag" % len(got))

@@ -4,6 +4,7 @@
 
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <string>
@@ -89,12 +90,26 @@ TEST_CASE("a STATE line carries seq, t, a, w, dw, their stds and named flags", "
                                     "\"dw\":[6.5,7.5,8.5],\"a_std\":[0.01,0.02,0.03]"));
   CHECK_THAT(out, Catch::Contains("\"flags\":[\"initialising\",\"degraded\"],\"flag_bits\":257,\"nis\":3.25"));
 
-  SECTION("the CSV row of gfimuctl --csv copies the numbers unchanged") {
+  SECTION("the CSV row of gfimuctl --csv copies the numbers unchanged, in the header's order") {
+    s.sign_conf = {0.75, 0.5, 1.0};
+    s.q = {0.5, -0.5, 0.25, 0.125};
+    s.rpy = {0.1, -0.2, 3.0};
+    s.yaw_std = 0.04;
+    out.clear();
+    format_state(out, s);
     std::string row;
     REQUIRE(state_csv_row(out, row));
-    CHECK_THAT(row, Catch::StartsWith("0.1,42,0.5,1.5,2.5,3.5,4.5,5.5,6.5,7.5,8.5,0.01,0.02,0.03,"));
-    CHECK_THAT(row, Catch::EndsWith(",257\n"));
+    CHECK(row ==
+          "0.1,42,0.5,1.5,2.5,3.5,4.5,5.5,6.5,7.5,8.5,0.01,0.02,0.03,0.04,0.05,0.06,0.07,0.08,0.09,257,"
+          "0.75,0.5,1,0.5,-0.5,0.25,0.125,0.1,-0.2,3,0.04,3.25\n");
+    const std::string header = state_csv_header(false);
+    CHECK(header ==
+          "t,seq,ax,ay,az,wx,wy,wz,dwx,dwy,dwz,sd_ax,sd_ay,sd_az,sd_wx,sd_wy,sd_wz,sd_dwx,sd_dwy,sd_dwz,flags,"
+          "p_sign_wx,p_sign_wy,p_sign_wz,qw,qx,qy,qz,roll,pitch,yaw,yaw_std,nis\n");
+    CHECK(std::count(row.begin(), row.end(), ',') == std::count(header.begin(), header.end(), ','));
+    CHECK_FALSE(state_has_smoothed(out));
     CHECK(message_class(out) == "STATE");
+    CHECK_FALSE(state_csv_row("{\"class\":\"STATE\",\"seq\":1}", row));  // members missing
   }
   SECTION("\"smoothed\" only with smoothing: null until a state exists, then an object at the end") {
     CHECK(out.find("smoothed") == std::string::npos);
@@ -114,6 +129,21 @@ TEST_CASE("a STATE line carries seq, t, a, w, dw, their stds and named flags", "
     std::string row;
     REQUIRE(state_csv_row(with, row));
     CHECK_THAT(row, Catch::StartsWith("0.1,42,0.5,1.5,2.5,"));  // the zero-lag state, not the smoothed one
+    CHECK_THAT(row, Catch::EndsWith(",257,0,0,0,0,0,0,0,0,0,0,0,3.25\n"));  // no smoothed columns unasked
+    CHECK(state_has_smoothed(with));
+    CHECK(state_has_smoothed(none));
+    const std::string header = state_csv_header(true);
+    const auto commas = std::count(header.begin(), header.end(), ',');
+    CHECK_THAT(header, Catch::EndsWith(",nis,s_seq,s_t,s_ax,s_ay,s_az,s_wx,s_wy,s_wz,s_dwx,s_dwy,s_dwz,s_sd_ax,s_sd_ay,"
+                                       "s_sd_az,s_sd_wx,s_sd_wy,s_sd_wz,s_sd_dwx,s_sd_dwy,s_sd_dwz\n"));
+    row.clear();
+    REQUIRE(state_csv_row(with, row, true));
+    CHECK_THAT(row, Catch::EndsWith(",3.25,37,0.08,0,0,0,2,0,0,0,0,0,0,0,0,0,0,0,0,0,0.25\n"));
+    CHECK(std::count(row.begin(), row.end(), ',') == commas);
+    row.clear();
+    REQUIRE(state_csv_row(none, row, true));  // null: empty smoothed fields
+    CHECK_THAT(row, Catch::EndsWith(",3.25,,,,,,,,,,,,,,,,,,,,\n"));
+    CHECK(std::count(row.begin(), row.end(), ',') == commas);
   }
 }
 
