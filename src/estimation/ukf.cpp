@@ -82,9 +82,55 @@ void subtract_gram(const BMat& B, XMat& P, std::integer_sequence<int, J...>) {
   (subtract_gram_column<J>(B, P), ...);
 }
 
+// P = (P + P^T) / 2, entry by entry over one triangle: the diagonal stays as it is (x + x
+// and the halving are exact) and both entries of a pair get the same 0.5 (a + b).
+template <int N, int I, int J, typename Mat>
+void symmetrise_from(Mat& P) {  // fixed size: the pairs (I, J), (I + 1, J), ... unrolled
+  if constexpr (J < N) {
+    if constexpr (I < N) {
+      const double v = 0.5 * (P(I, J) + P(J, I));
+      P(I, J) = v;
+      P(J, I) = v;
+      symmetrise_from<N, I + 1, J>(P);
+    } else {
+      symmetrise_from<N, J + 2, J + 1>(P);
+    }
+  }
+}
 template <typename Mat>
 void symmetrise(Mat& P) {
-  P = (0.5 * (P + P.transpose())).eval();
+  if constexpr (Mat::RowsAtCompileTime != Eigen::Dynamic) {
+    symmetrise_from<Mat::RowsAtCompileTime, 1, 0>(P);
+  } else {
+    for (Eigen::Index j = 0; j < P.cols(); ++j) {
+      for (Eigen::Index i = j + 1; i < P.rows(); ++i) {
+        const double v = 0.5 * (P(i, j) + P(j, i));
+        P(i, j) = v;
+        P(j, i) = v;
+      }
+    }
+  }
+}
+
+// chol(A) of a 3x3 symmetric matrix: the operations of Eigen's LLT<Matrix3d>
+// (llt_inplace::unblocked, LLT.h) in its order, without its copies and L1 norm. False
+// where LLT fails (a pivot <= 0); L then holds the partial factor as LLT's would.
+bool cholesky3(const Eigen::Matrix3d& A, Eigen::Matrix3d& L) {
+  L << A(0, 0), 0, 0, A(1, 0), A(1, 1), 0, A(2, 0), A(2, 1), A(2, 2);
+  double x = L(0, 0);
+  if (x <= 0.0) return false;
+  L(0, 0) = x = std::sqrt(x);
+  L(1, 0) /= x;
+  L(2, 0) /= x;
+  x = L(1, 1) - L(1, 0) * L(1, 0);
+  if (x <= 0.0) return false;
+  L(1, 1) = x = std::sqrt(x);
+  L(2, 1) -= L(2, 0) * L(1, 0);
+  L(2, 1) /= x;
+  x = L(2, 2) - (L(2, 0) * L(2, 0) + L(2, 1) * L(2, 1));
+  if (x <= 0.0) return false;
+  L(2, 2) = std::sqrt(x);
+  return true;
 }
 
 // Permutation between [w, a, dw] (filter) and [a, w, dw] (published): swap the first two
@@ -252,13 +298,12 @@ bool Ukf<N>::update(const YVec& y) {
 
   // The sigma points are x and x +- gamma L_i, L = chol(P) in the order [w, a, dw]: only
   // L_0..L_2 move w, and their w-block is chol(P_ww).
-  Eigen::LLT<Eigen::Matrix3d> lw(P_.template topLeftCorner<3, 3>());
-  if (lw.info() != Eigen::Success || !(P_.diagonal().array() > 0.0).all()) {
+  Eigen::Matrix3d Lw;
+  if (!cholesky3(P_.template topLeftCorner<3, 3>(), Lw) || !(P_.diagonal().array() > 0.0).all()) {
     repair_P();
     clean = false;
-    lw.compute(P_.template topLeftCorner<3, 3>());
+    cholesky3(P_.template topLeftCorner<3, 3>(), Lw);
   }
-  const Eigen::Matrix3d Lw = lw.matrixL();
   const Eigen::Matrix3d Pww = P_.template topLeftCorner<3, 3>();
   const Vec3 m = x_.template segment<3>(kFW);
   const Vec6 p(Pww(0, 0), Pww(1, 1), Pww(2, 2), Pww(0, 1), Pww(0, 2), Pww(1, 2));
@@ -326,7 +371,11 @@ bool Ukf<N>::update(const YVec& y) {
     for (int k = 0; k < i; ++k) B.row(i) -= L(i, k) * B.row(k);
     B.row(i) /= L(i, i);
   }
-  x_.noalias() += B.template leftCols<kXDim>().transpose() * B.col(kXDim);
+  // x += B_x^T b_nu: each entry's 12 products summed in order from zero, then added to x, as
+  // Eigen's column-major GEMV kernel does (GeneralMatrixVector.h), along B's rows at once.
+  XVec dx = XVec::Zero();
+  for (int k = 0; k < kZDim; ++k) dx += B.row(k).template head<kXDim>().transpose() * B(k, kXDim);
+  x_ += dx;
   // P - B_x^T B_x, lower triangle, then mirrored (P stays exactly symmetric).
   subtract_gram(B, P_, std::make_integer_sequence<int, kXDim>{});
   nis_ = B.col(kXDim).squaredNorm();
