@@ -22,12 +22,21 @@ bool SensorHealth::observe(std::span<const double> y) noexcept {
   if (have_last_) {
     for (int i = 0; i < n; ++i) any_changed |= y[static_cast<std::size_t>(i)] != last_[static_cast<std::size_t>(i)];
   }
+  const double full_scale = cfg_.full_scale;
   for (int i = 0; i < n; ++i) {
     const auto k = static_cast<std::size_t>(i);
     const double v = y[k];
     const bool same = have_last_ && v == last_[k];
+    const bool clip = full_scale > 0.0 && std::fabs(v) >= full_scale;
+    if (!same && !clip && fault_[k] == SensorFault::kNone) {
+      // The usual case, a healthy sensor that moved: both counters restart, nothing else
+      // can change (what the general path below does with same = clip = false).
+      same_[k] = 0;
+      clipped_[k] = 0;
+      last_[k] = v;
+      continue;
+    }
     same_[k] = (same && any_changed) ? same_[k] + 1 : (same ? same_[k] : 0);
-    const bool clip = cfg_.full_scale > 0.0 && std::fabs(v) >= cfg_.full_scale;
     clipped_[k] = clip ? clipped_[k] + 1 : 0;
     last_[k] = v;
     const bool stuck_now = cfg_.stuck_samples > 0 && same_[k] >= cfg_.stuck_samples;

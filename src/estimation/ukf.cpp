@@ -82,6 +82,20 @@ void subtract_gram(const BMat& B, XMat& P, std::integer_sequence<int, J...>) {
   (subtract_gram_column<J>(B, P), ...);
 }
 
+// Row I of B = L^-1 B by forward substitution, B(I,:) = (B(I,:) - sum_k L(I,k) B(k,:)) /
+// L(I,I), k in increasing order, the row held in registers instead of stored after each k.
+template <int I>
+void forward_row(const ZMat& L, BMat& B) {
+  Eigen::Matrix<double, 1, kXDim + 1> acc = B.row(I);
+  for (int k = 0; k < I; ++k) acc -= L(I, k) * B.row(k);
+  B.row(I) = acc / L(I, I);
+}
+
+template <int... I>
+void forward_substitute(const ZMat& L, BMat& B, std::integer_sequence<int, I...>) {
+  (forward_row<I>(L, B), ...);
+}
+
 // P = (P + P^T) / 2, entry by entry over one triangle: the diagonal stays as it is (x + x
 // and the halving are exact) and both entries of a pair get the same 0.5 (a + b).
 template <int N, int I, int J, typename Mat>
@@ -330,12 +344,12 @@ bool Ukf<N>::update(const YVec& y) {
     const Vec6 r = gamma2_ * quad(Lw.col(i)) - p;
     Pqq.noalias() += (2.0 * wi_) * r * r.transpose();
   }
-  ZMat S;
-  S.template topLeftCorner<6, 6>() = P_.template bottomRightCorner<6, 6>();
-  S.template topRightCorner<6, 6>() = Pxz.template bottomRightCorner<6, 6>();
-  S.template bottomLeftCorner<6, 6>() = Pxz.template bottomRightCorner<6, 6>().transpose();
-  S.template bottomRightCorner<6, 6>() = Pqq;
-  S += Rz_;
+  ZMat S;  // [P_ll Pxz_lq; Pxz_lq^T Pqq] + Rz, each block and its Rz in one pass
+  S.template topLeftCorner<6, 6>() = P_.template bottomRightCorner<6, 6>() + Rz_.template topLeftCorner<6, 6>();
+  S.template topRightCorner<6, 6>() = Pxz.template bottomRightCorner<6, 6>() + Rz_.template topRightCorner<6, 6>();
+  S.template bottomLeftCorner<6, 6>() =
+      Pxz.template bottomRightCorner<6, 6>().transpose() + Rz_.template bottomLeftCorner<6, 6>();
+  S.template bottomRightCorner<6, 6>() = Pqq + Rz_.template bottomRightCorner<6, 6>();
 
   if (cfg_.adaptive && last_dt_ > 0.0) {
     // Normalised innovations of the a_B and dw entries (per entry, ~1 when consistent).
@@ -367,10 +381,7 @@ bool Ukf<N>::update(const YVec& y) {
   BMat B;
   B.template leftCols<kXDim>() = Pxz.transpose();
   B.col(kXDim) = zhat_ - zbar;
-  for (int i = 0; i < kZDim; ++i) {
-    for (int k = 0; k < i; ++k) B.row(i) -= L(i, k) * B.row(k);
-    B.row(i) /= L(i, i);
-  }
+  forward_substitute(L, B, std::make_integer_sequence<int, kZDim>{});
   // x += B_x^T b_nu: each entry's 12 products summed in order from zero, then added to x, as
   // Eigen's column-major GEMV kernel does (GeneralMatrixVector.h), along B's rows at once.
   XVec dx = XVec::Zero();
