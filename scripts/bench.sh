@@ -56,23 +56,29 @@ if has replay; then
   "$BUILD/src/gfimu-sim" --config "$ROOT/config/paper-unit.yaml" --out "$W/ten" --motion table \
     --seconds 600 --rate 1000 >/dev/null 2>&1
   python3 - "$BUILD" "$ROOT" "$W" "$REPS" <<'PY'
-import re, statistics, subprocess, sys, time
+import os, re, statistics, subprocess, sys, time
 build, root, w, reps = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
 log = w + "/ten.csv"
 def wall(cmd):
     t0 = time.monotonic(); r = subprocess.run(cmd, capture_output=True, text=True, check=True)
     return time.monotonic() - t0, r.stderr
 cat = statistics.median(wall(["sh", "-c", "cat %s > /dev/null" % log])[0] for _ in range(reps))
-runs = [wall([build + "/src/gfimu-replay", "--config", root + "/config/paper-unit.yaml",
-              "--input", log, "--output", w + "/est.csv"]) for _ in range(reps)]
+def replay():
+    # A new output each run: replacing an existing 300 MB file adds the filesystem's freeing
+    # of its blocks (about 0.1 s here) to the rename, which is not the replay's work.
+    if os.path.exists(w + "/est.csv"):
+        os.remove(w + "/est.csv")
+    return wall([build + "/src/gfimu-replay", "--config", root + "/config/paper-unit.yaml",
+                 "--input", log, "--output", w + "/est.csv"])
+runs = [replay() for _ in range(reps)]
 t = statistics.median(r[0] for r in runs)
 cpu = [re.search(r"CPU ([\d.]+) s parse \+ format, ([\d.]+) s estimation", r[1]).groups() for r in runs]
 io = statistics.median(float(c[0]) for c in cpu); est = statistics.median(float(c[1]) for c in cpu)
 n = 600000
 print("| step | wall | samples/s |")
 print("|---|---|---|")
-print("| cat log > /dev/null (%.0f MB, page cache) | %.3f s | %.2f M |" % (__import__("os").path.getsize(log) / 1e6, cat, n / cat / 1e6))
-print("| gfimu-replay, whole process (CSV in, CSV out, fsync) | %.3f s | %.2f M |" % (t, n / t / 1e6))
+print("| cat log > /dev/null (%.0f MB, page cache) | %.3f s | %.2f M |" % (os.path.getsize(log) / 1e6, cat, n / cat / 1e6))
+print("| gfimu-replay, whole process (CSV in, new CSV out, fsync) | %.3f s | %.2f M |" % (t, n / t / 1e6))
 print("| of which CPU: parse + format thread | %.3f s | %.2f us/sample |" % (io, io / n * 1e6))
 print("| of which CPU: estimation thread | %.3f s | %.2f us/sample |" % (est, est / n * 1e6))
 PY

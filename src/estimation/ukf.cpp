@@ -82,20 +82,6 @@ void subtract_gram(const BMat& B, XMat& P, std::integer_sequence<int, J...>) {
   (subtract_gram_column<J>(B, P), ...);
 }
 
-// Row I of B = L^-1 B by forward substitution, B(I,:) = (B(I,:) - sum_k L(I,k) B(k,:)) /
-// L(I,I), k in increasing order, the row held in registers instead of stored after each k.
-template <int I>
-void forward_row(const ZMat& L, BMat& B) {
-  Eigen::Matrix<double, 1, kXDim + 1> acc = B.row(I);
-  for (int k = 0; k < I; ++k) acc -= L(I, k) * B.row(k);
-  B.row(I) = acc / L(I, I);
-}
-
-template <int... I>
-void forward_substitute(const ZMat& L, BMat& B, std::integer_sequence<int, I...>) {
-  (forward_row<I>(L, B), ...);
-}
-
 // P = (P + P^T) / 2, entry by entry over one triangle: the diagonal stays as it is (x + x
 // and the halving are exact) and both entries of a pair get the same 0.5 (a + b).
 template <int N, int I, int J, typename Mat>
@@ -381,7 +367,10 @@ bool Ukf<N>::update(const YVec& y) {
   BMat B;
   B.template leftCols<kXDim>() = Pxz.transpose();
   B.col(kXDim) = zhat_ - zbar;
-  forward_substitute(L, B, std::make_integer_sequence<int, kZDim>{});
+  for (int i = 0; i < kZDim; ++i) {
+    for (int k = 0; k < i; ++k) B.row(i) -= L(i, k) * B.row(k);
+    B.row(i) /= L(i, i);
+  }
   // x += B_x^T b_nu: each entry's 12 products summed in order from zero, then added to x, as
   // Eigen's column-major GEMV kernel does (GeneralMatrixVector.h), along B's rows at once.
   XVec dx = XVec::Zero();
