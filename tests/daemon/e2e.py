@@ -1139,14 +1139,20 @@ def test_smoothed_state():
     header = lines[0].split(",") if lines else []
     check(r.returncode == 0 and len(lines) == 21 and header[33:36] == ["s_seq", "s_t", "s_ax"] and len(header) == 53
           and header[-1] == "s_sd_dwz", "watch --csv with smoothing: %r" % r.stdout[:400])
+    smoothed_rows = 0
     for l in lines[1:]:
         v = l.split(",")
-        check(len(v) == 53 and v[34] != "", "watch --csv smoothed fields: %r" % l)
+        check(len(v) == 53, "watch --csv smoothed fields: %r" % l)
+        if v[33] == "":  # "smoothed": null (after a reset or a switch of hypothesis): all empty
+            check(all(f == "" for f in v[33:]), "watch --csv partly empty smoothed fields: %r" % l)
+            continue
+        smoothed_rows += 1
         check(int(v[33]) == int(v[1]) - 5, "watch --csv s_seq %r for seq %r" % (v[33], v[1]))
         x, sd, _ = rows[float(v[34])]
         for i in range(9):
             check(close(float(v[35 + i]), x[i]) and close(float(v[44 + i]), sd[i], 1e-8),
                   "watch --csv smoothed column %d at t=%r" % (i, v[34]))
+    check(smoothed_rows >= 10, "only %d of 20 watch --csv rows carry a smoothed state" % smoothed_rows)
     rc, _ = d.stop()
     check(rc == 0, "exit status %r" % rc)
     print("ok: no \"smoothed\" by default; with lag 0.02 s, %d smoothed states equal gfimu-replay --smooth --lag" % len(got))
