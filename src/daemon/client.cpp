@@ -1,9 +1,12 @@
 #include "daemon/client.hpp"
 
+#include "io/log_csv.hpp"
+
 #include <poll.h>
 #include <sys/socket.h>
 #include <sys/un.h>
 
+#include <algorithm>
 #include <charconv>
 #include <cstring>
 #include <ctime>
@@ -119,7 +122,9 @@ namespace {
 constexpr const char* kStateKeys[] = {"t", "seq", "a", "w", "dw", "a_std", "w_std", "dw_std", "flag_bits",
                                       "sign_conf", "q", "rpy", "yaw_std", "nis"};
 constexpr const char* kSmoothedKeys[] = {"seq", "t", "a", "w", "dw", "a_std", "w_std", "dw_std"};
-constexpr int kSmoothedFields = 2 + 6 * 3;
+// The smoothed columns: s_seq, then s_ before each of the estimate's t..sd_dwz.
+const std::size_t kSmoothedFields =
+    2 + static_cast<std::size_t>(std::count(kEstimateStateColumns.begin(), kEstimateStateColumns.end(), ','));
 
 // The "smoothed" object of a STATE line ("" when it is null or absent). It is the last
 // member, so everything from its opening brace on belongs to it.
@@ -142,12 +147,17 @@ bool append_members(std::string_view obj, const char* const* keys, std::size_t n
 }  // namespace
 
 std::string state_csv_header(bool smoothed) {
-  std::string h =
-      "t,seq,ax,ay,az,wx,wy,wz,dwx,dwy,dwz,sd_ax,sd_ay,sd_az,sd_wx,sd_wy,sd_wz,sd_dwx,sd_dwy,sd_dwz,flags,"
-      "p_sign_wx,p_sign_wy,p_sign_wz,qw,qx,qy,qz,roll,pitch,yaw,yaw_std,nis";
+  // gfimu-replay's columns with seq after t (kEstimateColumns starts "t,").
+  std::string h = "t,seq";
+  h += kEstimateColumns.substr(1);
   if (smoothed) {
-    h += ",s_seq,s_t,s_ax,s_ay,s_az,s_wx,s_wy,s_wz,s_dwx,s_dwy,s_dwz,s_sd_ax,s_sd_ay,s_sd_az,s_sd_wx,s_sd_wy,s_sd_wz,"
-         "s_sd_dwx,s_sd_dwy,s_sd_dwz";
+    h += ",s_seq";
+    for (std::size_t b = 0; b < kEstimateStateColumns.size();) {
+      const std::size_t e = std::min(kEstimateStateColumns.find(',', b), kEstimateStateColumns.size());
+      h += ",s_";
+      h += kEstimateStateColumns.substr(b, e - b);
+      b = e + 1;
+    }
   }
   h.push_back('\n');
   return h;

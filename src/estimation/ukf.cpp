@@ -84,13 +84,17 @@ void subtract_gram(const BMat& B, XMat& P, std::integer_sequence<int, J...>) {
 
 // P = (P + P^T) / 2, entry by entry over one triangle: the diagonal stays as it is (x + x
 // and the halving are exact) and both entries of a pair get the same 0.5 (a + b).
+template <typename Mat>
+void average_pair(Mat& P, Eigen::Index i, Eigen::Index j) {
+  const double v = 0.5 * (P(i, j) + P(j, i));
+  P(i, j) = v;
+  P(j, i) = v;
+}
 template <int N, int I, int J, typename Mat>
 void symmetrise_from(Mat& P) {  // fixed size: the pairs (I, J), (I + 1, J), ... unrolled
   if constexpr (J < N) {
     if constexpr (I < N) {
-      const double v = 0.5 * (P(I, J) + P(J, I));
-      P(I, J) = v;
-      P(J, I) = v;
+      average_pair(P, I, J);
       symmetrise_from<N, I + 1, J>(P);
     } else {
       symmetrise_from<N, J + 2, J + 1>(P);
@@ -103,11 +107,7 @@ void symmetrise(Mat& P) {
     symmetrise_from<Mat::RowsAtCompileTime, 1, 0>(P);
   } else {
     for (Eigen::Index j = 0; j < P.cols(); ++j) {
-      for (Eigen::Index i = j + 1; i < P.rows(); ++i) {
-        const double v = 0.5 * (P(i, j) + P(j, i));
-        P(i, j) = v;
-        P(j, i) = v;
-      }
+      for (Eigen::Index i = j + 1; i < P.rows(); ++i) average_pair(P, i, j);
     }
   }
 }

@@ -288,9 +288,8 @@ void LogWriter::row(double t, const double* y, const double* ref) {
 }
 
 EstimateWriter::EstimateWriter(const std::string& path) : file_(path) {
-  file_.write(
-      "t,ax,ay,az,wx,wy,wz,dwx,dwy,dwz,sd_ax,sd_ay,sd_az,sd_wx,sd_wy,sd_wz,sd_dwx,sd_dwy,sd_dwz,flags,p_sign_wx,p_sign_wy,p_sign_wz,"
-      "qw,qx,qy,qz,roll,pitch,yaw,yaw_std,nis\n");
+  file_.write(kEstimateColumns);
+  file_.write("\n");
 }
 
 namespace {

@@ -17,6 +17,7 @@
 #include <cstdint>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace gfimu {
@@ -104,6 +105,14 @@ class LogWriter {
   int precision_;
   std::string line_;
 };
+
+// The estimate CSV's columns (its header without the newline). gfimuctl watch --csv prints
+// the same columns (daemon/client.cpp).
+inline constexpr std::string_view kEstimateColumns =
+    "t,ax,ay,az,wx,wy,wz,dwx,dwy,dwz,sd_ax,sd_ay,sd_az,sd_wx,sd_wy,sd_wz,sd_dwx,sd_dwy,sd_dwz,flags,p_sign_wx,"
+    "p_sign_wy,p_sign_wz,qw,qx,qy,qz,roll,pitch,yaw,yaw_std,nis";
+// Its first columns, the time and the state with its standard deviations.
+inline constexpr std::string_view kEstimateStateColumns = kEstimateColumns.substr(0, kEstimateColumns.find(",flags"));
 
 // Writes estimates: t,ax,ay,az,wx,wy,wz,dwx,dwy,dwz (shortest exact round trip), then sd_*
 // (one std per state, 10 significant digits), flags.
