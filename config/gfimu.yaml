@@ -83,6 +83,12 @@ filter:
                        # eq. 4 (backward Euler); trapezoid the same rank-one noise with the
                        # trapezoid rule's gain; white_jerk continuous white jerk (docs/filter.md)
   rotating_a: true     # a_B rotates with the body (da/dt = a x w) instead of eq. 4's constant
+  linear_accel:        # a_B = g_B + a_lin: only g_B rotates, a_lin (the body's linear
+                       # acceleration) is three more states that revert to zero; false for
+                       # the 9-state filter (docs/filter.md, "Linear acceleration")
+    enabled: true
+    tau: 0.3           # s: how long a linear acceleration persists, > 0
+    std: 1.0           # m/s^2: its typical size, > 0
   adaptive: true       # innovation-adaptive a_B and dw noise; or a mapping:
                        # {enabled: true, tau: 0.03 (s, > 0), max: 100 (>= 1), dw: true}
   keep_sign: true      # a re-initialisation by the divergence test keeps the sign of w;
@@ -92,7 +98,8 @@ filter:
   beta: 2.0            # prior-distribution parameter, >= 0 (2 is optimal for Gaussians)
   kappa: 0.0           # secondary scaling; alpha^2 (9 + kappa) must be > 0
   process_noise:       # white-noise densities of eq. 4 (per-step variance q^2 dt)
-    a_B: 1.0           # (m/s^2)/sqrt(s): how fast a_B may change, >= 0
+    a_B: 0.2           # (m/s^2)/sqrt(s): how fast a_B (g_B under linear_accel) may change,
+                       # >= 0; 1.0 suits the 9-state filter (linear_accel: false)
     w: 0.0             # (rad/s)/sqrt(s): extra random walk on w beyond eq. 4 (0 = paper)
     dw: 1200.0         # (rad/s^2)/sqrt(s): how fast dw may change, >= 0
   initial_std:         # standard deviations around the direct solution (eq. 3) at start
@@ -100,6 +107,8 @@ filter:
     w: 1.0             # rad/s, > 0
     dw: 5.0            # rad/s^2, > 0
   max_gap: 0.5         # s: a longer gap between samples re-initialises the filter, > 0
+  sign_std_scale: 1.5  # the published sign confidence is Phi(|w| / (this x sd(w))): 1.5
+                       # calibrates it on hand-held motion (1 under model: paper), > 0
   observability_rate: 0.3  # rad/s (17 deg/s): below this |w| states carry the low_rate
                        # flag (w comes mostly from integrating dw), >= 0
   settle_time: 0.2     # s: states this young after (re)initialisation are flagged

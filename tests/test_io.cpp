@@ -233,11 +233,11 @@ TEST_CASE("config: filter.model selects gfimu's model or the paper's, keys overr
   };
   const FilterConfig g = parse_config(sensors_text(), "unit.yaml").filter;
   using I = FilterConfig::Integration;
-  REQUIRE((g.integration == I::kTrapezoid && g.rotating_a && g.adaptive && g.keep_sign));
+  REQUIRE((g.integration == I::kTrapezoid && g.rotating_a && g.adaptive && g.keep_sign && g.linear_accel));
   REQUIRE(g.q_dw == FilterConfig{}.q_dw);
   const FilterConfig p = with("  model: paper\n");
   REQUIRE(p.integration == I::kEuler);
-  REQUIRE_FALSE((p.rotating_a || p.adaptive || p.keep_sign));
+  REQUIRE_FALSE((p.rotating_a || p.adaptive || p.keep_sign || p.linear_accel));
   REQUIRE(p.q_a == 2.0);
   REQUIRE(p.q_dw == 5.0);
   const FilterConfig p2 = with("  model: paper\n  process_noise: {dw: 3000}\n  integration: white_jerk\n");
@@ -253,6 +253,16 @@ TEST_CASE("config: filter.model selects gfimu's model or the paper's, keys overr
   REQUIRE_FALSE(with("  keep_sign: {enabled: false}\n").keep_sign);
   REQUIRE_THAT(error_of([&] { with("  keep_sign: {margin: -1}\n"); }), Catch::Contains("filter.keep_sign.margin"));
   REQUIRE_THAT(error_of([&] { with("  keep_sign: {margn: 1}\n"); }), Catch::Contains("margn"));
+  REQUIRE_FALSE(with("  linear_accel: false\n").linear_accel);
+  REQUIRE(p.sign_std_scale == 1.0);
+  REQUIRE(with("  model: paper\n  sign_std_scale: 2\n").sign_std_scale == 2.0);
+  REQUIRE_THAT(error_of([&] { with("  sign_std_scale: 0\n"); }), Catch::Contains("filter.sign_std_scale"));
+  const FilterConfig g4 = with("  linear_accel: {tau: 0.5, std: 2}\n");
+  REQUIRE((g4.linear_accel && g4.lin_tau == 0.5 && g4.lin_std == 2.0));
+  REQUIRE_FALSE(with("  linear_accel: {enabled: false, tau: 1}\n").linear_accel);
+  REQUIRE_THAT(error_of([&] { with("  linear_accel: {tau: 0}\n"); }), Catch::Contains("filter.linear_accel.tau"));
+  REQUIRE_THAT(error_of([&] { with("  linear_accel: {std: -1}\n"); }), Catch::Contains("filter.linear_accel.std"));
+  REQUIRE_THAT(error_of([&] { with("  linear_accel: {sd: 1}\n"); }), Catch::Contains("sd"));
   REQUIRE_THAT(error_of([&] { with("  integration: simpson\n"); }), Catch::Contains("filter.integration"));
   REQUIRE_THAT(error_of([&] { with("  model: kalman\n"); }), Catch::Contains("filter.model"));
 }

@@ -50,29 +50,30 @@ struct Rms {
 TEST_CASE("the RTS smoother equals the batch least-squares solution of a linear Gaussian model", "[smoother]") {
   // A Kalman filter on eq. 4 with a random linear observation: the smoothed means and
   // variances must equal the joint posterior of all states given all measurements.
-  constexpr int T = 40, M = 12;
+  // The smoother's own dimension (12: the state under filter.linear_accel).
+  constexpr int T = 40, M = 12, kS = kFMaxDim;
   const double dt = 0.01;
   std::mt19937_64 rng(3);
   std::normal_distribution<double> n01(0, 1);
-  XMat F = XMat::Identity();
+  SMat F = SMat::Identity();
   F.block<3, 3>(kFW, kFDw).diagonal().setConstant(dt);
-  XMat Q = XMat::Zero();
-  Q.diagonal() << 0.01, 0.02, 0.03, 0.05, 0.05, 0.05, 0.5, 0.4, 0.3;
+  SMat Q = SMat::Zero();
+  Q.diagonal() << 0.01, 0.02, 0.03, 0.05, 0.05, 0.05, 0.5, 0.4, 0.3, 0.02, 0.03, 0.04;
   Q(0, 6) = Q(6, 0) = 0.002;
-  Eigen::Matrix<double, M, kXDim> H;
+  Eigen::Matrix<double, M, kS> H;
   for (int i = 0; i < M; ++i)
-    for (int j = 0; j < kXDim; ++j) H(i, j) = n01(rng);
+    for (int j = 0; j < kS; ++j) H(i, j) = n01(rng);
   const Eigen::Matrix<double, M, 1> Rd = Eigen::Matrix<double, M, 1>::Constant(0.3);
-  const XVec m0 = XVec::Constant(0.5);
-  const XMat P0 = XMat::Identity() * 2.0;
-  const Eigen::LLT<XMat> lq(Q);
-  XVec x = m0 + Eigen::LLT<XMat>(P0).matrixL() * XVec::NullaryExpr([&] { return n01(rng); });
+  const SVec m0 = SVec::Constant(0.5);
+  const SMat P0 = SMat::Identity() * 2.0;
+  const Eigen::LLT<SMat> lq(Q);
+  SVec x = m0 + Eigen::LLT<SMat>(P0).matrixL() * SVec::NullaryExpr([&] { return n01(rng); });
   std::vector<Eigen::Matrix<double, M, 1>> ys;
   RtsSmoother rts;
-  XVec xf = m0;
-  XMat Pf = P0;
+  SVec xf = m0;
+  SMat Pf = P0;
   for (int k = 0; k < T; ++k) {
-    if (k > 0) x = F * x + lq.matrixL() * XVec::NullaryExpr([&] { return n01(rng); });
+    if (k > 0) x = F * x + lq.matrixL() * SVec::NullaryExpr([&] { return n01(rng); });
     Eigen::Matrix<double, M, 1> y = H * x;
     for (int i = 0; i < M; ++i) y(i) += std::sqrt(Rd(i)) * n01(rng);
     ys.push_back(y);
@@ -81,10 +82,10 @@ TEST_CASE("the RTS smoother equals the batch least-squares solution of a linear 
     r.seq = static_cast<std::uint64_t>(k);
     r.segment_start = k == 0;
     r.F = F;
-    r.x_pred = k == 0 ? m0 : XVec(F * xf);
-    r.P_pred = k == 0 ? P0 : XMat(F * Pf * F.transpose() + Q);
+    r.x_pred = k == 0 ? m0 : SVec(F * xf);
+    r.P_pred = k == 0 ? P0 : SMat(F * Pf * F.transpose() + Q);
     const Eigen::Matrix<double, M, M> S = H * r.P_pred * H.transpose() + Eigen::Matrix<double, M, M>(Rd.asDiagonal());
-    const Eigen::Matrix<double, kXDim, M> K = Eigen::LLT<Eigen::Matrix<double, M, M>>(S).solve(H * r.P_pred).transpose();
+    const Eigen::Matrix<double, kS, M> K = Eigen::LLT<Eigen::Matrix<double, M, M>>(S).solve(H * r.P_pred).transpose();
     xf = r.x_pred + K * (y - H * r.x_pred);
     Pf = r.P_pred - K * S * K.transpose();
     r.x_filt = xf;
@@ -92,21 +93,21 @@ TEST_CASE("the RTS smoother equals the batch least-squares solution of a linear 
     rts.add(r);
   }
   // Batch: the information matrix and vector of the joint Gaussian of x_0 .. x_T-1.
-  const int D = kXDim * T;
+  const int D = kS * T;
   Eigen::MatrixXd I = Eigen::MatrixXd::Zero(D, D);
   Eigen::VectorXd b = Eigen::VectorXd::Zero(D);
-  const XMat P0i = P0.inverse(), Qi = Q.inverse();
+  const SMat P0i = P0.inverse(), Qi = Q.inverse();
   const Eigen::Matrix<double, M, M> Ri = Rd.cwiseInverse().asDiagonal();
-  I.block<kXDim, kXDim>(0, 0) += P0i;
-  b.segment<kXDim>(0) += P0i * m0;
+  I.block<kS, kS>(0, 0) += P0i;
+  b.segment<kS>(0) += P0i * m0;
   for (int k = 0; k < T; ++k) {
-    I.block<kXDim, kXDim>(kXDim * k, kXDim * k) += H.transpose() * Ri * H;
-    b.segment<kXDim>(kXDim * k) += H.transpose() * Ri * ys[static_cast<size_t>(k)];
+    I.block<kS, kS>(kS * k, kS * k) += H.transpose() * Ri * H;
+    b.segment<kS>(kS * k) += H.transpose() * Ri * ys[static_cast<size_t>(k)];
     if (k + 1 < T) {  // x_k+1 - F x_k ~ N(0, Q)
-      I.block<kXDim, kXDim>(kXDim * k, kXDim * k) += F.transpose() * Qi * F;
-      I.block<kXDim, kXDim>(kXDim * (k + 1), kXDim * (k + 1)) += Qi;
-      I.block<kXDim, kXDim>(kXDim * k, kXDim * (k + 1)) -= F.transpose() * Qi;
-      I.block<kXDim, kXDim>(kXDim * (k + 1), kXDim * k) -= Qi * F;
+      I.block<kS, kS>(kS * k, kS * k) += F.transpose() * Qi * F;
+      I.block<kS, kS>(kS * (k + 1), kS * (k + 1)) += Qi;
+      I.block<kS, kS>(kS * k, kS * (k + 1)) -= F.transpose() * Qi;
+      I.block<kS, kS>(kS * (k + 1), kS * k) -= Qi * F;
     }
   }
   const Eigen::LLT<Eigen::MatrixXd> li(I);
@@ -116,8 +117,8 @@ TEST_CASE("the RTS smoother equals the batch least-squares solution of a linear 
   REQUIRE(s.size() == static_cast<size_t>(T));
   double worst_x = 0, worst_sd = 0;
   for (int k = 0; k < T; ++k) {
-    const XVec xb = to_published(XVec(mean.segment<kXDim>(kXDim * k)));
-    const XVec sdb = to_published(XVec(cov.block<kXDim, kXDim>(kXDim * k, kXDim * k).diagonal().cwiseSqrt()));
+    const XVec xb = published_state(SVec(mean.segment<kS>(kS * k)));
+    const XVec sdb = published_state(SVec(cov.block<kS, kS>(kS * k, kS * k).diagonal().cwiseSqrt()));
     worst_x = std::max(worst_x, rel_diff(s[static_cast<size_t>(k)].x, xb));
     worst_sd = std::max(worst_sd, rel_diff(s[static_cast<size_t>(k)].std, sdb));
     REQUIRE(s[static_cast<size_t>(k)].seq == static_cast<std::uint64_t>(k));
@@ -126,7 +127,7 @@ TEST_CASE("the RTS smoother equals the batch least-squares solution of a linear 
   REQUIRE(worst_x < 1e-9);
   REQUIRE(worst_sd < 1e-9);
   // The last state is the filtered one.
-  REQUIRE(rel_diff(s.back().x, to_published(xf)) < 1e-12);
+  REQUIRE(rel_diff(s.back().x, published_state(xf)) < 1e-12);
 }
 
 TEST_CASE("the fixed-lag smoother equals the full RTS smoother run up to the current sample", "[smoother]") {
@@ -137,8 +138,13 @@ TEST_CASE("the fixed-lag smoother equals the full RTS smoother run up to the cur
   const Model model(unit);
   const Run run = simulate(unit, "hand", 2.4, 250.0, 5);
   const size_t N = unit.size();
-  for (const int L : {1, 2, 3, 4, 7, 20, 33}) {
-    auto est = make_estimator(model, FilterConfig{});
+  // Both state sizes: 12 (linear_accel, the default) and 9, whose records are padded.
+  for (const auto& [lin, L] : {std::pair{true, 1}, std::pair{true, 2}, std::pair{true, 3}, std::pair{true, 4},
+                               std::pair{true, 7}, std::pair{true, 20}, std::pair{true, 33}, std::pair{false, 3},
+                               std::pair{false, 20}}) {
+    FilterConfig cfg;
+    cfg.linear_accel = lin;
+    auto est = make_estimator(model, cfg);
     est->set_recording(true);
     FixedLagSmoother fl(L);
     RtsSmoother rts;
@@ -171,7 +177,7 @@ TEST_CASE("the fixed-lag smoother equals the full RTS smoother run up to the cur
       worst_sd = std::max(worst_sd, rel_diff(out->std, ref.std));
       ++compared;
     }
-    INFO("L = " << L << ": " << compared << " compared, " << none << " without output; worst relative difference x "
+    INFO("linear_accel " << lin << ", L = " << L << ": " << compared << " compared, " << none << " without output; worst relative difference x "
                 << worst_x << ", sd " << worst_sd);
     REQUIRE(last_start >= 450);
     REQUIRE(none >= 3 * L);  // the first sample, the time fault and the gap
@@ -236,11 +242,11 @@ TEST_CASE("smoothing lowers the w, dw and a_B error of the filter on hand-held m
                         << " " << l_w.value() * kDeg << " (" << rl << "x)");
   INFO("dw RMS: filter " << f_dw.value() * kDeg << " deg/s^2, RTS " << s_dw.value() * kDeg << " (" << rdw << "x)");
   INFO("a_B RMS: filter " << f_a.value() << " m/s^2, RTS " << s_a.value() << " (" << ra << "x)");
-  // Measured with the default model (trapezoid integration, process_noise.dw 1200): w 0.85,
-  // dw 0.99 (the model lets dw change fast, so there is little to smooth), a_B 0.90, w at
-  // lag 0.2 s 0.89 (docs/filter.md, "Smoothing").
-  CHECK(rw < 0.92);
+  // Measured with the default model (trapezoid integration, process_noise.dw 1200,
+  // linear_accel): w 0.72, dw 0.997 and a_B 0.977 (the model lets dw and a_lin change fast,
+  // so there is little to smooth), w at lag 0.2 s 0.89 (docs/filter.md, "Smoothing").
+  CHECK(rw < 0.8);
   CHECK(rdw < 1.0);
-  CHECK(ra < 0.93);
+  CHECK(ra < 0.99);
   CHECK(rl < 0.95);
 }

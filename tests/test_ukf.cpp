@@ -62,7 +62,8 @@ struct TextbookUkf {
   double alpha, beta, kappa, qa, qdw, qw;
   Eigen::VectorXd x;
   Eigen::MatrixXd P;
-  static constexpr int n = 9;
+  int n = 9;                     // 12: [w, a, dw, a_lin] (filter.linear_accel)
+  double tau = 1.0, lstd = 0.0;  // a_lin's time constant and standard deviation
 
   double lambda() const { return alpha * alpha * (n + kappa) - n; }
   Eigen::MatrixXd sigma() const {
@@ -81,9 +82,14 @@ struct TextbookUkf {
     wm(0) = lambda() / (n + lambda());
     wc(0) = wm(0) + 1 - alpha * alpha + beta;
   }
-  static Eigen::VectorXd f(const Eigen::VectorXd& s, double dt) {  // eq. 4 without noise
+  Eigen::VectorXd f(const Eigen::VectorXd& s, double dt) const {  // eq. 4 without noise
     Eigen::VectorXd o = s;
     o.segment(0, 3) += dt * s.segment(6, 3);
+    if (n == 12) {  // a = g + a_lin with g constant: a' = a + (phi - 1) a_lin, a_lin' = phi a_lin
+      const double phi = std::exp(-dt / tau);
+      o.segment(3, 3) += (phi - 1.0) * s.segment(9, 3);
+      o.segment(9, 3) = phi * s.segment(9, 3);
+    }
     return o;
   }
   Eigen::VectorXd h(const Eigen::VectorXd& s) const {
@@ -101,15 +107,21 @@ struct TextbookUkf {
     x = Xp * wm;
     P = Eigen::MatrixXd::Zero(n, n);
     for (int i = 0; i < 2 * n + 1; ++i) P += wc(i) * (Xp.col(i) - x) * (Xp.col(i) - x).transpose();
-    // Q = G Qv G^T with v = [v_a, v_dw, v_w] and G from eq. 4 (rows w, a, dw).
-    Eigen::MatrixXd G = Eigen::MatrixXd::Zero(n, 9);
+    // Q = G Qv G^T with v = [v_a, v_dw, v_w (, v_lin)] and G from eq. 4 (rows w, a, dw (, a_lin)).
+    const int nv = n == 12 ? 12 : 9;
+    Eigen::MatrixXd G = Eigen::MatrixXd::Zero(n, nv);
     G.block(3, 0, 3, 3).setIdentity();
     G.block(0, 3, 3, 3) = dt * Eigen::MatrixXd::Identity(3, 3);
     G.block(6, 3, 3, 3).setIdentity();
     G.block(0, 6, 3, 3).setIdentity();
-    Eigen::VectorXd qv(9);
-    qv << Eigen::VectorXd::Constant(3, qa * qa * dt), Eigen::VectorXd::Constant(3, qdw * qdw * dt),
+    Eigen::VectorXd qv(nv);
+    qv.head(9) << Eigen::VectorXd::Constant(3, qa * qa * dt), Eigen::VectorXd::Constant(3, qdw * qdw * dt),
         Eigen::VectorXd::Constant(3, qw * qw * dt);
+    if (n == 12) {  // v_lin enters a_lin and a
+      G.block(3, 9, 3, 3).setIdentity();
+      G.block(9, 9, 3, 3).setIdentity();
+      qv.tail(3).setConstant(lstd * lstd * (1.0 - std::exp(-2.0 * dt / tau)));
+    }
     P += G * qv.asDiagonal() * G.transpose();
   }
   void update(const Eigen::VectorXd& y) {
@@ -145,7 +157,9 @@ Run simulate(const std::vector<Sensor>& unit, const std::string& motion, double 
   return r;
 }
 
-template <int N>
+// D = 12: the paper's model plus filter.linear_accel, whose predict is linear too while
+// a_B does not rotate (rotating_a off), so the sigma points through f are F P F^T + Q.
+template <int N, int D = kXDim>
 void compare_with_textbook(const std::vector<Sensor>& unit, double alpha, double beta, double kappa) {
   const Model model(unit);
   FilterConfig cfg = paper_defaults();  // the textbook UKF implements eq. 4 as published
@@ -153,21 +167,24 @@ void compare_with_textbook(const std::vector<Sensor>& unit, double alpha, double
   cfg.beta = beta;
   cfg.kappa = kappa;
   cfg.q_w = 0.01;
-  Ukf<N> ukf(model, cfg);
+  cfg.linear_accel = D == kFMaxDim;
+  cfg.lin_tau = 0.05;  // short, so that a_lin matters over the 4 s
+  cfg.lin_std = 1.5;
+  Ukf<N, D> ukf(model, cfg);
   TextbookUkf ref{model.A(), model.offset(), model.noise_var(), alpha, beta, kappa, cfg.q_a, cfg.q_dw, cfg.q_w,
-                  {}, {}};
+                  {}, {}, D, cfg.lin_tau, cfg.lin_std};
   const Run run = simulate(unit, "table", 4.0, 3);
   const auto Nn = static_cast<Eigen::Index>(unit.size());
   auto y_at = [&](size_t k) {
     return Eigen::Map<const Eigen::VectorXd>(&run.y[k * unit.size()], Nn);
   };
-  typename Ukf<N>::YVec y0 = y_at(0);
+  typename Ukf<N, D>::YVec y0 = y_at(0);
   ukf.init(y0);
   ref.x = ukf.x();
   ref.P = ukf.P();
   double worst_x = 0, worst_p = 0;
   for (size_t k = 0; k < run.tr.t.size(); ++k) {
-    const typename Ukf<N>::YVec y = y_at(k);
+    const typename Ukf<N, D>::YVec y = y_at(k);
     if (k > 0) {
       // Irregular sample spacing: dt taken from each sample's own timestamp.
       const double dt = 0.004 * (1.0 + 0.2 * std::sin(static_cast<double>(k)));
@@ -190,6 +207,10 @@ TEST_CASE("the UKF agrees step by step with a textbook UKF to 1e-9", "[ukf]") {
   SECTION("N = 12, fixed size, default sigma points") { compare_with_textbook<12>(paper_unit(), 0.5, 2.0, 0.0); }
   SECTION("N = 12, other alpha, beta, kappa") { compare_with_textbook<12>(paper_unit(), 1.0, 0.0, 3.0); }
   SECTION("N = 15, dynamic size") { compare_with_textbook<Eigen::Dynamic>(paper_unit(1), 0.5, 2.0, 0.0); }
+  SECTION("12 states (linear_accel), N = 12") { compare_with_textbook<12, kFMaxDim>(paper_unit(), 0.5, 2.0, 0.0); }
+  SECTION("12 states (linear_accel), N = 15") {
+    compare_with_textbook<Eigen::Dynamic, kFMaxDim>(paper_unit(1), 1.0, 0.0, 3.0);
+  }
 }
 
 TEST_CASE("the sign of w is recovered after a rate reversal", "[ukf][sign]") {
@@ -290,6 +311,80 @@ TEST_CASE("the process noise Q of each integration of w", "[ukf]") {
   }
 }
 
+TEST_CASE("the linear-acceleration state: its predict is F P F^T + Q with the Jacobian of g_B and a_lin", "[ukf]") {
+  // filter.linear_accel (ukf.hpp): a_B = g_B + a_lin, g_B rotates, a_lin decays by phi.
+  // With q_a = q_dw = 0, the only noise is v_lin, s^2 (1 - phi^2) on a_B, a_lin and between.
+  const auto unit = paper_unit();
+  const Model model(unit);
+  Spin spin{model, Vec3(3.0, 1.0, 0.5), Vec3(2.0, -1.5, 1.0)};
+  FilterConfig cfg;  // the default: rotating a_B, trapezoid, linear_accel
+  REQUIRE(cfg.linear_accel);
+  cfg.q_a = cfg.q_dw = 0.0;
+  cfg.adaptive = false;
+  cfg.lin_tau = 0.1;
+  cfg.lin_std = 1.5;
+  using Filter = Ukf<12, kFMaxDim>;
+  Filter ukf(model, cfg);
+  ukf.init(spin.reading());
+  for (int k = 0; k < 40; ++k) {  // a_B jumps: a_lin takes part of it, all correlations set
+    spin.a = Vec3(0.3 + (k > 20 ? 2.0 : 0.0), -0.2, 9.81);
+    ukf.predict(0.004);
+    ukf.update(spin.reading());
+  }
+  const Filter::FMat P = ukf.P();
+  const Filter::FVec x = ukf.x();
+  const Vec3 w = x.segment<3>(kFW), l = x.segment<3>(kFL), g = x.segment<3>(kFA) - l;
+  REQUIRE(l.norm() > 0.1);
+  const double dt = 0.01, phi = std::exp(-dt / cfg.lin_tau);
+  ukf.predict(dt);
+  // The mean: a_lin' = phi a_lin, a_B' = g + dT g x w + phi a_lin, w' = w + dT dw.
+  REQUIRE((ukf.x().segment<3>(kFL) - phi * l).norm() < 1e-14);
+  REQUIRE((ukf.x().segment<3>(kFA) - (g + dt * g.cross(w) + phi * l)).norm() < 1e-12);
+  REQUIRE((ukf.x().segment<3>(kFW) - (w + dt * x.segment<3>(kFDw))).norm() < 1e-12);
+  const Filter::FMat F = ukf.last_F();
+  const Vec3 v(1, 2, 3);
+  REQUIRE((F.block<3, 3>(kFA, kFW) * v - dt * g.cross(v)).norm() < 1e-12);
+  REQUIRE((F.block<3, 3>(kFA, kFA) * v - (v + dt * v.cross(w))).norm() < 1e-12);
+  REQUIRE((F.block<3, 3>(kFA, kFL) * v - ((phi - 1.0) * v - dt * v.cross(w))).norm() < 1e-12);
+  REQUIRE((F.block<3, 3>(kFL, kFL) - phi * Eigen::Matrix3d::Identity()).norm() < 1e-15);
+  REQUIRE(F.block<3, 9>(kFL, 0).norm() == 0.0);
+  const Filter::FMat Q = ukf.P() - F * P * F.transpose();
+  const double ql = cfg.lin_std * cfg.lin_std * (1.0 - phi * phi);
+  Filter::FMat expect = Filter::FMat::Zero();
+  for (int i = 0; i < 3; ++i) {
+    expect(kFA + i, kFA + i) = expect(kFL + i, kFL + i) = ql;
+    expect(kFA + i, kFL + i) = expect(kFL + i, kFA + i) = ql;
+  }
+  REQUIRE((Q - expect).cwiseAbs().maxCoeff() < 1e-12 * P.cwiseAbs().maxCoeff());
+}
+
+TEST_CASE("the linear-acceleration state keeps a translation of the body from reading as rotation", "[ukf]") {
+  // hand-translate: slow turns while the hand moves the body about (1-6 m/s^2). The
+  // 9-state model explains part of each change of a_B by a turning of gravity, so w errs.
+  const auto unit = paper_unit();
+  const Model model(unit);
+  double sq[2] = {0, 0};
+  long n = 0;
+  for (const std::uint64_t seed : {21, 22}) {
+    const Run run = simulate(unit, "hand-translate", 30.0, seed);
+    for (const bool lin : {false, true}) {
+      FilterConfig cfg;
+      cfg.linear_accel = lin;
+      if (!lin) cfg.q_a = 1.0;  // the 9-state model's own tuning (docs/filter.md)
+      auto est = make_estimator(model, cfg);
+      for (size_t k = 0; k < run.tr.t.size(); ++k) {
+        const State s = est->step(run.tr.t[k], std::span<const double>(&run.y[k * 12], 12));
+        if (run.tr.t[k] < 2.0) continue;
+        sq[lin ? 1 : 0] += (s.x.segment<3>(kXW) - run.tr.w[k]).squaredNorm();
+        n += lin ? 1 : 0;
+      }
+    }
+  }
+  const double rms9 = std::sqrt(sq[0] / n), rms12 = std::sqrt(sq[1] / n);
+  INFO("w RMS: 9 states " << rms9 * 57.29578 << " deg/s, 12 states " << rms12 * 57.29578 << " deg/s");
+  REQUIRE(rms12 < 0.92 * rms9);
+}
+
 TEST_CASE("the UKF converges from a poor start", "[ukf]") {
   const auto unit = paper_unit();
   const Model model(unit);
@@ -384,9 +479,9 @@ TEST_CASE("a covariance that is not positive definite is repaired and counted", 
 }
 
 TEST_CASE("a steady step performs no heap allocation", "[ukf][alloc]") {
-  const auto check = [](const std::vector<Sensor>& unit) {
+  const auto check = [](const std::vector<Sensor>& unit, const FilterConfig& cfg = FilterConfig{}) {
     const Model model(unit);
-    auto est = make_estimator(model, FilterConfig{});
+    auto est = make_estimator(model, cfg);
     const Run run = simulate(unit, "table", 2.0, 4);
     const size_t N = unit.size();
     const size_t n = run.tr.t.size();
@@ -404,6 +499,12 @@ TEST_CASE("a steady step performs no heap allocation", "[ukf][alloc]") {
   };
   SECTION("N = 12 (fixed size)") { REQUIRE(check(paper_unit()) == 0); }
   SECTION("N = 24 (dynamic size)") { REQUIRE(check(paper_unit(4)) == 0); }
+  SECTION("N = 12 and 24, 9 states (linear_accel off)") {
+    FilterConfig nine;
+    nine.linear_accel = false;
+    REQUIRE(check(paper_unit(), nine) == 0);
+    REQUIRE(check(paper_unit(4), nine) == 0);
+  }
   SECTION("N = 24 with a stuck sensor excluded") {
     const auto unit = paper_unit(4);
     const Model model(unit);

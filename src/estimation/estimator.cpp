@@ -7,10 +7,10 @@ namespace gfimu {
 
 namespace {
 
-template <int N>
+template <int N, int D>
 class UkfEstimator final : public Estimator {
  public:
-  using Filter = Ukf<N>;
+  using Filter = Ukf<N, D>;
   UkfEstimator(const Model& model, const FilterConfig& cfg, const HealthConfig& hc)
       : ukf_(model, cfg), alt_(model, cfg), cfg_(cfg), sensors_(model.size(), hc), nis_(hc) {
     y_ = Filter::YVec::Zero(model.size());
@@ -100,11 +100,11 @@ class UkfEstimator final : public Estimator {
     if (started_ && t - t_init_ < cfg_.settle_time) s.flags |= kFlagInitialising;
     const Filter& out = (resolving_ && nis_alt_ + main_bias_ < nis_main_) ? alt_ : ukf_;
     if (recording_) finish_record(s, out, &out == &alt_ ? hyp_alt_ : hyp_main_, finite, step_dt > 0.0);
-    s.x = to_published(out.x());
-    s.std = to_published(XVec(out.P().diagonal())).cwiseMax(0.0).cwiseSqrt();
+    s.x = published_state(out.x());
+    s.std = published_state(out.P().diagonal()).cwiseMax(0.0).cwiseSqrt();
     s.nis = out.nis();
     for (int i = 0; i < 3; ++i) {
-      const double sd = s.std(kXW + i), m = std::abs(s.x(kXW + i));
+      const double sd = s.std(kXW + i) * cfg_.sign_std_scale, m = std::abs(s.x(kXW + i));
       s.sign_conf(i) = sd > 0.0 ? 0.5 * std::erfc(-m / (sd * std::sqrt(2.0))) : 1.0;
     }
     if (s.x.segment<3>(kXW).norm() < cfg_.observability_rate) s.flags |= kFlagLowRate;
@@ -125,7 +125,7 @@ class UkfEstimator final : public Estimator {
 
   const EstimatorHealth& health() const override { return health_; }
   int size() const override { return ukf_.size(); }
-  XMat covariance() const override { return to_published(ukf_.P()); }
+  XMat covariance() const override { return published_cov(ukf_.P()); }
   void set_recording(bool on) override {
     recording_ = on;
     last_hyp_ = ~std::uint64_t{0};  // the next record starts a segment
@@ -175,23 +175,23 @@ class UkfEstimator final : public Estimator {
   // The smoother's record. Each (re)start numbers its two hypotheses; a record links to
   // the previous one only if the same hypothesis was published and predicted from it.
   void capture_prediction() {
-    rec_.x_pred = ukf_.x();
-    rec_.P_pred = ukf_.P();
-    rec_.F = ukf_.last_F();
+    rec_.x_pred = pad_state(ukf_.x());
+    rec_.P_pred = pad_matrix(ukf_.P());
+    rec_.F = pad_matrix(ukf_.last_F());
     pred_hyp_main_ = hyp_main_;
     pred_hyp_alt_ = 0;
     if (resolving_) {
-      alt_x_pred_ = alt_.x();
-      alt_P_pred_ = alt_.P();
-      alt_F_ = alt_.last_F();
+      alt_x_pred_ = pad_state(alt_.x());
+      alt_P_pred_ = pad_matrix(alt_.P());
+      alt_F_ = pad_matrix(alt_.last_F());
       pred_hyp_alt_ = hyp_alt_;
     }
   }
   void finish_record(const State& s, const Filter& out, std::uint64_t hyp, bool finite, bool predicted) {
     rec_.t = s.t;
     rec_.seq = s.seq;
-    rec_.x_filt = out.x();
-    rec_.P_filt = out.P();
+    rec_.x_filt = pad_state(out.x());
+    rec_.P_filt = pad_matrix(out.P());
     const bool same = hyp == last_hyp_;
     last_hyp_ = hyp;
     if (!finite) {
@@ -231,7 +231,7 @@ class UkfEstimator final : public Estimator {
   }
   // LU of (I - H_SS), padded to kMaxExcluded with the identity. False if singular.
   bool factor_exclusion() {
-    SMat m = SMat::Identity();
+    ExMat m = ExMat::Identity();
     for (int a = 0; a < excluded_k_; ++a)
       for (int b = 0; b < excluded_k_; ++b)
         m(a, b) = (a == b ? 1.0 : 0.0) - hat_(excluded_[static_cast<std::size_t>(a)], excluded_[static_cast<std::size_t>(b)]);
@@ -241,20 +241,20 @@ class UkfEstimator final : public Estimator {
   // y_S <- y_S - (I - H_SS)^-1 e_S, e = (I - H)(y - a_o): the value the other sensors'
   // fit predicts for each excluded sensor, which leaves that fit unchanged.
   void exclude() {
-    SVec e = SVec::Zero();
+    ExVec e = ExVec::Zero();
     for (int a = 0; a < excluded_k_; ++a) {
       const auto i = excluded_[static_cast<std::size_t>(a)];
       double fit = 0.0;
       for (int j = 0; j < n_; ++j) fit += hat_(i, j) * (y_(j) - offset_(j));
       e(a) = (y_(i) - offset_(i)) - fit;
     }
-    const SVec d = lu_.solve(e);
+    const ExVec d = lu_.solve(e);
     for (int a = 0; a < excluded_k_; ++a) y_(excluded_[static_cast<std::size_t>(a)]) -= d(a);
   }
 
   static constexpr int kMaxExcluded = 8;
-  using SMat = Eigen::Matrix<double, kMaxExcluded, kMaxExcluded>;
-  using SVec = Eigen::Matrix<double, kMaxExcluded, 1>;
+  using ExMat = Eigen::Matrix<double, kMaxExcluded, kMaxExcluded>;
+  using ExVec = Eigen::Matrix<double, kMaxExcluded, 1>;
   using HatMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxSensors, kMaxSensors>;
 
   Filter ukf_;
@@ -269,9 +269,9 @@ class UkfEstimator final : public Estimator {
   StepRecord rec_;
   std::uint64_t hyp_count_ = 0, hyp_main_ = 0, hyp_alt_ = 0, last_hyp_ = ~std::uint64_t{0};
   std::uint64_t pred_hyp_main_ = 0, pred_hyp_alt_ = 0;
-  XVec alt_x_pred_ = XVec::Zero();
-  XMat alt_P_pred_ = XMat::Identity();
-  XMat alt_F_ = XMat::Identity();
+  SVec alt_x_pred_ = SVec::Zero();
+  SMat alt_P_pred_ = SMat::Identity();
+  SMat alt_F_ = SMat::Identity();
   FilterConfig cfg_;
   typename Filter::YVec y_;
   EstimatorHealth health_;
@@ -282,7 +282,7 @@ class UkfEstimator final : public Estimator {
   Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxSensors, 1> offset_;
   std::array<int, kMaxExcluded> excluded_{};
   int excluded_k_ = 0;
-  Eigen::FullPivLU<SMat> lu_;
+  Eigen::FullPivLU<ExMat> lu_;
   bool started_ = false;
   double t_last_ = 0.0;
   double t_init_ = 0.0;
@@ -291,8 +291,12 @@ class UkfEstimator final : public Estimator {
 }  // namespace
 
 std::unique_ptr<Estimator> make_estimator(const Model& model, const FilterConfig& cfg, const HealthConfig& health) {
-  if (model.size() == 12) return std::make_unique<UkfEstimator<12>>(model, cfg, health);
-  return std::make_unique<UkfEstimator<Eigen::Dynamic>>(model, cfg, health);
+  if (cfg.linear_accel) {
+    if (model.size() == 12) return std::make_unique<UkfEstimator<12, kFMaxDim>>(model, cfg, health);
+    return std::make_unique<UkfEstimator<Eigen::Dynamic, kFMaxDim>>(model, cfg, health);
+  }
+  if (model.size() == 12) return std::make_unique<UkfEstimator<12, kXDim>>(model, cfg, health);
+  return std::make_unique<UkfEstimator<Eigen::Dynamic, kXDim>>(model, cfg, health);
 }
 
 }  // namespace gfimu

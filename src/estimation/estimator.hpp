@@ -1,5 +1,6 @@
 // The estimator seen by the daemon and the offline tools: timestamps in, State out.
-// It wraps Ukf<12> or Ukf<Dynamic> (chosen by N), handles dt from each sample's own
+// It wraps Ukf<12> or Ukf<Dynamic> (chosen by N) with 9 states or, under
+// filter.linear_accel, 12, handles dt from each sample's own
 // timestamp, (re)initialisation from eq. 3 and the per-sample flags.
 //
 // Threading: one instance belongs to one thread. Errors: make_estimator() throws
@@ -54,7 +55,7 @@ struct State {
   XVec std = XVec::Zero();  // square roots of diag(P)
   std::uint32_t flags = 0;
   double nis = 0.0;
-  // P(the sign of w_i is right) under the Gaussian posterior: Phi(|w_i| / std(w_i)).
+  // P(the sign of w_i is right): Phi(|w_i| / (filter.sign_std_scale std(w_i))).
   Vec3 sign_conf = Vec3::Constant(0.5);
   // Orientation body -> world integrated from w with gravity-aided tilt correction
   // (estimation/orientation.hpp): quaternion [w x y z], roll/pitch/yaw (rad), and the

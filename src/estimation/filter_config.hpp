@@ -13,7 +13,7 @@ struct FilterConfig {
   // q^2 * dt whatever the sample rate: v_aB ~ N(0, q_a^2 dt), v_dw ~ N(0, q_dw^2 dt).
   // gfimu's defaults come from the grid search of docs/filter.md over hand-held-like and
   // rotation-table logs; paper_defaults() has the paper model's (table-tuned) values.
-  double q_a = 1.0;     // (m/s^2)/sqrt(s): how fast a_B may change
+  double q_a = 0.2;     // (m/s^2)/sqrt(s): how fast a_B (g_B under linear_accel) may change
   double q_dw = 1200.0;  // (rad/s^2)/sqrt(s): how fast dw may change
   double q_w = 0.0;    // (rad/s)/sqrt(s): extra random walk on w beyond eq. 4 (0 = paper)
   // Initial standard deviations around the direct solution (eq. 3).
@@ -25,6 +25,13 @@ struct FilterConfig {
   // specific force), so the turning of gravity in the body frame informs w where the
   // centripetal terms are weak. The paper's eq. 4 keeps a_B constant.
   bool rotating_a = true;
+  // The linear (non-gravity) part of a_B as three more states (ukf.hpp): a_B = g_B + a_lin,
+  // only g_B rotates with the body, and a_lin reverts to zero with time constant lin_tau
+  // (s) and standard deviation lin_std (m/s^2). Without it, a translation of the body reads
+  // as a turning of gravity and biases w (docs/filter.md). q_a is then the noise of g_B.
+  bool linear_accel = true;
+  double lin_tau = 0.3;
+  double lin_std = 1.0;
   // Discretisation of w = integral of dw (docs/filter.md, "Where the paper's filter loses
   // accuracy"). All three share the mean prediction w += dT dw and differ in Q:
   //   kEuler (eq. 4 as published): v_dw enters w with gain dT, Q_ww = q^2 dT^3, so once
@@ -51,6 +58,12 @@ struct FilterConfig {
   bool adapt_dw = true;     // adapt the dw noise too (else only a_B)
   double adapt_tau = 0.03;  // s
   double adapt_max = 100.0;
+  // The published sign confidence is Phi(|w_i| / (sign_std_scale sd(w_i))). Near a zero
+  // crossing the error of w has heavier tails than the Gaussian posterior (the filter lags
+  // a fast reversal, and the quadratic terms are flat there), so Phi(|w|/sd) claims too much;
+  // 1.5, fitted on simulated hand-held motion with irregular units, calibrates it
+  // (docs/filter.md, "Sign confidence"). The paper's filter keeps 1.
+  double sign_std_scale = 1.5;
   // Below this |w| (rad/s; 17 deg/s) a state carries the LOW_RATE observability flag.
   double observability_rate = 0.3;
   // Timestamps: a gap longer than this re-initialises the filter from eq. 3 (s).
@@ -62,6 +75,8 @@ struct FilterConfig {
 // The paper's filter (section 3, eq. 4) with the same noise settings: every extension off.
 inline FilterConfig paper_filter(FilterConfig f) {
   f.rotating_a = false;
+  f.linear_accel = false;
+  f.sign_std_scale = 1.0;
   f.integration = FilterConfig::Integration::kEuler;
   f.keep_sign = false;
   f.adaptive = false;

@@ -12,10 +12,10 @@ void symmetrise(Mat& P) {
   P = (0.5 * (P + P.transpose())).eval();
 }
 
-// 9 x 9 products as coefficient-wise (lazy) products: Eigen sends A * B of this size to its
-// blocked GEMM, which costs 2.3 times as much here.
-XMat mul(const XMat& a, const XMat& b) { return a.lazyProduct(b); }
-XMat mul_t(const XMat& a, const XMat& b) { return a.lazyProduct(b.transpose()); }  // a b^T
+// 12 x 12 products as coefficient-wise (lazy) products: Eigen sends A * B of this size to
+// its blocked GEMM, which costs more than the arithmetic here.
+SMat mul(const SMat& a, const SMat& b) { return a.lazyProduct(b); }
+SMat mul_t(const SMat& a, const SMat& b) { return a.lazyProduct(b.transpose()); }  // a b^T
 
 // a <- a o b: (u_a + G_a u_b, U_a + G_a U_b G_a^T, G_a G_b).
 void compose_right(RtsMap& a, const RtsMap& b) {
@@ -32,27 +32,28 @@ void compose(const RtsMap& a, const RtsMap& b, RtsMap& out) {
 }
 
 // (x, P) <- Phi(x, P).
-void apply(const RtsMap& m, XVec& x, XMat& P) {
+void apply(const RtsMap& m, SVec& x, SMat& P) {
   x = (m.u + m.G * x).eval();
   P = m.U + mul_t(mul(m.G, P), m.G);
 }
 
-SmoothedState published(double t, std::uint64_t seq, const XVec& xf, const XVec& var_f) {
+template <typename V>
+SmoothedState published(double t, std::uint64_t seq, const SVec& xf, const V& var_f) {
   SmoothedState s;
   s.t = t;
   s.seq = seq;
-  s.x = to_published(xf);
-  s.std = to_published(var_f).cwiseMax(0.0).cwiseSqrt();
+  s.x = published_state(xf);
+  s.std = published_state(var_f).cwiseMax(0.0).cwiseSqrt();
   return s;
 }
 
 }  // namespace
 
-bool rts_map(const XVec& x_filt, const XMat& P_filt, const StepRecord& next, RtsMap& out) {
+bool rts_map(const SVec& x_filt, const SMat& P_filt, const StepRecord& next, RtsMap& out) {
   if (!next.segment_start) {
     // G = P_f F^T P_p^-1, solved as G^T = P_p^-1 (F P_f) with a Cholesky factor of P_p.
-    const XMat FP = mul(next.F, P_filt);
-    const Eigen::LLT<XMat> llt(next.P_pred);
+    const SMat FP = mul(next.F, P_filt);
+    const Eigen::LLT<SMat> llt(next.P_pred);
     if (llt.info() == Eigen::Success) {
       out.G = llt.solve(FP).transpose();
       out.u.noalias() = x_filt - out.G * next.x_pred;
@@ -81,12 +82,12 @@ std::vector<SmoothedState> RtsSmoother::smooth() const {
   std::vector<SmoothedState> out(size());
   if (!has_last_) return out;
   // Backward pass (RTS 1965): from the newest record's filtered state.
-  XVec x = last_.x_filt;
-  XMat P = last_.P_filt;
-  out.back() = published(last_.t, last_.seq, x, P.diagonal());
+  SVec x = last_.x_filt;
+  SMat P = last_.P_filt;
+  out.back() = published(last_.t, last_.seq, x, SVec(P.diagonal()));
   for (std::size_t k = steps_.size(); k-- > 0;) {
     apply(steps_[k].map, x, P);
-    out[k] = published(steps_[k].t, steps_[k].seq, x, P.diagonal());
+    out[k] = published(steps_[k].t, steps_[k].seq, x, SVec(P.diagonal()));
   }
   return out;
 }
@@ -165,16 +166,16 @@ std::optional<SmoothedState> FixedLagSmoother::push(const StepRecord& r) {
   // spans three, then the suffix from j (only the diagonal of P at the end).
   const std::int64_t m = count_ - 2, j = m + 1 - lag_;
   const std::int64_t bm = m / b_, bj = j / b_;
-  XVec x = x_last_;
-  XMat P = P_last_;
+  SVec x = x_last_;
+  SMat P = P_last_;
   const RtsMap* last = &pre_;
   if (bm != bj) {
     apply(pre_, x, P);
     if (bm - bj == 2) apply(suf_[(bm - 1) & 1][0], x, P);
     last = &suffix(j);
   }
-  const XMat GP = mul(last->G, P);
-  XVec var;
+  const SMat GP = mul(last->G, P);
+  XVec var;  // the published entries only
   for (int i = 0; i < kXDim; ++i) var(i) = last->U(i, i) + GP.row(i).dot(last->G.row(i));
   x = (last->u + last->G * x).eval();
   const auto at = static_cast<std::size_t>(j % ring);

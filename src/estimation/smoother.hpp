@@ -25,18 +25,36 @@
 
 namespace gfimu {
 
-// One filter step as the smoother needs it, in the filter's order [w, a_B, dw] (Ukf::x()).
+// The smoother's state: the filter's, [w, a_B, dw, a_lin] (Ukf::x()). A 9-state filter's
+// records are padded (pad_state() and friends) with a decoupled a_lin that F keeps and no
+// measurement touches, so that smoothing its first nine entries is unchanged.
+using SVec = Eigen::Matrix<double, kFMaxDim, 1>;
+using SMat = Eigen::Matrix<double, kFMaxDim, kFMaxDim>;
+template <typename V>
+SVec pad_state(const V& x) {
+  SVec s = SVec::Zero();
+  s.template head<V::RowsAtCompileTime>() = x;
+  return s;
+}
+template <typename M>
+SMat pad_matrix(const M& m) {  // covariance (unit variance on the padding) or F (identity)
+  SMat s = SMat::Identity();
+  s.template topLeftCorner<M::RowsAtCompileTime, M::RowsAtCompileTime>() = m;
+  return s;
+}
+
+// One filter step as the smoother needs it, in the filter's order (SVec).
 struct StepRecord {
   double t = 0.0;
   std::uint64_t seq = 0;
   // No link to the previous record: the first sample, a reset or re-initialisation, a
   // switch of the published sign hypothesis, or a time fault (no prediction was made).
   bool segment_start = true;
-  XVec x_pred = XVec::Zero();  // after predict, before update (eq. 4)
-  XMat P_pred = XMat::Identity();
-  XVec x_filt = XVec::Zero();  // after update: what the State published
-  XMat P_filt = XMat::Identity();
-  XMat F = XMat::Identity();   // transition of this step's predict (x_pred ~ F x_filt,prev)
+  SVec x_pred = SVec::Zero();  // after predict, before update (eq. 4)
+  SMat P_pred = SMat::Identity();
+  SVec x_filt = SVec::Zero();  // after update: what the State published
+  SMat P_filt = SMat::Identity();
+  SMat F = SMat::Identity();   // transition of this step's predict (x_pred ~ F x_filt,prev)
 };
 
 // A smoothed state in the published order [a_B, w, dw], as State::x and State::std.
@@ -49,16 +67,16 @@ struct SmoothedState {
 
 // Phi_k of the header comment.
 struct RtsMap {
-  XVec u = XVec::Zero();
-  XMat U = XMat::Zero();
-  XMat G = XMat::Zero();
+  SVec u = SVec::Zero();
+  SMat U = SMat::Zero();
+  SMat G = SMat::Zero();
 };
 
 // Phi_k from record k's filtered state and record k+1. False (and the map of a segment's
 // last step, G = 0) when next starts a segment or P_p,k+1 is not positive definite.
-bool rts_map(const XVec& x_filt, const XMat& P_filt, const StepRecord& next, RtsMap& out);
+bool rts_map(const SVec& x_filt, const SMat& P_filt, const StepRecord& next, RtsMap& out);
 
-// The fixed-interval smoother: keeps every step (about 1.4 KB each), one backward pass.
+// The fixed-interval smoother: keeps every step (about 2.4 KB each), one backward pass.
 class RtsSmoother {
  public:
   void add(const StepRecord& r);
@@ -84,7 +102,7 @@ class RtsSmoother {
 //
 // The window's maps Phi_j .. Phi_n-1 are composed by blocks of b = ceil(lag / 2) steps
 // (running prefix of the newest block, whole previous block, suffixes of the block before,
-// built one per step from its right end), so that a step costs about a dozen 9x9 products
+// built one per step from its right end), so that a step costs about a dozen 12x12 products
 // whatever the lag; the suffixes of a block are complete before the window needs them.
 class FixedLagSmoother {
  public:
@@ -113,8 +131,8 @@ class FixedLagSmoother {
   int lag_ = 0;
   int b_ = 0;  // block size
   // The newest record (filtered) and the count of records of its segment.
-  XVec x_last_ = XVec::Zero();
-  XMat P_last_ = XMat::Identity();
+  SVec x_last_ = SVec::Zero();
+  SMat P_last_ = SMat::Identity();
   double t_last_ = 0.0;
   std::int64_t count_ = 0;
   static constexpr int kProbe = 8;

@@ -55,31 +55,32 @@ bool cholesky(const ZMat& S, ZMat& L) {
   return cholesky_columns(S, L, std::make_integer_sequence<int, kZDim>{});
 }
 
-// The update's B = L^-1 [Pxz^T nu] (12 x 10, row-major).
-using BMat = Eigen::Matrix<double, kZDim, kXDim + 1, Eigen::RowMajor>;
+// The update's B = L^-1 [Pxz^T nu] (12 x (D + 1), row-major).
+template <int D>
+using BMat = Eigen::Matrix<double, kZDim, D + 1, Eigen::RowMajor>;
 
 // P(i,J) -= (B^T B)(i,J) for i >= J, mirrored. Each entry is the sum that Eigen's
 // B.col(i).dot(B.col(J)) forms, its 12 products added in that reduction's fixed tree
 // ((0 + (1 + 2)) + (3 + (4 + 5))) + ((6 + (7 + 8)) + (9 + (10 + 11))) (Redux.h,
 // redux_novec_unroller), but for all i at once along B's contiguous rows: bit-identical
 // to the per-entry dot products, and vectorised (from the even row at or above J).
-template <int J>
-void subtract_gram_column(const BMat& B, XMat& P) {
+template <int J, int D>
+void subtract_gram_column(const BMat<D>& B, Eigen::Matrix<double, D, D>& P) {
   static_assert(kZDim == 12, "the summation tree is the one Eigen uses for 12 terms");
-  constexpr int kStart = J & ~1, kLen = kXDim - kStart;
+  constexpr int kStart = J & ~1, kLen = D - kStart;
   using V = Eigen::Matrix<double, kLen, 1>;
   const auto a = [&B](int k) -> V { return B.row(k).template segment<kLen>(kStart).transpose() * B(k, J); };
   const auto t3 = [&a](int s) -> V { return a(s) + (a(s + 1) + a(s + 2)); };
   const V g = (t3(0) + t3(3)) + (t3(6) + t3(9));
-  for (int i = J; i < kXDim; ++i) {
+  for (int i = J; i < D; ++i) {
     P(i, J) -= g(i - kStart);
     P(J, i) = P(i, J);
   }
 }
 
-template <int... J>
-void subtract_gram(const BMat& B, XMat& P, std::integer_sequence<int, J...>) {
-  (subtract_gram_column<J>(B, P), ...);
+template <int D, int... J>
+void subtract_gram(const BMat<D>& B, Eigen::Matrix<double, D, D>& P, std::integer_sequence<int, J...>) {
+  (subtract_gram_column<J, D>(B, P), ...);
 }
 
 // P = (P + P^T) / 2, entry by entry over one triangle: the diagonal stays as it is (x + x
@@ -152,8 +153,8 @@ XMat to_published(const XMat& Pf) {
 }
 XVec to_filter(const XVec& x) { return to_published(x); }  // the permutation is an involution
 
-template <int N>
-Ukf<N>::Ukf(const Model& model, const FilterConfig& cfg) : cfg_(cfg) {
+template <int N, int D>
+Ukf<N, D>::Ukf(const Model& model, const FilterConfig& cfg) : cfg_(cfg) {
   const int n = model.size();
   if ((N != Eigen::Dynamic && n != N) || n > kMaxN) {
     throw ModelError("Ukf<" + std::to_string(N) + "> cannot run a model with " + std::to_string(n) + " sensors");
@@ -171,9 +172,11 @@ Ukf<N>::Ukf(const Model& model, const FilterConfig& cfg) : cfg_(cfg) {
   proj_ = Rz_ * model.A().transpose() * rinv.asDiagonal();
 
   // Merwe scaled sigma-point weights.
-  constexpr double kN = kXDim;
+  constexpr double kN = D;
   lambda_ = cfg_.alpha * cfg_.alpha * (kN + cfg_.kappa) - kN;
-  if (!(kN + lambda_ > 0.0)) throw ModelError("filter: alpha^2 (9 + kappa) must be > 0");
+  if (!(kN + lambda_ > 0.0)) {
+    throw ModelError("filter: alpha^2 (" + std::to_string(D) + " + kappa) must be > 0");
+  }
   gamma2_ = kN + lambda_;
   wc0_ = lambda_ / (kN + lambda_) + (1.0 - cfg_.alpha * cfg_.alpha + cfg_.beta);
   wi_ = 1.0 / (2.0 * (kN + lambda_));
@@ -182,36 +185,80 @@ Ukf<N>::Ukf(const Model& model, const FilterConfig& cfg) : cfg_(cfg) {
   P0_.diagonal().template segment<3>(kFW).setConstant(cfg_.init_std_w * cfg_.init_std_w);
   P0_.diagonal().template segment<3>(kFA).setConstant(cfg_.init_std_a * cfg_.init_std_a);
   P0_.diagonal().template segment<3>(kFDw).setConstant(cfg_.init_std_dw * cfg_.init_std_dw);
+  if constexpr (D == kFMaxDim) {
+    if (!(cfg_.lin_tau > 0.0) || !(cfg_.lin_std > 0.0)) {
+      throw ModelError("filter.linear_accel: tau and std must be > 0");
+    }
+    // a_lin starts at its stationary distribution; a_B's own uncertainty includes it.
+    P0_.diagonal().template segment<3>(kFL).setConstant(cfg_.lin_std * cfg_.lin_std);
+  }
   P_ = P0_;
 }
 
-template <int N>
-void Ukf<N>::init(const YVec& y) {
+template <int N, int D>
+void Ukf<N, D>::init(const YVec& y) {
   const ZVec z = proj_ * (y - offset_);  // eq. 3, noise-weighted for N > 12
   x_.template segment<3>(kFW) = omega_from_z(z);
   x_.template segment<3>(kFA) = z.template segment<3>(kZA);
   x_.template segment<3>(kFDw) = z.template segment<3>(kZDw);
+  if constexpr (D == kFMaxDim) x_.template segment<3>(kFL).setZero();
   P_ = P0_;
   if (!x_.allFinite()) x_.setZero();
 }
 
-template <int N>
-void Ukf<N>::mirror_w() {
+template <int N, int D>
+void Ukf<N, D>::mirror_w() {
   x_.template segment<3>(kFW) = -x_.template segment<3>(kFW);
   // P' = S P S with S = diag(-1 on w, 1): flip the w rows and columns.
   P_.template topRows<3>() *= -1.0;
   P_.template leftCols<3>() *= -1.0;
 }
 
-template <int N>
-void Ukf<N>::reset_from(const YVec& y) {
+template <int N, int D>
+void Ukf<N, D>::reset_from(const YVec& y) {
   ++counters_.resets;
   init(y);
 }
 
-template <int N>
-void Ukf<N>::predict(double dt) {
-  if (cfg_.rotating_a) {
+template <int N, int D>
+void Ukf<N, D>::predict(double dt) {
+  double ql = 0.0;  // variance of v_lin (D = 12)
+  if constexpr (D == kFMaxDim) {
+    // filter.linear_accel: g_B = a_B - a_lin rotates (under rotating_a), a_lin decays.
+    //   a_B' = g + dT g x w + phi a_lin,  a_lin' = phi a_lin,  phi = exp(-dT / tau)
+    // Jacobian rows of a_B: F_aw = dT [g]x, F_aa = I - dT [w]x, F_al = (phi - 1) I + dT [w]x.
+    const Vec3 w = x_.template segment<3>(kFW);
+    const Vec3 l = x_.template segment<3>(kFL);
+    const Vec3 g = x_.template segment<3>(kFA) - l;
+    const double phi = std::exp(-dt / cfg_.lin_tau);
+    const Eigen::Matrix3d I3 = Eigen::Matrix3d::Identity();
+    Eigen::Matrix3d Faa = I3, Faw = Eigen::Matrix3d::Zero();
+    if (cfg_.rotating_a) {
+      Faa -= dt * skew(w);
+      Faw = dt * skew(g);
+    }
+    const Eigen::Matrix3d Fal = (phi - 1.0) * I3 + (I3 - Faa);
+    x_.template segment<3>(kFA) = (cfg_.rotating_a ? Vec3(g + dt * g.cross(w)) : g) + phi * l;
+    x_.template segment<3>(kFL) = phi * l;
+    x_.template segment<3>(kFW) += dt * x_.template segment<3>(kFDw);
+    // F P F^T by blocks, rows then columns, as below.
+    const Eigen::Matrix<double, 3, D> Ra = (Faw * P_.template topRows<3>()).eval() +
+                                           Faa * P_.template middleRows<3>(kFA) + Fal * P_.template middleRows<3>(kFL);
+    P_.template topRows<3>() += dt * P_.template middleRows<3>(kFDw);
+    P_.template middleRows<3>(kFA) = Ra;
+    P_.template middleRows<3>(kFL) *= phi;
+    const Eigen::Matrix<double, D, 3> Ca = (P_.template leftCols<3>() * Faw.transpose()).eval() +
+                                           P_.template middleCols<3>(kFA) * Faa.transpose() +
+                                           P_.template middleCols<3>(kFL) * Fal.transpose();
+    P_.template leftCols<3>() += dt * P_.template middleCols<3>(kFDw);
+    P_.template middleCols<3>(kFA) = Ca;
+    P_.template middleCols<3>(kFL) *= phi;
+    F_w_ = w;
+    F_a_ = g;
+    last_phi_ = phi;
+    // v_lin enters a_lin and, through it, a_B: var s^2 (1 - phi^2), scaled like a_B's noise.
+    ql = cfg_.lin_std * cfg_.lin_std * -std::expm1(-2.0 * dt / cfg_.lin_tau) * noise_scale_a();
+  } else if (cfg_.rotating_a) {
     // a_B rotates with the body, a' = a + dT (a x w); its Jacobian F_aa = I - dT [w]x,
     // F_aw = dT [a]x propagates P (the bilinear term's second-order effect is O(dT^2)).
     const Vec3 w = x_.template segment<3>(kFW);
@@ -257,30 +304,43 @@ void Ukf<N>::predict(double dt) {
     P_(kFW + i, kFDw + i) += qwdw;
     P_(kFDw + i, kFW + i) += qwdw;
   }
+  if constexpr (D == kFMaxDim) {
+    for (int i = 0; i < 3; ++i) {
+      P_(kFA + i, kFA + i) += ql;
+      P_(kFL + i, kFL + i) += ql;
+      P_(kFA + i, kFL + i) += ql;
+      P_(kFL + i, kFA + i) += ql;
+    }
+  }
   symmetrise(P_);
 }
 
-template <int N>
-XMat Ukf<N>::last_F() const {
-  XMat F = XMat::Identity();
+template <int N, int D>
+typename Ukf<N, D>::FMat Ukf<N, D>::last_F() const {
+  FMat F = FMat::Identity();
   F.template block<3, 3>(kFW, kFDw).diagonal().setConstant(last_dt_);
   if (cfg_.rotating_a) {
     F.template block<3, 3>(kFA, kFA) = Eigen::Matrix3d::Identity() - last_dt_ * skew(F_w_);
     F.template block<3, 3>(kFA, kFW) = last_dt_ * skew(F_a_);
   }
+  if constexpr (D == kFMaxDim) {
+    F.template block<3, 3>(kFA, kFL) = (last_phi_ - 1.0) * Eigen::Matrix3d::Identity();
+    if (cfg_.rotating_a) F.template block<3, 3>(kFA, kFL) += last_dt_ * skew(F_w_);
+    F.template block<3, 3>(kFL, kFL) = last_phi_ * Eigen::Matrix3d::Identity();
+  }
   return F;
 }
 
-template <int N>
-void Ukf<N>::repair_P() {
+template <int N, int D>
+void Ukf<N, D>::repair_P() {
   // Symmetrise and add growing diagonal jitter; as a last resort fall back to P0.
   ++counters_.cholesky_recoveries;
   symmetrise(P_);
   const double scale = std::max(1e-12, P_.diagonal().cwiseAbs().maxCoeff());
   for (double eps = 1e-12; eps <= 1e-3; eps *= 100.0) {
-    XMat Pj = P_;
+    FMat Pj = P_;
     Pj.diagonal().array() += eps * scale;
-    Eigen::LLT<XMat> llt(Pj);
+    Eigen::LLT<FMat> llt(Pj);
     if (llt.info() == Eigen::Success && (Pj.diagonal().array() > 0.0).all()) {
       P_ = Pj;
       return;
@@ -289,8 +349,8 @@ void Ukf<N>::repair_P() {
   P_ = P0_;
 }
 
-template <int N>
-bool Ukf<N>::update(const YVec& y) {
+template <int N, int D>
+bool Ukf<N, D>::update(const YVec& y) {
   bool clean = true;
   // Coefficient-based products: for these fixed sizes Eigen's GEMV kernel costs more than
   // the arithmetic (same sums, same order).
@@ -316,25 +376,25 @@ bool Ukf<N>::update(const YVec& y) {
   zbar.template segment<3>(3) = x_.template segment<3>(kFDw);
   zbar.template tail<6>() = quad(m) + p;
 
-  // Cross-covariance Pxz (9 x 12): exact for the linear entries, P_xw J^T for the quadratic.
-  Eigen::Matrix<double, kXDim, kZDim> Pxz;
-  Pxz.template leftCols<6>() = P_.template rightCols<6>();
+  // Cross-covariance Pxz (D x 12): exact for the linear entries, P_xw J^T for the quadratic.
+  Eigen::Matrix<double, D, kZDim> Pxz;
+  Pxz.template leftCols<6>() = P_.template middleCols<6>(kFA);
   Pxz.template rightCols<6>().noalias() = P_.template leftCols<3>() * J.transpose();
 
   // Pzz + Rz. The quadratic block adds to J P_ww J^T the fourth-order terms of the sigma
-  // points: the centre and the 12 points that leave w unchanged deviate by -p, the 6 that
-  // move it by +-gamma J L_i + r_i with r_i = gamma^2 quad(L_i) - p.
+  // points: the centre and the 2 D - 6 points that leave w unchanged deviate by -p, the 6
+  // that move it by +-gamma J L_i + r_i with r_i = gamma^2 quad(L_i) - p.
   Mat6 Pqq = J * Pww * J.transpose();
-  Pqq.noalias() += (wc0_ + 12.0 * wi_) * p * p.transpose();
+  Pqq.noalias() += (wc0_ + static_cast<double>(2 * D - 6) * wi_) * p * p.transpose();
   for (int i = 0; i < 3; ++i) {
     const Vec6 r = gamma2_ * quad(Lw.col(i)) - p;
     Pqq.noalias() += (2.0 * wi_) * r * r.transpose();
   }
   ZMat S;  // [P_ll Pxz_lq; Pxz_lq^T Pqq] + Rz, each block and its Rz in one pass
-  S.template topLeftCorner<6, 6>() = P_.template bottomRightCorner<6, 6>() + Rz_.template topLeftCorner<6, 6>();
-  S.template topRightCorner<6, 6>() = Pxz.template bottomRightCorner<6, 6>() + Rz_.template topRightCorner<6, 6>();
+  S.template topLeftCorner<6, 6>() = P_.template block<6, 6>(kFA, kFA) + Rz_.template topLeftCorner<6, 6>();
+  S.template topRightCorner<6, 6>() = Pxz.template block<6, 6>(kFA, 6) + Rz_.template topRightCorner<6, 6>();
   S.template bottomLeftCorner<6, 6>() =
-      Pxz.template bottomRightCorner<6, 6>().transpose() + Rz_.template bottomLeftCorner<6, 6>();
+      Pxz.template block<6, 6>(kFA, 6).transpose() + Rz_.template bottomLeftCorner<6, 6>();
   S.template bottomRightCorner<6, 6>() = Pqq + Rz_.template bottomRightCorner<6, 6>();
 
   if (cfg_.adaptive && last_dt_ > 0.0) {
@@ -364,21 +424,21 @@ bool Ukf<N>::update(const YVec& y) {
   }
   // With S = L L^T: B = L^-1 [Pxz^T nu] by forward substitution; then K nu = B_x^T b_nu,
   // K S K^T = B_x^T B_x and NIS = |b_nu|^2.
-  BMat B;
-  B.template leftCols<kXDim>() = Pxz.transpose();
-  B.col(kXDim) = zhat_ - zbar;
+  BMat<D> B;
+  B.template leftCols<D>() = Pxz.transpose();
+  B.col(D) = zhat_ - zbar;
   for (int i = 0; i < kZDim; ++i) {
     for (int k = 0; k < i; ++k) B.row(i) -= L(i, k) * B.row(k);
     B.row(i) /= L(i, i);
   }
   // x += B_x^T b_nu: each entry's 12 products summed in order from zero, then added to x, as
   // Eigen's column-major GEMV kernel does (GeneralMatrixVector.h), along B's rows at once.
-  XVec dx = XVec::Zero();
-  for (int k = 0; k < kZDim; ++k) dx += B.row(k).template head<kXDim>().transpose() * B(k, kXDim);
+  FVec dx = FVec::Zero();
+  for (int k = 0; k < kZDim; ++k) dx += B.row(k).template head<D>().transpose() * B(k, D);
   x_ += dx;
   // P - B_x^T B_x, lower triangle, then mirrored (P stays exactly symmetric).
-  subtract_gram(B, P_, std::make_integer_sequence<int, kXDim>{});
-  nis_ = B.col(kXDim).squaredNorm();
+  subtract_gram(B, P_, std::make_integer_sequence<int, D>{});
+  nis_ = B.col(D).squaredNorm();
 
   if (!x_.allFinite() || !P_.allFinite() || !std::isfinite(nis_)) {
     reset_from(y);
@@ -388,8 +448,8 @@ bool Ukf<N>::update(const YVec& y) {
   return clean;
 }
 
-template <int N>
-typename Ukf<N>::YVec Ukf<N>::residual(const YVec& y) const {
+template <int N, int D>
+typename Ukf<N, D>::YVec Ukf<N, D>::residual(const YVec& y) const {
   YVec r = y - offset_;
   r.noalias() -= A_ * zhat_;
   return r;
@@ -397,5 +457,7 @@ typename Ukf<N>::YVec Ukf<N>::residual(const YVec& y) const {
 
 template class Ukf<12>;
 template class Ukf<Eigen::Dynamic>;
+template class Ukf<12, kFMaxDim>;
+template class Ukf<Eigen::Dynamic, kFMaxDim>;
 
 }  // namespace gfimu

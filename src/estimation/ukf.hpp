@@ -2,7 +2,12 @@
 //   process (eq. 4):      a_k = a_{k-1} + v_a,  w_k = w_{k-1} + (dw_{k-1} + v_dw) dT,
 //                         dw_k = dw_{k-1} + v_dw
 //   observation (eq. 2):  y_k = A z(x_k) + a_o + n_k
-// The filter state is ordered [w, a_B, dw] (kFW, kFA, kFDw), so that the lower-triangular
+// D is the state dimension: 9 for the paper's state, 12 under filter.linear_accel, which
+// appends the linear (non-gravity) part of a_B, a_lin, as a mean-reverting state:
+//   a_B = g_B + a_lin,  g_B rotates with the body (filter.rotating_a),
+//   a_lin,k = phi a_lin,k-1 + v_lin,  phi = exp(-dT / tau),  var(v_lin) = s^2 (1 - phi^2)
+// a_lin does not enter z, so the update's structure below is the same for both.
+// The filter state is ordered [w, a_B, dw (, a_lin)] (kFW, kFA, kFDw, kFL), so that the lower-triangular
 // square root of P moves w only in its first three columns: the other twelve sigma points
 // leave the quadratic terms of z unchanged. With that and the linearity of eq. 4 and of
 // y in z, the unscented predict and update have closed forms (docs/filter.md,
@@ -41,24 +46,39 @@ inline constexpr int kXDw = 6;
 inline constexpr int kFW = 0;
 inline constexpr int kFA = 3;
 inline constexpr int kFDw = 6;
+inline constexpr int kFL = 9;  // a_lin (D = 12 only)
+inline constexpr int kFMaxDim = 12;
 
 using XVec = Eigen::Matrix<double, kXDim, 1>;
 using XMat = Eigen::Matrix<double, kXDim, kXDim>;
 using ZMat = Eigen::Matrix<double, kZDim, kZDim>;
 
-// Between the filter order [w, a, dw] and the published order [a, w, dw].
+// Between the filter order [w, a, dw] and the published order [a, w, dw]; of a 12-state
+// filter, the published state is its first nine entries.
 XVec to_published(const XVec& xf);
 XMat to_published(const XMat& Pf);
 XVec to_filter(const XVec& x);
+template <typename V>
+XVec published_state(const V& xf) {
+  return to_published(XVec(xf.template head<kXDim>()));
+}
+template <typename M>
+XMat published_cov(const M& Pf) {
+  return to_published(XMat(Pf.template topLeftCorner<kXDim, kXDim>()));
+}
 
 struct UkfCounters {
   std::uint64_t cholesky_recoveries = 0;  // a factorisation of P_ww or of the innovation repaired
   std::uint64_t resets = 0;               // re-initialisations from the direct solution
 };
 
-template <int N>
+template <int N, int D = kXDim>
 class Ukf {
  public:
+  static_assert(D == kXDim || D == kFMaxDim, "the state is [w, a_B, dw] or [w, a_B, dw, a_lin]");
+  static constexpr int kDim = D;
+  using FVec = Eigen::Matrix<double, D, 1>;
+  using FMat = Eigen::Matrix<double, D, D>;
   static constexpr int kMaxN = (N == Eigen::Dynamic) ? kMaxSensors : N;
   using YVec = Eigen::Matrix<double, N, 1, 0, kMaxN, 1>;
   using AMat = Eigen::Matrix<double, N, kZDim, 0, kMaxN, kZDim>;
@@ -82,9 +102,9 @@ class Ukf {
   // step had to be repaired (factorisation failure or non-finite result).
   bool update(const YVec& y);
 
-  // State [w, a_B, dw] and covariance in the filter's order (kFW, kFA, kFDw).
-  const XVec& x() const { return x_; }
-  const XMat& P() const { return P_; }
+  // State [w, a_B, dw (, a_lin)] and covariance in the filter's order (kFW, kFA, kFDw, kFL).
+  const FVec& x() const { return x_; }
+  const FMat& P() const { return P_; }
   // The z-space measurement zhat of the last update (eq. 3, noise-weighted) and the
   // normalised innovation squared (zhat - zbar)^T (Pzz + Rz)^-1 (zhat - zbar), chi^2 with
   // 12 degrees of freedom. It differs from the y-space NIS by a term that does not depend
@@ -97,9 +117,9 @@ class Ukf {
   const UkfCounters& counters() const { return counters_; }
   // The transition matrix of the last predict(): F of eq. 4, or its Jacobian under
   // filter.rotating_a (for the RTS smoother, smoother.hpp). Built on demand from what
-  // predict() kept (dT and, under rotating_a, the w and a_B it linearised about), so the
-  // hot path stores six numbers instead of a 9x9 matrix.
-  XMat last_F() const;
+  // predict() kept (dT and, under rotating_a, the w and g_B it linearised about), so the
+  // hot path stores six numbers instead of a D x D matrix.
+  FMat last_F() const;
   // Current multipliers of the a_B and dw process noise (1 unless filter.adaptive).
   double noise_scale_a() const { return cfg_.adaptive ? std::clamp(eps_a_, 1.0, cfg_.adapt_max) : 1.0; }
   double noise_scale_dw() const {
@@ -118,18 +138,20 @@ class Ukf {
   FilterConfig cfg_;
   double lambda_ = 0.0, wc0_ = 0.0, wi_ = 0.0, gamma2_ = 0.0;
 
-  XVec x_ = XVec::Zero();
-  XMat P_ = XMat::Identity();
-  XMat P0_ = XMat::Identity();
+  FVec x_ = FVec::Zero();
+  FMat P_ = FMat::Identity();
+  FMat P0_ = FMat::Identity();
   ZVec zhat_ = ZVec::Zero();
   double nis_ = 0.0;
   double eps_a_ = 1.0, eps_dw_ = 1.0;  // averaged normalised innovations (adaptive noise)
-  double last_dt_ = 0.0;
-  Vec3 F_w_ = Vec3::Zero(), F_a_ = Vec3::Zero();  // last_F(): w, a_B before the last predict
+  double last_dt_ = 0.0, last_phi_ = 1.0;  // last_F(): dT, and phi of a_lin
+  Vec3 F_w_ = Vec3::Zero(), F_a_ = Vec3::Zero();  // last_F(): w, g_B before the last predict
   UkfCounters counters_;
 };
 
 extern template class Ukf<12>;
 extern template class Ukf<Eigen::Dynamic>;
+extern template class Ukf<12, kFMaxDim>;
+extern template class Ukf<Eigen::Dynamic, kFMaxDim>;
 
 }  // namespace gfimu

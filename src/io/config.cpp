@@ -141,7 +141,8 @@ void parse_calibration(const Ctx& c, const YAML::Node& n, Config& cfg) {
 
 void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
   c.check_keys(n, "filter", {"model", "alpha", "beta", "kappa", "process_noise", "initial_std", "max_gap", "settle_time",
-                             "rotating_a", "integration", "keep_sign", "adaptive", "observability_rate"});
+                             "rotating_a", "linear_accel", "integration", "keep_sign", "adaptive",
+                             "observability_rate", "sign_std_scale"});
   if (n["observability_rate"]) f.observability_rate = c.non_negative(n["observability_rate"], "filter.observability_rate");
   if (n["model"]) {
     const std::string m = c.str(n["model"], "filter.model");
@@ -153,7 +154,18 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
       c.fail(n["model"], "filter.model", "must be paper (eq. 4 as published) or gfimu (the default)");
     }
   }
+  if (n["sign_std_scale"]) f.sign_std_scale = c.positive(n["sign_std_scale"], "filter.sign_std_scale");
   if (n["rotating_a"]) f.rotating_a = c.boolean(n["rotating_a"], "filter.rotating_a");
+  if (const auto& la = n["linear_accel"]) {
+    if (la.IsScalar()) {
+      f.linear_accel = c.boolean(la, "filter.linear_accel");
+    } else {
+      c.check_keys(la, "filter.linear_accel", {"enabled", "tau", "std"});
+      f.linear_accel = la["enabled"] ? c.boolean(la["enabled"], "filter.linear_accel.enabled") : true;
+      if (la["tau"]) f.lin_tau = c.positive(la["tau"], "filter.linear_accel.tau");
+      if (la["std"]) f.lin_std = c.positive(la["std"], "filter.linear_accel.std");
+    }
+  }
   if (n["integration"]) {
     const std::string m = c.str(n["integration"], "filter.integration");
     if (m == "euler") {
