@@ -107,7 +107,7 @@ filter:
     w: 1.0             # rad/s, > 0
     dw: 5.0            # rad/s^2, > 0
   max_gap: 0.5         # s: a longer gap between samples re-initialises the filter, > 0
-  sign_std_scale: 1.5  # the published sign confidence is Phi(|w| / (this x sd(w))): 1.5
+  sign_std_scale: 1.4  # the published sign confidence is Phi(|w| / (this x sd(w))): 1.4
                        # calibrates it on hand-held motion (1 under model: paper), > 0
   observability_rate: 0.3  # rad/s (17 deg/s): below this |w| states carry the low_rate
                        # flag (w comes mostly from integrating dw), >= 0

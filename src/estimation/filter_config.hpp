@@ -61,9 +61,9 @@ struct FilterConfig {
   // The published sign confidence is Phi(|w_i| / (sign_std_scale sd(w_i))). Near a zero
   // crossing the error of w has heavier tails than the Gaussian posterior (the filter lags
   // a fast reversal, and the quadratic terms are flat there), so Phi(|w|/sd) claims too much;
-  // 1.5, fitted on simulated hand-held motion with irregular units, calibrates it
+  // 1.4, fitted on simulated hand-held motion with irregular units, calibrates it
   // (docs/filter.md, "Sign confidence"). The paper's filter keeps 1.
-  double sign_std_scale = 1.5;
+  double sign_std_scale = 1.4;
   // Below this |w| (rad/s; 17 deg/s) a state carries the LOW_RATE observability flag.
   double observability_rate = 0.3;
   // Timestamps: a gap longer than this re-initialises the filter from eq. 3 (s).

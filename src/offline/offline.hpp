@@ -29,7 +29,7 @@ struct ReplayStats {
 struct ReplayOptions {
   double warmup = 2.0;  // s from the first sample before the RMS scoring starts
   // Write smoothed states (estimation/smoother.hpp) instead of the filter's: the full RTS
-  // smoother over the whole log (lag 0; memory about 1.7 KB per sample), or the daemon's
+  // smoother over the whole log (lag 0; memory about 2.7 KB per sample), or the daemon's
   // fixed-lag smoother with a lag in seconds (rows it has no output for keep the filter's).
   bool smooth = false;
   double lag = 0.0;

@@ -2,7 +2,9 @@
 //   BM_UkfStep          one predict + update, N = 12 (fixed-size path), the paper's model
 //   BM_UkfStepBaseline  the same step by a straightforward fixed-size Eigen UKF
 //                       (baseline_ukf.hpp: 19 sigma points through f and h in y-space)
-//   BM_UkfStepGfimu     the same step with gfimu's default model (trapezoid, rotating a_B, adaptive noise)
+//   BM_UkfStepGfimu     the same step with gfimu's default model (trapezoid, rotating a_B, adaptive noise,
+//                       the 12-state linear_accel filter Ukf<12, 12>)
+//   BM_UkfStepGfimu9    the same without linear_accel (9 states, Ukf<12>)
 //   BM_UkfStepN         one Estimator step (default model) for N = 12, 15, 24, 48
 //   BM_FixedLag         one FixedLagSmoother::push (smoother.hpp) at lag 5, 20, 100, 400
 //                       (the records are the Estimator's, taken beforehand)
@@ -57,12 +59,13 @@ Data simulate(const std::vector<Sensor>& unit, const std::string& motion, double
 
 // BM_UkfStep and BM_UkfStepBaseline run the same model, the paper's eq. 4
 // (paper_defaults()); BM_UkfStepGfimu is gfimu's default model (trapezoid, rotating a_B,
-// adaptive noise), whose predict is a full F P F^T.
+// adaptive noise, linear_accel: 12 states), whose predict is a full F P F^T.
+template <int D = kXDim>
 void ukf_step(benchmark::State& state, const FilterConfig& cfg) {
   const auto unit = unit_with_nodes(4);
   const Model model(unit);
   const Data d = simulate(unit, "table", 10.0);
-  Ukf<12> ukf(model, cfg);
+  Ukf<12, D> ukf(model, cfg);
   ukf.init(Eigen::Map<const Ukf<12>::YVec>(d.y.data()));
   const size_t n = d.tr.t.size();
   size_t k = 0;
@@ -75,8 +78,14 @@ void ukf_step(benchmark::State& state, const FilterConfig& cfg) {
 }
 void BM_UkfStep(benchmark::State& state) { ukf_step(state, paper_defaults()); }
 BENCHMARK(BM_UkfStep);
-void BM_UkfStepGfimu(benchmark::State& state) { ukf_step(state, FilterConfig{}); }
+void BM_UkfStepGfimu(benchmark::State& state) { ukf_step<kFMaxDim>(state, FilterConfig{}); }
 BENCHMARK(BM_UkfStepGfimu);
+void BM_UkfStepGfimu9(benchmark::State& state) {
+  FilterConfig cfg;
+  cfg.linear_accel = false;
+  ukf_step(state, cfg);
+}
+BENCHMARK(BM_UkfStepGfimu9);
 
 void BM_UkfStepBaseline(benchmark::State& state) {
   const auto unit = unit_with_nodes(4);
