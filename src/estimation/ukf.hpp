@@ -7,9 +7,9 @@
 //   a_B = g_B + a_lin,  g_B rotates with the body (filter.rotating_a),
 //   a_lin,k = phi a_lin,k-1 + v_lin,  phi = exp(-dT / tau),  var(v_lin) = s^2 (1 - phi^2)
 // a_lin does not enter z, so the update's structure below is the same for both.
-// The filter state is ordered [w, a_B, dw (, a_lin)] (kFW, kFA, kFDw, kFL), so that the lower-triangular
-// square root of P moves w only in its first three columns: the other twelve sigma points
-// leave the quadratic terms of z unchanged. With that and the linearity of eq. 4 and of
+// The filter state is ordered [w, a_B, dw (, a_lin)] (kFW, kFA, kFDw, kFL), so that the
+// lower-triangular square root of P moves w only in its first three columns: the other
+// 2 D - 6 sigma points leave the quadratic terms of z unchanged. With that and the linearity of eq. 4 and of
 // y in z, the unscented predict and update have closed forms (docs/filter.md,
 // docs/performance.md), equal to the sigma-point computation up to rounding:
 //   predict: F P F^T + Q;
