@@ -88,7 +88,9 @@ filter:
                        # the 9-state filter (docs/filter.md, "Linear acceleration")
     enabled: true
     tau: 0.3           # s: how long a linear acceleration persists, > 0
-    std: 1.0           # m/s^2: its typical size, > 0
+    std: 0.7           # m/s^2: its typical size at rest, > 0
+    burst: 1.5         # m/s^2: its driving noise grows by 1 + |a_lin|^2 / burst^2 while
+                       # the body accelerates (movements come in bursts); 0 = constant, >= 0
   adaptive: true       # innovation-adaptive a_B and dw noise; or a mapping:
                        # {enabled: true, tau: 0.03 (s, > 0), max: 100 (>= 1), dw: true}
   keep_sign: true      # a re-initialisation by the divergence test keeps the sign of w;

@@ -257,8 +257,9 @@ TEST_CASE("config: filter.model selects gfimu's model or the paper's, keys overr
   REQUIRE(p.sign_std_scale == 1.0);
   REQUIRE(with("  model: paper\n  sign_std_scale: 2\n").sign_std_scale == 2.0);
   REQUIRE_THAT(error_of([&] { with("  sign_std_scale: 0\n"); }), Catch::Contains("filter.sign_std_scale"));
-  const FilterConfig g4 = with("  linear_accel: {tau: 0.5, std: 2}\n");
-  REQUIRE((g4.linear_accel && g4.lin_tau == 0.5 && g4.lin_std == 2.0));
+  const FilterConfig g4 = with("  linear_accel: {tau: 0.5, std: 2, burst: 0}\n");
+  REQUIRE((g4.linear_accel && g4.lin_tau == 0.5 && g4.lin_std == 2.0 && g4.lin_burst == 0.0));
+  REQUIRE_THAT(error_of([&] { with("  linear_accel: {burst: -1}\n"); }), Catch::Contains("filter.linear_accel.burst"));
   REQUIRE_FALSE(with("  linear_accel: {enabled: false, tau: 1}\n").linear_accel);
   REQUIRE_THAT(error_of([&] { with("  linear_accel: {tau: 0}\n"); }), Catch::Contains("filter.linear_accel.tau"));
   REQUIRE_THAT(error_of([&] { with("  linear_accel: {std: -1}\n"); }), Catch::Contains("filter.linear_accel.std"));

@@ -52,7 +52,7 @@ TEST_CASE("the sign confidence matches the observed frequency of a right sign", 
       INFO("bin " << b << ": " << c.n[b] << " samples, mean p " << c.p_sum[b] / c.n[b] << ", observed "
                   << c.right[b] / c.n[b]);
       REQUIRE(c.n[b] > 2000);
-      // Measured: within 3.1 % (0.65 reported, 0.68 observed in bin 1). With
+      // Measured: within 3.0 % (0.65 reported, 0.68 observed in bin 1). With
       // filter.sign_std_scale 1 the bins claimed up to 6 % too much (0.85 against 0.79).
       REQUIRE(c.right[b] / c.n[b] == Approx(c.p_sum[b] / c.n[b]).margin(0.04));
     }

@@ -243,7 +243,7 @@ TEST_CASE("smoothing lowers the w, dw and a_B error of the filter on hand-held m
   INFO("dw RMS: filter " << f_dw.value() * kDeg << " deg/s^2, RTS " << s_dw.value() * kDeg << " (" << rdw << "x)");
   INFO("a_B RMS: filter " << f_a.value() << " m/s^2, RTS " << s_a.value() << " (" << ra << "x)");
   // Measured with the default model (trapezoid integration, process_noise.dw 1200,
-  // linear_accel): w 0.72, dw 0.997 and a_B 0.977 (the model lets dw and a_lin change fast,
+  // linear_accel): w 0.73, dw 0.996 and a_B 0.96 (the model lets dw and a_lin change fast,
   // so there is little to smooth), w at lag 0.2 s 0.89 (docs/filter.md, "Smoothing").
   CHECK(rw < 0.8);
   CHECK(rdw < 1.0);

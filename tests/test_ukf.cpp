@@ -170,6 +170,7 @@ void compare_with_textbook(const std::vector<Sensor>& unit, double alpha, double
   cfg.linear_accel = D == kFMaxDim;
   cfg.lin_tau = 0.05;  // short, so that a_lin matters over the 4 s
   cfg.lin_std = 1.5;
+  cfg.lin_burst = 0.0;  // a constant v_lin, as the textbook's Q (the burst term: next test)
   Ukf<N, D> ukf(model, cfg);
   TextbookUkf ref{model.A(), model.offset(), model.noise_var(), alpha, beta, kappa, cfg.q_a, cfg.q_dw, cfg.q_w,
                   {}, {}, D, cfg.lin_tau, cfg.lin_std};
@@ -313,7 +314,8 @@ TEST_CASE("the process noise Q of each integration of w", "[ukf]") {
 
 TEST_CASE("the linear-acceleration state: its predict is F P F^T + Q with the Jacobian of g_B and a_lin", "[ukf]") {
   // filter.linear_accel (ukf.hpp): a_B = g_B + a_lin, g_B rotates, a_lin decays by phi.
-  // With q_a = q_dw = 0, the only noise is v_lin, s^2 (1 - phi^2) on a_B, a_lin and between.
+  // With q_a = q_dw = 0, the only noise is v_lin, s^2 (1 - phi^2) (1 + |a_lin|^2 / b^2) on
+  // a_B, a_lin and between.
   const auto unit = paper_unit();
   const Model model(unit);
   Spin spin{model, Vec3(3.0, 1.0, 0.5), Vec3(2.0, -1.5, 1.0)};
@@ -349,7 +351,9 @@ TEST_CASE("the linear-acceleration state: its predict is F P F^T + Q with the Ja
   REQUIRE((F.block<3, 3>(kFL, kFL) - phi * Eigen::Matrix3d::Identity()).norm() < 1e-15);
   REQUIRE(F.block<3, 9>(kFL, 0).norm() == 0.0);
   const Filter::FMat Q = ukf.P() - F * P * F.transpose();
-  const double ql = cfg.lin_std * cfg.lin_std * (1.0 - phi * phi);
+  const double burst = 1.0 + l.squaredNorm() / (cfg.lin_burst * cfg.lin_burst);
+  REQUIRE(burst > 1.001);
+  const double ql = cfg.lin_std * cfg.lin_std * (1.0 - phi * phi) * burst;
   Filter::FMat expect = Filter::FMat::Zero();
   for (int i = 0; i < 3; ++i) {
     expect(kFA + i, kFA + i) = expect(kFL + i, kFL + i) = ql;

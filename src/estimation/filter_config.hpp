@@ -27,11 +27,14 @@ struct FilterConfig {
   bool rotating_a = true;
   // The linear (non-gravity) part of a_B as three more states (ukf.hpp): a_B = g_B + a_lin,
   // only g_B rotates with the body, and a_lin reverts to zero with time constant lin_tau
-  // (s) and standard deviation lin_std (m/s^2). Without it, a translation of the body reads
-  // as a turning of gravity and biases w (docs/filter.md). q_a is then the noise of g_B.
+  // (s) and standard deviation lin_std (m/s^2) at rest; its driving noise grows by
+  // (1 + |a_lin|^2 / lin_burst^2) while the body accelerates (0: constant). Without it, a
+  // translation of the body reads as a turning of gravity and biases w (docs/filter.md).
+  // q_a is then the noise of g_B.
   bool linear_accel = true;
   double lin_tau = 0.3;
-  double lin_std = 1.0;
+  double lin_std = 0.7;
+  double lin_burst = 1.5;
   // Discretisation of w = integral of dw (docs/filter.md, "Where the paper's filter loses
   // accuracy"). All three share the mean prediction w += dT dw and differ in Q:
   //   kEuler (eq. 4 as published): v_dw enters w with gain dT, Q_ww = q^2 dT^3, so once

@@ -256,8 +256,11 @@ void Ukf<N, D>::predict(double dt) {
     F_w_ = w;
     F_a_ = g;
     last_phi_ = phi;
-    // v_lin enters a_lin and, through it, a_B: var s^2 (1 - phi^2), scaled like a_B's noise.
-    ql = cfg_.lin_std * cfg_.lin_std * -std::expm1(-2.0 * dt / cfg_.lin_tau) * noise_scale_a();
+    // v_lin enters a_lin and, through it, a_B: var s^2 (1 - phi^2), scaled like a_B's noise
+    // and by (1 + |a_lin|^2 / burst^2): a body that is accelerating changes its
+    // acceleration faster than one at rest (the movements of a hand come in bursts).
+    const double burst = cfg_.lin_burst > 0.0 ? 1.0 + l.squaredNorm() / (cfg_.lin_burst * cfg_.lin_burst) : 1.0;
+    ql = cfg_.lin_std * cfg_.lin_std * -std::expm1(-2.0 * dt / cfg_.lin_tau) * noise_scale_a() * burst;
   } else if (cfg_.rotating_a) {
     // a_B rotates with the body, a' = a + dT (a x w); its Jacobian F_aa = I - dT [w]x,
     // F_aw = dT [a]x propagates P (the bilinear term's second-order effect is O(dT^2)).

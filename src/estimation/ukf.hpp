@@ -5,7 +5,8 @@
 // D is the state dimension: 9 for the paper's state, 12 under filter.linear_accel, which
 // appends the linear (non-gravity) part of a_B, a_lin, as a mean-reverting state:
 //   a_B = g_B + a_lin,  g_B rotates with the body (filter.rotating_a),
-//   a_lin,k = phi a_lin,k-1 + v_lin,  phi = exp(-dT / tau),  var(v_lin) = s^2 (1 - phi^2)
+//   a_lin,k = phi a_lin,k-1 + v_lin,  phi = exp(-dT / tau),
+//   var(v_lin) = s^2 (1 - phi^2) (1 + |a_lin,k-1|^2 / b^2)  (b = filter.linear_accel.burst)
 // a_lin does not enter z, so the update's structure below is the same for both.
 // The filter state is ordered [w, a_B, dw (, a_lin)] (kFW, kFA, kFDw, kFL), so that the
 // lower-triangular square root of P moves w only in its first three columns: the other

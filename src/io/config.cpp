@@ -160,10 +160,11 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
     if (la.IsScalar()) {
       f.linear_accel = c.boolean(la, "filter.linear_accel");
     } else {
-      c.check_keys(la, "filter.linear_accel", {"enabled", "tau", "std"});
+      c.check_keys(la, "filter.linear_accel", {"enabled", "tau", "std", "burst"});
       f.linear_accel = la["enabled"] ? c.boolean(la["enabled"], "filter.linear_accel.enabled") : true;
       if (la["tau"]) f.lin_tau = c.positive(la["tau"], "filter.linear_accel.tau");
       if (la["std"]) f.lin_std = c.positive(la["std"], "filter.linear_accel.std");
+      if (la["burst"]) f.lin_burst = c.non_negative(la["burst"], "filter.linear_accel.burst");
     }
   }
   if (n["integration"]) {
