@@ -139,6 +139,21 @@ void parse_calibration(const Ctx& c, const YAML::Node& n, Config& cfg) {
   cfg.calibration = std::move(b);
 }
 
+// A feature given as `key: true|false` or as a mapping of its parameters with an optional
+// `enabled` (default true). Sets `on`; returns the mapping to read the parameters from, or
+// an undefined node for the scalar form.
+YAML::Node parse_switch(const Ctx& c, const YAML::Node& node, const std::string& key, std::set<std::string> params,
+                        bool& on) {
+  if (node.IsScalar()) {
+    on = c.boolean(node, key);
+    return YAML::Node(YAML::NodeType::Undefined);
+  }
+  params.insert("enabled");
+  c.check_keys(node, key, params);
+  on = node["enabled"] ? c.boolean(node["enabled"], key + ".enabled") : true;
+  return node;
+}
+
 void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
   c.check_keys(n, "filter", {"model", "alpha", "beta", "kappa", "process_noise", "initial_std", "max_gap", "settle_time",
                              "rotating_a", "linear_accel", "integration", "keep_sign", "adaptive",
@@ -156,16 +171,11 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
   }
   if (n["sign_std_scale"]) f.sign_std_scale = c.positive(n["sign_std_scale"], "filter.sign_std_scale");
   if (n["rotating_a"]) f.rotating_a = c.boolean(n["rotating_a"], "filter.rotating_a");
-  if (const auto& la = n["linear_accel"]) {
-    if (la.IsScalar()) {
-      f.linear_accel = c.boolean(la, "filter.linear_accel");
-    } else {
-      c.check_keys(la, "filter.linear_accel", {"enabled", "tau", "std", "burst"});
-      f.linear_accel = la["enabled"] ? c.boolean(la["enabled"], "filter.linear_accel.enabled") : true;
-      if (la["tau"]) f.lin_tau = c.positive(la["tau"], "filter.linear_accel.tau");
-      if (la["std"]) f.lin_std = c.positive(la["std"], "filter.linear_accel.std");
-      if (la["burst"]) f.lin_burst = c.non_negative(la["burst"], "filter.linear_accel.burst");
-    }
+  if (n["linear_accel"]) {
+    const YAML::Node la = parse_switch(c, n["linear_accel"], "filter.linear_accel", {"tau", "std", "burst"}, f.linear_accel);
+    if (la["tau"]) f.lin_tau = c.positive(la["tau"], "filter.linear_accel.tau");
+    if (la["std"]) f.lin_std = c.positive(la["std"], "filter.linear_accel.std");
+    if (la["burst"]) f.lin_burst = c.non_negative(la["burst"], "filter.linear_accel.burst");
   }
   if (n["integration"]) {
     const std::string m = c.str(n["integration"], "filter.integration");
@@ -179,29 +189,20 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
       c.fail(n["integration"], "filter.integration", "must be euler (eq. 4), trapezoid (the default) or white_jerk");
     }
   }
-  if (const auto& ks = n["keep_sign"]) {
-    if (ks.IsScalar()) {
-      f.keep_sign = c.boolean(ks, "filter.keep_sign");
-    } else {
-      c.check_keys(ks, "filter.keep_sign", {"enabled", "margin"});
-      f.keep_sign = ks["enabled"] ? c.boolean(ks["enabled"], "filter.keep_sign.enabled") : true;
-      if (ks["margin"]) f.sign_margin = c.non_negative(ks["margin"], "filter.keep_sign.margin");
+  if (n["keep_sign"]) {
+    const YAML::Node ks = parse_switch(c, n["keep_sign"], "filter.keep_sign", {"margin"}, f.keep_sign);
+    if (ks["margin"]) f.sign_margin = c.non_negative(ks["margin"], "filter.keep_sign.margin");
+  }
+  if (n["adaptive"]) {
+    const YAML::Node ad = parse_switch(c, n["adaptive"], "filter.adaptive", {"tau", "max", "dw"}, f.adaptive);
+    if (ad["dw"]) f.adapt_dw = c.boolean(ad["dw"], "filter.adaptive.dw");
+    if (ad["tau"]) f.adapt_tau = c.positive(ad["tau"], "filter.adaptive.tau");
+    if (ad["max"]) {
+      f.adapt_max = c.num(ad["max"], "filter.adaptive.max");
+      if (f.adapt_max < 1) c.fail(ad["max"], "filter.adaptive.max", "must be >= 1");
     }
   }
-  if (const auto& ad = n["adaptive"]) {
-    if (ad.IsScalar()) {
-      f.adaptive = c.boolean(ad, "filter.adaptive");
-    } else {
-      c.check_keys(ad, "filter.adaptive", {"enabled", "tau", "max", "dw"});
-      if (ad["dw"]) f.adapt_dw = c.boolean(ad["dw"], "filter.adaptive.dw");
-      f.adaptive = ad["enabled"] ? c.boolean(ad["enabled"], "filter.adaptive.enabled") : true;
-      if (ad["tau"]) f.adapt_tau = c.positive(ad["tau"], "filter.adaptive.tau");
-      if (ad["max"]) {
-        f.adapt_max = c.num(ad["max"], "filter.adaptive.max");
-        if (f.adapt_max < 1) c.fail(ad["max"], "filter.adaptive.max", "must be >= 1");
-      }
-    }
-  }
+
   if (n["alpha"]) f.alpha = c.positive(n["alpha"], "filter.alpha");
   if (n["beta"]) f.beta = c.non_negative(n["beta"], "filter.beta");
   if (n["kappa"]) f.kappa = c.num(n["kappa"], "filter.kappa");
