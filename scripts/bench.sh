@@ -7,7 +7,10 @@
 #      cat (reading the file) and BM_LogParse (parsing it).
 #   3. gfimud at 1 kHz replay (speed 1.0, real time) with W full-rate C++ watchers
 #      (gfimu-latency): sample -> client latency p50/p99 from the STATE's rx_mono,
-#      estimation-thread CPU (/proc/PID/task/TID of "gfimu-estimate"), RSS.
+#      estimation-thread CPU (/proc/PID/task/TID of "gfimu-estimate"), RSS. Once with
+#      socket watchers (WATCH) and once with shared-memory watchers (SHM);
+#      BENCH_WATCH="socket" or "shm" picks one. The shm watchers share the client
+#      thread's one wake-up; BENCH_SHM_WAKE=2 gives each its own (gfimu-latency --shm 2).
 #   usage: scripts/bench.sh [BUILD_DIR] [SECONDS] [WATCHERS] [REPS]
 #   BENCH_PARTS="ukf replay daemon" selects the parts. BENCH_RT=P runs gfimud with
 #   realtime.priority P (SCHED_FIFO estimation thread); BENCH_CLIENT_RT=P runs the
@@ -89,8 +92,9 @@ if has daemon; then
   "$BUILD/src/gfimu-sim" --config "$ROOT/config/paper-unit.yaml" --out "$W/b" --motion table \
     --seconds $((SECS + 10)) --rate 1000 >/dev/null 2>&1
   for place in ${BENCH_CPUS:-any $(($(nproc) - 1))}; do
+  for mode in ${BENCH_WATCH:-socket shm}; do
     echo
-    echo "## gfimud, 1 kHz replay, $WATCHERS watchers, realtime.cpu ${place/any/-1 (not pinned)}"; echo
+    echo "## gfimud, 1 kHz replay, $WATCHERS $mode watchers, realtime.cpu ${place/any/-1 (not pinned)}"; echo
     cp "$ROOT/config/paper-unit.yaml" "$W/b.yaml"
     printf 'backend:\n  type: replay\n  file: %s\n  speed: 1.0\nsocket:\n  path: %s\nlog_level: error\nrealtime:\n' \
       "$W/b.csv" "$W/b.sock" >> "$W/b.yaml"
@@ -103,7 +107,9 @@ if has daemon; then
     if [ -n "${BENCH_CLIENT_CPU:-}" ]; then CLIENT+=(taskset -c "$BENCH_CLIENT_CPU"); fi
     if [ "${BENCH_CLIENT_RT:-0}" -gt 0 ]; then CLIENT+=(chrt -f "$BENCH_CLIENT_RT"); fi
     echo "realtime.priority ${BENCH_RT:-0} (estimation thread)${CLIENT:+, client under ${CLIENT[*]}}"
-    "${CLIENT[@]}" "$BUILD/tests/bench/gfimu-latency" --socket "$W/b.sock" --pid "$DPID" --watchers "$WATCHERS" --seconds "$SECS"
+    "${CLIENT[@]}" "$BUILD/tests/bench/gfimu-latency" --socket "$W/b.sock" --pid "$DPID" --watchers "$WATCHERS" \
+      --seconds "$SECS" --shm "$([ "$mode" = shm ] && echo "${BENCH_SHM_WAKE:-1}" || echo 0)"
     kill -TERM $DPID; wait $DPID || true; DPID=
+  done
   done
 fi

@@ -6,6 +6,7 @@ add_library(gfimu_daemon
   protocol.cpp
   engine.cpp
   pipeline.cpp
+  shm.cpp
   recorder.cpp
   server.cpp
   client.cpp

@@ -3,6 +3,7 @@
 #include "io/log_csv.hpp"
 
 #include <poll.h>
+#include <sys/epoll.h>
 #include <sys/socket.h>
 #include <sys/un.h>
 
@@ -69,7 +70,26 @@ std::optional<std::string> Client::read_line(int timeout_ms) {
     }
     if (r == 0) return std::nullopt;
     char chunk[65536];
-    const ssize_t n = ::recv(fd_.get(), chunk, sizeof chunk, 0);
+    // recvmsg, so that fds sent with a reply (SHM) are kept rather than discarded.
+    iovec iov{chunk, sizeof chunk};
+    alignas(cmsghdr) char control[CMSG_SPACE(4 * sizeof(int))];
+    msghdr msg{};
+    msg.msg_iov = &iov;
+    msg.msg_iovlen = 1;
+    msg.msg_control = control;
+    msg.msg_controllen = sizeof control;
+    const ssize_t n = ::recvmsg(fd_.get(), &msg, MSG_CMSG_CLOEXEC);
+    if (n >= 0) {
+      for (cmsghdr* cm = CMSG_FIRSTHDR(&msg); cm; cm = CMSG_NXTHDR(&msg, cm)) {
+        if (cm->cmsg_level != SOL_SOCKET || cm->cmsg_type != SCM_RIGHTS) continue;
+        const std::size_t k = (cm->cmsg_len - CMSG_LEN(0)) / sizeof(int);
+        for (std::size_t i = 0; i < k; ++i) {
+          int f;
+          std::memcpy(&f, CMSG_DATA(cm) + i * sizeof(int), sizeof f);
+          fds_.emplace_back(f);
+        }
+      }
+    }
     if (n < 0) {
       if (errno == EINTR) continue;
       throw ClientError("read from " + path_ + ": " + std::strerror(errno));
@@ -184,6 +204,94 @@ bool state_csv_row(std::string_view line, std::string& out, bool smoothed) {
   out += row;
   out.push_back('\n');
   return true;
+}
+
+}  // namespace gfimu::daemon
+
+namespace gfimu::daemon {
+
+ShmWatcher::ShmWatcher(const std::string& socket_path, int timeout_ms) : client_(socket_path) {
+  client_.send_line(R"({"class":"SHM"})");
+  for (;;) {
+    const auto line = client_.read_line(timeout_ms);
+    if (!line) throw ClientError("no SHM reply from gfimud on " + socket_path);
+    const std::string cls = message_class(*line);
+    if (cls == "ERROR") throw ClientError("gfimud: " + string_member(*line, "message"));
+    if (cls == "SHM") break;
+  }
+  fds_ = client_.take_fds();
+  if (fds_.size() != 2) {
+    throw ClientError("SHM reply from " + socket_path + " carried " + std::to_string(fds_.size()) +
+                      " file descriptors, not 2 (the memfd and the eventfd)");
+  }
+  try {
+    view_ = std::make_unique<ShmView>(fds_[0].get(), "shared memory from " + socket_path);
+  } catch (const ShmError& e) {
+    throw ClientError(e.what());
+  }
+  epoll_.reset(::epoll_create1(EPOLL_CLOEXEC));
+  if (!epoll_) throw ClientError(std::string("epoll_create1: ") + std::strerror(errno));
+  epoll_event ev{};
+  ev.events = EPOLLIN | EPOLLET;  // edge-triggered: one event per publish, counter never read
+  ev.data.u32 = 1;
+  if (::epoll_ctl(epoll_.get(), EPOLL_CTL_ADD, fds_[1].get(), &ev) != 0) {
+    throw ClientError(std::string("epoll_ctl on the SHM eventfd: ") + std::strerror(errno));
+  }
+  ev.events = EPOLLIN | EPOLLRDHUP;
+  ev.data.u32 = 2;
+  if (::epoll_ctl(epoll_.get(), EPOLL_CTL_ADD, client_.fd(), &ev) != 0) {
+    throw ClientError(std::string("epoll_ctl on the socket: ") + std::strerror(errno));
+  }
+  next_ = view_->ring().count();  // like WATCH: the states from now on
+}
+
+ShmWatcher::~ShmWatcher() = default;
+
+bool ShmWatcher::try_next(PublishedState& out) {
+  const StateRing& ring = view_->ring();
+  for (;;) {
+    const std::uint64_t c = ring.count();
+    if (next_ >= c) return false;
+    if (c - next_ > StateRing::capacity()) {  // fell behind by more than the ring
+      lost_ += c - StateRing::capacity() - next_;
+      next_ = c - StateRing::capacity();
+    }
+    if (ring.read(next_++, out)) return true;
+    ++lost_;  // overwritten between count() and read()
+  }
+}
+
+bool ShmWatcher::next(PublishedState& out, int timeout_ms) {
+  timespec start{};
+  clock_gettime(CLOCK_MONOTONIC, &start);
+  for (;;) {
+    if (try_next(out)) return true;
+    // Nothing new: wait for the next publish. A publish after count() above has already
+    // queued its edge, so this cannot sleep through it. With the time used up, the wait is
+    // 0, which still takes the pending edges (fd() stops being readable).
+    int wait = -1;
+    if (timeout_ms >= 0) {
+      timespec now{};
+      clock_gettime(CLOCK_MONOTONIC, &now);
+      const long elapsed = (now.tv_sec - start.tv_sec) * 1000 + (now.tv_nsec - start.tv_nsec) / 1'000'000;
+      wait = elapsed >= timeout_ms ? 0 : timeout_ms - static_cast<int>(elapsed);
+    }
+    epoll_event evs[2];
+    const int n = ::epoll_wait(epoll_.get(), evs, 2, wait);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      throw ClientError(std::string("epoll_wait: ") + std::strerror(errno));
+    }
+    if (n == 0) return false;
+    for (int i = 0; i < n; ++i) {
+      if (evs[i].data.u32 != 2) continue;
+      char buf[4096];
+      const ssize_t r = ::recv(client_.fd(), buf, sizeof buf, MSG_DONTWAIT);
+      if (r == 0 || (r < 0 && errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR)) {
+        throw ClientError("gfimud closed the connection on " + client_.path());
+      }
+    }
+  }
 }
 
 }  // namespace gfimu::daemon

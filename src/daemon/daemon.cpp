@@ -114,8 +114,14 @@ class Daemon {
     hooks.config = [this](std::string& out) { format_config(out); };
     hooks.reload = [this] { reload(); };
     hooks.tick = [this] { tick(); };
+    ShmExport shm;
+    shm.memfd = pipeline_->shm_fd();
+    shm.notify_fd = pipeline_->shm_notify_fd();
+    shm.bytes = pipeline_->shm_bytes();
+    shm.slots = StateRing::capacity();
+    shm.arm = [this] { pipeline_->arm_shm(); };
     server_ = std::make_unique<Server>(*listener_, cfg_.socket.max_clients, pipeline_->states(),
-                                       pipeline_->notify_fd(), std::move(hooks), release());
+                                       pipeline_->notify_fd(), std::move(hooks), release(), std::move(shm));
     std::uint64_t wd_usec = 0;
     if (sd_watchdog_enabled(0, &wd_usec) > 0) watchdog_ns_ = static_cast<std::int64_t>(wd_usec) * 1000;
 
@@ -314,7 +320,8 @@ class Daemon {
            ",\"bad_requests\":" + std::to_string(ss.bad_requests) +
            ",\"oversized_requests\":" + std::to_string(ss.oversized_requests) +
            ",\"states_skipped\":" + std::to_string(ss.states_skipped) +
-           ",\"rate_limited\":" + std::to_string(ss.rate_limited) + "}";
+           ",\"rate_limited\":" + std::to_string(ss.rate_limited) +
+           ",\"shm_handed\":" + std::to_string(ss.shm_handed) + "}";
     out += ",\"recording\":{\"state\":";
     if (!recorder_) {
       out += "\"off\"}";

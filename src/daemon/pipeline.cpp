@@ -63,10 +63,13 @@ Pipeline::Pipeline(std::unique_ptr<hal::Backend> backend, std::unique_ptr<Engine
       opt_(opt),
       recorder_(recorder),
       queue_(opt.queue_capacity),
-      ring_(std::make_unique<StateRing>()) {
+      ring_(&shm_.ring()) {
   const int fd = ::eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
   if (fd < 0) throw_errno("eventfd");
   notify_.reset(fd);
+  const int sfd = ::eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
+  if (sfd < 0) throw_errno("eventfd");
+  shm_notify_.reset(sfd);
   current_ = engine.release();
   active_.store(current_, std::memory_order_release);
 }
@@ -156,6 +159,15 @@ void Pipeline::wake_consumer() noexcept {
   }
 }
 
+void Pipeline::signal_published() noexcept {
+  const std::uint64_t one = 1;
+  // Non-blocking: the counter cannot overflow in practice (the socket thread drains it).
+  [[maybe_unused]] ssize_t n = ::write(notify_.get(), &one, sizeof one);
+  // Shared-memory watchers poll this one edge-triggered and never read it: one write
+  // wakes all of them. Its counter would take 580 000 years at 1 kHz to saturate.
+  if (shm_armed_.load(std::memory_order_relaxed)) n = ::write(shm_notify_.get(), &one, sizeof one);
+}
+
 void Pipeline::wait_for_sample(std::uint32_t seen) noexcept {
   // Dekker-style handshake with wake_consumer(): either the producer sees the waiting
   // flag and wakes us, or we see its increment of pushes_ and the futex returns at once.
@@ -210,7 +222,6 @@ void Pipeline::estimation_loop(std::stop_token stop) {
   HealthSnapshot h;
   std::uint64_t index = 0;
   EstimatorHealth base;
-  const std::uint64_t one = 1;
   bool stale = false;
   const auto stall_ns = static_cast<std::int64_t>(opt_.stall_timeout * 1e9);
   while (!stop.stop_requested()) {
@@ -254,7 +265,7 @@ void Pipeline::estimation_loop(std::stop_token stop) {
         ring_->publish(p);
         h.stale_published += 1;
         health_.store(h);
-        [[maybe_unused]] const ssize_t n = ::write(notify_.get(), &one, sizeof one);
+        signal_published();
       }
       continue;
     }
@@ -308,10 +319,7 @@ void Pipeline::estimation_loop(std::stop_token stop) {
     h.nonfinite_suppressed = nonfinite_;
     h.engine_generation = current_->generation;
     health_.store(h);
-    if (ok) {
-      // Non-blocking: the counter cannot overflow in practice (the reader drains it).
-      [[maybe_unused]] const ssize_t n = ::write(notify_.get(), &one, sizeof one);
-    }
+    if (ok) signal_published();
   }
 }
 

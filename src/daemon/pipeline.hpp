@@ -1,6 +1,7 @@
 // The sample pipeline: a backend thread (hal::Backend::next) feeding a bounded SPSC
 // queue, and the estimation thread stepping the Estimator and publishing each State to
-// a seqlock ring, then poking an eventfd for the socket thread.
+// a seqlock ring in shared memory (shm.hpp), then poking an eventfd for the socket thread
+// and, once a client has asked for the ring, a second one for shared-memory watchers.
 //
 // The estimation thread never blocks on I/O, a client, a lock or an allocation: it waits
 // for samples on a futex with a timeout, publishes with plain atomic stores, and signals
@@ -17,6 +18,7 @@
 #include "daemon/published.hpp"
 #include "daemon/recorder.hpp"
 #include "daemon/seqlock.hpp"
+#include "daemon/shm.hpp"
 #include "daemon/spsc_queue.hpp"
 #include "hal/backend.hpp"
 #include "io/config.hpp"
@@ -30,9 +32,6 @@ namespace gfimu::daemon {
 
 enum class BackendState { kStarting, kRunning, kStalled, kEnded, kError, kStopped };
 const char* backend_state_name(BackendState s);
-
-// 4096 states: four seconds at 1 kHz for a socket thread that fell behind.
-using StateRing = SeqRing<PublishedState, 4096>;
 
 struct PipelineOptions {
   std::size_t queue_capacity = 1024;
@@ -61,7 +60,14 @@ class Pipeline {
   // The engine that produced the latest state (owned by the pipeline).
   const Engine* active() const { return active_.load(std::memory_order_acquire); }
 
-  const StateRing& states() const { return *ring_; }
+  const StateRing& states() const { return shm_.ring(); }
+  // The ring's sealed memfd and the eventfd written after each publish once arm_shm() has
+  // been called: what an SHM reply hands a client (shm.hpp). Clients must not read the
+  // eventfd (docs/protocol.md): they poll it edge-triggered.
+  int shm_fd() const { return shm_.fd(); }
+  int shm_notify_fd() const { return shm_notify_.get(); }
+  std::size_t shm_bytes() const { return shm_.size(); }
+  void arm_shm() { shm_armed_.store(true, std::memory_order_relaxed); }
   HealthSnapshot health() const {
     HealthSnapshot h;
     health_.load(h);
@@ -79,15 +85,19 @@ class Pipeline {
   void backend_loop(std::stop_token stop);
   void estimation_loop(std::stop_token stop);
   void wake_consumer() noexcept;
+  void signal_published() noexcept;
   void wait_for_sample(std::uint32_t seen) noexcept;
 
   std::unique_ptr<hal::Backend> backend_;
   PipelineOptions opt_;
   Recorder* recorder_;
   SpscQueue<hal::Sample> queue_;
-  std::unique_ptr<StateRing> ring_;  // large: on the heap, allocated once
+  StateShm shm_;  // the published ring, in a sealed memfd
+  StateRing* ring_;
   SeqLock<HealthSnapshot> health_;
   Fd notify_;
+  Fd shm_notify_;
+  std::atomic<bool> shm_armed_{false};
 
   Engine* current_ = nullptr;  // owned; touched by the estimation thread only while it runs
   std::atomic<Engine*> active_{nullptr};

@@ -200,8 +200,10 @@ Request parse_request(std::string_view line) {
       req.kind = K::kConfig;
     } else if (*cls == "VERSION") {
       req.kind = K::kVersion;
+    } else if (*cls == "SHM") {
+      req.kind = K::kShm;
     } else {
-      err = "unknown class \"" + *cls + "\" (requests: POLL, WATCH, STATUS, CONFIG, VERSION)";
+      err = "unknown class \"" + *cls + "\" (requests: POLL, WATCH, STATUS, CONFIG, VERSION, SHM)";
     }
   }
   if (!err.empty()) {
@@ -257,6 +259,11 @@ void format_watch_ack(std::string& out, bool enable, double rate) {
   out += enable ? "{\"class\":\"WATCH\",\"enable\":true,\"rate\":" : "{\"class\":\"WATCH\",\"enable\":false,\"rate\":";
   append_json_number(out, rate);
   out += "}\n";
+}
+
+void format_shm(std::string& out, std::uint32_t layout, std::size_t bytes, std::size_t slots) {
+  out += "{\"class\":\"SHM\",\"layout\":" + std::to_string(layout) + ",\"bytes\":" + std::to_string(bytes) +
+         ",\"slots\":" + std::to_string(slots) + "}\n";
 }
 
 namespace {

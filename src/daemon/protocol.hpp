@@ -16,7 +16,7 @@
 namespace gfimu::daemon {
 
 inline constexpr int kProtoMajor = 1;
-inline constexpr int kProtoMinor = 1;  // 1.1: STATE "smoothed", CONFIG "smoothing"
+inline constexpr int kProtoMinor = 2;  // 1.1: STATE "smoothed", CONFIG "smoothing"; 1.2: SHM
 // A request line longer than this (excluding the newline) is refused and the client
 // disconnected.
 inline constexpr std::size_t kMaxRequestBytes = 4096;
@@ -24,7 +24,7 @@ inline constexpr std::size_t kMaxRequestBytes = 4096;
 inline constexpr double kMaxWatchRate = 100000.0;
 
 struct Request {
-  enum class Kind { kInvalid, kPoll, kWatch, kStatus, kConfig, kVersion };
+  enum class Kind { kInvalid, kPoll, kWatch, kStatus, kConfig, kVersion, kShm };
   Kind kind = Kind::kInvalid;
   bool enable = true;  // WATCH
   double rate = 0.0;   // WATCH: Hz; 0 = every sample
@@ -41,6 +41,9 @@ void append_json_string(std::string& out, std::string_view s);
 void format_version(std::string& out, std::string_view release);
 void format_error(std::string& out, std::string_view message);
 void format_watch_ack(std::string& out, bool enable, double rate);
+// The SHM reply; the server sends it with the ring's memfd and the shared-memory
+// eventfd attached (SCM_RIGHTS), in that order.
+void format_shm(std::string& out, std::uint32_t layout, std::size_t bytes, std::size_t slots);
 void format_state(std::string& out, const PublishedState& s);
 // Names of the set bits of flags ("initialising", "reset", "repaired", "time_fault",
 // "invalid", "degraded"), as a JSON array.

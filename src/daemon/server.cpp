@@ -1,6 +1,7 @@
 #include "daemon/server.hpp"
 
 #include "daemon/protocol.hpp"
+#include "daemon/shm.hpp"
 
 #include <fcntl.h>
 #include <grp.h>
@@ -131,13 +132,14 @@ struct Server::Client {
 };
 
 Server::Server(const Listener& listener, int max_clients, const StateRing& ring, int notify_fd, Hooks hooks,
-               std::string release)
+               std::string release, ShmExport shm)
     : listen_fd_(listener.fd()),
       max_clients_(max_clients),
       ring_(ring),
       notify_fd_(notify_fd),
       hooks_(std::move(hooks)),
-      release_(std::move(release)) {
+      release_(std::move(release)),
+      shm_(std::move(shm)) {
   epoll_.reset(::epoll_create1(EPOLL_CLOEXEC));
   if (!epoll_) throw_errno("epoll_create1");
   sigset_t set;
@@ -352,9 +354,58 @@ void Server::handle_line(Client& c, std::string_view line) {
     case K::kConfig:
       if (hooks_.config) hooks_.config(scratch_);
       break;
+    case K::kShm:
+      send_shm(c);
+      return;
   }
   const int fd = c.fd.get();
   if (enqueue(c, scratch_) && clients_.count(fd)) flush(c);
+}
+
+void Server::send_shm(Client& c) {
+  const int fd = c.fd.get();
+  scratch_.clear();
+  if (shm_.memfd < 0) {
+    format_error(scratch_, "shared memory is not available from this daemon");
+  } else {
+    // The fds travel with the reply's bytes, so the reply cannot wait behind queued output.
+    flush(c);
+    if (!clients_.count(fd)) return;
+    if (c.pending() > 0) format_error(scratch_, "SHM: output backlog; ask again when the connection has drained");
+  }
+  if (!scratch_.empty()) {
+    if (enqueue(c, scratch_) && clients_.count(fd)) flush(c);
+    return;
+  }
+  if (shm_.arm && stats_.shm_handed == 0) shm_.arm();
+  format_shm(scratch_, kShmLayout, shm_.bytes, shm_.slots);
+  // unix(7), SCM_RIGHTS: the memfd and the eventfd, in that order.
+  const int fds[2] = {shm_.memfd, shm_.notify_fd};
+  alignas(cmsghdr) char control[CMSG_SPACE(sizeof fds)] = {};
+  iovec iov{scratch_.data(), scratch_.size()};
+  msghdr msg{};
+  msg.msg_iov = &iov;
+  msg.msg_iovlen = 1;
+  msg.msg_control = control;
+  msg.msg_controllen = sizeof control;
+  cmsghdr* cm = CMSG_FIRSTHDR(&msg);
+  cm->cmsg_level = SOL_SOCKET;
+  cm->cmsg_type = SCM_RIGHTS;
+  cm->cmsg_len = CMSG_LEN(sizeof fds);
+  std::memcpy(CMSG_DATA(cm), fds, sizeof fds);
+  ssize_t n;
+  do {
+    n = ::sendmsg(fd, &msg, MSG_NOSIGNAL | MSG_DONTWAIT);
+  } while (n < 0 && errno == EINTR);
+  if (n < 0) {
+    // The socket buffer is empty (flushed above), so this is the connection failing.
+    close_client(fd);
+    return;
+  }
+  ++stats_.shm_handed;
+  if (static_cast<std::size_t>(n) < scratch_.size()) {  // the rest of the line, without the fds
+    if (enqueue(c, std::string_view(scratch_).substr(static_cast<std::size_t>(n))) && clients_.count(fd)) flush(c);
+  }
 }
 
 bool Server::enqueue(Client& c, std::string_view msg) {

@@ -67,6 +67,16 @@ struct ServerStats {
   std::uint64_t oversized_requests = 0; // over kMaxRequestBytes: ERROR and disconnect
   std::uint64_t states_skipped = 0;     // states the socket thread fell too far behind for
   std::uint64_t rate_limited = 0;       // requests refused: over the per-client rate
+  std::uint64_t shm_handed = 0;         // SHM replies sent (shared-memory watchers attached)
+};
+
+// What an SHM reply hands out (Pipeline::shm_fd and friends); memfd < 0: no SHM.
+struct ShmExport {
+  int memfd = -1;
+  int notify_fd = -1;
+  std::size_t bytes = 0;
+  std::size_t slots = 0;
+  std::function<void()> arm;  // called before the first SHM reply
 };
 
 class Server {
@@ -79,7 +89,7 @@ class Server {
   };
 
   Server(const Listener& listener, int max_clients, const StateRing& ring, int notify_fd, Hooks hooks,
-         std::string release);
+         std::string release, ShmExport shm = {});
   ~Server();
   Server(const Server&) = delete;
   Server& operator=(const Server&) = delete;
@@ -94,6 +104,7 @@ class Server {
   void on_readable(Client& c);
   void handle_line(Client& c, std::string_view line);
   void dispatch_states();
+  void send_shm(Client& c);
   bool enqueue(Client& c, std::string_view msg);  // false: client dropped
   void flush(Client& c);
   void start_drain(Client& c);
@@ -107,6 +118,7 @@ class Server {
   int notify_fd_;
   Hooks hooks_;
   std::string release_;
+  ShmExport shm_;
   Fd epoll_, signal_fd_, timer_fd_;
   std::unordered_map<int, std::unique_ptr<Client>> clients_;
   std::uint64_t next_index_ = 0;  // next ring index to dispatch

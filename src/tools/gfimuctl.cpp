@@ -1,8 +1,13 @@
 // gfimuctl: command-line client of gfimud. Thin main over daemon/client.hpp.
 #include "daemon/client.hpp"
+#include "daemon/protocol.hpp"
 #include "tools/cli.hpp"
 
+#include <climits>
 #include <cmath>
+#include <cstdint>
+#include <memory>
+#include <optional>
 #include <cstdio>
 #include <cstring>
 #include <string>
@@ -12,8 +17,9 @@ namespace {
 constexpr const char* kUsage =
     "usage: gfimuctl [--socket PATH] [--timeout S] COMMAND\n"
     "  get                              the latest STATE\n"
-    "  watch [-n COUNT] [--rate HZ] [--csv]\n"
-    "                                   stream STATEs (every sample, or decimated to HZ)\n"
+    "  watch [-n COUNT] [--rate HZ] [--csv] [--shm]\n"
+    "                                   stream STATEs (every sample, or decimated to HZ);\n"
+    "                                   --shm reads them from the daemon's shared-memory ring\n"
     "  status                           the daemon's STATUS\n"
     "  config                           geometry and calibration summary (CONFIG)\n"
     "\n"
@@ -41,7 +47,7 @@ int main(int argc, char** argv) {
   for (auto& a : store) av.push_back(a.data());
   try {
     const gfimu::cli::Args args(static_cast<int>(av.size()), av.data(), {"socket", "count", "rate", "timeout"},
-                                {"help", "csv"});
+                                {"help", "csv", "shm"});
     if (args.has("help")) {
       std::fputs(kUsage, stdout);
       return 0;
@@ -56,8 +62,8 @@ int main(int argc, char** argv) {
     if (count_d < 0 || count_d != std::floor(count_d)) throw gfimu::cli::UsageError("-n must be a whole number >= 0");
     if (!(rate >= 0) || rate > 100000) throw gfimu::cli::UsageError("--rate must be 0..100000 Hz");
     if (!(timeout_s >= 0)) throw gfimu::cli::UsageError("--timeout must be >= 0");
-    if (!watch && (args.has("count") || args.has("rate") || args.has("csv"))) {
-      throw gfimu::cli::UsageError("-n, --rate and --csv apply to watch only");
+    if (!watch && (args.has("count") || args.has("rate") || args.has("csv") || args.has("shm"))) {
+      throw gfimu::cli::UsageError("-n, --rate, --csv and --shm apply to watch only");
     }
     std::string request, want;
     if (cmd == "get") {
@@ -79,18 +85,41 @@ int main(int argc, char** argv) {
     const auto count = static_cast<unsigned long long>(count_d);
     const bool csv = args.has("csv");
 
-    Client client(path);
-    client.send_line(request);
     // The CSV header comes with the first STATE, which shows whether the daemon smooths.
     bool header = false, smoothed = false;
     unsigned long long got = 0;
     std::string row;
+    const std::string no_state = "no " + want + " from gfimud within " + args.get("timeout", watch ? "10" : "5") + " s";
+    // watch --shm: the same STATE text, formatted here from the shared ring (protocol.hpp).
+    std::unique_ptr<ShmWatcher> shm;
+    std::unique_ptr<Client> client;
+    if (args.has("shm")) {
+      shm = std::make_unique<ShmWatcher>(path, timeout_ms);
+    } else {
+      client = std::make_unique<Client>(path);
+      client->send_line(request);
+    }
+    std::int64_t last_bucket = INT64_MIN;
     for (;;) {
-      const auto line = client.read_line(timeout_ms);
-      if (!line) return fail("no " + want + " from gfimud within " + args.get("timeout", watch ? "10" : "5") + " s");
-      const std::string cls = message_class(*line);
-      if (cls == "ERROR") return fail("gfimud: " + string_member(*line, "message"));
-      if (cls != want) continue;  // VERSION, the WATCH acknowledgement
+      std::optional<std::string> line;
+      if (shm) {
+        PublishedState p;
+        if (!shm->next(p, timeout_ms)) return fail(no_state);
+        if (rate > 0) {  // decimate on the samples' clock, as the daemon does for WATCH
+          const std::int64_t b = watch_bucket(p.t, rate);
+          if (b == last_bucket) continue;
+          last_bucket = b;
+        }
+        line.emplace();
+        format_state(*line, p);
+        line->pop_back();  // the newline
+      } else {
+        line = client->read_line(timeout_ms);
+        if (!line) return fail(no_state);
+        const std::string cls = message_class(*line);
+        if (cls == "ERROR") return fail("gfimud: " + string_member(*line, "message"));
+        if (cls != want) continue;  // VERSION, the WATCH acknowledgement
+      }
       if (csv) {
         if (!header) {
           smoothed = state_has_smoothed(*line);

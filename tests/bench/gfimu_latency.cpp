@@ -6,7 +6,11 @@
 //   daemon's estimation thread (/proc/PID/task/TID/stat of the thread named
 //   gfimu-estimate), the whole daemon's CPU and its RSS.
 // One thread, epoll, non-blocking sockets; the per-line work is a few memchr/from_chars,
-// so the client adds little to what it measures. Errors: a message and exit status 1.
+// so the client adds little to what it measures. With --shm 1 each watcher is a
+// daemon::ShmWatcher instead (the shared-memory ring; latency = now - its rx_ns).
+// Errors: a message and exit status 1.
+#include "daemon/client.hpp"
+
 #include <sys/epoll.h>
 #include <sys/socket.h>
 #include <sys/un.h>
@@ -23,6 +27,7 @@
 #include <dirent.h>
 #include <fstream>
 #include <map>
+#include <memory>
 #include <stdexcept>
 #include <string>
 #include <string_view>
@@ -42,6 +47,7 @@ std::int64_t mono_ns() {
 }
 
 struct Watcher {
+  std::unique_ptr<gfimu::daemon::ShmWatcher> shm;  // --shm 1
   int fd = -1;
   std::string buf;
   std::uint64_t first_seq = 0, last_seq = 0, received = 0;
@@ -125,9 +131,15 @@ int main(int argc, char** argv) {
     opt[argv[i] + 2] = argv[i + 1];
   }
   if (!opt.count("socket") || !opt.count("pid")) {
-    std::fputs("usage: gfimu-latency --socket PATH --pid PID [--watchers 16] [--seconds 10] [--warmup 1]\n", stderr);
+    std::fputs("usage: gfimu-latency --socket PATH --pid PID [--watchers 16] [--seconds 10] [--warmup 1] [--shm 1]\n",
+               stderr);
     return 2;
   }
+  // --shm 1: shared-memory watchers that share this thread's one wake-up (the first
+  // watcher's fd() in epoll; on a wake every watcher reads its own mapping). --shm 2: each
+  // watcher's fd() in epoll, so each wake-up is taken (one epoll_wait) per watcher.
+  const int shm_mode = opt.count("shm") ? std::stoi(opt["shm"]) : 0;
+  const bool use_shm = shm_mode != 0;
   const int pid = std::stoi(opt["pid"]);
   const int nw = std::stoi(opt["watchers"]);
   const double secs = std::stod(opt["seconds"]), warm = std::stod(opt["warmup"]);
@@ -137,6 +149,22 @@ int main(int argc, char** argv) {
   std::vector<Watcher> ws(static_cast<size_t>(nw));
   for (size_t i = 0; i < ws.size(); ++i) {
     auto& w = ws[i];
+    if (use_shm) {
+      // A shared-memory watcher: its own connection and SHM reply, its own epoll over the
+      // shared eventfd (what an application would put into its poll loop).
+      try {
+        w.shm = std::make_unique<gfimu::daemon::ShmWatcher>(opt["socket"], 5000);
+      } catch (const std::exception& e) {
+        die(e.what());
+      }
+      if (i == 0 || shm_mode == 2) {
+        epoll_event ev{};
+        ev.events = EPOLLIN;
+        ev.data.u64 = i;
+        ::epoll_ctl(ep, EPOLL_CTL_ADD, w.shm->fd(), &ev);
+      }
+      continue;
+    }
     w.fd = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
     sockaddr_un a{};
     a.sun_family = AF_UNIX;
@@ -181,7 +209,35 @@ int main(int argc, char** argv) {
     if (now0 >= t_end) break;
     const int n = ::epoll_wait(ep, evs, 64, 100);
     for (int e = 0; e < n; ++e) {
-      auto& w = ws[evs[e].data.u64];
+      auto& wk = ws[evs[e].data.u64];
+      if (wk.shm) {
+        gfimu::daemon::PublishedState p;
+        const auto record = [&](Watcher& w) {
+          const std::int64_t now = mono_ns();
+          if (!measuring) return;
+          lat.push_back(static_cast<double>(now - p.rx_ns) * 1e-9);
+          inner.push_back(static_cast<double>(p.pub_ns - p.rx_ns) * 1e-9);
+          if (w.received++ == 0) w.first_seq = p.seq;
+          w.last_seq = p.seq;
+        };
+        const auto take = [&](Watcher& w) {
+          while (w.shm->try_next(p)) record(w);
+        };
+        try {
+          if (shm_mode == 1) {
+            for (auto& w : ws) take(w);
+          } else {
+            take(wk);
+          }
+          // next(p, 0) takes the pending wake-up (fd() stops being readable); a state that
+          // came meanwhile is recorded, not lost.
+          while (wk.shm->next(p, 0)) record(wk);
+        } catch (const std::exception& ex) {
+          die(ex.what());
+        }
+        continue;
+      }
+      auto& w = wk;
       for (;;) {
         const ssize_t r = ::recv(w.fd, rbuf, sizeof rbuf, 0);
         if (r < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) break;
@@ -221,8 +277,8 @@ int main(int argc, char** argv) {
   const size_t nmsg = lat.size();
   const double p50 = pct(lat, 0.50) * 1e6, p99 = pct(lat, 0.99) * 1e6, mx = pct(lat, 1.0) * 1e6;
   const double i50 = pct(inner, 0.50) * 1e6, i99 = pct(inner, 0.99) * 1e6;
-  std::printf("gfimud benchmark: %d full-rate watchers (C++ client, epoll), %.0f s after %.0f s warm-up, %ld CPUs\n",
-              nw, secs, warm, ::sysconf(_SC_NPROCESSORS_ONLN));
+  std::printf("gfimud benchmark: %d full-rate %s watchers (C++ client, epoll), %.0f s after %.0f s warm-up, %ld CPUs\n",
+              nw, use_shm ? "shared-memory" : "socket", secs, warm, ::sysconf(_SC_NPROCESSORS_ONLN));
   std::printf("| metric | value |\n|---|---|\n");
   std::printf("| samples published | %llu (%.0f /s) |\n", static_cast<unsigned long long>(samples),
               static_cast<double>(samples) / wall);

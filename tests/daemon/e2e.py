@@ -57,7 +57,7 @@ class Conn:
         self.buf = b""
         if read_version:
             v = self.recv()
-            check(v["class"] == "VERSION" and v["proto_major"] == 1 and v["proto_minor"] == 1 and "release" in v,
+            check(v["class"] == "VERSION" and v["proto_major"] == 1 and v["proto_minor"] == 2 and "release" in v,
                   "first message is not VERSION: %r" % v)
 
     def send(self, obj_or_text):
@@ -303,6 +303,93 @@ def test_requests():
     rc, _ = d.stop()
     check(rc == 0, "exit status %r" % rc)
     print("ok: poll, status, config, version, errors, gfimuctl")
+
+
+def test_shm_watch():
+    """SHM: a sealed read-only memfd and an eventfd; gfimuctl watch --shm equals gfimu-replay."""
+    import array
+    import mmap
+    log = gen_log("shm", seconds=30)
+    cfg, sock = write_config("shm", log, speed=2.0)
+    d = Daemon(cfg, sock)
+    c = Conn(sock)
+    check(c.buf == b"", "unexpected bytes after VERSION")
+    c.send({"class": "SHM"})
+    c.s.settimeout(5.0)
+    fds = array.array("i")
+    data, anc, _, _ = c.s.recvmsg(4096, socket.CMSG_LEN(4 * fds.itemsize))
+    for level, kind, payload in anc:
+        if level == socket.SOL_SOCKET and kind == socket.SCM_RIGHTS:
+            fds.frombytes(payload[: len(payload) - len(payload) % fds.itemsize])
+    reply = parse(data.decode().split("\n")[0])
+    check(reply["class"] == "SHM" and reply["layout"] == 1 and reply["slots"] == 4096, "SHM reply %r" % reply)
+    check(len(fds) == 2, "SHM carried %d fds, not 2" % len(fds))
+    memfd, evfd = fds[0], fds[1]
+    check(os.readlink("/proc/self/fd/%d" % memfd).startswith("/memfd:gfimu-states"),
+          "first fd is %r" % os.readlink("/proc/self/fd/%d" % memfd))
+    check(os.readlink("/proc/self/fd/%d" % evfd) == "anon_inode:[eventfd]",
+          "second fd is %r" % os.readlink("/proc/self/fd/%d" % evfd))
+    check(os.fstat(memfd).st_size == reply["bytes"], "memfd size %d vs reply %r" % (os.fstat(memfd).st_size, reply))
+    # Sealed: no writable mapping, no write(2), no resize; a read-only mapping shows the header.
+    for what, attempt in (("mmap PROT_WRITE", lambda: mmap.mmap(memfd, reply["bytes"], mmap.MAP_SHARED, mmap.PROT_WRITE)),
+                          ("write", lambda: os.pwrite(memfd, b"x", 0)),
+                          ("ftruncate", lambda: os.ftruncate(memfd, 4096))):
+        try:
+            attempt()
+            raise Fail("%s on the state memfd succeeded" % what)
+        except PermissionError:
+            pass
+    m = mmap.mmap(memfd, reply["bytes"], mmap.MAP_SHARED, mmap.PROT_READ)
+    check(m[:8] == b"GFIMUSHM", "header magic %r" % m[:8])
+    m.close()
+    os.close(memfd)
+    os.close(evfd)
+    c.s.close()
+    # gfimuctl watch --shm --csv: every sample in order, the numbers of gfimu-replay.
+    est = os.path.join(WORK, "shm.est.csv")
+    rr = run([tool("gfimu-replay"), "--config", ARGS.plan, "--input", log, "--output", est, "--quiet"])
+    check(rr.returncode == 0, "gfimu-replay failed: " + rr.stderr)
+    with open(est) as f:
+        est_header = f.readline().strip().split(",")
+        est_rows = {float(l.split(",")[0]): [float(v) for v in l.strip().split(",")] for l in f}
+    r = run([binary("gfimuctl"), "--socket", sock, "watch", "--shm", "-n", "50", "--csv"])
+    lines = r.stdout.splitlines()
+    check(r.returncode == 0 and len(lines) == 51, "watch --shm --csv: rc %d %r %r" % (r.returncode, r.stdout[:300], r.stderr))
+    header = lines[0].split(",")
+    check(header == est_header[:1] + ["seq"] + est_header[1:], "watch --shm header %r" % header)
+    seqs = []
+    for l in lines[1:]:
+        v = [float(x) for x in l.split(",")]
+        check(len(v) == len(header) and v[0] in est_rows, "watch --shm row %r" % l)
+        seqs.append(int(v[1]))
+        ref = est_rows[v[0]]
+        for i, name in enumerate(est_header):
+            got = v[0] if i == 0 else v[i + 1]
+            if name != "flags":
+                check(close(got, ref[i]), "watch --shm t=%r %s: %r vs gfimu-replay %r" % (v[0], name, got, ref[i]))
+    check(seqs == list(range(seqs[0], seqs[0] + 50)), "watch --shm skipped samples: %r" % seqs)
+    # JSON, decimated on the samples' clock like WATCH.
+    r = run([binary("gfimuctl"), "--socket", sock, "watch", "--shm", "-n", "3", "--rate", "10"])
+    ts = [parse(l)["t"] for l in r.stdout.splitlines()]
+    check(r.returncode == 0 and len(ts) == 3 and len({math.floor(t * 10 + 1e-9) for t in ts}) == 3,
+          "watch --shm --rate 10: %r" % r.stdout[:300])
+    st = d.status()
+    check(st["client_stats"]["shm_handed"] == 3, "shm_handed %r" % st["client_stats"])
+    r = run([binary("gfimuctl"), "--socket", sock, "get", "--shm"])
+    check(r.returncode == 2 and "watch only" in r.stderr, "get --shm: %r" % r.stderr)
+    # A shared-memory watcher sees the daemon go: exit 1 with a message, not a hang.
+    w = subprocess.Popen([binary("gfimuctl"), "--socket", sock, "watch", "--shm", "--timeout", "0"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    time.sleep(0.5)
+    rc, _ = d.stop()
+    check(rc == 0, "exit status %r" % rc)
+    try:
+        _, err = w.communicate(timeout=5)
+    except subprocess.TimeoutExpired:
+        w.kill()
+        raise Fail("gfimuctl watch --shm still running after the daemon exited")
+    check(w.returncode == 1 and "closed the connection" in err, "watch --shm after exit: rc %r %r" % (w.returncode, err))
+    print("ok: SHM fds sealed, watch --shm = gfimu-replay over 50 samples in order, exit seen")
 
 
 def test_backend_end_and_loop():

@@ -18,6 +18,7 @@ TEST_CASE("requests are one JSON object per line with a class", "[daemon][protoc
     CHECK(parse_request(R"({"class":"STATUS"})").kind == K::kStatus);
     CHECK(parse_request(R"( { "class" : "CONFIG" } )").kind == K::kConfig);
     CHECK(parse_request("{\"class\":\"VERSION\"}\r").kind == K::kVersion);
+    CHECK(parse_request(R"({"class":"SHM"})").kind == K::kShm);
   }
   SECTION("WATCH carries enable and rate, defaulting to on at every sample") {
     Request r = parse_request(R"({"class":"WATCH"})");
@@ -46,6 +47,8 @@ TEST_CASE("anything else is an invalid request with a reason", "[daemon][protoco
   bad(R"({"class":"FROB"})", "unknown class \"FROB\"");
   bad(R"({"class":5})", "must be a string");
   bad(R"({"class":"POLL","rate":1})", "apply to WATCH only");
+  bad(R"({"class":"SHM","enable":true})", "apply to WATCH only");
+  bad(R"({"class":"shm"})", "VERSION, SHM)");
   bad(R"({"class":"WATCH","rate":-1})", "0..100000");
   bad(R"({"class":"WATCH","rate":"fast"})", "must be a number");
   bad(R"({"class":"WATCH","enable":1})", "true or false");
@@ -60,11 +63,15 @@ TEST_CASE("formatters write one JSON line and escape strings", "[daemon][protoco
   std::string out;
   SECTION("VERSION names the protocol version") {
     format_version(out, "1.2.3");
-    CHECK(out == "{\"class\":\"VERSION\",\"release\":\"1.2.3\",\"proto_major\":1,\"proto_minor\":1}\n");
+    CHECK(out == "{\"class\":\"VERSION\",\"release\":\"1.2.3\",\"proto_major\":1,\"proto_minor\":2}\n");
   }
   SECTION("ERROR escapes quotes, backslashes and control characters") {
     format_error(out, "bad \"x\"\\\n\x01");
     CHECK(out == "{\"class\":\"ERROR\",\"message\":\"bad \\\"x\\\"\\\\\\n\\u0001\"}\n");
+  }
+  SECTION("SHM describes the ring its fds map") {
+    format_shm(out, 1, 2000064, 4096);
+    CHECK(out == "{\"class\":\"SHM\",\"layout\":1,\"bytes\":2000064,\"slots\":4096}\n");
   }
   SECTION("the WATCH acknowledgement echoes the request") {
     format_watch_ack(out, true, 10);

@@ -1,0 +1,102 @@
+#include "daemon/shm.hpp"
+
+#include "daemon/spsc_queue.hpp"
+
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <new>
+#include <string>
+
+#ifndef F_SEAL_FUTURE_WRITE
+#define F_SEAL_FUTURE_WRITE 0x0010  // Linux 5.1, include/uapi/linux/fcntl.h
+#endif
+
+namespace gfimu::daemon {
+
+namespace {
+constexpr char kMagic[8] = {'G', 'F', 'I', 'M', 'U', 'S', 'H', 'M'};
+// The ring starts on its own cache line after the header.
+constexpr std::size_t kRingOffset = (sizeof(ShmHeader) + kCacheLine - 1) / kCacheLine * kCacheLine;
+constexpr std::size_t kShmBytes = kRingOffset + sizeof(StateRing);
+
+static_assert(std::atomic<std::uint64_t>::is_always_lock_free,
+              "the ring's words must be lock-free atomics to be shared between processes");
+static_assert(std::is_trivially_destructible_v<StateRing>);
+}  // namespace
+
+StateShm::StateShm() : size_(kShmBytes) {
+  fd_.reset(::memfd_create("gfimu-states", MFD_CLOEXEC | MFD_ALLOW_SEALING));
+  if (!fd_) throw_errno("memfd_create");
+  if (::ftruncate(fd_.get(), static_cast<off_t>(size_)) != 0) throw_errno("ftruncate of the state memfd");
+  base_ = ::mmap(nullptr, size_, PROT_READ | PROT_WRITE, MAP_SHARED, fd_.get(), 0);
+  if (base_ == MAP_FAILED) {
+    base_ = nullptr;
+    throw_errno("mmap of the state memfd");
+  }
+  auto* h = new (base_) ShmHeader{};
+  std::memcpy(h->magic, kMagic, sizeof kMagic);
+  h->layout = kShmLayout;
+  h->header_bytes = sizeof(ShmHeader);
+  h->ring_offset = kRingOffset;
+  h->ring_bytes = sizeof(StateRing);
+  h->slots = static_cast<std::uint32_t>(StateRing::capacity());
+  h->state_bytes = sizeof(PublishedState);
+  ring_ = new (static_cast<char*>(base_) + kRingOffset) StateRing();
+  // From here on only this mapping may write: no new writable mapping, no write(2), no
+  // resize, no further seals (memfd_create(2), "File sealing").
+  if (::fcntl(fd_.get(), F_ADD_SEALS, F_SEAL_SHRINK | F_SEAL_GROW | F_SEAL_FUTURE_WRITE | F_SEAL_SEAL) != 0) {
+    const int e = errno;
+    ::munmap(base_, size_);
+    base_ = nullptr;
+    errno = e;
+    throw_errno("sealing the state memfd (F_SEAL_FUTURE_WRITE needs Linux 5.1)");
+  }
+}
+
+StateShm::~StateShm() {
+  if (base_) ::munmap(base_, size_);
+}
+
+std::string shm_header_mismatch(const ShmHeader& h, std::size_t size) {
+  if (std::memcmp(h.magic, kMagic, sizeof kMagic) != 0) return "not a gfimu state ring (bad magic)";
+  const auto differs = [](const char* what, std::uint64_t theirs, std::uint64_t ours) {
+    return std::string(what) + " " + std::to_string(theirs) + " where this client expects " + std::to_string(ours) +
+           " (client and daemon from different gfimu releases?)";
+  };
+  if (h.layout != kShmLayout) return differs("layout", h.layout, kShmLayout);
+  if (h.header_bytes != sizeof(ShmHeader)) return differs("header of", h.header_bytes, sizeof(ShmHeader));
+  if (h.state_bytes != sizeof(PublishedState)) return differs("state of", h.state_bytes, sizeof(PublishedState));
+  if (h.slots != StateRing::capacity()) return differs("ring of", h.slots, StateRing::capacity());
+  if (h.ring_bytes != sizeof(StateRing)) return differs("ring bytes", h.ring_bytes, sizeof(StateRing));
+  if (h.ring_offset != kRingOffset) return differs("ring offset", h.ring_offset, kRingOffset);
+  if (size < kShmBytes) return "size " + std::to_string(size) + " bytes, smaller than the ring's " + std::to_string(kShmBytes);
+  return {};
+}
+
+ShmView::ShmView(int fd, const std::string& what) {
+  struct stat st{};
+  if (::fstat(fd, &st) != 0) throw ShmError(what + ": fstat: " + std::strerror(errno));
+  if (st.st_size < static_cast<off_t>(sizeof(ShmHeader))) {
+    throw ShmError(what + ": " + std::to_string(st.st_size) + " bytes, too small for a gfimu state ring");
+  }
+  size_ = static_cast<std::size_t>(st.st_size);
+  void* p = ::mmap(nullptr, size_, PROT_READ, MAP_SHARED, fd, 0);
+  if (p == MAP_FAILED) throw ShmError(what + ": mmap: " + std::strerror(errno));
+  base_ = p;
+  ShmHeader h;
+  std::memcpy(&h, base_, sizeof h);
+  if (const std::string why = shm_header_mismatch(h, size_); !why.empty()) {
+    ::munmap(p, size_);
+    throw ShmError(what + ": " + why);
+  }
+  ring_ = reinterpret_cast<const StateRing*>(static_cast<const char*>(base_) + h.ring_offset);
+}
+
+ShmView::~ShmView() { ::munmap(const_cast<void*>(base_), size_); }
+
+}  // namespace gfimu::daemon
