@@ -17,7 +17,8 @@
 #   client under chrt -f P. BENCH_CPUS lists the daemon placements to measure, each a
 #   table: "any" (no pinning) or a CPU number N (realtime.cpu: N, the sample path on
 #   CPU N; docs/performance.md "CPU placement"). Default: "any" and the last CPU.
-#   BENCH_CLIENT_CPU=N runs the client under taskset -c N.
+#   BENCH_CLIENT_CPU=N runs the client under taskset -c N; by default it runs on the
+#   daemon's CPU when the daemon is pinned, and anywhere when it is not (BENCH_CLIENT_CPU=any).
 #   Leaves nothing behind.
 # The figures are wall-clock on whatever else the machine is doing: repeat on a quiet one.
 set -euo pipefail
@@ -104,7 +105,11 @@ if has daemon; then
     "$BUILD/src/daemon/gfimud" --config "$W/b.yaml" & DPID=$!
     for _ in $(seq 100); do [ -S "$W/b.sock" ] && break; sleep 0.05; done
     CLIENT=()
-    if [ -n "${BENCH_CLIENT_CPU:-}" ]; then CLIENT+=(taskset -c "$BENCH_CLIENT_CPU"); fi
+    # The client runs where the sample path runs (a wake-up across CPUs costs 40-60 us in a
+    # virtualised guest, docs/performance.md), unless BENCH_CLIENT_CPU says otherwise
+    # ("any": wherever the scheduler puts it).
+    ccpu=${BENCH_CLIENT_CPU:-$place}
+    if [ "$ccpu" != any ]; then CLIENT+=(taskset -c "$ccpu"); fi
     if [ "${BENCH_CLIENT_RT:-0}" -gt 0 ]; then CLIENT+=(chrt -f "$BENCH_CLIENT_RT"); fi
     echo "realtime.priority ${BENCH_RT:-0} (estimation thread)${CLIENT:+, client under ${CLIENT[*]}}"
     "${CLIENT[@]}" "$BUILD/tests/bench/gfimu-latency" --socket "$W/b.sock" --pid "$DPID" --watchers "$WATCHERS" \

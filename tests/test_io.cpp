@@ -1,4 +1,5 @@
 // Log CSV and config parsing: formats, and errors that name the file, line, column or key.
+#include "estimation/orientation.hpp"
 #include "io/atomic_file.hpp"
 #include "io/config.hpp"
 #include "io/config_writer.hpp"
@@ -128,7 +129,7 @@ TEST_CASE("log CSV errors name the file, the line and the column", "[io][csv]") 
 }
 
 TEST_CASE("estimate CSV: contract columns read back exactly, the others to 10 significant digits", "[io][csv]") {
-  // The 10 contract columns are shortest round trip; the 22 others (sd, p_sign, q, rpy,
+  // The 10 contract columns are shortest round trip; the 22 others (sd, p_sign, q, rpy (from q),
   // yaw_std, nis) come from the fast fixed-digit formatter (log_csv.cpp, put_sd), which
   // must keep the form d.ddddddddde[+-]dd and a relative error below 6e-10 for every sign,
   // zero and magnitude, including the to_chars fallback outside [1e-13, 1e16).
@@ -149,8 +150,8 @@ TEST_CASE("estimate CSV: contract columns read back exactly, the others to 10 si
     for (int i = 0; i < 9; ++i) s.std(i) = next(k++);
     s.flags = static_cast<std::uint32_t>(r);
     for (int i = 0; i < 3; ++i) s.sign_conf(i) = next(k++);
-    for (int i = 0; i < 4; ++i) s.q(i) = next(k++);
-    for (int i = 0; i < 3; ++i) s.rpy(i) = next(k++);
+    for (int i = 0; i < 4; ++i) s.q(i) = mant(rng);
+    s.q = s.q.norm() > 0.1 ? Eigen::Vector4d(s.q.normalized()) : Eigen::Vector4d(1, 0, 0, 0);
     s.yaw_std = next(k++);
     s.nis = next(k++);
     rows.push_back(s);
@@ -182,7 +183,8 @@ TEST_CASE("estimate CSV: contract columns read back exactly, the others to 10 si
     for (int i = 0; i < 9; ++i) rest.push_back(s.std(i));
     for (int i = 0; i < 3; ++i) rest.push_back(s.sign_conf(i));
     for (int i = 0; i < 4; ++i) rest.push_back(s.q(i));
-    for (int i = 0; i < 3; ++i) rest.push_back(s.rpy(i));
+    const gfimu::Vec3 rpy = gfimu::rpy_from_q(s.q);  // the writer derives roll, pitch, yaw from q
+    for (int i = 0; i < 3; ++i) rest.push_back(rpy(i));
     rest.push_back(s.yaw_std);
     rest.push_back(s.nis);
     for (size_t i = 0; i < rest.size(); ++i) {

@@ -285,7 +285,6 @@ void Pipeline::estimation_loop(std::stop_token stop) {
     p.nis = st.nis;
     for (int i = 0; i < 3; ++i) {
       p.sign_conf[static_cast<std::size_t>(i)] = st.sign_conf(i);
-      p.rpy[static_cast<std::size_t>(i)] = st.rpy(i);
     }
     for (int i = 0; i < 4; ++i) p.q[static_cast<std::size_t>(i)] = st.q(i);
     p.yaw_std = st.yaw_std;

@@ -1,6 +1,7 @@
 #include "daemon/protocol.hpp"
 
 #include "estimation/estimator.hpp"
+#include "estimation/orientation.hpp"
 #include "io/log_csv.hpp"
 
 #include <charconv>
@@ -334,7 +335,9 @@ void format_state(std::string& out, const PublishedState& s) {
   };
   array("sign_conf", s.sign_conf.data(), 3);
   array("q", s.q.data(), 4);
-  array("rpy", s.rpy.data(), 3);
+  // Roll, pitch, yaw from q here, on the socket thread (or a shared-memory reader's).
+  const Vec3 rpy = rpy_from_q(Eigen::Vector4d(s.q[0], s.q[1], s.q[2], s.q[3]));
+  array("rpy", rpy.data(), 3);
   out += ",\"yaw_std\":";
   append_json_number(out, s.yaw_std);
   // Monotonic times (s) of arrival and publication, for latency measurement on the host.

@@ -33,8 +33,7 @@ struct PublishedState {
   std::uint32_t flags = 0;     // StateFlag bits | kFlagDegraded
   double nis = 0.0;
   std::array<double, 3> sign_conf{};  // P(sign of w_i is right), State::sign_conf
-  std::array<double, 4> q{};          // orientation quaternion [w x y z], State::q
-  std::array<double, 3> rpy{};        // roll, pitch, yaw (rad)
+  std::array<double, 4> q{1, 0, 0, 0};  // orientation quaternion [w x y z], State::q; STATE's rpy from it
   double yaw_std = 0.0;
   std::int64_t rx_ns = 0;   // CLOCK_MONOTONIC when the backend delivered the sample
   std::int64_t pub_ns = 0;  // CLOCK_MONOTONIC when the estimate was published

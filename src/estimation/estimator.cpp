@@ -118,7 +118,6 @@ class UkfEstimator final : public Estimator {
     }
     const Eigen::Quaterniond& q = orient_.q();
     s.q = Eigen::Vector4d(q.w(), q.x(), q.y(), q.z());
-    s.rpy = orient_.rpy();
     s.yaw_std = orient_.yaw_std();
     return s;
   }

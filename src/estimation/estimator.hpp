@@ -58,10 +58,9 @@ struct State {
   // P(the sign of w_i is right): Phi(|w_i| / (filter.sign_std_scale std(w_i))).
   Vec3 sign_conf = Vec3::Constant(0.5);
   // Orientation body -> world integrated from w with gravity-aided tilt correction
-  // (estimation/orientation.hpp): quaternion [w x y z], roll/pitch/yaw (rad), and the
-  // bound on the heading drift (rad).
+  // (estimation/orientation.hpp): quaternion [w x y z] (roll/pitch/yaw: rpy_from_q(q)),
+  // and the bound on the heading drift (rad).
   Eigen::Vector4d q = Eigen::Vector4d(1, 0, 0, 0);
-  Vec3 rpy = Vec3::Zero();
   double yaw_std = 0.0;
 };
 

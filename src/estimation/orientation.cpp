@@ -37,8 +37,10 @@ void Orientation::update(double dt, const Vec3& w, const Vec3& w_std, const Vec3
   yaw_std_ += up_b.cwiseProduct(w_std).norm() * dt;
 }
 
-Vec3 Orientation::rpy() const {
-  const Eigen::Matrix3d R = q_.toRotationMatrix();
+Vec3 Orientation::rpy() const { return rpy_from_q(Eigen::Vector4d(q_.w(), q_.x(), q_.y(), q_.z())); }
+
+Vec3 rpy_from_q(const Eigen::Vector4d& q_wxyz) {
+  const Eigen::Matrix3d R = Eigen::Quaterniond(q_wxyz(0), q_wxyz(1), q_wxyz(2), q_wxyz(3)).toRotationMatrix();
   const double pitch = std::asin(std::clamp(-R(2, 0), -1.0, 1.0));
   const double roll = std::atan2(R(2, 1), R(2, 2));
   const double yaw = std::atan2(R(1, 0), R(0, 0));

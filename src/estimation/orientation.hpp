@@ -42,4 +42,9 @@ class Orientation {
   bool static_ = false;
 };
 
+// Roll, pitch, yaw (rad, ZYX as Orientation::rpy) of a quaternion [w x y z]. The
+// consumers of a State (the estimate CSV, STATE) call it, so that the estimation thread
+// does not spend its two atan2 and an asin on every sample.
+Vec3 rpy_from_q(const Eigen::Vector4d& q_wxyz);
+
 }  // namespace gfimu

@@ -63,15 +63,24 @@ using BMat = Eigen::Matrix<double, kZDim, D + 1, Eigen::RowMajor>;
 // B.col(i).dot(B.col(J)) forms, its 12 products added in that reduction's fixed tree
 // ((0 + (1 + 2)) + (3 + (4 + 5))) + ((6 + (7 + 8)) + (9 + (10 + 11))) (Redux.h,
 // redux_novec_unroller), but for all i at once along B's contiguous rows: bit-identical
-// to the per-entry dot products, and vectorised (from the even row at or above J).
+// to the per-entry dot products, and vectorised (from the even row at or above J). The
+// 12-state filter, which has no earlier output to match, sums in plain order.
 template <int J, int D>
 void subtract_gram_column(const BMat<D>& B, Eigen::Matrix<double, D, D>& P) {
   static_assert(kZDim == 12, "the summation tree is the one Eigen uses for 12 terms");
   constexpr int kStart = J & ~1, kLen = D - kStart;
   using V = Eigen::Matrix<double, kLen, 1>;
-  const auto a = [&B](int k) -> V { return B.row(k).template segment<kLen>(kStart).transpose() * B(k, J); };
-  const auto t3 = [&a](int s) -> V { return a(s) + (a(s + 1) + a(s + 2)); };
-  const V g = (t3(0) + t3(3)) + (t3(6) + t3(9));
+  V g;
+  if constexpr (D == kFMaxDim) {
+    // 12 states: no earlier output to match, so a plain running sum (a third of the
+    // instructions of the tree's temporaries).
+    g = B.row(0).template segment<kLen>(kStart).transpose() * B(0, J);
+    for (int k = 1; k < kZDim; ++k) g += B.row(k).template segment<kLen>(kStart).transpose() * B(k, J);
+  } else {
+    const auto a = [&B](int k) -> V { return B.row(k).template segment<kLen>(kStart).transpose() * B(k, J); };
+    const auto t3 = [&a](int s) -> V { return a(s) + (a(s + 1) + a(s + 2)); };
+    g = (t3(0) + t3(3)) + (t3(6) + t3(9));
+  }
   for (int i = J; i < D; ++i) {
     P(i, J) -= g(i - kStart);
     P(J, i) = P(i, J);
@@ -230,26 +239,39 @@ void Ukf<N, D>::predict(double dt) {
     const Vec3 w = x_.template segment<3>(kFW);
     const Vec3 l = x_.template segment<3>(kFL);
     const Vec3 g = x_.template segment<3>(kFA) - l;
-    const double phi = std::exp(-dt / cfg_.lin_tau);
-    const Eigen::Matrix3d I3 = Eigen::Matrix3d::Identity();
-    Eigen::Matrix3d Faa = I3, Faw = Eigen::Matrix3d::Zero();
-    if (cfg_.rotating_a) {
-      Faa -= dt * skew(w);
-      Faw = dt * skew(g);
+    // A logged dT differs from the last one in its last bits (the difference of two parsed
+    // times), so the cache matches within 1e-9 of dT: phi then differs by < 1e-11 relative.
+    if (!(std::abs(dt - lin_dt_) <= 1e-9 * dt)) {
+      lin_dt_ = dt;
+      lin_phi_ = std::exp(-dt / cfg_.lin_tau);
+      lin_var_ = -std::expm1(-2.0 * dt / cfg_.lin_tau);  // 1 - phi^2
     }
-    const Eigen::Matrix3d Fal = (phi - 1.0) * I3 + (I3 - Faa);
+    const double phi = lin_phi_;
     x_.template segment<3>(kFA) = (cfg_.rotating_a ? Vec3(g + dt * g.cross(w)) : g) + phi * l;
     x_.template segment<3>(kFL) = phi * l;
     x_.template segment<3>(kFW) += dt * x_.template segment<3>(kFDw);
-    // F P F^T by blocks, rows then columns, as below.
-    const Eigen::Matrix<double, 3, D> Ra = (Faw * P_.template topRows<3>()).eval() +
-                                           Faa * P_.template middleRows<3>(kFA) + Fal * P_.template middleRows<3>(kFL);
+    // F P F^T by blocks, rows then columns, as below. With C_w, C_a, C_l the w, a_B and
+    // a_lin columns of P, the a_B columns of P F^T are
+    //   C_a F_aa^T + C_w F_aw^T + C_l F_al^T = C_a + (phi - 1) C_l + dT (C_w [g]x^T - (C_a - C_l) [w]x^T),
+    // and M [v]x^T = [c2 vy - c1 vz, c0 vz - c2 vx, c1 vx - c0 vy] column by column: two
+    // such products instead of three 3x3 ones. The rows come from the columns of the
+    // symmetric P before the step.
+    const double pm1 = phi - 1.0;
+    const Vec3 gd = cfg_.rotating_a ? Vec3(dt * g) : Vec3::Zero(), wd = cfg_.rotating_a ? Vec3(dt * w) : Vec3::Zero();
+    const auto a_cols = [&](Eigen::Matrix<double, D, 3>& R) {  // whole columns of P: vectorises
+      const auto cw = [&](int k) { return P_.col(kFW + k); };
+      const auto ca = [&](int k) { return P_.col(kFA + k); };
+      const auto cl = [&](int k) { return P_.col(kFL + k); };
+      R.col(0) = ca(0) + pm1 * cl(0) + (gd.y() * cw(2) - gd.z() * cw(1)) - (wd.y() * (ca(2) - cl(2)) - wd.z() * (ca(1) - cl(1)));
+      R.col(1) = ca(1) + pm1 * cl(1) + (gd.z() * cw(0) - gd.x() * cw(2)) - (wd.z() * (ca(0) - cl(0)) - wd.x() * (ca(2) - cl(2)));
+      R.col(2) = ca(2) + pm1 * cl(2) + (gd.x() * cw(1) - gd.y() * cw(0)) - (wd.x() * (ca(1) - cl(1)) - wd.y() * (ca(0) - cl(0)));
+    };
+    Eigen::Matrix<double, D, 3> Ra, Ca;
+    a_cols(Ra);
     P_.template topRows<3>() += dt * P_.template middleRows<3>(kFDw);
-    P_.template middleRows<3>(kFA) = Ra;
+    P_.template middleRows<3>(kFA) = Ra.transpose();
     P_.template middleRows<3>(kFL) *= phi;
-    const Eigen::Matrix<double, D, 3> Ca = (P_.template leftCols<3>() * Faw.transpose()).eval() +
-                                           P_.template middleCols<3>(kFA) * Faa.transpose() +
-                                           P_.template middleCols<3>(kFL) * Fal.transpose();
+    a_cols(Ca);
     P_.template leftCols<3>() += dt * P_.template middleCols<3>(kFDw);
     P_.template middleCols<3>(kFA) = Ca;
     P_.template middleCols<3>(kFL) *= phi;
@@ -260,7 +282,7 @@ void Ukf<N, D>::predict(double dt) {
     // and by (1 + |a_lin|^2 / burst^2): a body that is accelerating changes its
     // acceleration faster than one at rest (the movements of a hand come in bursts).
     const double burst = cfg_.lin_burst > 0.0 ? 1.0 + l.squaredNorm() / (cfg_.lin_burst * cfg_.lin_burst) : 1.0;
-    ql = cfg_.lin_std * cfg_.lin_std * -std::expm1(-2.0 * dt / cfg_.lin_tau) * noise_scale_a() * burst;
+    ql = cfg_.lin_std * cfg_.lin_std * lin_var_ * noise_scale_a() * burst;
   } else if (cfg_.rotating_a) {
     // a_B rotates with the body, a' = a + dT (a x w); its Jacobian F_aa = I - dT [w]x,
     // F_aw = dT [a]x propagates P (the bilinear term's second-order effect is O(dT^2)).
@@ -432,7 +454,11 @@ bool Ukf<N, D>::update(const YVec& y) {
   B.col(D) = zhat_ - zbar;
   for (int i = 0; i < kZDim; ++i) {
     for (int k = 0; k < i; ++k) B.row(i) -= L(i, k) * B.row(k);
-    B.row(i) /= L(i, i);
+    if constexpr (D == kFMaxDim) {
+      B.row(i) *= 1.0 / L(i, i);  // one division a row (the 9-state path keeps its bits)
+    } else {
+      B.row(i) /= L(i, i);
+    }
   }
   // x += B_x^T b_nu: each entry's 12 products summed in order from zero, then added to x, as
   // Eigen's column-major GEMV kernel does (GeneralMatrixVector.h), along B's rows at once.

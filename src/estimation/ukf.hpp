@@ -146,6 +146,8 @@ class Ukf {
   double nis_ = 0.0;
   double eps_a_ = 1.0, eps_dw_ = 1.0;  // averaged normalised innovations (adaptive noise)
   double last_dt_ = 0.0, last_phi_ = 1.0;  // last_F(): dT, and phi of a_lin
+  // D = 12: exp(-dT/tau) and -expm1(-2 dT/tau) for the last dT (nearly always the same).
+  double lin_dt_ = -1.0, lin_phi_ = 1.0, lin_var_ = 0.0;
   Vec3 F_w_ = Vec3::Zero(), F_a_ = Vec3::Zero();  // last_F(): w, g_B before the last predict
   UkfCounters counters_;
 };

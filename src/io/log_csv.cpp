@@ -1,5 +1,7 @@
 #include "io/log_csv.hpp"
 
+#include "estimation/orientation.hpp"
+
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -394,9 +396,10 @@ void EstimateWriter::write(const State& s) {
     *p++ = ',';
     p = put_sd(p, s.q(i));
   }
+  const Vec3 rpy = rpy_from_q(s.q);  // here, not on the estimation thread
   for (int i = 0; i < 3; ++i) {
     *p++ = ',';
-    p = put_sd(p, s.rpy(i));
+    p = put_sd(p, rpy(i));
   }
   *p++ = ',';
   p = put_sd(p, s.yaw_std);

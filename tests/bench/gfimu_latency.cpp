@@ -138,6 +138,8 @@ int main(int argc, char** argv) {
   // --shm 1: shared-memory watchers that share this thread's one wake-up (the first
   // watcher's fd() in epoll; on a wake every watcher reads its own mapping). --shm 2: each
   // watcher's fd() in epoll, so each wake-up is taken (one epoll_wait) per watcher.
+  // --shm 3: no wake-up; the thread spins over the watchers' try_next() (a core of its own:
+  // the publishing path without the scheduler).
   const int shm_mode = opt.count("shm") ? std::stoi(opt["shm"]) : 0;
   const bool use_shm = shm_mode != 0;
   const int pid = std::stoi(opt["pid"]);
@@ -157,7 +159,7 @@ int main(int argc, char** argv) {
       } catch (const std::exception& e) {
         die(e.what());
       }
-      if (i == 0 || shm_mode == 2) {
+      if (i == 0 || shm_mode == 2) {  // (mode 3 registers too; it never waits)
         epoll_event ev{};
         ev.events = EPOLLIN;
         ev.data.u64 = i;
@@ -207,6 +209,21 @@ int main(int argc, char** argv) {
       for (auto& w : ws) w.received = 0, w.first_seq = 0;
     }
     if (now0 >= t_end) break;
+    if (shm_mode == 3) {
+      // Busy-polling: no wake-up at all, every watcher's ring read in turn.
+      gfimu::daemon::PublishedState p;
+      for (auto& w : ws) {
+        while (w.shm->try_next(p)) {
+          const std::int64_t now = mono_ns();
+          if (!measuring) continue;
+          lat.push_back(static_cast<double>(now - p.rx_ns) * 1e-9);
+          inner.push_back(static_cast<double>(p.pub_ns - p.rx_ns) * 1e-9);
+          if (w.received++ == 0) w.first_seq = p.seq;
+          w.last_seq = p.seq;
+        }
+      }
+      continue;
+    }
     const int n = ::epoll_wait(ep, evs, 64, 100);
     for (int e = 0; e < n; ++e) {
       auto& wk = ws[evs[e].data.u64];

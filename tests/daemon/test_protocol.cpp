@@ -99,8 +99,8 @@ TEST_CASE("a STATE line carries seq, t, a, w, dw, their stds and named flags", "
 
   SECTION("the CSV row of gfimuctl --csv copies the numbers unchanged, in the header's order") {
     s.sign_conf = {0.75, 0.5, 1.0};
-    s.q = {0.5, -0.5, 0.25, 0.125};
-    s.rpy = {0.1, -0.2, 3.0};
+    s.q = {0.5, 0.5, 0.5, 0.5};  // 120 deg about (1,1,1): R = [0 0 1; 1 0 0; 0 1 0], exactly
+
     s.yaw_std = 0.04;
     out.clear();
     format_state(out, s);
@@ -108,7 +108,7 @@ TEST_CASE("a STATE line carries seq, t, a, w, dw, their stds and named flags", "
     REQUIRE(state_csv_row(out, row));
     CHECK(row ==
           "0.1,42,0.5,1.5,2.5,3.5,4.5,5.5,6.5,7.5,8.5,0.01,0.02,0.03,0.04,0.05,0.06,0.07,0.08,0.09,257,"
-          "0.75,0.5,1,0.5,-0.5,0.25,0.125,0.1,-0.2,3,0.04,3.25\n");
+          "0.75,0.5,1,0.5,0.5,0.5,0.5,1.5707963267948966,-0,1.5707963267948966,0.04,3.25\n");  // pitch asin(-0)
     const std::string header = state_csv_header(false);
     CHECK(header ==
           "t,seq,ax,ay,az,wx,wy,wz,dwx,dwy,dwz,sd_ax,sd_ay,sd_az,sd_wx,sd_wy,sd_wz,sd_dwx,sd_dwy,sd_dwz,flags,"
@@ -136,7 +136,7 @@ TEST_CASE("a STATE line carries seq, t, a, w, dw, their stds and named flags", "
     std::string row;
     REQUIRE(state_csv_row(with, row));
     CHECK_THAT(row, Catch::StartsWith("0.1,42,0.5,1.5,2.5,"));  // the zero-lag state, not the smoothed one
-    CHECK_THAT(row, Catch::EndsWith(",257,0,0,0,0,0,0,0,0,0,0,0,3.25\n"));  // no smoothed columns unasked
+    CHECK_THAT(row, Catch::EndsWith(",257,0,0,0,1,0,0,0,0,-0,0,0,3.25\n"));  // no smoothed columns unasked
     CHECK(state_has_smoothed(with));
     CHECK(state_has_smoothed(none));
     const std::string header = state_csv_header(true);
