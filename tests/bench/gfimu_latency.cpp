@@ -196,6 +196,19 @@ int main(int argc, char** argv) {
   long long est0 = 0, proc0 = 0;
   double est_run0 = 0.0;
   std::int64_t w0 = 0;
+  // A shared-memory watcher's states: latency from the state's own rx_ns.
+  gfimu::daemon::PublishedState shm_state;
+  const auto record_shm = [&](Watcher& w) {
+    const std::int64_t now = mono_ns();
+    if (!measuring) return;
+    lat.push_back(static_cast<double>(now - shm_state.rx_ns) * 1e-9);
+    inner.push_back(static_cast<double>(shm_state.pub_ns - shm_state.rx_ns) * 1e-9);
+    if (w.received++ == 0) w.first_seq = shm_state.seq;
+    w.last_seq = shm_state.seq;
+  };
+  const auto take_shm = [&](Watcher& w) {
+    while (w.shm->try_next(shm_state)) record_shm(w);
+  };
   char rbuf[1 << 16];
   epoll_event evs[64];
   for (;;) {
@@ -209,46 +222,23 @@ int main(int argc, char** argv) {
       for (auto& w : ws) w.received = 0, w.first_seq = 0;
     }
     if (now0 >= t_end) break;
-    if (shm_mode == 3) {
-      // Busy-polling: no wake-up at all, every watcher's ring read in turn.
-      gfimu::daemon::PublishedState p;
-      for (auto& w : ws) {
-        while (w.shm->try_next(p)) {
-          const std::int64_t now = mono_ns();
-          if (!measuring) continue;
-          lat.push_back(static_cast<double>(now - p.rx_ns) * 1e-9);
-          inner.push_back(static_cast<double>(p.pub_ns - p.rx_ns) * 1e-9);
-          if (w.received++ == 0) w.first_seq = p.seq;
-          w.last_seq = p.seq;
-        }
-      }
+    if (shm_mode == 3) {  // busy-polling: no wake-up at all, every watcher's ring in turn
+      for (auto& w : ws) take_shm(w);
       continue;
     }
     const int n = ::epoll_wait(ep, evs, 64, 100);
     for (int e = 0; e < n; ++e) {
       auto& wk = ws[evs[e].data.u64];
       if (wk.shm) {
-        gfimu::daemon::PublishedState p;
-        const auto record = [&](Watcher& w) {
-          const std::int64_t now = mono_ns();
-          if (!measuring) return;
-          lat.push_back(static_cast<double>(now - p.rx_ns) * 1e-9);
-          inner.push_back(static_cast<double>(p.pub_ns - p.rx_ns) * 1e-9);
-          if (w.received++ == 0) w.first_seq = p.seq;
-          w.last_seq = p.seq;
-        };
-        const auto take = [&](Watcher& w) {
-          while (w.shm->try_next(p)) record(w);
-        };
         try {
           if (shm_mode == 1) {
-            for (auto& w : ws) take(w);
+            for (auto& w : ws) take_shm(w);
           } else {
-            take(wk);
+            take_shm(wk);
           }
           // next(p, 0) takes the pending wake-up (fd() stops being readable); a state that
           // came meanwhile is recorded, not lost.
-          while (wk.shm->next(p, 0)) record(wk);
+          while (wk.shm->next(shm_state, 0)) record_shm(wk);
         } catch (const std::exception& ex) {
           die(ex.what());
         }
