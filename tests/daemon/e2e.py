@@ -237,6 +237,34 @@ def test_replay_matches_offline():
     print("ok: 300 states equal gfimu-replay's rows, t %.3f..%.3f" % (states[0]["t"], states[-1]["t"]))
 
 
+def replay_estimate(log, name):
+    """gfimu-replay's estimate CSV of a log: (header, {t: row})."""
+    est = os.path.join(WORK, name + ".est.csv")
+    rr = run([tool("gfimu-replay"), "--config", ARGS.plan, "--input", log, "--output", est, "--quiet"])
+    check(rr.returncode == 0, "gfimu-replay failed: " + rr.stderr)
+    with open(est) as f:
+        header = f.readline().strip().split(",")
+        return header, {float(l.split(",")[0]): [float(v) for v in l.strip().split(",")] for l in f}
+
+
+def check_watch_csv(what, lines, est_header, est_rows):
+    """gfimuctl watch --csv rows: gfimu-replay's columns with seq after t, the same numbers.
+    Returns the seq column."""
+    header = lines[0].split(",")
+    check(header == est_header[:1] + ["seq"] + est_header[1:], "%s header %r vs gfimu-replay's %r" % (what, header, est_header))
+    seqs = []
+    for l in lines[1:]:
+        v = [float(x) for x in l.split(",")]
+        check(len(v) == len(header) and v[0] in est_rows, "%s row %r" % (what, l))
+        seqs.append(int(v[1]))
+        ref = est_rows[v[0]]
+        for i, name in enumerate(est_header):
+            got = v[0] if i == 0 else v[i + 1]
+            if name != "flags":
+                check(close(got, ref[i]), "%s t=%r %s: %r vs gfimu-replay %r" % (what, v[0], name, got, ref[i]))
+    return seqs
+
+
 def test_requests():
     """POLL, STATUS, CONFIG, VERSION, ERROR for junk; gfimuctl get/status/config and its error exit."""
     log = gen_log("q", seconds=30)
@@ -279,25 +307,11 @@ def test_requests():
         check(r.returncode == 0 and len(lines) == 1 and parse(lines[0])["class"] == cls,
               "gfimuctl %s: rc %d out %r err %r" % (cmd, r.returncode, r.stdout[:200], r.stderr))
     # watch --csv: gfimu-replay's estimate columns with seq after t, and the same numbers.
-    est = os.path.join(WORK, "q.est.csv")
-    rr = run([tool("gfimu-replay"), "--config", ARGS.plan, "--input", log, "--output", est, "--quiet"])
-    check(rr.returncode == 0, "gfimu-replay failed: " + rr.stderr)
-    with open(est) as f:
-        est_header = f.readline().strip().split(",")
-        est_rows = {float(l.split(",")[0]): [float(v) for v in l.strip().split(",")] for l in f}
+    est_header, est_rows = replay_estimate(log, "q")
     r = run([binary("gfimuctl"), "--socket", sock, "watch", "-n", "20", "--csv"])
     lines = r.stdout.splitlines()
     check(r.returncode == 0 and len(lines) == 21, "watch --csv: %r" % r.stdout[:300])
-    header = lines[0].split(",")
-    check(header == est_header[:1] + ["seq"] + est_header[1:], "watch --csv header %r vs gfimu-replay's %r" % (header, est_header))
-    for l in lines[1:]:
-        v = [float(x) for x in l.split(",")]
-        check(len(v) == len(header) and v[0] in est_rows, "watch --csv row %r" % l)
-        ref = est_rows[v[0]]
-        for i, name in enumerate(est_header):
-            got = v[0] if i == 0 else v[i + 1]
-            if name != "flags":
-                check(close(got, ref[i]), "watch --csv t=%r %s: %r vs gfimu-replay %r" % (v[0], name, got, ref[i]))
+    check_watch_csv("watch --csv", lines, est_header, est_rows)
     r = run([binary("gfimuctl"), "--socket", sock, "frobnicate"])
     check(r.returncode == 2 and "unknown command" in r.stderr, "gfimuctl bad command: %r" % r.stderr)
     rc, _ = d.stop()
@@ -346,27 +360,11 @@ def test_shm_watch():
     os.close(evfd)
     c.s.close()
     # gfimuctl watch --shm --csv: every sample in order, the numbers of gfimu-replay.
-    est = os.path.join(WORK, "shm.est.csv")
-    rr = run([tool("gfimu-replay"), "--config", ARGS.plan, "--input", log, "--output", est, "--quiet"])
-    check(rr.returncode == 0, "gfimu-replay failed: " + rr.stderr)
-    with open(est) as f:
-        est_header = f.readline().strip().split(",")
-        est_rows = {float(l.split(",")[0]): [float(v) for v in l.strip().split(",")] for l in f}
+    est_header, est_rows = replay_estimate(log, "shm")
     r = run([binary("gfimuctl"), "--socket", sock, "watch", "--shm", "-n", "50", "--csv"])
     lines = r.stdout.splitlines()
     check(r.returncode == 0 and len(lines) == 51, "watch --shm --csv: rc %d %r %r" % (r.returncode, r.stdout[:300], r.stderr))
-    header = lines[0].split(",")
-    check(header == est_header[:1] + ["seq"] + est_header[1:], "watch --shm header %r" % header)
-    seqs = []
-    for l in lines[1:]:
-        v = [float(x) for x in l.split(",")]
-        check(len(v) == len(header) and v[0] in est_rows, "watch --shm row %r" % l)
-        seqs.append(int(v[1]))
-        ref = est_rows[v[0]]
-        for i, name in enumerate(est_header):
-            got = v[0] if i == 0 else v[i + 1]
-            if name != "flags":
-                check(close(got, ref[i]), "watch --shm t=%r %s: %r vs gfimu-replay %r" % (v[0], name, got, ref[i]))
+    seqs = check_watch_csv("watch --shm", lines, est_header, est_rows)
     check(seqs == list(range(seqs[0], seqs[0] + 50)), "watch --shm skipped samples: %r" % seqs)
     # JSON, decimated on the samples' clock like WATCH.
     r = run([binary("gfimuctl"), "--socket", sock, "watch", "--shm", "-n", "3", "--rate", "10"])
