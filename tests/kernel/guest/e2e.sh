@@ -39,6 +39,8 @@ pids+=($dpid)
 for _ in $(seq 100); do [ -S "$W/g.sock" ] && break; sleep 0.1; done
 [ -S "$W/g.sock" ] || fail "gfimud did not open its socket"
 timeout 60 gfimuctl --socket "$W/g.sock" watch -n 300 --csv > "$W/watch.csv" || fail "gfimuctl watch"
+# The shared-memory ring on this kernel (memfd, F_SEAL_FUTURE_WRITE, SCM_RIGHTS, eventfd).
+timeout 60 gfimuctl --socket "$W/g.sock" watch --shm -n 100 --csv > "$W/shm.csv" || fail "gfimuctl watch --shm"
 gfimuctl --socket "$W/g.sock" status > "$W/status.json" || fail "gfimuctl status"
 kill -TERM $dpid
 wait $dpid || fail "gfimud exit status $?"
@@ -52,13 +54,20 @@ grep -q '"dropped_epochs":0' "$W/status.json" || echo "e2e-$kind: note: $(grep -
 gfimu-replay --quiet --config "$W/cfg.yaml" --input "$W/rec.csv" --output "$W/est.csv" || fail "gfimu-replay of the recording"
 
 # Every watched state must equal the replayed row of the same t (columns: watch t,seq,ax..dwz;
-# est t,ax..dwz).
-awk -F, 'NR == FNR { if (FNR > 1) { est[$1] = $0 }; next }
-  FNR == 1 { next }
-  { n++; if (!($1 in est)) { missing++; next }
-    split(est[$1], e, ",")
-    for (i = 2; i <= 10; i++) { d = $(i + 1) - e[i]; if (d < 0) d = -d; s = (e[i] < 0 ? -e[i] : e[i]); if (d > 1e-9 * (1 + s)) bad++ }
-    matched++ }
-  END { printf "e2e: %d watched, %d matched, %d missing, %d values differ\n", n, matched, missing, bad
-        exit !(n == 300 && matched == 300 && bad == 0) }' "$W/est.csv" "$W/watch.csv" || fail "daemon and replay disagree"
+# est t,ax..dwz); the shared-memory watcher's too. Gaps in seq are printed, not failed: on
+# this emulated CPU a paced backend may drop samples (STATUS "dropped").
+same_as_replay() {
+  awk -F, -v want="$2" -v what="$1" 'NR == FNR { if (FNR > 1) { est[$1] = $0 }; next }
+    FNR == 1 { next }
+    { n++; if (!($1 in est)) { missing++; next }
+      if (n > 1 && $2 != prev + 1) gaps++
+      prev = $2
+      split(est[$1], e, ",")
+      for (i = 2; i <= 10; i++) { d = $(i + 1) - e[i]; if (d < 0) d = -d; s = (e[i] < 0 ? -e[i] : e[i]); if (d > 1e-9 * (1 + s)) bad++ }
+      matched++ }
+    END { printf "e2e: %s: %d watched, %d matched, %d missing, %d values differ, %d seq gaps\n", what, n, matched, missing, bad, gaps
+          exit !(n == want && matched == want && bad == 0) }' "$W/est.csv" "$3"
+}
+same_as_replay socket 300 "$W/watch.csv" || fail "daemon and replay disagree"
+same_as_replay shm 100 "$W/shm.csv" || fail "shared-memory watcher and replay disagree"
 echo "e2e-$kind: PASS ($(grep -o '"backend_counters":{[^}]*}' "$W/status.json"))"
