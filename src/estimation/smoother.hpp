@@ -32,15 +32,23 @@ using SVec = Eigen::Matrix<double, kFMaxDim, 1>;
 using SMat = Eigen::Matrix<double, kFMaxDim, kFMaxDim>;
 template <typename V>
 SVec pad_state(const V& x) {
-  SVec s = SVec::Zero();
-  s.template head<V::RowsAtCompileTime>() = x;
-  return s;
+  if constexpr (V::RowsAtCompileTime == kFMaxDim) {
+    return x;  // a 12-state filter's record needs no padding
+  } else {
+    SVec s = SVec::Zero();
+    s.template head<V::RowsAtCompileTime>() = x;
+    return s;
+  }
 }
 template <typename M>
 SMat pad_matrix(const M& m) {  // covariance (unit variance on the padding) or F (identity)
-  SMat s = SMat::Identity();
-  s.template topLeftCorner<M::RowsAtCompileTime, M::RowsAtCompileTime>() = m;
-  return s;
+  if constexpr (M::RowsAtCompileTime == kFMaxDim) {
+    return m;
+  } else {
+    SMat s = SMat::Identity();
+    s.template topLeftCorner<M::RowsAtCompileTime, M::RowsAtCompileTime>() = m;
+    return s;
+  }
 }
 
 // One filter step as the smoother needs it, in the filter's order (SVec).
