@@ -45,23 +45,29 @@ void Client::send_line(std::string_view line) {
   }
 }
 
+namespace {
+std::int64_t now_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<std::int64_t>(ts.tv_sec) * 1000 + ts.tv_nsec / 1'000'000;
+}
+// What is left of timeout_ms since start_ms (>= 0), or -1 (wait forever) for timeout_ms < 0.
+int remaining_ms(std::int64_t start_ms, int timeout_ms) {
+  if (timeout_ms < 0) return -1;
+  return static_cast<int>(std::max<std::int64_t>(0, timeout_ms - (now_ms() - start_ms)));
+}
+}  // namespace
+
 std::optional<std::string> Client::read_line(int timeout_ms) {
-  timespec start{};
-  clock_gettime(CLOCK_MONOTONIC, &start);
+  const std::int64_t start = now_ms();
   for (;;) {
     if (const auto nl = buf_.find('\n'); nl != std::string::npos) {
       std::string line = buf_.substr(0, nl);
       buf_.erase(0, nl + 1);
       return line;
     }
-    int wait = -1;
-    if (timeout_ms >= 0) {
-      timespec now{};
-      clock_gettime(CLOCK_MONOTONIC, &now);
-      const long elapsed = (now.tv_sec - start.tv_sec) * 1000 + (now.tv_nsec - start.tv_nsec) / 1'000'000;
-      if (elapsed >= timeout_ms) return std::nullopt;
-      wait = timeout_ms - static_cast<int>(elapsed);
-    }
+    const int wait = remaining_ms(start, timeout_ms);
+    if (wait == 0) return std::nullopt;
     pollfd p{fd_.get(), POLLIN, 0};
     const int r = ::poll(&p, 1, wait);
     if (r < 0) {
@@ -206,10 +212,6 @@ bool state_csv_row(std::string_view line, std::string& out, bool smoothed) {
   return true;
 }
 
-}  // namespace gfimu::daemon
-
-namespace gfimu::daemon {
-
 ShmWatcher::ShmWatcher(const std::string& socket_path, int timeout_ms) : client_(socket_path) {
   client_.send_line(R"({"class":"SHM"})");
   for (;;) {
@@ -262,22 +264,14 @@ bool ShmWatcher::try_next(PublishedState& out) {
 }
 
 bool ShmWatcher::next(PublishedState& out, int timeout_ms) {
-  timespec start{};
-  clock_gettime(CLOCK_MONOTONIC, &start);
+  const std::int64_t start = now_ms();
   for (;;) {
     if (try_next(out)) return true;
     // Nothing new: wait for the next publish. A publish after count() above has already
     // queued its edge, so this cannot sleep through it. With the time used up, the wait is
     // 0, which still takes the pending edges (fd() stops being readable).
-    int wait = -1;
-    if (timeout_ms >= 0) {
-      timespec now{};
-      clock_gettime(CLOCK_MONOTONIC, &now);
-      const long elapsed = (now.tv_sec - start.tv_sec) * 1000 + (now.tv_nsec - start.tv_nsec) / 1'000'000;
-      wait = elapsed >= timeout_ms ? 0 : timeout_ms - static_cast<int>(elapsed);
-    }
     epoll_event evs[2];
-    const int n = ::epoll_wait(epoll_.get(), evs, 2, wait);
+    const int n = ::epoll_wait(epoll_.get(), evs, 2, remaining_ms(start, timeout_ms));
     if (n < 0) {
       if (errno == EINTR) continue;
       throw ClientError(std::string("epoll_wait: ") + std::strerror(errno));

@@ -398,8 +398,13 @@ void Server::send_shm(Client& c) {
     n = ::sendmsg(fd, &msg, MSG_NOSIGNAL | MSG_DONTWAIT);
   } while (n < 0 && errno == EINTR);
   if (n < 0) {
-    // The socket buffer is empty (flushed above), so this is the connection failing.
-    close_client(fd);
+    if (errno == EAGAIN || errno == EWOULDBLOCK) {  // the client's receive buffer is full
+      scratch_.clear();
+      format_error(scratch_, "SHM: the connection's socket buffer is full; ask again when it has drained");
+      if (enqueue(c, scratch_) && clients_.count(fd)) flush(c);
+    } else {
+      close_client(fd);  // the connection failed
+    }
     return;
   }
   ++stats_.shm_handed;
