@@ -164,7 +164,7 @@ void Pipeline::signal_published() noexcept {
   // Non-blocking: the counter cannot overflow in practice (the socket thread drains it).
   [[maybe_unused]] ssize_t n = ::write(notify_.get(), &one, sizeof one);
   // Shared-memory watchers poll this one edge-triggered and never read it: one write
-  // wakes all of them. Its counter would take 580 000 years at 1 kHz to saturate.
+  // wakes all of them. Its counter would take 580 million years at 1 kHz to saturate.
   if (shm_armed_.load(std::memory_order_relaxed)) n = ::write(shm_notify_.get(), &one, sizeof one);
 }
 
