@@ -47,8 +47,10 @@ class Client {
 // ring with SHM, maps it read-only and hands out every state published after that, in
 // order, from the ring itself. It waits on the daemon's eventfd edge-triggered, through
 // a private epoll, and never reads it (a read would take the wake-up from the other
-// watchers). fd() is that epoll: readable when new states may be waiting, for a caller's
-// own poll loop. The connection stays open so that the daemon's exit is seen.
+// watchers). fd() is that epoll, for a caller's own poll loop: when it polls readable,
+// call next(state, 0) until it returns false (which also takes the wake-up, so that fd()
+// is not readable again until the next publish). try_next() alone never takes it. The
+// connection stays open so that the daemon's exit is seen.
 class ShmWatcher {
  public:
   ShmWatcher(const std::string& socket_path, int timeout_ms);
