@@ -3,7 +3,8 @@
 #  1. gfimu-replay over tests/data/sample-table.csv with its calibrated unit, and the RMS
 #     error against the log's reference columns;
 #  2. gfimud replaying the same log in real time, watched live with gfimuctl for a few
-#     seconds, then its STATUS, then a clean stop (SIGTERM).
+#     seconds (through the socket, then through the shared-memory ring), then its STATUS,
+#     then a clean stop (SIGTERM).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup-deps.sh
@@ -39,6 +40,9 @@ for _ in $(seq 50); do [ -S "$W/gfimu.sock" ] && break; sleep 0.1; done
 [ -S "$W/gfimu.sock" ] || { echo "gfimud did not start:"; cat "$W/gfimud.log"; exit 1; }
 echo "gfimuctl watch -n 15 --rate 5 --csv    (3 s of live state)"
 "$GFIMUCTL" --socket "$W/gfimu.sock" watch -n 15 --rate 5 --csv | cut -d, -f1-9 | column -t -s,
+echo
+echo "gfimuctl watch --shm -n 5 --rate 5 --csv    (the same states from the shared-memory ring)"
+"$GFIMUCTL" --socket "$W/gfimu.sock" watch --shm -n 5 --rate 5 --csv | cut -d, -f1-9 | column -t -s,
 echo
 echo "gfimuctl status"
 "$GFIMUCTL" --socket "$W/gfimu.sock" status
