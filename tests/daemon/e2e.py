@@ -1185,7 +1185,9 @@ def test_smoothed_state():
     """STATE carries "smoothed" only with smoothing.lag: then the fixed-lag state of the sample
     lag back, equal to gfimu-replay --smooth --lag's row for that t; CONFIG shows the lag."""
     log = gen_log("sm", seconds=20, motion="hand")
-    cfg, sock = write_config("plain", log, speed=4.0)
+    # Real time: at 4x, a test process stalled for a third of a second by a loaded machine
+    # (the ASan tier) overflowed its watcher's 256 KiB buffer and was disconnected.
+    cfg, sock = write_config("plain", log, speed=1.0)
     d = Daemon(cfg, sock)
     c = Conn(sock)
     c.request({"class": "WATCH", "enable": True}, "WATCH")
@@ -1199,7 +1201,7 @@ def test_smoothed_state():
              "--lag", "0.02"])
     check(r.returncode == 0, "gfimu-replay --smooth --lag failed: " + r.stderr)
     rows = read_est(est)
-    cfg, sock = write_config("smooth", log, speed=4.0, extra="smoothing:\n  lag: 0.02\n")
+    cfg, sock = write_config("smooth", log, speed=1.0, extra="smoothing:\n  lag: 0.02\n")
     d = Daemon(cfg, sock)
     c = Conn(sock)
     check(c.request({"class": "CONFIG"}, "CONFIG")["smoothing"] == {"lag": 0.02}, "CONFIG smoothing.lag")
@@ -1261,6 +1263,10 @@ def main():
         return 0
     except (Fail, EOFError, OSError) as e:
         print("FAIL %s: %s: %s" % (ARGS.test, type(e).__name__, e))
+        for name in sorted(os.listdir(WORK)):  # the daemons' logs, before WORK goes
+            if name.endswith(".log"):
+                with open(os.path.join(WORK, name), errors="replace") as f:
+                    print("--- %s (last 20 lines):\n%s" % (name, "".join(f.readlines()[-20:])))
         return 1
     finally:
         for p in PROCS:
