@@ -212,7 +212,8 @@ bool state_csv_row(std::string_view line, std::string& out, bool smoothed) {
   return true;
 }
 
-ShmWatcher::ShmWatcher(const std::string& socket_path, int timeout_ms) : client_(socket_path) {
+ShmWatcher::ShmWatcher(const std::string& socket_path, int timeout_ms, double rate)
+    : client_(socket_path), decimator_(rate) {
   client_.send_line(R"({"class":"SHM"})");
   for (;;) {
     const auto line = client_.read_line(timeout_ms);
@@ -258,8 +259,11 @@ bool ShmWatcher::try_next(PublishedState& out) {
       lost_ += c - StateRing::capacity() - next_;
       next_ = c - StateRing::capacity();
     }
-    if (ring.read(next_++, out)) return true;
-    ++lost_;  // overwritten between count() and read()
+    if (!ring.read(next_++, out)) {
+      ++lost_;  // overwritten between count() and read()
+    } else if (decimator_.pass(out.t)) {
+      return true;
+    }
   }
 }
 

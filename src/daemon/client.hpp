@@ -5,6 +5,7 @@
 #pragma once
 
 #include "daemon/fd.hpp"
+#include "daemon/protocol.hpp"
 #include "daemon/published.hpp"
 #include "daemon/shm.hpp"
 
@@ -53,7 +54,9 @@ class Client {
 // connection stays open so that the daemon's exit is seen.
 class ShmWatcher {
  public:
-  ShmWatcher(const std::string& socket_path, int timeout_ms);
+  // rate > 0: decimate to that many states a second on the samples' clock, as the daemon
+  // does for WATCH (WatchDecimator); the states skipped do not count as lost.
+  ShmWatcher(const std::string& socket_path, int timeout_ms, double rate = 0.0);
   ~ShmWatcher();
   ShmWatcher(const ShmWatcher&) = delete;
   ShmWatcher& operator=(const ShmWatcher&) = delete;
@@ -72,6 +75,7 @@ class ShmWatcher {
   std::vector<Fd> fds_;  // the memfd and the eventfd
   std::unique_ptr<ShmView> view_;
   Fd epoll_;
+  WatchDecimator decimator_;
   std::uint64_t next_ = 0;
   std::uint64_t lost_ = 0;
 };

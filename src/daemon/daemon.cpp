@@ -115,10 +115,8 @@ class Daemon {
     hooks.reload = [this] { reload(); };
     hooks.tick = [this] { tick(); };
     ShmExport shm;
-    shm.memfd = pipeline_->shm_fd();
+    shm.shm = &pipeline_->shm();
     shm.notify_fd = pipeline_->shm_notify_fd();
-    shm.bytes = pipeline_->shm_bytes();
-    shm.slots = StateRing::capacity();
     shm.arm = [this] { pipeline_->arm_shm(); };
     server_ = std::make_unique<Server>(*listener_, cfg_.socket.max_clients, pipeline_->states(),
                                        pipeline_->notify_fd(), std::move(hooks), release(), std::move(shm));

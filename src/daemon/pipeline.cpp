@@ -62,8 +62,7 @@ Pipeline::Pipeline(std::unique_ptr<hal::Backend> backend, std::unique_ptr<Engine
     : backend_(std::move(backend)),
       opt_(opt),
       recorder_(recorder),
-      queue_(opt.queue_capacity),
-      ring_(&shm_.ring()) {
+      queue_(opt.queue_capacity) {
   const int fd = ::eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
   if (fd < 0) throw_errno("eventfd");
   notify_.reset(fd);
@@ -262,7 +261,7 @@ void Pipeline::estimation_loop(std::stop_token stop) {
         p.flags |= kFlagInvalid | kFlagStale | kFlagDegraded;
         p.smoothed.valid = false;
         p.pub_ns = monotonic_ns();
-        ring_->publish(p);
+        shm_.ring().publish(p);
         h.stale_published += 1;
         health_.store(h);
         signal_published();
@@ -298,7 +297,7 @@ void Pipeline::estimation_loop(std::stop_token stop) {
     // belt to its braces): count it instead.
     const bool ok = state_is_finite(p);
     if (ok) {
-      ring_->publish(p);
+      shm_.ring().publish(p);
       ++index;
     } else {
       ++nonfinite_;

@@ -61,12 +61,11 @@ class Pipeline {
   const Engine* active() const { return active_.load(std::memory_order_acquire); }
 
   const StateRing& states() const { return shm_.ring(); }
-  // The ring's sealed memfd and the eventfd written after each publish once arm_shm() has
-  // been called: what an SHM reply hands a client (shm.hpp). Clients must not read the
-  // eventfd (docs/protocol.md): they poll it edge-triggered.
-  int shm_fd() const { return shm_.fd(); }
+  // The ring's sealed memfd (shm.hpp) and the eventfd written after each publish once
+  // arm_shm() has been called (idempotent): what an SHM reply hands a client. Clients must
+  // not read the eventfd (docs/protocol.md): they poll it edge-triggered.
+  const StateShm& shm() const { return shm_; }
   int shm_notify_fd() const { return shm_notify_.get(); }
-  std::size_t shm_bytes() const { return shm_.size(); }
   void arm_shm() { shm_armed_.store(true, std::memory_order_relaxed); }
   HealthSnapshot health() const {
     HealthSnapshot h;
@@ -93,7 +92,6 @@ class Pipeline {
   Recorder* recorder_;
   SpscQueue<hal::Sample> queue_;
   StateShm shm_;  // the published ring, in a sealed memfd
-  StateRing* ring_;
   SeqLock<HealthSnapshot> health_;
   Fd notify_;
   Fd shm_notify_;

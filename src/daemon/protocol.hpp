@@ -8,6 +8,7 @@
 
 #include "daemon/published.hpp"
 
+#include <climits>
 #include <cstddef>
 #include <cstdint>
 #include <string>
@@ -53,5 +54,25 @@ bool state_is_finite(const PublishedState& s);
 // Which watch bucket a timestamp falls in for a given rate: a watcher at `rate` Hz gets
 // the first state of each bucket, so decimation follows the samples' own clock.
 std::int64_t watch_bucket(double t, double rate);
+
+// A watch decimated to `rate` Hz (0: every state): pass(t) is true for the first state of
+// each watch_bucket. The daemon keeps one per WATCH client, a ShmWatcher one of its own,
+// so both decimate alike.
+class WatchDecimator {
+ public:
+  explicit WatchDecimator(double rate = 0.0) : rate_(rate) {}
+  double rate() const { return rate_; }
+  bool pass(double t) {
+    if (rate_ <= 0.0) return true;
+    const std::int64_t b = watch_bucket(t, rate_);
+    if (b == last_) return false;
+    last_ = b;
+    return true;
+  }
+
+ private:
+  double rate_;
+  std::int64_t last_ = INT64_MIN;
+};
 
 }  // namespace gfimu::daemon

@@ -1,5 +1,6 @@
 #include "daemon/server.hpp"
 
+#include "daemon/pipeline.hpp"  // monotonic_ns
 #include "daemon/protocol.hpp"
 #include "daemon/shm.hpp"
 
@@ -119,8 +120,7 @@ struct Server::Client {
   std::string out;
   std::size_t out_off = 0;
   bool watching = false;
-  double rate = 0.0;
-  std::int64_t last_bucket = INT64_MIN;
+  WatchDecimator decimator;
   bool pending_poll = false;
   bool draining = false;      // ERROR sent; discarding input until EOF or the deadline
   bool write_shut = false;
@@ -344,8 +344,7 @@ void Server::handle_line(Client& c, std::string_view line) {
     }
     case K::kWatch:
       c.watching = req.enable;
-      c.rate = req.rate;
-      c.last_bucket = INT64_MIN;
+      c.decimator = WatchDecimator(req.rate);
       format_watch_ack(scratch_, req.enable, req.rate);
       break;
     case K::kStatus:
@@ -365,7 +364,7 @@ void Server::handle_line(Client& c, std::string_view line) {
 void Server::send_shm(Client& c) {
   const int fd = c.fd.get();
   scratch_.clear();
-  if (shm_.memfd < 0) {
+  if (!shm_.shm) {
     format_error(scratch_, "shared memory is not available from this daemon");
   } else {
     // The fds travel with the reply's bytes, so the reply cannot wait behind queued output.
@@ -377,10 +376,10 @@ void Server::send_shm(Client& c) {
     if (enqueue(c, scratch_) && clients_.count(fd)) flush(c);
     return;
   }
-  if (shm_.arm && stats_.shm_handed == 0) shm_.arm();
-  format_shm(scratch_, kShmLayout, shm_.bytes, shm_.slots);
+  if (shm_.arm) shm_.arm();
+  format_shm(scratch_, kShmLayout, shm_.shm->size(), StateRing::capacity());
   // unix(7), SCM_RIGHTS: the memfd and the eventfd, in that order.
-  const int fds[2] = {shm_.memfd, shm_.notify_fd};
+  const int fds[2] = {shm_.shm->fd(), shm_.notify_fd};
   alignas(cmsghdr) char control[CMSG_SPACE(sizeof fds)] = {};
   iovec iov{scratch_.data(), scratch_.size()};
   msghdr msg{};
@@ -494,17 +493,7 @@ void Server::dispatch_states() {
       Client& c = *it->second;
       ++it;  // enqueue may erase the current client
       bool send = c.pending_poll && next_index_ + 1 == count;
-      if (c.watching) {
-        if (c.rate <= 0.0) {
-          send = true;
-        } else {
-          const std::int64_t b = watch_bucket(p.t, c.rate);
-          if (b != c.last_bucket) {
-            c.last_bucket = b;
-            send = true;
-          }
-        }
-      }
+      if (c.watching && c.decimator.pass(p.t)) send = true;
       if (!send) continue;
       if (c.pending_poll && next_index_ + 1 == count) c.pending_poll = false;
       if (line.empty()) format_state(line, p);

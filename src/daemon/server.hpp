@@ -13,7 +13,7 @@
 #pragma once
 
 #include "daemon/fd.hpp"
-#include "daemon/pipeline.hpp"
+#include "daemon/shm.hpp"
 #include "io/config.hpp"
 
 #include <cstdint>
@@ -70,13 +70,11 @@ struct ServerStats {
   std::uint64_t shm_handed = 0;         // SHM replies sent (shared-memory watchers attached)
 };
 
-// What an SHM reply hands out (Pipeline::shm_fd and friends); memfd < 0: no SHM.
+// What an SHM reply hands out (Pipeline::shm() and friends); shm == nullptr: no SHM.
 struct ShmExport {
-  int memfd = -1;
+  const StateShm* shm = nullptr;
   int notify_fd = -1;
-  std::size_t bytes = 0;
-  std::size_t slots = 0;
-  std::function<void()> arm;  // called before the first SHM reply
+  std::function<void()> arm;  // called before each SHM reply (idempotent)
 };
 
 class Server {

@@ -3,7 +3,6 @@
 #include "daemon/protocol.hpp"
 #include "tools/cli.hpp"
 
-#include <climits>
 #include <cmath>
 #include <cstdint>
 #include <memory>
@@ -94,22 +93,16 @@ int main(int argc, char** argv) {
     std::unique_ptr<ShmWatcher> shm;
     std::unique_ptr<Client> client;
     if (args.has("shm")) {
-      shm = std::make_unique<ShmWatcher>(path, timeout_ms);
+      shm = std::make_unique<ShmWatcher>(path, timeout_ms, rate);
     } else {
       client = std::make_unique<Client>(path);
       client->send_line(request);
     }
-    std::int64_t last_bucket = INT64_MIN;
     for (;;) {
       std::optional<std::string> line;
       if (shm) {
         PublishedState p;
         if (!shm->next(p, timeout_ms)) return fail(no_state);
-        if (rate > 0) {  // decimate on the samples' clock, as the daemon does for WATCH
-          const std::int64_t b = watch_bucket(p.t, rate);
-          if (b == last_bucket) continue;
-          last_bucket = b;
-        }
         line.emplace();
         format_state(*line, p);
         line->pop_back();  // the newline

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <limits>
 #include <string>
+#include <vector>
 
 using namespace gfimu::daemon;
 using K = Request::Kind;
@@ -174,17 +175,21 @@ TEST_CASE("no formatter ever prints NaN or Inf", "[daemon][protocol]") {
 TEST_CASE("watch decimation follows the samples' own clock", "[daemon][protocol]") {
   // 250 Hz samples watched at 10 Hz: one state per 0.1 s bucket, including t = k/10
   // values that are not exactly representable.
-  int emitted = 0;
-  std::int64_t last = std::numeric_limits<std::int64_t>::min();
+  WatchDecimator d(10.0);
+  std::vector<double> passed;
   for (int k = 0; k < 250; ++k) {
     const double t = k * 0.004;
-    const std::int64_t b = watch_bucket(t, 10.0);
-    if (b != last) {
-      ++emitted;
-      last = b;
-    }
+    if (d.pass(t)) passed.push_back(t);
   }
-  CHECK(emitted == 10);
+  REQUIRE(passed.size() == 10);
+  for (size_t i = 0; i < passed.size(); ++i) CHECK(passed[i] == Approx(0.1 * static_cast<double>(i)).margin(1e-12));
   CHECK(watch_bucket(0.3, 10.0) == 3);  // 0.3 * 10 = 2.9999999999999996
   CHECK(watch_bucket(0.299, 10.0) == 2);
+  // Rate 0 passes every state, repeats included; a fresh decimator passes the first state.
+  WatchDecimator all;
+  CHECK((all.pass(1.0) && all.pass(1.0) && all.pass(0.5)));
+  WatchDecimator slow(1.0);
+  CHECK(slow.pass(7.9));
+  CHECK_FALSE(slow.pass(7.95));
+  CHECK(slow.pass(8.0));
 }
