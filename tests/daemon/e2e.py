@@ -79,7 +79,7 @@ class Conn:
             except socket.timeout:
                 raise Fail("no message within %.1f s" % timeout)
             if not chunk:
-                raise EOFError()
+                raise EOFError("gfimud closed the connection (its log says whether it dropped a client that did not read)")
             self.buf += chunk
         line, self.buf = self.buf.split(b"\n", 1)
         return line.decode()
@@ -208,17 +208,21 @@ def close(a, b, tol=1e-9):
 
 # ------------------------------------------------------------------------------ tests
 def test_replay_matches_offline():
-    """300 watched states equal gfimu-replay's rows for the same t (several times real time)."""
+    """300 watched states equal gfimu-replay's rows for the same t (twice real time)."""
     log = gen_log("m", seconds=20)
     est = os.path.join(WORK, "m.est.csv")
     r = run([tool("gfimu-replay"), "--config", ARGS.plan, "--input", log, "--output", est, "--quiet"])
     check(r.returncode == 0, "gfimu-replay failed: " + r.stderr)
     rows = read_est(est)
-    cfg, sock = write_config("m", log, speed=4.0)
+    # At 2x a full-rate Python watcher has about 1.3 s of slack (client buffer plus socket
+    # buffer) before the daemon drops it for not reading, and it stops watching once it has
+    # its states: a stalled test process on a loaded machine must not look like a fault.
+    cfg, sock = write_config("m", log, speed=2.0)
     d = Daemon(cfg, sock)
     c = Conn(sock)
     c.request({"class": "WATCH", "enable": True}, "WATCH")
     states = c.states(300)
+    c.close()
     seqs = [s["seq"] for s in states]
     check(seqs == list(range(seqs[0], seqs[0] + 300)), "full-rate watch skipped samples: %r..." % seqs[:5])
     for s in states:
@@ -231,7 +235,7 @@ def test_replay_matches_offline():
             check(close(got_sd[i], sd[i]), "t=%r sd[%d]: daemon %r vs replay %r" % (s["t"], i, got_sd[i], sd[i]))
         check(s["flag_bits"] & 0xff == flags, "t=%r flags %d vs %d" % (s["t"], s["flag_bits"], flags))
     st = d.status()
-    check(st["dropped"] == 0, "samples dropped at 4x: %r" % st["dropped"])
+    check(st["dropped"] == 0, "samples dropped at 2x: %r" % st["dropped"])
     rc, _ = d.stop()
     check(rc == 0, "exit status %r" % rc)
     print("ok: 300 states equal gfimu-replay's rows, t %.3f..%.3f" % (states[0]["t"], states[-1]["t"]))
@@ -1018,7 +1022,7 @@ def test_fault_events():
         out.append(l)
     bad = os.path.join(WORK, "fe.bad.csv")
     open(bad, "w").write("\n".join(out) + "\n")
-    cfg, sock = write_config("fe", bad, speed=4.0)
+    cfg, sock = write_config("fe", bad, speed=2.0)  # a full-rate Python watcher: slack for stalls
     d = Daemon(cfg, sock)
     c = Conn(sock)
     c.request({"class": "WATCH"}, "WATCH")
