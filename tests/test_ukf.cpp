@@ -360,6 +360,25 @@ TEST_CASE("the linear-acceleration state: its predict is F P F^T + Q with the Ja
     expect(kFA + i, kFL + i) = expect(kFL + i, kFA + i) = ql;
   }
   REQUIRE((Q - expect).cwiseAbs().maxCoeff() < 1e-12 * P.cwiseAbs().maxCoeff());
+  // Only the lower triangle is formed and mirrored: P stays exactly symmetric.
+  REQUIRE(ukf.P() == ukf.P().transpose());
+
+  // phi is cached while dT stays within 1e-9 of the last dT (a logged dT varies in its last
+  // bits): a dT off by 1e-12 relative reuses it, a different dT recomputes it.
+  const auto lin_after = [&](double step) {
+    const Vec3 before = ukf.x().segment<3>(kFL);
+    ukf.predict(step);
+    return std::pair(before, Vec3(ukf.x().segment<3>(kFL)));
+  };
+  const auto [l1, l1p] = lin_after(dt * (1.0 + 1e-12));  // a hit: phi of dt
+  REQUIRE((l1p - phi * l1).norm() <= 1e-15 * l1.norm());
+  const double dt2 = 0.002, phi2 = std::exp(-dt2 / cfg.lin_tau);
+  const auto [l2, l2p] = lin_after(dt2);  // a miss
+  REQUIRE((l2p - phi2 * l2).norm() <= 1e-15 * l2.norm());
+  REQUIRE(std::abs(phi2 - phi) > 0.05);
+  const auto [l3, l3p] = lin_after(dt);  // and back
+  REQUIRE((l3p - phi * l3).norm() <= 1e-15 * l3.norm());
+  REQUIRE(ukf.P() == ukf.P().transpose());
 }
 
 TEST_CASE("the linear-acceleration state keeps a translation of the body from reading as rotation", "[ukf]") {

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <string>
+#include <type_traits>
 #include <utility>
 
 namespace gfimu {
@@ -50,8 +51,9 @@ bool cholesky_columns(const ZMat& S, ZMat& L, std::integer_sequence<int, J...>) 
   return (cholesky_column<J>(S, L) && ...);  // in order, stopping at the first failure
 }
 
+// Only the lower triangle of L is written, and only it is read (here and by the forward
+// substitution), so the strictly upper one is left as it was.
 bool cholesky(const ZMat& S, ZMat& L) {
-  L.setZero();
   return cholesky_columns(S, L, std::make_integer_sequence<int, kZDim>{});
 }
 
@@ -120,6 +122,22 @@ void symmetrise(Mat& P) {
       for (Eigen::Index i = j + 1; i < P.rows(); ++i) average_pair(P, i, j);
     }
   }
+}
+
+// The strictly upper triangle of P from its lower one.
+template <typename Mat>
+void mirror_lower(Mat& P) {
+  for (Eigen::Index j = 0; j < P.cols(); ++j) {
+    for (Eigen::Index i = j + 1; i < P.rows(); ++i) P(j, i) = P(i, j);
+  }
+}
+
+// m.allFinite() without its per-entry branches: 0 * v is +-0 for every finite v and NaN
+// for an infinite or NaN one, so the sum of the products is 0 exactly when all are finite
+// (a sum of zeros cannot overflow). Vectorised: a quarter of the instructions for 12 x 12.
+template <typename M>
+bool all_finite(const M& m) {
+  return (m.array() * 0.0).sum() == 0.0;
 }
 
 // chol(A) of a 3x3 symmetric matrix: the operations of Eigen's LLT<Matrix3d>
@@ -239,10 +257,7 @@ void Ukf<N, D>::predict(double dt) {
     const Vec3 w = x_.template segment<3>(kFW);
     const Vec3 l = x_.template segment<3>(kFL);
     const Vec3 g = x_.template segment<3>(kFA) - l;
-    // A logged dT differs from the last one in its last bits (the difference of two parsed
-    // times), so the cache matches within 1e-9 of dT: phi then differs by < 1e-11 relative.
-    if (!(std::abs(dt - lin_dt_) <= 1e-9 * dt)) {
-      lin_dt_ = dt;
+    if (lin_memo_.stale(dt)) {  // ukf.hpp, DtMemo
       lin_phi_ = std::exp(-dt / cfg_.lin_tau);
       lin_var_ = -std::expm1(-2.0 * dt / cfg_.lin_tau);  // 1 - phi^2
     }
@@ -256,25 +271,36 @@ void Ukf<N, D>::predict(double dt) {
     // and M [v]x^T = [c2 vy - c1 vz, c0 vz - c2 vx, c1 vx - c0 vy] column by column: two
     // such products instead of three 3x3 ones. The rows come from the columns of the
     // symmetric P before the step.
+    //
+    // Only the lower triangle of F P F^T is formed, and mirrored after Q (below): the row
+    // step updates the w rows at the w and dw columns only, the column step the a_B
+    // columns from row kFA and the a_lin columns in their diagonal block; every other
+    // entry it would touch is above the diagonal.
     const double pm1 = phi - 1.0;
     const Vec3 gd = cfg_.rotating_a ? Vec3(dt * g) : Vec3::Zero(), wd = cfg_.rotating_a ? Vec3(dt * w) : Vec3::Zero();
-    const auto a_cols = [&](Eigen::Matrix<double, D, 3>& R) {  // whole columns of P: vectorises
-      const auto cw = [&](int k) { return P_.col(kFW + k); };
-      const auto ca = [&](int k) { return P_.col(kFA + k); };
-      const auto cl = [&](int k) { return P_.col(kFL + k); };
-      R.col(0) = ca(0) + pm1 * cl(0) + (gd.y() * cw(2) - gd.z() * cw(1)) - (wd.y() * (ca(2) - cl(2)) - wd.z() * (ca(1) - cl(1)));
-      R.col(1) = ca(1) + pm1 * cl(1) + (gd.z() * cw(0) - gd.x() * cw(2)) - (wd.z() * (ca(0) - cl(0)) - wd.x() * (ca(2) - cl(2)));
-      R.col(2) = ca(2) + pm1 * cl(2) + (gd.x() * cw(1) - gd.y() * cw(0)) - (wd.x() * (ca(1) - cl(1)) - wd.y() * (ca(0) - cl(0)));
+    // R = the a_B columns of P F^T from row From down: segments of whole columns, vectorised.
+    const auto a_cols = [&](auto from, Eigen::Matrix<double, D - decltype(from)::value, 3>& R) {
+      constexpr int kFrom = decltype(from)::value, kLen = D - kFrom;
+      const auto cw = [&](int k) { return P_.col(kFW + k).template segment<kLen>(kFrom); };
+      const auto ca = [&](int k) { return P_.col(kFA + k).template segment<kLen>(kFrom); };
+      const auto cl = [&](int k) { return P_.col(kFL + k).template segment<kLen>(kFrom); };
+      using Col = Eigen::Matrix<double, kLen, 1>;
+      const Col d0 = ca(0) - cl(0), d1 = ca(1) - cl(1), d2 = ca(2) - cl(2);  // C_a - C_l
+      R.col(0) = ca(0) + pm1 * cl(0) + (gd.y() * cw(2) - gd.z() * cw(1)) - (wd.y() * d2 - wd.z() * d1);
+      R.col(1) = ca(1) + pm1 * cl(1) + (gd.z() * cw(0) - gd.x() * cw(2)) - (wd.z() * d0 - wd.x() * d2);
+      R.col(2) = ca(2) + pm1 * cl(2) + (gd.x() * cw(1) - gd.y() * cw(0)) - (wd.x() * d1 - wd.y() * d0);
     };
-    Eigen::Matrix<double, D, 3> Ra, Ca;
-    a_cols(Ra);
-    P_.template topRows<3>() += dt * P_.template middleRows<3>(kFDw);
+    Eigen::Matrix<double, D, 3> Ra;
+    Eigen::Matrix<double, D - kFA, 3> Ca;
+    a_cols(std::integral_constant<int, 0>{}, Ra);
+    P_.template block<3, 3>(kFW, kFW) += dt * P_.template block<3, 3>(kFDw, kFW);
+    P_.template block<3, 3>(kFW, kFDw) += dt * P_.template block<3, 3>(kFDw, kFDw);
     P_.template middleRows<3>(kFA) = Ra.transpose();
     P_.template middleRows<3>(kFL) *= phi;
-    a_cols(Ca);
+    a_cols(std::integral_constant<int, kFA>{}, Ca);
     P_.template leftCols<3>() += dt * P_.template middleCols<3>(kFDw);
-    P_.template middleCols<3>(kFA) = Ca;
-    P_.template middleCols<3>(kFL) *= phi;
+    P_.template block<D - kFA, 3>(kFA, kFA) = Ca;
+    P_.template block<3, 3>(kFL, kFL) *= phi;
     F_w_ = w;
     F_a_ = g;
     last_phi_ = phi;
@@ -336,8 +362,10 @@ void Ukf<N, D>::predict(double dt) {
       P_(kFA + i, kFL + i) += ql;
       P_(kFL + i, kFA + i) += ql;
     }
+    mirror_lower(P_);  // the lower triangle formed above
+  } else {
+    symmetrise(P_);
   }
-  symmetrise(P_);
 }
 
 template <int N, int D>
@@ -432,7 +460,13 @@ bool Ukf<N, D>::update(const YVec& y) {
     }
     // Fast attack (a surprising innovation raises the noise at once), slow release over
     // adapt_tau, so that the onset of a fast movement is not lagged.
-    const double decay = std::exp(-last_dt_ / cfg_.adapt_tau);
+    double decay;
+    if constexpr (D == kFMaxDim) {
+      if (decay_memo_.stale(last_dt_)) decay_ = std::exp(-last_dt_ / cfg_.adapt_tau);
+      decay = decay_;
+    } else {
+      decay = std::exp(-last_dt_ / cfg_.adapt_tau);
+    }
     eps_a_ = std::max(ea / 3.0 * noise_scale_a(), 1.0 + (eps_a_ - 1.0) * decay);
     eps_dw_ = std::max(edw / 3.0 * noise_scale_dw(), 1.0 + (eps_dw_ - 1.0) * decay);
   }
@@ -469,7 +503,7 @@ bool Ukf<N, D>::update(const YVec& y) {
   subtract_gram(B, P_, std::make_integer_sequence<int, D>{});
   nis_ = B.col(D).squaredNorm();
 
-  if (!x_.allFinite() || !P_.allFinite() || !std::isfinite(nis_)) {
+  if (!all_finite(x_) || !all_finite(P_) || !std::isfinite(nis_)) {
     reset_from(y);
     nis_ = 0.0;
     return false;

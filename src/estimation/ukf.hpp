@@ -32,6 +32,7 @@
 #include <Eigen/Dense>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 
 namespace gfimu {
@@ -67,6 +68,21 @@ template <typename M>
 XMat published_cov(const M& Pf) {
   return to_published(XMat(Pf.template topLeftCorner<kXDim, kXDim>()));
 }
+
+// A factor of dT such as exp(-dT / tau), kept for the last dT: a logged dT differs from
+// the last one in its last bits (the difference of two parsed times), so the factor is
+// reused while dT stays within 1e-9 of the dT it was computed for: exp(-dT / tau) then
+// differs by at most 1e-9 dT / tau relative (1e-11 at 1 kHz with tau = 0.1 s). 12-state
+// filter only: the 9-state one keeps its exact arithmetic.
+struct DtMemo {
+  double dt = -1.0;
+  // True (and dt remembered) when the factor must be computed for d.
+  bool stale(double d) {
+    if (std::abs(d - dt) <= 1e-9 * d) return false;
+    dt = d;
+    return true;
+  }
+};
 
 struct UkfCounters {
   std::uint64_t cholesky_recoveries = 0;  // a factorisation of P_ww or of the innovation repaired
@@ -146,8 +162,10 @@ class Ukf {
   double nis_ = 0.0;
   double eps_a_ = 1.0, eps_dw_ = 1.0;  // averaged normalised innovations (adaptive noise)
   double last_dt_ = 0.0, last_phi_ = 1.0;  // last_F(): dT, and phi of a_lin
-  // D = 12: exp(-dT/tau) and -expm1(-2 dT/tau) for the last dT (nearly always the same).
-  double lin_dt_ = -1.0, lin_phi_ = 1.0, lin_var_ = 0.0;
+  // D = 12: exp(-dT / lin_tau), -expm1(-2 dT / lin_tau) and exp(-dT / adapt_tau) of the
+  // last dT (nearly always the same).
+  DtMemo lin_memo_, decay_memo_;
+  double lin_phi_ = 1.0, lin_var_ = 0.0, decay_ = 1.0;
   Vec3 F_w_ = Vec3::Zero(), F_a_ = Vec3::Zero();  // last_F(): w, g_B before the last predict
   UkfCounters counters_;
 };
