@@ -114,6 +114,7 @@ class Daemon {
     hooks.config = [this](std::string& out) { format_config(out); };
     hooks.reload = [this] { reload(); };
     hooks.tick = [this] { tick(); };
+    hooks.want_states = [this](bool on) { pipeline_->want_socket_states(on); };
     ShmExport shm;
     shm.shm = &pipeline_->shm();
     shm.notify_fd = pipeline_->shm_notify_fd();

@@ -160,8 +160,12 @@ void Pipeline::wake_consumer() noexcept {
 
 void Pipeline::signal_published() noexcept {
   const std::uint64_t one = 1;
+  // Dekker with want_socket_states(true) + the socket thread's read of the ring's count:
+  // either this load sees the flag, or that read sees the state just published.
+  std::atomic_thread_fence(std::memory_order_seq_cst);
+  [[maybe_unused]] ssize_t n = 0;
   // Non-blocking: the counter cannot overflow in practice (the socket thread drains it).
-  [[maybe_unused]] ssize_t n = ::write(notify_.get(), &one, sizeof one);
+  if (socket_wanted_.load(std::memory_order_relaxed)) n = ::write(notify_.get(), &one, sizeof one);
   // Shared-memory watchers poll this one edge-triggered and never read it: one write
   // wakes all of them. Its counter would take 580 million years at 1 kHz to saturate.
   if (shm_armed_.load(std::memory_order_relaxed)) n = ::write(shm_notify_.get(), &one, sizeof one);

@@ -72,7 +72,13 @@ class Pipeline {
     health_.load(h);
     return h;
   }
-  int notify_fd() const { return notify_.get(); }  // readable after each publish
+  // Readable after each publish while the socket thread wants states (the default):
+  // want_socket_states(false) skips that eventfd write, and the socket thread's wake-up,
+  // while no socket client watches or waits for a POLL. The caller, after turning it back
+  // on, must look at states().count() itself: a publish that raced the switch may not
+  // have written the eventfd (docs/performance.md, "Idle socket thread").
+  int notify_fd() const { return notify_.get(); }
+  void want_socket_states(bool on) { socket_wanted_.store(on, std::memory_order_seq_cst); }
   BackendState backend_state() const;
   std::string backend_error() const;  // after kError
   const hal::Backend& backend() const { return *backend_; }
@@ -96,6 +102,7 @@ class Pipeline {
   Fd notify_;
   Fd shm_notify_;
   std::atomic<bool> shm_armed_{false};
+  std::atomic<bool> socket_wanted_{true};
 
   Engine* current_ = nullptr;  // owned; touched by the estimation thread only while it runs
   std::atomic<Engine*> active_{nullptr};

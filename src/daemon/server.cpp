@@ -165,6 +165,7 @@ Server::Server(const Listener& listener, int max_clients, const StateRing& ring,
 Server::~Server() = default;
 
 int Server::run() {
+  update_wanted(ring_.count());
   std::vector<epoll_event> events(64);
   for (;;) {
     const int n = ::epoll_wait(epoll_.get(), events.data(), static_cast<int>(events.size()), -1);
@@ -174,7 +175,6 @@ int Server::run() {
     }
     for (int i = 0; i < n; ++i) {
       const std::uint64_t tag = events[static_cast<std::size_t>(i)].data.u64;
-      const std::uint32_t ev = events[static_cast<std::size_t>(i)].events;
       if (tag == kTagSignal) {
         signalfd_siginfo si{};
         while (::read(signal_fd_.get(), &si, sizeof si) == static_cast<ssize_t>(sizeof si)) {
@@ -184,32 +184,61 @@ int Server::run() {
             return static_cast<int>(si.ssi_signo);
           }
         }
-      } else if (tag == kTagListen) {
-        accept_clients();
-      } else if (tag == kTagNotify) {
-        std::uint64_t cnt = 0;
-        [[maybe_unused]] const ssize_t r = ::read(notify_fd_, &cnt, sizeof cnt);
-        dispatch_states();
-      } else if (tag == kTagTimer) {
-        std::uint64_t exp = 0;
-        [[maybe_unused]] const ssize_t r = ::read(timer_fd_.get(), &exp, sizeof exp);
-        on_tick();
-      } else {
-        const int fd = static_cast<int>(tag);
-        auto it = clients_.find(fd);
-        if (it == clients_.end()) continue;
-        Client& c = *it->second;
-        if (ev & EPOLLERR) {
-          close_client(fd);
-          continue;
-        }
-        if (ev & EPOLLOUT) {
-          flush(c);
-          if (!clients_.count(fd)) continue;
-        }
-        if (ev & (EPOLLIN | EPOLLHUP | EPOLLRDHUP)) on_readable(c);
+        continue;
       }
+      // A WATCH or POLL handled here wants the states from this count on.
+      const std::uint64_t before = ring_.count();
+      handle_event(tag, events[static_cast<std::size_t>(i)].events);
+      update_wanted(before);
     }
+  }
+}
+
+void Server::handle_event(std::uint64_t tag, std::uint32_t ev) {
+  if (tag == kTagListen) {
+    accept_clients();
+  } else if (tag == kTagNotify) {
+    std::uint64_t cnt = 0;
+    [[maybe_unused]] const ssize_t r = ::read(notify_fd_, &cnt, sizeof cnt);
+    dispatch_states();
+  } else if (tag == kTagTimer) {
+    std::uint64_t exp = 0;
+    [[maybe_unused]] const ssize_t r = ::read(timer_fd_.get(), &exp, sizeof exp);
+    on_tick();
+  } else {
+    const int fd = static_cast<int>(tag);
+    auto it = clients_.find(fd);
+    if (it == clients_.end()) return;
+    Client& c = *it->second;
+    if (ev & EPOLLERR) {
+      close_client(fd);
+      return;
+    }
+    if (ev & EPOLLOUT) {
+      flush(c);
+      if (!clients_.count(fd)) return;
+    }
+    if (ev & (EPOLLIN | EPOLLHUP | EPOLLRDHUP)) on_readable(c);
+  }
+}
+
+// With no client watching or waiting for a POLL, the estimation thread skips the notify
+// eventfd and this thread sleeps through the samples (a daemon with only shared-memory
+// watchers, or none, then costs one wake-up a sample less). When a client starts to want
+// states, they are dispatched from `from`, the ring's count before its request was
+// handled: the flag is set before the count is read again (Dekker with
+// Pipeline::signal_published), and the eventfd written here covers any publish in between
+// that did not see the flag.
+void Server::update_wanted(std::uint64_t from) {
+  bool want = false;
+  for (const auto& [fd, c] : clients_) want = want || c->watching || c->pending_poll;
+  if (want == wanted_) return;
+  wanted_ = want;
+  if (hooks_.want_states) hooks_.want_states(want);
+  if (want) {
+    next_index_ = from;
+    const std::uint64_t one = 1;
+    [[maybe_unused]] const ssize_t r = ::write(notify_fd_, &one, sizeof one);
   }
 }
 
@@ -474,6 +503,7 @@ void Server::close_client(int fd) {
 }
 
 void Server::dispatch_states() {
+  if (!wanted_) return;  // a publish that raced want_states(false): nobody to send it to
   const std::uint64_t count = ring_.count();
   if (next_index_ + StateRing::capacity() / 2 < count) {
     // Fell more than half the ring behind (the thread was descheduled): skip ahead

@@ -84,6 +84,9 @@ class Server {
     std::function<void(std::string&)> config;  // append one CONFIG line
     std::function<void()> reload;              // SIGHUP
     std::function<void()> tick;                // every 100 ms
+    // Called with false when no client watches or waits for a POLL, and with true when one
+    // starts to: the pipeline then skips the notify eventfd (Pipeline::want_socket_states).
+    std::function<void(bool)> want_states;
   };
 
   Server(const Listener& listener, int max_clients, const StateRing& ring, int notify_fd, Hooks hooks,
@@ -109,6 +112,8 @@ class Server {
   void update_events(Client& c);
   void close_client(int fd);
   void on_tick();
+  void handle_event(std::uint64_t tag, std::uint32_t ev);
+  void update_wanted(std::uint64_t from);
 
   int listen_fd_;
   int max_clients_;
@@ -120,6 +125,7 @@ class Server {
   Fd epoll_, signal_fd_, timer_fd_;
   std::unordered_map<int, std::unique_ptr<Client>> clients_;
   std::uint64_t next_index_ = 0;  // next ring index to dispatch
+  bool wanted_ = true;             // some client watches or waits for a POLL (want_states)
   ServerStats stats_;
   std::string scratch_;
 };

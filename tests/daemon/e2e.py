@@ -394,6 +394,75 @@ def test_shm_watch():
     print("ok: SHM fds sealed, watch --shm = gfimu-replay over 50 samples in order, exit seen")
 
 
+def socket_thread_wakeups(pid, seconds):
+    """Voluntary context switches of gfimud's socket thread (its main thread) over `seconds`."""
+    def count():
+        with open("/proc/%d/task/%d/status" % (pid, pid)) as f:
+            for line in f:
+                if line.startswith("voluntary_ctxt_switches:"):
+                    return int(line.split()[1])
+        raise Fail("no voluntary_ctxt_switches for gfimud's main thread")
+    c0 = count()
+    time.sleep(seconds)
+    return count() - c0
+
+
+def test_idle_socket_thread():
+    """The socket thread sleeps through the samples while no client watches or waits for a
+    POLL (shared-memory watchers included), wakes for each while one does, and a watcher
+    that starts again gets states from its request on."""
+    log = gen_log("idle", seconds=30)
+    cfg, sock = write_config("idle", log, speed=4.0)  # 1000 samples/s
+    d = Daemon(cfg, sock)
+    pid = d.p.pid
+    idle = socket_thread_wakeups(pid, 1.0)  # the 10 Hz tick only
+    check(idle < 100, "socket thread woke %d times in 1 s with no client (1000 samples/s)" % idle)
+    c = Conn(sock)
+    # Decimated to 10 Hz (so this process need not read while it measures), the watch still
+    # has the socket thread look at every sample.
+    c.request({"class": "WATCH", "enable": True, "rate": 10}, "WATCH")
+    c.states(1)
+    watched = socket_thread_wakeups(pid, 1.0)
+    check(watched > 300, "socket thread woke only %d times in 1 s with a watcher" % watched)
+    c.request({"class": "WATCH", "enable": False}, "WATCH")
+    quiet = socket_thread_wakeups(pid, 1.0)  # the watcher no longer wants states
+    check(quiet < 100, "socket thread woke %d times in 1 s after WATCH enable:false" % quiet)
+    # A shared-memory watcher needs nothing from the socket thread.
+    w = subprocess.Popen([binary("gfimuctl"), "--socket", sock, "watch", "--shm", "--timeout", "0"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    time.sleep(0.2)
+    shm = socket_thread_wakeups(pid, 1.0)
+    check(w.poll() is None, "gfimuctl watch --shm exited: %r" % w.poll())
+    w.kill()
+    w.wait()
+    check(shm < 100, "socket thread woke %d times in 1 s with only a shared-memory watcher" % shm)
+    # Watching again: states from the request on, the first within a few samples of it.
+    c.buf = b""
+    c.s.settimeout(0.5)
+    try:
+        while c.s.recv(65536):  # anything still in flight from the first watch
+            pass
+    except socket.timeout:
+        pass
+    now = d.status()["samples"]
+    c.request({"class": "WATCH", "enable": True}, "WATCH")
+    again = c.states(20)
+    check(now - 1 <= again[0]["seq"] <= now + 50, "first state after re-WATCH has seq %r, STATUS said %r samples"
+          % (again[0]["seq"], now))
+    seqs = [m["seq"] for m in again]
+    check(seqs == list(range(seqs[0], seqs[0] + 20)), "states after re-WATCH skipped: %r" % seqs)
+    # A POLL is answered at once while the daemon has states, watching or not.
+    p = Conn(sock).request({"class": "POLL"}, "STATE")
+    check(p["seq"] >= again[-1]["seq"], "POLL seq %r behind the watch %r" % (p["seq"], again[-1]["seq"]))
+    st = d.status()
+    check(st["client_stats"]["states_skipped"] == 0, "states skipped %r" % st["client_stats"])
+    c.close()
+    rc, _ = d.stop()
+    check(rc == 0, "exit status %r" % rc)
+    print("ok: socket thread wake-ups in 1 s: %d idle, %d watched, %d after unwatch, %d with an SHM watcher"
+          % (idle, watched, quiet, shm))
+
+
 def test_backend_end_and_loop():
     """loop: false -> backend 'ended', the daemon stays up; loop: true -> t keeps increasing."""
     log = gen_log("e", seconds=2)
