@@ -160,12 +160,13 @@ void Pipeline::wake_consumer() noexcept {
 
 void Pipeline::signal_published() noexcept {
   const std::uint64_t one = 1;
-  // Dekker with want_socket_states(true) + the socket thread's read of the ring's count:
-  // either this load sees the flag, or that read sees the state just published.
-  std::atomic_thread_fence(std::memory_order_seq_cst);
+  // Against want_socket_states(true) and the socket thread's next read of the ring's count,
+  // both flag accesses are read-modify-writes: if this one comes first in the flag's
+  // modification order, that exchange reads from it (release -> acquire) and the socket
+  // thread sees the state just published; otherwise this one reads the flag set.
   [[maybe_unused]] ssize_t n = 0;
   // Non-blocking: the counter cannot overflow in practice (the socket thread drains it).
-  if (socket_wanted_.load(std::memory_order_relaxed)) n = ::write(notify_.get(), &one, sizeof one);
+  if (socket_wanted_.fetch_add(0, std::memory_order_acq_rel) != 0) n = ::write(notify_.get(), &one, sizeof one);
   // Shared-memory watchers poll this one edge-triggered and never read it: one write
   // wakes all of them. Its counter would take 580 million years at 1 kHz to saturate.
   if (shm_armed_.load(std::memory_order_relaxed)) n = ::write(shm_notify_.get(), &one, sizeof one);

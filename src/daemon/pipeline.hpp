@@ -78,7 +78,10 @@ class Pipeline {
   // on, must look at states().count() itself: a publish that raced the switch may not
   // have written the eventfd (docs/performance.md, "Idle socket thread").
   int notify_fd() const { return notify_.get(); }
-  void want_socket_states(bool on) { socket_wanted_.store(on, std::memory_order_seq_cst); }
+  // An RMW, as is the estimation thread's read of the flag (signal_published): one of the
+  // two reads the other's value, so a state published just before the switch on is seen
+  // by the caller's next read of the count if the estimation thread did not see the flag.
+  void want_socket_states(bool on) { socket_wanted_.exchange(on ? 1u : 0u, std::memory_order_acq_rel); }
   BackendState backend_state() const;
   std::string backend_error() const;  // after kError
   const hal::Backend& backend() const { return *backend_; }
@@ -102,7 +105,7 @@ class Pipeline {
   Fd notify_;
   Fd shm_notify_;
   std::atomic<bool> shm_armed_{false};
-  std::atomic<bool> socket_wanted_{true};
+  std::atomic<std::uint32_t> socket_wanted_{1};
 
   Engine* current_ = nullptr;  // owned; touched by the estimation thread only while it runs
   std::atomic<Engine*> active_{nullptr};

@@ -226,8 +226,8 @@ void Server::handle_event(std::uint64_t tag, std::uint32_t ev) {
 // eventfd and this thread sleeps through the samples (a daemon with only shared-memory
 // watchers, or none, then costs one wake-up a sample less). When a client starts to want
 // states, they are dispatched from `from`, the ring's count before its request was
-// handled: the flag is set before the count is read again (Dekker with
-// Pipeline::signal_published), and the eventfd written here covers any publish in between
+// handled: the flag is set (an RMW that orders against Pipeline::signal_published's) before
+// the count is read again, and the eventfd written here covers any publish in between
 // that did not see the flag.
 void Server::update_wanted(std::uint64_t from) {
   bool want = false;
