@@ -98,7 +98,7 @@ filter:
                        # sign must fit better over settle_time to win, >= 0)}
   alpha: 0.5           # sigma-point spread (Merwe scaled sigma points), > 0
   beta: 2.0            # prior-distribution parameter, >= 0 (2 is optimal for Gaussians)
-  kappa: 0.0           # secondary scaling; alpha^2 (9 + kappa) must be > 0
+  kappa: 0.0           # secondary scaling; alpha^2 (D + kappa) must be > 0, D = 12 states (9 without linear_accel)
   process_noise:       # white-noise densities of eq. 4 (per-step variance q^2 dt)
     a_B: 0.2           # (m/s^2)/sqrt(s): how fast a_B (g_B under linear_accel) may change,
                        # >= 0; 1.0 suits the 9-state filter (linear_accel: false)

@@ -323,6 +323,14 @@ TEST_CASE("config errors name the file, the line and the key", "[io][config]") {
   SECTION("a missing file") {
     REQUIRE_THAT(error_of([] { load_config("/nonexistent/gfimu.yaml"); }), Catch::Contains("/nonexistent/gfimu.yaml"));
   }
+  SECTION("kappa against the filter's own number of states") {
+    // 12 states (the default, filter.linear_accel): -12 < kappa is enough; 9 states: -9 < kappa.
+    REQUIRE(parse_config(sensors_text() + "filter:\n  kappa: -10\n", "u.yaml").filter.kappa == -10.0);
+    REQUIRE_THAT(error_of([] { parse_config(sensors_text() + "filter:\n  kappa: -12\n", "u.yaml"); }),
+                 Catch::Contains("key 'filter.kappa'") && Catch::Contains("alpha^2 (12 + kappa) must be > 0"));
+    REQUIRE_THAT(error_of([] { parse_config(sensors_text() + "filter:\n  linear_accel: false\n  kappa: -10\n", "u.yaml"); }),
+                 Catch::Contains("key 'filter.kappa'") && Catch::Contains("alpha^2 (9 + kappa) must be > 0"));
+  }
 }
 
 TEST_CASE("atomic output: nothing appears until commit, and a failed run keeps the old file", "[io][atomic]") {

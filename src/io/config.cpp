@@ -206,7 +206,13 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
   if (n["alpha"]) f.alpha = c.positive(n["alpha"], "filter.alpha");
   if (n["beta"]) f.beta = c.non_negative(n["beta"], "filter.beta");
   if (n["kappa"]) f.kappa = c.num(n["kappa"], "filter.kappa");
-  if (f.alpha * f.alpha * (9.0 + f.kappa) <= 0.0) c.fail(n, "filter.kappa", "alpha^2 (9 + kappa) must be > 0");
+  // Merwe's scaling needs alpha^2 (D + kappa) > 0 for the filter's D states (Ukf checks
+  // the same): 12 under filter.linear_accel, else 9.
+  const int dim = f.linear_accel ? 12 : 9;
+  if (f.alpha * f.alpha * (dim + f.kappa) <= 0.0) {
+    c.fail(n, "filter.kappa", "alpha^2 (" + std::to_string(dim) + " + kappa) must be > 0 (" + std::to_string(dim) +
+                                  (f.linear_accel ? " states with filter.linear_accel)" : " states)"));
+  }
   if (const auto& q = n["process_noise"]) {
     c.check_keys(q, "filter.process_noise", {"a_B", "w", "dw"});
     if (q["a_B"]) f.q_a = c.non_negative(q["a_B"], "filter.process_noise.a_B");
