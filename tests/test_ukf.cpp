@@ -569,3 +569,47 @@ TEST_CASE("a steady step performs no heap allocation", "[ukf][alloc]") {
     REQUIRE(g_allocs.load() - before >= 2);
   }
 }
+
+namespace {
+// Two filters over the same readings, one with the update's AVX kernels and one with the
+// generic ones: every step's x, P and NIS must be equal bit for bit.
+template <int D>
+void compare_kernels(const FilterConfig& cfg) {
+  const auto unit = paper_unit();
+  const Model model(unit);
+  Spin spin{model, Vec3(3.0, 1.0, 0.5), Vec3(2.0, -1.5, 1.0)};
+  Ukf<12, D> vec(model, cfg), gen(model, cfg);
+  const auto y0 = spin.reading();
+  vec.init(y0);
+  gen.init(y0);
+  for (int k = 0; k < 3000; ++k) {
+    // A rate reversal, a translation and a jitter of dT: every branch of the step moves.
+    spin.w = Vec3(3.0 * std::cos(0.004 * k), 1.0 - 0.001 * k, 0.5);
+    spin.a = Vec3(0.3 + (k % 500 < 50 ? 2.0 : 0.0), -0.2, 9.81);
+    const double dt = 0.004 * (1.0 + 1e-7 * (k % 7));
+    const auto y = spin.reading();
+    REQUIRE(set_vector_kernels(true) == cpu_has_avx());
+    vec.predict(dt);
+    vec.update(y);
+    REQUIRE_FALSE(set_vector_kernels(false));
+    gen.predict(dt);
+    gen.update(y);
+    REQUIRE(vec.x() == gen.x());
+    REQUIRE(vec.P() == gen.P());
+    REQUIRE(vec.nis() == gen.nis());
+  }
+  REQUIRE(vec.counters().resets == 0);
+  set_vector_kernels(true);
+}
+}  // namespace
+
+TEST_CASE("the update's AVX kernels give the generic kernels' results bit for bit", "[ukf][simd]") {
+  if (!cpu_has_avx()) WARN("this CPU has no AVX: both filters ran the generic kernels");
+  SECTION("9 states, the paper's model (Eigen's 12-term summation tree)") { compare_kernels<kXDim>(paper_defaults()); }
+  SECTION("9 states, gfimu's model without linear_accel") {
+    FilterConfig cfg;
+    cfg.linear_accel = false;
+    compare_kernels<kXDim>(cfg);
+  }
+  SECTION("12 states, the default") { compare_kernels<kFMaxDim>(FilterConfig{}); }
+}

@@ -1,10 +1,18 @@
 #include "estimation/ukf.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <string>
 #include <type_traits>
 #include <utility>
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#define GFIMU_AVX_KERNELS 1
+#include <immintrin.h>
+#else
+#define GFIMU_AVX_KERNELS 0
+#endif
 
 namespace gfimu {
 
@@ -51,8 +59,9 @@ bool cholesky_columns(const ZMat& S, ZMat& L, std::integer_sequence<int, J...>) 
   return (cholesky_column<J>(S, L) && ...);  // in order, stopping at the first failure
 }
 
-// Only the lower triangle of L is written, and only it is read (here and by the forward
-// substitution), so the strictly upper one is left as it was.
+// Only the lower triangle of L is written, and the generic code reads only it (here and in
+// the forward substitution); the AVX kernel also reads some strictly upper entries of the
+// columns before J, so L's strictly upper triangle must be zero (Ukf keeps L_ so).
 bool cholesky(const ZMat& S, ZMat& L) {
   return cholesky_columns(S, L, std::make_integer_sequence<int, kZDim>{});
 }
@@ -92,6 +101,195 @@ void subtract_gram_column(const BMat<D>& B, Eigen::Matrix<double, D, D>& P) {
 template <int D, int... J>
 void subtract_gram(const BMat<D>& B, Eigen::Matrix<double, D, D>& P, std::integer_sequence<int, J...>) {
   (subtract_gram_column<J, D>(B, P), ...);
+}
+
+// The forward substitution B = L^-1 B of the update, row by row (the 12-state filter
+// multiplies by one reciprocal a row; the 9-state one divides, to keep its bits).
+template <int D>
+void forward_substitute(const ZMat& L, BMat<D>& B) {
+  for (int i = 0; i < kZDim; ++i) {
+    for (int k = 0; k < i; ++k) B.row(i) -= L(i, k) * B.row(k);
+    if constexpr (D == kFMaxDim) {
+      B.row(i) *= 1.0 / L(i, i);
+    } else {
+      B.row(i) /= L(i, i);
+    }
+  }
+}
+
+#if GFIMU_AVX_KERNELS
+// The same three kernels with 256-bit vectors (AVX, no FMA): every entry gets the IEEE
+// operations of the generic code above in the same order (a product, then a difference or
+// a sum; the same reductions), only four entries at a time instead of two, so the results
+// are bit-identical and do not depend on the machine (tests/test_ukf.cpp compares both
+// over whole runs). Segments start at the multiple of 4 at or above the diagonal; the
+// entries above it that they include are computed and dropped.
+namespace avx {
+using V = __m256d;
+
+template <int J>
+__attribute__((target("avx"))) bool cholesky_column(const ZMat& S, ZMat& L) {
+  // Rows from kStart: the strictly upper entries of L it reads are zero (see cholesky()).
+  constexpr int kStart = J & ~3, kVecs = (kZDim - kStart) / 4;
+  V acc[kVecs];
+  for (int v = 0; v < kVecs; ++v) acc[v] = _mm256_loadu_pd(&S(kStart + 4 * v, J));
+  for (int k = 0; k < J; ++k) {
+    const V ljk = _mm256_set1_pd(L(J, k));
+    for (int v = 0; v < kVecs; ++v) acc[v] = _mm256_sub_pd(acc[v], _mm256_mul_pd(_mm256_loadu_pd(&L(kStart + 4 * v, k)), ljk));
+  }
+  alignas(32) double col[kZDim];
+  for (int v = 0; v < kVecs; ++v) _mm256_store_pd(col + 4 * v, acc[v]);
+  const double d = col[J - kStart];
+  if (!(d > 0.0) || !std::isfinite(d)) return false;
+  const double ljj = std::sqrt(d);
+  L(J, J) = ljj;
+  const double inv = 1.0 / ljj;
+  for (int i = J + 1; i < kZDim; ++i) L(i, J) = col[i - kStart] * inv;
+  return true;
+}
+
+template <int... J>
+__attribute__((target("avx"))) bool cholesky_columns(const ZMat& S, ZMat& L, std::integer_sequence<int, J...>) {
+  return (cholesky_column<J>(S, L) && ...);
+}
+
+// row_i of a row-major B with C columns: row_i -= l * row_k, over 4-wide vectors, then
+// the remaining C mod 4 entries one by one.
+template <int C>
+__attribute__((target("avx"))) void row_axpy(double* ri, const double* rk, double l) {
+  const V lv = _mm256_set1_pd(l);
+  for (int c = 0; c + 4 <= C; c += 4) {
+    _mm256_storeu_pd(ri + c, _mm256_sub_pd(_mm256_loadu_pd(ri + c), _mm256_mul_pd(lv, _mm256_loadu_pd(rk + c))));
+  }
+  for (int c = C & ~3; c < C; ++c) ri[c] -= l * rk[c];
+}
+
+template <int D>
+__attribute__((target("avx"))) void forward_substitute(const ZMat& L, BMat<D>& B) {
+  constexpr int C = D + 1;
+  for (int i = 0; i < kZDim; ++i) {
+    double* ri = &B(i, 0);
+    for (int k = 0; k < i; ++k) row_axpy<C>(ri, &B(k, 0), L(i, k));
+    if constexpr (D == kFMaxDim) {
+      const double r = 1.0 / L(i, i);
+      const V rv = _mm256_set1_pd(r);
+      for (int c = 0; c + 4 <= C; c += 4) _mm256_storeu_pd(ri + c, _mm256_mul_pd(_mm256_loadu_pd(ri + c), rv));
+      for (int c = C & ~3; c < C; ++c) ri[c] *= r;
+    } else {
+      const double l = L(i, i);
+      const V lv = _mm256_set1_pd(l);
+      for (int c = 0; c + 4 <= C; c += 4) _mm256_storeu_pd(ri + c, _mm256_div_pd(_mm256_loadu_pd(ri + c), lv));
+      for (int c = C & ~3; c < C; ++c) ri[c] /= l;
+    }
+  }
+}
+
+// Column J of P - B^T B (subtract_gram_column above): the sums along B's rows from column
+// kStart, in plain order (12 states) or in Eigen's 12-term tree (9 states). A segment of
+// kLen entries is kVecs vectors and kRest scalars.
+template <int J, int D>
+struct GramSeg {
+  static constexpr int kStart = J & ~3, kLen = D - kStart, kVecs = kLen / 4, kRest = kLen % 4;
+  V v[kVecs > 0 ? kVecs : 1];
+  double r[kRest > 0 ? kRest : 1];
+};
+
+template <int J, int D>
+__attribute__((target("avx"))) inline void gram_term(GramSeg<J, D>& s, const BMat<D>& B, int k) {  // B(k, seg) B(k, J)
+  using G = GramSeg<J, D>;
+  const V bkj = _mm256_set1_pd(B(k, J));
+  for (int v = 0; v < G::kVecs; ++v) s.v[v] = _mm256_mul_pd(_mm256_loadu_pd(&B(k, G::kStart + 4 * v)), bkj);
+  for (int r = 0; r < G::kRest; ++r) s.r[r] = B(k, G::kStart + 4 * G::kVecs + r) * B(k, J);
+}
+
+template <int J, int D>
+__attribute__((target("avx"))) inline void gram_add(GramSeg<J, D>& s, const GramSeg<J, D>& x, const GramSeg<J, D>& y) {
+  using G = GramSeg<J, D>;
+  for (int v = 0; v < G::kVecs; ++v) s.v[v] = _mm256_add_pd(x.v[v], y.v[v]);
+  for (int r = 0; r < G::kRest; ++r) s.r[r] = x.r[r] + y.r[r];
+}
+
+// t = a(k) + (a(k + 1) + a(k + 2)), the tree's group of three.
+template <int J, int D>
+__attribute__((target("avx"))) inline void gram_t3(GramSeg<J, D>& t, const BMat<D>& B, int k) {
+  GramSeg<J, D> a0, a1, a2, s12;
+  gram_term(a0, B, k);
+  gram_term(a1, B, k + 1);
+  gram_term(a2, B, k + 2);
+  gram_add(s12, a1, a2);
+  gram_add(t, a0, s12);
+}
+
+template <int J, int D>
+__attribute__((target("avx"))) void subtract_gram_column(const BMat<D>& B, Eigen::Matrix<double, D, D>& P) {
+  using G = GramSeg<J, D>;
+  G g;
+  if constexpr (D == kFMaxDim) {
+    gram_term(g, B, 0);
+    for (int k = 1; k < kZDim; ++k) {
+      G a;
+      gram_term(a, B, k);
+      gram_add(g, g, a);
+    }
+  } else {
+    G t0, t3, t6, t9, l, r;
+    gram_t3(t0, B, 0);
+    gram_t3(t3, B, 3);
+    gram_t3(t6, B, 6);
+    gram_t3(t9, B, 9);
+    gram_add(l, t0, t3);
+    gram_add(r, t6, t9);
+    gram_add(g, l, r);
+  }
+  alignas(32) double col[D];
+  for (int v = 0; v < G::kVecs; ++v) _mm256_store_pd(col + 4 * v, g.v[v]);
+  for (int r = 0; r < G::kRest; ++r) col[4 * G::kVecs + r] = g.r[r];
+  for (int i = J; i < D; ++i) {
+    P(i, J) -= col[i - G::kStart];
+    P(J, i) = P(i, J);
+  }
+}
+
+template <int D, int... J>
+__attribute__((target("avx"))) void subtract_gram(const BMat<D>& B, Eigen::Matrix<double, D, D>& P,
+                                                  std::integer_sequence<int, J...>) {
+  (subtract_gram_column<J, D>(B, P), ...);
+}
+}  // namespace avx
+
+// AVX needs the CPU's flag and the OS's saving of the ymm registers; libgcc checks both.
+const bool kCpuHasAvx = [] {
+  __builtin_cpu_init();  // this runs as a static initialiser, maybe before libgcc's own
+  return __builtin_cpu_supports("avx") != 0;
+}();
+#else
+const bool kCpuHasAvx = false;
+#endif
+std::atomic<bool> g_vector_kernels{kCpuHasAvx};
+
+bool use_avx() { return g_vector_kernels.load(std::memory_order_relaxed); }
+
+bool factor(const ZMat& S, ZMat& L) {
+#if GFIMU_AVX_KERNELS
+  if (use_avx()) return avx::cholesky_columns(S, L, std::make_integer_sequence<int, kZDim>{});
+#endif
+  return cholesky(S, L);
+}
+
+template <int D>
+void substitute(const ZMat& L, BMat<D>& B) {
+#if GFIMU_AVX_KERNELS
+  if (use_avx()) return avx::forward_substitute<D>(L, B);
+#endif
+  forward_substitute<D>(L, B);
+}
+
+template <int D>
+void downdate(const BMat<D>& B, Eigen::Matrix<double, D, D>& P) {
+#if GFIMU_AVX_KERNELS
+  if (use_avx()) return avx::subtract_gram(B, P, std::make_integer_sequence<int, D>{});
+#endif
+  subtract_gram(B, P, std::make_integer_sequence<int, D>{});
 }
 
 // P = (P + P^T) / 2, entry by entry over one triangle: the diagonal stays as it is (x + x
@@ -165,6 +363,13 @@ bool cholesky3(const Eigen::Matrix3d& A, Eigen::Matrix3d& L) {
 // 3-blocks.
 constexpr int kPerm[9] = {3, 4, 5, 0, 1, 2, 6, 7, 8};
 }  // namespace
+
+bool cpu_has_avx() { return kCpuHasAvx; }
+bool set_vector_kernels(bool on) {
+  g_vector_kernels.store(on && kCpuHasAvx, std::memory_order_relaxed);
+  return use_avx();
+}
+bool vector_kernels() { return use_avx(); }
 
 XVec to_published(const XVec& xf) {
   XVec x;
@@ -470,13 +675,13 @@ bool Ukf<N, D>::update(const YVec& y) {
     eps_a_ = std::max(ea / 3.0 * noise_scale_a(), 1.0 + (eps_a_ - 1.0) * decay);
     eps_dw_ = std::max(edw / 3.0 * noise_scale_dw(), 1.0 + (eps_dw_ - 1.0) * decay);
   }
-  ZMat L;
-  if (!cholesky(S, L)) {
+  ZMat& L = L_;
+  if (!factor(S, L)) {
     ++counters_.cholesky_recoveries;
     clean = false;
     symmetrise(S);
     S += Rz_;  // the measurement noise alone is positive definite
-    if (!cholesky(S, L)) {
+    if (!factor(S, L)) {
       reset_from(y);
       return false;
     }
@@ -486,21 +691,14 @@ bool Ukf<N, D>::update(const YVec& y) {
   BMat<D> B;
   B.template leftCols<D>() = Pxz.transpose();
   B.col(D) = zhat_ - zbar;
-  for (int i = 0; i < kZDim; ++i) {
-    for (int k = 0; k < i; ++k) B.row(i) -= L(i, k) * B.row(k);
-    if constexpr (D == kFMaxDim) {
-      B.row(i) *= 1.0 / L(i, i);  // one division a row (the 9-state path keeps its bits)
-    } else {
-      B.row(i) /= L(i, i);
-    }
-  }
+  substitute<D>(L, B);
   // x += B_x^T b_nu: each entry's 12 products summed in order from zero, then added to x, as
   // Eigen's column-major GEMV kernel does (GeneralMatrixVector.h), along B's rows at once.
   FVec dx = FVec::Zero();
   for (int k = 0; k < kZDim; ++k) dx += B.row(k).template head<D>().transpose() * B(k, D);
   x_ += dx;
   // P - B_x^T B_x, lower triangle, then mirrored (P stays exactly symmetric).
-  subtract_gram(B, P_, std::make_integer_sequence<int, D>{});
+  downdate<D>(B, P_);
   nis_ = B.col(D).squaredNorm();
 
   if (!all_finite(x_) || !all_finite(P_) || !std::isfinite(nis_)) {

@@ -84,6 +84,15 @@ struct DtMemo {
   }
 };
 
+// The update's three largest kernels (the 12 x 12 Cholesky factor, the forward
+// substitution, P - B^T B) run with 256-bit vectors where the CPU has AVX, chosen once at
+// start-up; they give bit-identical results to the generic SSE2 code (ukf.cpp). For tests
+// and benchmarks: set_vector_kernels(false) forces the generic code, (true) goes back to
+// AVX if the CPU has it; both return what is now in use. Process-wide.
+bool cpu_has_avx();
+bool set_vector_kernels(bool on);
+bool vector_kernels();
+
 struct UkfCounters {
   std::uint64_t cholesky_recoveries = 0;  // a factorisation of P_ww or of the innovation repaired
   std::uint64_t resets = 0;               // re-initialisations from the direct solution
@@ -152,6 +161,7 @@ class Ukf {
   YVec offset_;
   ProjMat proj_;   // Rz A^T R^-1: zhat = proj_ (y - a_o)
   ZMat Rz_;        // (A^T R^-1 A)^-1
+  ZMat L_ = ZMat::Zero();  // the update's factor of Pzz + Rz: its strictly upper triangle stays 0
   FilterConfig cfg_;
   double lambda_ = 0.0, wc0_ = 0.0, wi_ = 0.0, gamma2_ = 0.0;
 

@@ -5,6 +5,9 @@
 //   BM_UkfStepGfimu     the same step with gfimu's default model (trapezoid, rotating a_B, adaptive noise,
 //                       the 12-state linear_accel filter Ukf<12, 12>)
 //   BM_UkfStepGfimu9    the same without linear_accel (9 states, Ukf<12>)
+//   BM_UkfStepGeneric, BM_UkfStepGfimuGeneric
+//                       BM_UkfStep and BM_UkfStepGfimu with the update's AVX kernels off
+//                       (set_vector_kernels(false): the generic SSE2 code, same results)
 //   BM_UkfStepN         one Estimator step (default model) for N = 12, 15, 24, 48
 //   BM_FixedLag         one FixedLagSmoother::push (smoother.hpp) at lag 5, 20, 100, 400
 //                       (the records are the Estimator's, taken beforehand)
@@ -86,6 +89,19 @@ void BM_UkfStepGfimu9(benchmark::State& state) {
   ukf_step(state, cfg);
 }
 BENCHMARK(BM_UkfStepGfimu9);
+
+// The generic kernels, for comparison in the same run (ukf.hpp, set_vector_kernels).
+template <int D>
+void generic_step(benchmark::State& state, const FilterConfig& cfg) {
+  const bool was = vector_kernels();
+  set_vector_kernels(false);
+  ukf_step<D>(state, cfg);
+  set_vector_kernels(was);
+}
+void BM_UkfStepGeneric(benchmark::State& state) { generic_step<kXDim>(state, paper_defaults()); }
+BENCHMARK(BM_UkfStepGeneric);
+void BM_UkfStepGfimuGeneric(benchmark::State& state) { generic_step<kFMaxDim>(state, FilterConfig{}); }
+BENCHMARK(BM_UkfStepGfimuGeneric);
 
 void BM_UkfStepBaseline(benchmark::State& state) {
   const auto unit = unit_with_nodes(4);
