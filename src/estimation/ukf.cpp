@@ -153,34 +153,38 @@ __attribute__((target("avx"))) bool cholesky_columns(const ZMat& S, ZMat& L, std
   return (cholesky_column<J>(S, L) && ...);
 }
 
-// row_i of a row-major B with C columns: row_i -= l * row_k, over 4-wide vectors, then
-// the remaining C mod 4 entries one by one.
-template <int C>
-__attribute__((target("avx"))) void row_axpy(double* ri, const double* rk, double l) {
-  const V lv = _mm256_set1_pd(l);
-  for (int c = 0; c + 4 <= C; c += 4) {
-    _mm256_storeu_pd(ri + c, _mm256_sub_pd(_mm256_loadu_pd(ri + c), _mm256_mul_pd(lv, _mm256_loadu_pd(rk + c))));
-  }
-  for (int c = C & ~3; c < C; ++c) ri[c] -= l * rk[c];
-}
-
+// Row i of the row-major B (C = D + 1 columns) is held in registers, kVecs vectors and
+// kRest scalars, while the rows above it are subtracted in order (row_i -= L(i, k) row_k),
+// then scaled and stored once.
 template <int D>
 __attribute__((target("avx"))) void forward_substitute(const ZMat& L, BMat<D>& B) {
-  constexpr int C = D + 1;
+  constexpr int C = D + 1, kVecs = C / 4, kRest = C % 4;
   for (int i = 0; i < kZDim; ++i) {
     double* ri = &B(i, 0);
-    for (int k = 0; k < i; ++k) row_axpy<C>(ri, &B(k, 0), L(i, k));
+    V r[kVecs];
+    double t[kRest > 0 ? kRest : 1];
+    for (int v = 0; v < kVecs; ++v) r[v] = _mm256_loadu_pd(ri + 4 * v);
+    for (int c = 0; c < kRest; ++c) t[c] = ri[4 * kVecs + c];
+    for (int k = 0; k < i; ++k) {
+      const double* rk = &B(k, 0);
+      const double l = L(i, k);
+      const V lv = _mm256_set1_pd(l);
+      for (int v = 0; v < kVecs; ++v) r[v] = _mm256_sub_pd(r[v], _mm256_mul_pd(lv, _mm256_loadu_pd(rk + 4 * v)));
+      for (int c = 0; c < kRest; ++c) t[c] -= l * rk[4 * kVecs + c];
+    }
     if constexpr (D == kFMaxDim) {
-      const double r = 1.0 / L(i, i);
-      const V rv = _mm256_set1_pd(r);
-      for (int c = 0; c + 4 <= C; c += 4) _mm256_storeu_pd(ri + c, _mm256_mul_pd(_mm256_loadu_pd(ri + c), rv));
-      for (int c = C & ~3; c < C; ++c) ri[c] *= r;
+      const double inv = 1.0 / L(i, i);
+      const V iv = _mm256_set1_pd(inv);
+      for (int v = 0; v < kVecs; ++v) r[v] = _mm256_mul_pd(r[v], iv);
+      for (int c = 0; c < kRest; ++c) t[c] *= inv;
     } else {
       const double l = L(i, i);
       const V lv = _mm256_set1_pd(l);
-      for (int c = 0; c + 4 <= C; c += 4) _mm256_storeu_pd(ri + c, _mm256_div_pd(_mm256_loadu_pd(ri + c), lv));
-      for (int c = C & ~3; c < C; ++c) ri[c] /= l;
+      for (int v = 0; v < kVecs; ++v) r[v] = _mm256_div_pd(r[v], lv);
+      for (int c = 0; c < kRest; ++c) t[c] /= l;
     }
+    for (int v = 0; v < kVecs; ++v) _mm256_storeu_pd(ri + 4 * v, r[v]);
+    for (int c = 0; c < kRest; ++c) ri[4 * kVecs + c] = t[c];
   }
 }
 
