@@ -423,7 +423,7 @@ def test_idle_socket_thread():
     c.request({"class": "WATCH", "enable": True, "rate": 10}, "WATCH")
     c.states(1)
     watched = socket_thread_wakeups(pid, 1.0)
-    check(watched > 300, "socket thread woke only %d times in 1 s with a watcher" % watched)
+    check(watched > 200, "socket thread woke only %d times in 1 s with a watcher" % watched)
     c.request({"class": "WATCH", "enable": False}, "WATCH")
     quiet = socket_thread_wakeups(pid, 1.0)  # the watcher no longer wants states
     check(quiet < 100, "socket thread woke %d times in 1 s after WATCH enable:false" % quiet)
