@@ -6,6 +6,10 @@ target_link_libraries(gfimu_model PUBLIC Eigen3::Eigen PRIVATE gfimu_warnings)
 add_library(gfimu_estimation estimation/ukf.cpp estimation/estimator.cpp estimation/sensor_health.cpp
   estimation/calibration.cpp estimation/orientation.cpp estimation/smoother.cpp)
 target_link_libraries(gfimu_estimation PUBLIC gfimu_model PRIVATE gfimu_warnings)
+# No fused multiply-add, even where a build's flags allow it (-march=native): the update's
+# AVX kernels and the generic code must round alike (ukf.cpp), and results must not depend
+# on the build machine. The default flags have no FMA, so this changes nothing there.
+target_compile_options(gfimu_estimation PRIVATE -ffp-contract=off)
 
 add_library(gfimu_io io/config.cpp io/config_writer.cpp io/log_csv.cpp io/atomic_file.cpp)
 target_link_libraries(gfimu_io PUBLIC gfimu_estimation yaml-cpp PRIVATE gfimu_warnings)
