@@ -61,7 +61,6 @@ std::int64_t watch_bucket(double t, double rate);
 class WatchDecimator {
  public:
   explicit WatchDecimator(double rate = 0.0) : rate_(rate) {}
-  double rate() const { return rate_; }
   bool pass(double t) {
     if (rate_ <= 0.0) return true;
     const std::int64_t b = watch_bucket(t, rate_);

@@ -4,6 +4,10 @@
 
 namespace gfimu {
 
+// The number of states of the filter (ukf.hpp): [w, a_B, dw], and a_lin under
+// filter.linear_accel.
+constexpr int filter_states(bool linear_accel) { return linear_accel ? 12 : 9; }
+
 struct FilterConfig {
   // Merwe scaled sigma points (Wan & van der Merwe 2000, ref. 6 of the paper).
   double alpha = 0.5;
@@ -93,6 +97,13 @@ inline FilterConfig paper_defaults() {
   f.q_a = 2.0;
   f.q_dw = 5.0;
   return paper_filter(f);
+}
+
+// Merwe's scaled sigma points for a filter of `states` states need a positive spread,
+// states + lambda = alpha^2 (states + kappa): checked by the config parser (with a key
+// and a line) and by Ukf's constructor.
+inline bool sigma_spread_positive(const FilterConfig& f, int states) {
+  return f.alpha * f.alpha * (states + f.kappa) > 0.0;
 }
 
 }  // namespace gfimu

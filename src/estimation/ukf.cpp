@@ -271,11 +271,9 @@ const bool kCpuHasAvx = false;
 #endif
 std::atomic<bool> g_vector_kernels{kCpuHasAvx};
 
-bool use_avx() { return g_vector_kernels.load(std::memory_order_relaxed); }
-
 bool factor(const ZMat& S, ZMat& L) {
 #if GFIMU_AVX_KERNELS
-  if (use_avx()) return avx::cholesky_columns(S, L, std::make_integer_sequence<int, kZDim>{});
+  if (vector_kernels()) return avx::cholesky_columns(S, L, std::make_integer_sequence<int, kZDim>{});
 #endif
   return cholesky(S, L);
 }
@@ -283,7 +281,7 @@ bool factor(const ZMat& S, ZMat& L) {
 template <int D>
 void substitute(const ZMat& L, BMat<D>& B) {
 #if GFIMU_AVX_KERNELS
-  if (use_avx()) return avx::forward_substitute<D>(L, B);
+  if (vector_kernels()) return avx::forward_substitute<D>(L, B);
 #endif
   forward_substitute<D>(L, B);
 }
@@ -291,7 +289,7 @@ void substitute(const ZMat& L, BMat<D>& B) {
 template <int D>
 void downdate(const BMat<D>& B, Eigen::Matrix<double, D, D>& P) {
 #if GFIMU_AVX_KERNELS
-  if (use_avx()) return avx::subtract_gram(B, P, std::make_integer_sequence<int, D>{});
+  if (vector_kernels()) return avx::subtract_gram(B, P, std::make_integer_sequence<int, D>{});
 #endif
   subtract_gram(B, P, std::make_integer_sequence<int, D>{});
 }
@@ -371,9 +369,9 @@ constexpr int kPerm[9] = {3, 4, 5, 0, 1, 2, 6, 7, 8};
 bool cpu_has_avx() { return kCpuHasAvx; }
 bool set_vector_kernels(bool on) {
   g_vector_kernels.store(on && kCpuHasAvx, std::memory_order_relaxed);
-  return use_avx();
+  return vector_kernels();
 }
-bool vector_kernels() { return use_avx(); }
+bool vector_kernels() { return g_vector_kernels.load(std::memory_order_relaxed); }
 
 XVec to_published(const XVec& xf) {
   XVec x;
@@ -409,10 +407,10 @@ Ukf<N, D>::Ukf(const Model& model, const FilterConfig& cfg) : cfg_(cfg) {
 
   // Merwe scaled sigma-point weights.
   constexpr double kN = D;
-  lambda_ = cfg_.alpha * cfg_.alpha * (kN + cfg_.kappa) - kN;
-  if (!(kN + lambda_ > 0.0)) {
+  if (!sigma_spread_positive(cfg_, D)) {
     throw ModelError("filter: alpha^2 (" + std::to_string(D) + " + kappa) must be > 0");
   }
+  lambda_ = cfg_.alpha * cfg_.alpha * (kN + cfg_.kappa) - kN;
   gamma2_ = kN + lambda_;
   wc0_ = lambda_ / (kN + lambda_) + (1.0 - cfg_.alpha * cfg_.alpha + cfg_.beta);
   wi_ = 1.0 / (2.0 * (kN + lambda_));

@@ -50,6 +50,7 @@ inline constexpr int kFA = 3;
 inline constexpr int kFDw = 6;
 inline constexpr int kFL = 9;  // a_lin (D = 12 only)
 inline constexpr int kFMaxDim = 12;
+static_assert(filter_states(false) == kXDim && filter_states(true) == kFMaxDim);
 
 using XVec = Eigen::Matrix<double, kXDim, 1>;
 using XMat = Eigen::Matrix<double, kXDim, kXDim>;

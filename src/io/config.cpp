@@ -206,10 +206,8 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
   if (n["alpha"]) f.alpha = c.positive(n["alpha"], "filter.alpha");
   if (n["beta"]) f.beta = c.non_negative(n["beta"], "filter.beta");
   if (n["kappa"]) f.kappa = c.num(n["kappa"], "filter.kappa");
-  // Merwe's scaling needs alpha^2 (D + kappa) > 0 for the filter's D states (Ukf checks
-  // the same): 12 under filter.linear_accel, else 9.
-  const int dim = f.linear_accel ? 12 : 9;
-  if (f.alpha * f.alpha * (dim + f.kappa) <= 0.0) {
+  const int dim = filter_states(f.linear_accel);
+  if (!sigma_spread_positive(f, dim)) {
     c.fail(n, "filter.kappa", "alpha^2 (" + std::to_string(dim) + " + kappa) must be > 0 (" + std::to_string(dim) +
                                   (f.linear_accel ? " states with filter.linear_accel)" : " states)"));
   }
