@@ -72,15 +72,12 @@ class Pipeline {
     health_.load(h);
     return h;
   }
-  // Readable after each publish while the socket thread wants states (the default):
-  // want_socket_states(false) skips that eventfd write, and the socket thread's wake-up,
-  // while no socket client watches or waits for a POLL. The caller, after turning it back
-  // on, must look at states().count() itself: a publish that raced the switch may not
-  // have written the eventfd (docs/performance.md, "Idle socket thread").
+  // Readable after each publish while the socket thread wants states (the default).
+  // want_socket_states(false) skips that eventfd write while no socket client watches or
+  // waits for a POLL. After turning it back on, the caller must read states().count()
+  // itself: a publish that raced the switch may not have written the eventfd (the ordering
+  // is in signal_published(); docs/performance.md, "Idle socket thread").
   int notify_fd() const { return notify_.get(); }
-  // An RMW, as is the estimation thread's read of the flag (signal_published): one of the
-  // two reads the other's value, so a state published just before the switch on is seen
-  // by the caller's next read of the count if the estimation thread did not see the flag.
   void want_socket_states(bool on) { socket_wanted_.exchange(on ? 1u : 0u, std::memory_order_acq_rel); }
   BackendState backend_state() const;
   std::string backend_error() const;  // after kError

@@ -394,17 +394,20 @@ def test_shm_watch():
     print("ok: SHM fds sealed, watch --shm = gfimu-replay over 50 samples in order, exit seen")
 
 
+def task_status(pid, tid, key):
+    """One field of /proc/PID/task/TID/status (proc(5)), as text."""
+    with open("/proc/%d/task/%s/status" % (pid, tid)) as f:
+        for line in f:
+            if line.startswith(key + ":"):
+                return line.split(":", 1)[1].strip()
+    raise Fail("no %s for thread %s of gfimud" % (key, tid))
+
+
 def socket_thread_wakeups(pid, seconds):
     """Voluntary context switches of gfimud's socket thread (its main thread) over `seconds`."""
-    def count():
-        with open("/proc/%d/task/%d/status" % (pid, pid)) as f:
-            for line in f:
-                if line.startswith("voluntary_ctxt_switches:"):
-                    return int(line.split()[1])
-        raise Fail("no voluntary_ctxt_switches for gfimud's main thread")
-    c0 = count()
+    c0 = int(task_status(pid, pid, "voluntary_ctxt_switches"))
     time.sleep(seconds)
-    return count() - c0
+    return int(task_status(pid, pid, "voluntary_ctxt_switches")) - c0
 
 
 def test_idle_socket_thread():
@@ -962,8 +965,7 @@ def test_realtime_cpu():
             name = "main (socket)"  # by thread id: a sanitizer's own threads share its name
         elif not name.startswith("gfimu-"):
             continue
-        with open("/proc/%d/task/%s/status" % (pid, tid)) as f:
-            allowed[name] = [l.split(":")[1].strip() for l in f if l.startswith("Cpus_allowed_list")][0]
+        allowed[name] = task_status(pid, tid, "Cpus_allowed_list")
     for name in ("main (socket)", "gfimu-estimate", "gfimu-backend"):
         check(allowed.get(name) == str(cpu), "thread %s: Cpus_allowed_list %r, want '%d' (all: %r)"
               % (name, allowed.get(name), cpu, allowed))
