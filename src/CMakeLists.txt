@@ -11,7 +11,7 @@ target_link_libraries(gfimu_estimation PUBLIC gfimu_model PRIVATE gfimu_warnings
 # on the build machine. The default flags have no FMA, so this changes nothing there.
 target_compile_options(gfimu_estimation PRIVATE -ffp-contract=off)
 
-add_library(gfimu_io io/config.cpp io/config_writer.cpp io/log_csv.cpp io/atomic_file.cpp)
+add_library(gfimu_io io/config.cpp io/config_writer.cpp io/log_csv.cpp io/atomic_file.cpp io/shortest.cpp)
 target_link_libraries(gfimu_io PUBLIC gfimu_estimation yaml-cpp PRIVATE gfimu_warnings)
 
 add_library(gfimu_sim sim/sim.cpp)

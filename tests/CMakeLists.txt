@@ -11,7 +11,8 @@ add_executable(gfimu-tests
   test_orientation.cpp
   test_sign.cpp
   test_health.cpp
-  test_smoother.cpp)
+  test_smoother.cpp
+  test_shortest.cpp)
 target_link_libraries(gfimu-tests PRIVATE gfimu_offline gfimu_sim Catch2::Catch2)
 catch_discover_tests(gfimu-tests)
 

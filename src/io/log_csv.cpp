@@ -302,7 +302,7 @@ namespace {
 // 6e-10 either way, inside the 1e-9 to which the daemon's output is compared with
 // replay's). Magnitudes outside [1e-13, 1e16) take to_chars; zeros and negative values
 // stay on the fast path.
-constexpr int kSdDigits = 10;  // put5() below writes exactly 10
+constexpr int kSdDigits = 10;  // the digit stores below write exactly 10
 constexpr char kDigitPairs[] =
     "00010203040506070809101112131415161718192021222324252627282930313233343536373839"
     "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
@@ -347,21 +347,21 @@ char* put_sd(char* p, double v) {
   if (m >= kHi && e < 15) m = scaled(++e);
   if (m < kLo && e > -13) m = scaled(--e);
   if (m >= kHi || m < kLo) return std::to_chars(p, p + 32, v, std::chars_format::scientific, kSdDigits - 1).ptr;
-  // The 10 digits as two 5-digit halves in 32-bit arithmetic, two digits at a time.
-  char d[kSdDigits];
-  const auto put5 = [](char* q, std::uint32_t x) {
-    const std::uint32_t a = x / 1000, b = x % 1000;
-    std::memcpy(q, kDigitPairs + 2 * a, 2);
-    q[2] = static_cast<char>('0' + b / 100);
-    std::memcpy(q + 3, kDigitPairs + 2 * (b % 100), 2);
-  };
+  // d.ddddddddd: the first digit, the point, then 9 digits as 4 + 5 in 32-bit arithmetic,
+  // two at a time, stored where they belong (a copy from a scratch buffer of such small
+  // stores would stall on store-to-load forwarding).
   const auto um = static_cast<std::uint64_t>(m);
-  put5(d, static_cast<std::uint32_t>(um / 100000));
-  put5(d + 5, static_cast<std::uint32_t>(um % 100000));
-  *p++ = d[0];
-  *p++ = '.';
-  std::memcpy(p, d + 1, kSdDigits - 1);
-  p += kSdDigits - 1;
+  const auto rest = static_cast<std::uint32_t>(um % 1000000000);
+  p[0] = static_cast<char>('0' + um / 1000000000);
+  p[1] = '.';
+  const std::uint32_t a = rest / 100000, b = rest % 100000;  // 4 and 5 digits
+  std::memcpy(p + 2, kDigitPairs + 2 * (a / 100), 2);
+  std::memcpy(p + 4, kDigitPairs + 2 * (a % 100), 2);
+  const std::uint32_t b1 = b / 1000, b2 = b % 1000;
+  std::memcpy(p + 6, kDigitPairs + 2 * b1, 2);
+  p[8] = static_cast<char>('0' + b2 / 100);
+  std::memcpy(p + 9, kDigitPairs + 2 * (b2 % 100), 2);
+  p += 1 + kSdDigits;
   *p++ = 'e';
   *p++ = e < 0 ? '-' : '+';
   const int ae = e < 0 ? -e : e;
@@ -377,10 +377,10 @@ void EstimateWriter::write(const State& s) {
   // Worst case: 32 fields of at most 32 characters each plus separators (ASan found 512
   // overflowing once the orientation columns came in).
   char line[1024];
-  char* p = std::to_chars(line, line + 32, s.t).ptr;
+  char* p = write_shortest(line, s.t);
   for (int i = 0; i < kXDim; ++i) {
     *p++ = ',';
-    p = std::to_chars(p, p + 32, s.x(i)).ptr;
+    p = write_shortest(p, s.x(i));
   }
   for (int i = 0; i < kXDim; ++i) {
     *p++ = ',';

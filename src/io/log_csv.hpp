@@ -9,6 +9,7 @@
 
 #include "estimation/estimator.hpp"
 #include "io/atomic_file.hpp"
+#include "io/shortest.hpp"
 
 #include <Eigen/Dense>
 
@@ -84,9 +85,9 @@ LogData read_log(const std::string& path, const std::vector<std::string>& names,
 // number of significant digits.
 inline void append_number(std::string& out, double v, int precision = 0) {
   char tmp[40];
-  const auto r = precision > 0 ? std::to_chars(tmp, tmp + sizeof tmp, v, std::chars_format::general, precision)
-                               : std::to_chars(tmp, tmp + sizeof tmp, v);
-  out.append(tmp, r.ptr);
+  char* end = precision > 0 ? std::to_chars(tmp, tmp + sizeof tmp, v, std::chars_format::general, precision).ptr
+                            : write_shortest(tmp, v);
+  out.append(tmp, end);
 }
 
 // Writes a log CSV (the format above) atomically.

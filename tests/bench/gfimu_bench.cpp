@@ -14,6 +14,9 @@
 //   BM_Calibrate        eq. 7 over 2 min at 250 Hz (30k samples)
 //   BM_LogParse         LogReader alone over the same log as BM_Replay (parse-only pass)
 //   BM_Replay       gfimu-replay's job: CSV in, estimate CSV out, samples/s
+//   BM_WriteShortest, BM_ToChars
+//                       the shortest round-trip text of one double (io/shortest.hpp)
+//                       against std::to_chars, on state-like values (1e-6 .. 1e3, either sign)
 #include "baseline_ukf.hpp"
 #include "estimation/calibration.hpp"
 #include "estimation/estimator.hpp"
@@ -28,6 +31,8 @@
 
 #include <unistd.h>
 
+#include <charconv>
+#include <cmath>
 #include <random>
 
 using namespace gfimu;
@@ -227,6 +232,32 @@ void BM_LogParse(benchmark::State& state) {
   state.SetItemsProcessed(static_cast<int64_t>(state.iterations()) * static_cast<int64_t>(tl.d.tr.t.size()));
 }
 BENCHMARK(BM_LogParse)->Unit(benchmark::kMillisecond);
+
+std::vector<double> state_like_values() {
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> lg(-6.0, 3.0);
+  std::vector<double> v(4096);
+  for (auto& x : v) x = std::pow(10.0, lg(rng)) * (rng() & 1 ? 1.0 : -1.0);
+  return v;
+}
+template <typename Write>
+void format_values(benchmark::State& state, Write write) {
+  const std::vector<double> v = state_like_values();
+  char buf[64];
+  size_t chars = 0;
+  for (auto _ : state) {
+    for (double x : v) chars += static_cast<size_t>(write(buf, x) - buf);
+    benchmark::DoNotOptimize(buf);
+  }
+  benchmark::DoNotOptimize(chars);
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations()) * static_cast<int64_t>(v.size()));
+}
+void BM_WriteShortest(benchmark::State& state) { format_values(state, write_shortest); }
+BENCHMARK(BM_WriteShortest);
+void BM_ToChars(benchmark::State& state) {
+  format_values(state, [](char* p, double x) { return std::to_chars(p, p + 32, x).ptr; });
+}
+BENCHMARK(BM_ToChars);
 
 }  // namespace
 

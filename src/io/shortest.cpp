@@ -1,0 +1,202 @@
+// Shortest round-trip digits by Schubfach: R. Giulietti, "The Schubfach way to render
+// doubles" (2020). Section numbers below are that paper's. v = c 2^q is scaled once by a
+// 126-bit overestimate g of 10^-k (shortest_table.inc, scripts/gen-shortest-table.py), with
+// k = floor(log10 2^q), so that the rounding interval R_v of v, 2^q wide, is between 1 and
+// 10 units of 10^k wide: it holds at most one multiple of 10^(k+1) (the shorter
+// candidate, section 9.3) and at least one of s 10^k, (s + 1) 10^k, of which the closer
+// to v wins (ties to the even one, as Ryu and std::to_chars choose).
+#include "io/shortest.hpp"
+
+#include <charconv>
+#include <cstdint>
+#include <cstring>
+
+namespace gfimu {
+namespace {
+
+using u64 = std::uint64_t;
+__extension__ typedef unsigned __int128 u128;  // GCC and Clang on 64-bit targets
+
+struct G {
+  u64 g1, g0;
+};
+constexpr int kTableMin = 1;  // the table holds 10^e for e = 1 .. 325 (k = -e)
+constexpr G kG[] = {
+#include "io/shortest_table.inc"
+};
+constexpr int kTableMax = kTableMin + static_cast<int>(sizeof kG / sizeof kG[0]) - 1;
+static_assert(kTableMax == 325);
+
+// floor(e log10 2), floor(log10(3/4 2^e)) and floor(e log2 10) in integer arithmetic,
+// exact for |e| <= 1233 or more (section 10).
+constexpr int flog10pow2(int e) { return static_cast<int>((static_cast<std::int64_t>(e) * 661971961083LL) >> 41); }
+constexpr int flog10_three_quarters_pow2(int e) {
+  return static_cast<int>((static_cast<std::int64_t>(e) * 661971961083LL - 274743187321LL) >> 41);
+}
+constexpr int flog2pow10(int e) { return static_cast<int>((static_cast<std::int64_t>(e) * 913124641741LL) >> 38); }
+
+u64 mul_high(u64 a, u64 b) { return static_cast<u64>((static_cast<u128>(a) * b) >> 64); }
+
+// floor(g cp / 2^127), rounded to odd (section 9.1): its low bit is set when bits below
+// were dropped, so comparisons with the interval's ends stay exact.
+u64 rop(u64 g1, u64 g0, u64 cp) {
+  const u64 x1 = mul_high(g0, cp);
+  const u64 y0 = g1 * cp;
+  const u64 y1 = mul_high(g1, cp);
+  const u64 z = (y0 >> 1) + x1;
+  const u64 vbp = y1 + (z >> 63);
+  constexpr u64 kMask63 = (u64{1} << 63) - 1;
+  return vbp | (((z & kMask63) + kMask63) >> 63);
+}
+
+constexpr char kDigitPairs[] =
+    "00010203040506070809101112131415161718192021222324252627282930313233343536373839"
+    "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
+    "8081828384858687888990919293949596979899";
+constexpr u64 kPow10[] = {1ULL,
+                          10ULL,
+                          100ULL,
+                          1000ULL,
+                          10000ULL,
+                          100000ULL,
+                          1000000ULL,
+                          10000000ULL,
+                          100000000ULL,
+                          1000000000ULL,
+                          10000000000ULL,
+                          100000000000ULL,
+                          1000000000000ULL,
+                          10000000000000ULL,
+                          100000000000000ULL,
+                          1000000000000000ULL,
+                          10000000000000000ULL,
+                          100000000000000000ULL,
+                          1000000000000000000ULL};
+
+// The 17 decimal digits of f < 10^17, leading zeros included, at d[0..17): three
+// independent parts (1 + 8 + 8 digits) in 32-bit arithmetic, two digits at a time, with
+// no branch. (Storing the digits where they belong instead, in loops of variable length
+// that avoid the copy below, measured slower: the loop exits mispredict.)
+void put17(char* d, u64 f) {
+  const auto put8 = [](char* q, std::uint32_t x) {
+    const std::uint32_t hi = x / 10000, lo = x % 10000;
+    std::memcpy(q, kDigitPairs + 2 * (hi / 100), 2);
+    std::memcpy(q + 2, kDigitPairs + 2 * (hi % 100), 2);
+    std::memcpy(q + 4, kDigitPairs + 2 * (lo / 100), 2);
+    std::memcpy(q + 6, kDigitPairs + 2 * (lo % 100), 2);
+  };
+  const u64 top = f / 100000000;
+  d[0] = static_cast<char>('0' + top / 100000000);
+  put8(d + 1, static_cast<std::uint32_t>(top % 100000000));
+  put8(d + 9, static_cast<std::uint32_t>(f % 100000000));
+}
+
+// f 10^e (f > 0) as std::to_chars writes it: trailing zeros dropped, then fixed notation
+// unless scientific is shorter.
+char* write_decimal(char* p, u64 f, int e) {
+  while (f % 10000 == 0) {
+    f /= 10000;
+    e += 4;
+  }
+  while (f % 10 == 0) {
+    f /= 10;
+    ++e;
+  }
+  // n digits: a first guess from the bit length (log10 2 ~ 1233/4096), one off at most.
+  int n = ((64 - __builtin_clzll(f)) * 1233) >> 12;
+  if (f >= kPow10[n]) ++n;
+  // The copies have fixed lengths (the caller's 32 characters of room allow it), so they
+  // compile to a few moves instead of calls.
+  char digits[48] = {};
+  put17(digits, f);
+  const char* d = digits + 17 - n;
+  const int sci_e = e + n - 1;  // the exponent of the first digit
+  const int abs_e = sci_e < 0 ? -sci_e : sci_e;
+  const int sci_len = n + (n > 1 ? 1 : 0) + 2 + (abs_e >= 100 ? 3 : 2);
+  const int fixed_len = e >= 0 ? n + e : (-e < n ? n + 1 : 2 - e);
+  if (fixed_len <= sci_len) {
+    if (e >= 0) {  // a whole number: the digits (n <= 16), then e <= 5 zeros
+      std::memcpy(p, d, 16);
+      std::memcpy(p + n, "00000000", 8);
+      return p + n + e;
+    }
+    if (-e < n) {  // ddd.ddd, at most 16 digits after the point
+      const int ip = n + e;
+      std::memcpy(p, d, 16);
+      p[ip] = '.';
+      std::memcpy(p + ip + 1, d + ip, 16);
+      return p + n + 1;
+    }
+    // 0.000ddd, with at most 3 zeros after the point
+    std::memcpy(p, "0.000000", 8);
+    std::memcpy(p - e - n + 2, d, 17);
+    return p + 2 - e;
+  }
+  *p = d[0];
+  p[1] = '.';
+  std::memcpy(p + 2, d + 1, 16);
+  p += n > 1 ? n + 1 : 1;
+  *p++ = 'e';
+  *p++ = sci_e < 0 ? '-' : '+';
+  if (abs_e >= 100) {
+    *p++ = static_cast<char>('0' + abs_e / 100);
+    std::memcpy(p, kDigitPairs + 2 * (abs_e % 100), 2);
+  } else {
+    std::memcpy(p, kDigitPairs + 2 * abs_e, 2);
+  }
+  return p + 2;
+}
+
+}  // namespace
+
+char* write_shortest(char* p, double v) {
+  u64 bits;
+  std::memcpy(&bits, &v, sizeof bits);
+  const int be = static_cast<int>((bits >> 52) & 0x7ff);  // biased exponent
+  // Normal and below 2^53 (biased exponent 1 .. 1075); the rest keeps to_chars, whose
+  // fixed notation of large whole numbers prints their exact value.
+  if (be == 0 || be > 1075) return std::to_chars(p, p + 32, v).ptr;
+  if (bits >> 63) *p++ = '-';
+  constexpr u64 kCMin = u64{1} << 52;
+  const u64 c = kCMin | (bits & (kCMin - 1));
+  const int q = be - 1075;  // v = c 2^q, -1074 <= q <= 0
+  if (-q < 53) {            // a whole number is its own shortest text
+    const u64 f = c >> -q;
+    if (f << -q == c) return write_decimal(p, f, 0);
+  }
+  // Section 9: the interval R_v = [vl, vr] around v in units of 2^(q-2); its ends belong
+  // to it when c is even (round-half-even reads them back as v). The spacing below v is
+  // half as wide at a power of two (c = 2^52), except at the smallest normal exponent.
+  const u64 out = c & 1;
+  const u64 cb = c << 2;
+  const u64 cbr = cb + 2;
+  u64 cbl;
+  int k;
+  if (c != kCMin || q == -1074) {
+    cbl = cb - 2;
+    k = flog10pow2(q);
+  } else {
+    cbl = cb - 1;
+    k = flog10_three_quarters_pow2(q);
+  }
+  const int h = q + flog2pow10(-k) + 2;  // 1 .. 4
+  const G& g = kG[-k - kTableMin];
+  const u64 vb = rop(g.g1, g.g0, cb << h);
+  const u64 vbl = rop(g.g1, g.g0, cbl << h);
+  const u64 vbr = rop(g.g1, g.g0, cbr << h);
+  const u64 s = vb >> 2;  // floor(v 10^-k)
+  // Section 9.3: a multiple of 10^(k+1) in R_v is the one shorter candidate.
+  const u64 sp10 = 10 * (s / 10), tp10 = sp10 + 10;
+  const bool upin = vbl + out <= sp10 << 2;
+  const bool wpin = (tp10 << 2) + out <= vbr;
+  if (upin != wpin) return write_decimal(p, upin ? sp10 : tp10, k);
+  // Otherwise s 10^k or (s + 1) 10^k: the one in R_v, or the closer one.
+  const u64 t = s + 1;
+  const bool uin = vbl + out <= s << 2;
+  const bool win = (t << 2) + out <= vbr;
+  if (uin != win) return write_decimal(p, uin ? s : t, k);
+  const auto cmp = static_cast<std::int64_t>(vb - ((s + t) << 1));
+  return write_decimal(p, cmp < 0 || (cmp == 0 && (s & 1) == 0) ? s : t, k);
+}
+
+}  // namespace gfimu
