@@ -9,6 +9,9 @@
 
 #include <unistd.h>
 
+#include <charconv>
+#include <cstdio>
+#include <cstring>
 #include <random>
 #include <regex>
 #include <sstream>
@@ -81,6 +84,54 @@ TEST_CASE("log CSV: comments, columns in any order, extra columns ignored", "[io
   r.rewind();
   REQUIRE(r.next(row));
   REQUIRE(row.line == 4);
+}
+
+TEST_CASE("log CSV numbers read back bit for bit as std::from_chars reads them", "[io][csv]") {
+  // The reader's one-pass scanner takes short decimals itself and everything else to
+  // from_chars: both must give the correctly rounded value of every field's text.
+  TempDir d;
+  std::mt19937_64 rng(42);
+  std::uniform_real_distribution<double> lg(-12.0, 12.0);
+  const auto field = [&](int kind) {
+    char buf[64];
+    const double v = std::pow(10.0, lg(rng)) * (rng() & 1 ? -1.0 : 1.0);
+    switch (kind) {
+      case 0: return std::string(buf, std::to_chars(buf, buf + sizeof buf, v).ptr);  // shortest, e-notation too
+      case 1: std::snprintf(buf, sizeof buf, "%.*f", static_cast<int>(rng() % 13), v); return std::string(buf);
+      case 2: std::snprintf(buf, sizeof buf, "%.22f", v / 1e6); return std::string(buf);  // over 19 digits
+      case 3: return " " + std::to_string(static_cast<long long>(rng() % 100000)) + "\t";
+      case 4: std::snprintf(buf, sizeof buf, "%.17g", v); return std::string(buf);
+      default: std::snprintf(buf, sizeof buf, "%.9f", static_cast<double>(rng() % 9007199254740993ULL) / 1e9);
+        return std::string(buf);  // mantissas around 2^53
+    }
+  };
+  std::string text = "t,S1,S2,S3,S4,S5,S6,S7,S8,S9,S10,S11,S12\n";
+  std::vector<std::vector<std::string>> rows;
+  for (int r = 0; r < 3000; ++r) {
+    std::vector<std::string> f;
+    for (int c = 0; c < 13; ++c) f.push_back(field(static_cast<int>(rng() % 6)));
+    for (int c = 0; c < 13; ++c) text += f[static_cast<size_t>(c)] + (c < 12 ? "," : r % 2 ? "\r\n" : "\n");
+    rows.push_back(f);
+  }
+  LogReader reader(d.write("numbers.csv", text), names12());
+  LogRow row;
+  int checked = 0, wrong = 0;
+  for (const auto& f : rows) {
+    REQUIRE(reader.next(row));
+    for (int c = 0; c < 13; ++c) {
+      std::string s = f[static_cast<size_t>(c)];
+      s.erase(0, s.find_first_not_of(" \t"));
+      s.erase(s.find_last_not_of(" \t") + 1);
+      double want = 0.0;
+      REQUIRE(std::from_chars(s.data(), s.data() + s.size(), want).ec == std::errc());
+      const double got = c == 0 ? row.t : row.y[static_cast<size_t>(c - 1)];
+      ++checked;
+      if (std::memcmp(&got, &want, sizeof got) != 0 && ++wrong <= 5) UNSCOPED_INFO(s << " read as " << got);
+    }
+  }
+  REQUIRE_FALSE(reader.next(row));
+  CHECK(checked == 3000 * 13);
+  CHECK(wrong == 0);
 }
 
 TEST_CASE("log CSV errors name the file, the line and the column", "[io][csv]") {

@@ -23,33 +23,39 @@ constexpr size_t kBlock = 1 << 20;
 constexpr double kPow10[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8,  1e9,  1e10, 1e11,
                              1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
 
-// The common case of a log field, [-]digits[.digits] with at most 19 digits and a mantissa
-// below 2^53: one exact integer and one correctly rounded division by an exact power of ten,
-// so the result is the correctly rounded value, as from_chars gives (Clinger's fast path).
-// Anything else (exponents, long mantissas, inf/nan, stray characters) returns false and
-// goes through std::from_chars, which also produces the error messages.
-bool parse_simple(const char* p, const char* e, double& out) {
-  bool neg = false;
-  if (p < e && *p == '-') {
-    neg = true;
-    ++p;
-  }
+// A run of digits at p, accumulated into m; returns its length.
+int scan_digits(const char*& p, const char* end, std::uint64_t& m) {
+  const char* const d0 = p;
+  while (p < end && static_cast<unsigned>(*p - '0') < 10u) m = m * 10 + static_cast<unsigned>(*p++ - '0');
+  return static_cast<int>(p - d0);
+}
+
+// The common case of a log field, [spaces][-]digits[.digits][spaces or CR] with at most 19
+// digits and a mantissa below 2^53, in one pass that also finds the field's end (the ','
+// or the end of the line, returned). The value is one exact integer and one correctly
+// rounded division by an exact power of ten, so it is the correctly rounded value, as
+// from_chars gives (Clinger's fast path). Anything else (exponents, long mantissas,
+// inf/nan, stray characters) returns nullptr and goes through std::from_chars, which also
+// produces the error messages.
+const char* scan_field(const char* p, const char* end, double& out) {
+  while (p < end && (*p == ' ' || *p == '\t')) ++p;
+  const bool neg = p < end && *p == '-';
+  p += neg ? 1 : 0;
   std::uint64_t m = 0;
-  const char* d0 = p;
-  while (p < e && static_cast<unsigned>(*p - '0') < 10u) m = m * 10 + static_cast<unsigned>(*p++ - '0');
-  const auto ni = p - d0;
-  if (ni == 0) return false;
-  std::ptrdiff_t frac = 0;
-  if (p < e && *p == '.') {
-    const char* f0 = ++p;
-    while (p < e && static_cast<unsigned>(*p - '0') < 10u) m = m * 10 + static_cast<unsigned>(*p++ - '0');
-    frac = p - f0;
-    if (frac == 0) return false;
+  const int ni = scan_digits(p, end, m);
+  if (ni == 0) return nullptr;
+  int frac = 0;
+  if (p < end && *p == '.') {
+    ++p;
+    frac = scan_digits(p, end, m);
+    if (frac == 0) return nullptr;
   }
-  if (p != e || ni + frac > 19 || frac > 22 || m > (std::uint64_t{1} << 53)) return false;
+  if (ni + frac > 19 || m > (std::uint64_t{1} << 53)) return nullptr;  // also frac <= 19 < 22
+  while (p < end && (*p == ' ' || *p == '\t' || *p == '\r')) ++p;
+  if (p != end && *p != ',') return nullptr;
   const double v = static_cast<double>(m) / kPow10[frac];
   out = neg ? -v : v;
-  return true;
+  return p;
 }
 
 std::string_view trim(std::string_view s) {
@@ -192,38 +198,37 @@ bool LogReader::next(LogRow& row) {
   const char* const end = p + line.size();
   size_t col = 0;
   for (;;) {
-    const char* c = static_cast<const char*>(std::memchr(p, ',', static_cast<size_t>(end - p)));
-    const char* fe = c ? c : end;
     if (col >= target_.size()) {
       fail("expected " + std::to_string(target_.size()) + " fields as in the header (line " +
            std::to_string(header_line_) + "), got more");
     }
     const int tgt = target_[col];
-    if (tgt != kIgnore) {
-      const char* fb = p;
-      while (fb < fe && (*fb == ' ' || *fb == '\t')) ++fb;
-      const char* fz = fe;
-      while (fz > fb && (fz[-1] == ' ' || fz[-1] == '\t' || fz[-1] == '\r')) --fz;
-      double v = 0.0;
-      if (!parse_simple(fb, fz, v)) {
+    double v = 0.0;
+    const char* fe = tgt != kIgnore ? scan_field(p, end, v) : nullptr;  // the common case
+    if (!fe) {  // the general path: find the field's end, trim it, from_chars
+      const char* c = static_cast<const char*>(std::memchr(p, ',', static_cast<size_t>(end - p)));
+      fe = c ? c : end;
+      if (tgt != kIgnore) {
+        const char* fb = p;
+        while (fb < fe && (*fb == ' ' || *fb == '\t')) ++fb;
+        const char* fz = fe;
+        while (fz > fb && (fz[-1] == ' ' || fz[-1] == '\t' || fz[-1] == '\r')) --fz;
         const auto r = std::from_chars(fb, fz, v);
         if (fb == fz) fail_column(col, "empty field");
-        if (r.ec != std::errc() || r.ptr != fz) {
-          fail_column(col, "'" + std::string(fb, fz) + "' is not a number");
-        }
+        if (r.ec != std::errc() || r.ptr != fz) fail_column(col, "'" + std::string(fb, fz) + "' is not a number");
         if (!std::isfinite(v)) fail_column(col, "non-finite value '" + std::string(fb, fz) + "'");
       }
-      if (tgt == kTime) {
-        row.t = v;
-      } else if (tgt >= kRefBase) {
-        row.ref[static_cast<size_t>(tgt - kRefBase)] = v;
-      } else {
-        row.y[static_cast<size_t>(tgt)] = v;
-      }
+    }
+    if (tgt == kTime) {
+      row.t = v;
+    } else if (tgt >= kRefBase) {
+      row.ref[static_cast<size_t>(tgt - kRefBase)] = v;
+    } else if (tgt != kIgnore) {
+      row.y[static_cast<size_t>(tgt)] = v;
     }
     ++col;
-    if (!c) break;
-    p = c + 1;
+    if (fe == end) break;
+    p = fe + 1;
   }
   if (col != target_.size()) {
     fail("expected " + std::to_string(target_.size()) + " fields as in the header (line " +
