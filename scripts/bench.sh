@@ -4,7 +4,8 @@
 #      straightforward UKF) in the same run, BM_UkfStepN for N = 12/15/24/48, BM_Calibrate,
 #      BM_LogParse; medians of REPS repetitions.
 #   2. gfimu-replay as a whole process over a 10-minute 1 kHz 12-sensor log, against
-#      cat (reading the file) and BM_LogParse (parsing it).
+#      cat (reading the file) and dd (writing a file of the output's size with fsync), and
+#      with its output on tmpfs (no disk).
 #   3. gfimud at 1 kHz replay (speed 1.0, real time) with W full-rate C++ watchers
 #      (gfimu-latency): sample -> client latency p50/p99 from the STATE's rx_mono,
 #      estimation-thread CPU (/proc/PID/task/TID of "gfimu-estimate"), RSS. Once with
@@ -78,13 +79,49 @@ runs = [replay() for _ in range(reps)]
 t = statistics.median(r[0] for r in runs)
 cpu = [re.search(r"CPU ([\d.]+) s parse \+ format, ([\d.]+) s estimation", r[1]).groups() for r in runs]
 io = statistics.median(float(c[0]) for c in cpu); est = statistics.median(float(c[1]) for c in cpu)
+out_mb = os.path.getsize(w + "/est.csv") / 1e6
+# The floor of the output side: writing a file of the output's size to the same file
+# system with fsync (dd), and the replay with its output on tmpfs, where nothing goes to disk.
+def dd():
+    if os.path.exists(w + "/copy"):
+        os.remove(w + "/copy")
+    return wall(["dd", "if=" + w + "/est.csv", "of=" + w + "/copy", "bs=1M", "conv=fsync"])[0]
+write = statistics.median(dd() for _ in range(reps))
+os.remove(w + "/copy")
+shm = "/dev/shm/gfimu-bench-%d.csv" % os.getpid()
+tmpfs = None
+if os.path.isdir("/dev/shm") and os.statvfs("/dev/shm").f_bavail * os.statvfs("/dev/shm").f_frsize > 3 * out_mb * 1e6:
+    def replay_shm():
+        t0 = time.monotonic()
+        subprocess.run([build + "/src/gfimu-replay", "--config", root + "/config/paper-unit.yaml",
+                        "--input", log, "--output", shm], capture_output=True, check=True)
+        dt = time.monotonic() - t0
+        os.remove(shm)
+        return dt
+    tmpfs = statistics.median(replay_shm() for _ in range(reps))
 n = 600000
 print("| step | wall | samples/s |")
 print("|---|---|---|")
 print("| cat log > /dev/null (%.0f MB, page cache) | %.3f s | %.2f M |" % (os.path.getsize(log) / 1e6, cat, n / cat / 1e6))
+print("| dd of the output (%.0f MB) to the same file system, fsync | %.3f s | %.2f M |" % (out_mb, write, n / write / 1e6))
 print("| gfimu-replay, whole process (CSV in, new CSV out, fsync) | %.3f s | %.2f M |" % (t, n / t / 1e6))
 print("| of which CPU: parse + format thread | %.3f s | %.2f us/sample |" % (io, io / n * 1e6))
 print("| of which CPU: estimation thread | %.3f s | %.2f us/sample |" % (est, est / n * 1e6))
+if tmpfs is not None:
+    print("| gfimu-replay, output on tmpfs (/dev/shm) | %.3f s | %.2f M |" % (tmpfs, n / tmpfs / 1e6))
+# The paper's 9-state filter (filter.model: paper), whose step costs less than the default's.
+with open(root + "/config/paper-unit.yaml") as f, open(w + "/paper.yaml", "w") as g:
+    g.write(f.read() + "filter:\n  model: paper\n")
+def replay_paper():
+    if os.path.exists(w + "/est.csv"):
+        os.remove(w + "/est.csv")
+    return wall([build + "/src/gfimu-replay", "--config", w + "/paper.yaml", "--input", log, "--output", w + "/est.csv"])
+paper = [replay_paper() for _ in range(reps)]
+tp = statistics.median(r[0] for r in paper)
+cp = [re.search(r"CPU ([\d.]+) s parse \+ format, ([\d.]+) s estimation", r[1]).groups() for r in paper]
+print("| gfimu-replay, filter.model: paper (9 states), whole process | %.3f s | %.2f M |" % (tp, n / tp / 1e6))
+print("| of which CPU: parse + format / estimation thread | %.2f / %.2f us/sample | |" % (
+    statistics.median(float(c[0]) for c in cp) / n * 1e6, statistics.median(float(c[1]) for c in cp) / n * 1e6))
 PY
 fi
 
