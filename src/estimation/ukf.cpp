@@ -639,16 +639,48 @@ bool Ukf<N, D>::update(const YVec& y) {
   // Cross-covariance Pxz (D x 12): exact for the linear entries, P_xw J^T for the quadratic.
   Eigen::Matrix<double, D, kZDim> Pxz;
   Pxz.template leftCols<6>() = P_.template middleCols<6>(kFA);
-  Pxz.template rightCols<6>().noalias() = P_.template leftCols<3>() * J.transpose();
+  Mat6 Pqq;
+  if constexpr (D == kFMaxDim) {
+    // J has one or two entries a row (quad(w) = [wx^2, wy^2, wz^2, wx wy, wx wz, wy wz]):
+    // P_xw J^T column by column from the nonzero ones, a third of the dense product's
+    // arithmetic; and J P_ww J^T row by row from its top (w) rows, G = P_ww J^T. Only
+    // rounding differs from the dense products (12 states, not bound to earlier output).
+    const auto c = [&](int k) { return P_.col(kFW + k); };
+    Pxz.col(6) = (2 * m.x()) * c(0);
+    Pxz.col(7) = (2 * m.y()) * c(1);
+    Pxz.col(8) = (2 * m.z()) * c(2);
+    Pxz.col(9) = m.y() * c(0) + m.x() * c(1);
+    Pxz.col(10) = m.z() * c(0) + m.x() * c(2);
+    Pxz.col(11) = m.z() * c(1) + m.y() * c(2);
+    const Eigen::Matrix<double, 3, 6> G = Pxz.template block<3, 6>(kFW, 6);
+    Pqq.row(0) = (2 * m.x()) * G.row(0);
+    Pqq.row(1) = (2 * m.y()) * G.row(1);
+    Pqq.row(2) = (2 * m.z()) * G.row(2);
+    Pqq.row(3) = m.y() * G.row(0) + m.x() * G.row(1);
+    Pqq.row(4) = m.z() * G.row(0) + m.x() * G.row(2);
+    Pqq.row(5) = m.z() * G.row(1) + m.y() * G.row(2);
+  } else {
+    Pxz.template rightCols<6>().noalias() = P_.template leftCols<3>() * J.transpose();
+    Pqq = J * Pww * J.transpose();
+  }
 
   // Pzz + Rz. The quadratic block adds to J P_ww J^T the fourth-order terms of the sigma
   // points: the centre and the 2 D - 6 points that leave w unchanged deviate by -p, the 6
   // that move it by +-gamma J L_i + r_i with r_i = gamma^2 quad(L_i) - p.
-  Mat6 Pqq = J * Pww * J.transpose();
-  Pqq.noalias() += (wc0_ + static_cast<double>(2 * D - 6) * wi_) * p * p.transpose();
-  for (int i = 0; i < 3; ++i) {
-    const Vec6 r = gamma2_ * quad(Lw.col(i)) - p;
-    Pqq.noalias() += (2.0 * wi_) * r * r.transpose();
+  if constexpr (D == kFMaxDim) {
+    // The four rank-one terms as one 6 x 4 x 6 product, [p r_0 r_1 r_2] diag(c) [...]^T.
+    Eigen::Matrix<double, 6, 4> Rm, Rc;
+    Rm.col(0) = p;
+    for (int i = 0; i < 3; ++i) Rm.col(1 + i) = gamma2_ * quad(Lw.col(i)) - p;
+    Rc.col(0) = (wc0_ + static_cast<double>(2 * D - 6) * wi_) * p;
+    Rc.template rightCols<3>() = (2.0 * wi_) * Rm.template rightCols<3>();
+    Pqq.noalias() += Rc.lazyProduct(Rm.transpose());
+  } else {
+    Pqq.noalias() += (wc0_ + static_cast<double>(2 * D - 6) * wi_) * p * p.transpose();
+    for (int i = 0; i < 3; ++i) {
+      const Vec6 r = gamma2_ * quad(Lw.col(i)) - p;
+      Pqq.noalias() += (2.0 * wi_) * r * r.transpose();
+    }
   }
   ZMat S;  // [P_ll Pxz_lq; Pxz_lq^T Pqq] + Rz, each block and its Rz in one pass
   S.template topLeftCorner<6, 6>() = P_.template block<6, 6>(kFA, kFA) + Rz_.template topLeftCorner<6, 6>();
