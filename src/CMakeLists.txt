@@ -9,7 +9,12 @@ target_link_libraries(gfimu_estimation PUBLIC gfimu_model PRIVATE gfimu_warnings
 # No fused multiply-add, even where a build's flags allow it (-march=native): the update's
 # AVX kernels and the generic code must round alike (ukf.cpp), and results must not depend
 # on the build machine. The default flags have no FMA, so this changes nothing there.
-target_compile_options(gfimu_estimation PRIVATE -ffp-contract=off --param=max-inline-insns-auto=400 --param=inline-unit-growth=400 --param=large-function-growth=400)
+target_compile_options(gfimu_estimation PRIVATE -ffp-contract=off)
+# GCC leaves many of Eigen's small fixed-size assignment loops as calls at its default
+# limits; inlining them into the filter saves 5-8 % of the step's instructions with the
+# same results (docs/performance.md, "Inlining").
+target_compile_options(gfimu_estimation PRIVATE
+  "$<$<CXX_COMPILER_ID:GNU>:--param=max-inline-insns-auto=400;--param=inline-unit-growth=400;--param=large-function-growth=400>")
 
 add_library(gfimu_io io/config.cpp io/config_writer.cpp io/log_csv.cpp io/atomic_file.cpp io/shortest.cpp)
 target_link_libraries(gfimu_io PUBLIC gfimu_estimation yaml-cpp PRIVATE gfimu_warnings)
