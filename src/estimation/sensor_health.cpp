@@ -16,13 +16,33 @@ bool SensorHealth::in_range(std::span<const double> y) const noexcept {
 bool SensorHealth::observe(std::span<const double> y) noexcept {
   const int n = std::min(n_, static_cast<int>(y.size()));
   const std::uint64_t before = faulty_;
+  const double full_scale = cfg_.full_scale;
+  if (have_last_ && faulty_ == 0) {
+    // The usual sample: no sensor faulty, every reading moved, none at full scale. Each
+    // sensor then takes the healthy path of the loop below (both counters restart), so
+    // this does the same in two branch-free passes.
+    bool all_moved = true, any_clip = false;
+    for (int i = 0; i < n; ++i) {
+      const auto k = static_cast<std::size_t>(i);
+      all_moved &= y[k] != last_[k];
+      any_clip |= full_scale > 0.0 && std::fabs(y[k]) >= full_scale;
+    }
+    if (all_moved && !any_clip) {
+      for (int i = 0; i < n; ++i) {
+        const auto k = static_cast<std::size_t>(i);
+        last_[k] = y[k];
+        same_[k] = 0;
+        clipped_[k] = 0;
+      }
+      return false;
+    }
+  }
   // A sensor only counts as stuck while another one moves: a still unit read by an ideal
   // (noise-free) source, or a replayed constant, is not a fault of one sensor.
   bool any_changed = false;
   if (have_last_) {
     for (int i = 0; i < n; ++i) any_changed |= y[static_cast<std::size_t>(i)] != last_[static_cast<std::size_t>(i)];
   }
-  const double full_scale = cfg_.full_scale;
   for (int i = 0; i < n; ++i) {
     const auto k = static_cast<std::size_t>(i);
     const double v = y[k];
