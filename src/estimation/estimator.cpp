@@ -12,7 +12,7 @@ class UkfEstimator final : public Estimator {
  public:
   using Filter = Ukf<N, D>;
   UkfEstimator(const Model& model, const FilterConfig& cfg, const HealthConfig& hc)
-      : ukf_(model, cfg), alt_(model, cfg), cfg_(cfg), sensors_(model.size(), hc), nis_(hc) {
+      : ukf_(model, cfg), alt_(model, cfg), annotator_(cfg), cfg_(cfg), sensors_(model.size(), hc), nis_(hc) {
     y_ = Filter::YVec::Zero(model.size());
     n_ = model.size();
     if (n_ > kZDim) {
@@ -103,22 +103,8 @@ class UkfEstimator final : public Estimator {
     s.x = published_state(out.x());
     s.std = published_state(out.P().diagonal()).cwiseMax(0.0).cwiseSqrt();
     s.nis = out.nis();
-    for (int i = 0; i < 3; ++i) {
-      const double sd = s.std(kXW + i) * cfg_.sign_std_scale, m = std::abs(s.x(kXW + i));
-      s.sign_conf(i) = sd > 0.0 ? 0.5 * std::erfc(-m / (sd * std::sqrt(2.0))) : 1.0;
-    }
-    if (s.x.segment<3>(kXW).norm() < cfg_.observability_rate) s.flags |= kFlagLowRate;
-    // Orientation: levelled on the first sample, then integrated (heading kept across
-    // filter re-initialisations).
-    if (finite && !orient_started_) {
-      orient_.reset(s.x.segment<3>(kXA));
-      orient_started_ = true;
-    } else if (finite && step_dt > 0.0) {
-      orient_.update(step_dt, s.x.segment<3>(kXW), s.std.segment<3>(kXW), s.x.segment<3>(kXA));
-    }
-    const Eigen::Quaterniond& q = orient_.q();
-    s.q = Eigen::Vector4d(q.w(), q.x(), q.y(), q.z());
-    s.yaw_std = orient_.yaw_std();
+    s.dt = step_dt;
+    if (annotate_) annotator_.annotate(s);
     return s;
   }
 
@@ -130,6 +116,7 @@ class UkfEstimator final : public Estimator {
     last_hyp_ = ~std::uint64_t{0};  // the next record starts a segment
   }
   const StepRecord& record() const override { return rec_; }
+  void set_annotation(bool on) override { annotate_ = on; }
 
  private:
   // (Re)initialise from eq. 3 with two hypotheses, w and -w, which the quadratic terms
@@ -258,8 +245,8 @@ class UkfEstimator final : public Estimator {
 
   Filter ukf_;
   Filter alt_;
-  Orientation orient_;
-  bool orient_started_ = false;
+  StateAnnotator annotator_;
+  bool annotate_ = true;
   bool resolving_ = false;
   double nis_main_ = 0.0, nis_alt_ = 0.0;
   double main_bias_ = 0.0;  // summed-NIS head start of the main hypothesis (keep_sign)
@@ -288,6 +275,26 @@ class UkfEstimator final : public Estimator {
 };
 
 }  // namespace
+
+void StateAnnotator::annotate(State& s) {
+  for (int i = 0; i < 3; ++i) {
+    const double sd = s.std(kXW + i) * sign_std_scale_, m = std::abs(s.x(kXW + i));
+    s.sign_conf(i) = sd > 0.0 ? 0.5 * std::erfc(-m / (sd * std::sqrt(2.0))) : 1.0;
+  }
+  if (s.x.segment<3>(kXW).norm() < observability_rate_) s.flags |= kFlagLowRate;
+  // Orientation: levelled on the first valid sample, then integrated over each predicted
+  // one (heading kept across filter re-initialisations).
+  const bool finite = (s.flags & kFlagInvalid) == 0;
+  if (finite && !started_) {
+    orient_.reset(s.x.segment<3>(kXA));
+    started_ = true;
+  } else if (finite && s.dt > 0.0) {
+    orient_.update(s.dt, s.x.segment<3>(kXW), s.std.segment<3>(kXW), s.x.segment<3>(kXA));
+  }
+  const Eigen::Quaterniond& q = orient_.q();
+  s.q = Eigen::Vector4d(q.w(), q.x(), q.y(), q.z());
+  s.yaw_std = orient_.yaw_std();
+}
 
 std::unique_ptr<Estimator> make_estimator(const Model& model, const FilterConfig& cfg, const HealthConfig& health) {
   if (cfg.linear_accel) {

@@ -62,6 +62,23 @@ struct State {
   // and the bound on the heading drift (rad).
   Eigen::Vector4d q = Eigen::Vector4d(1, 0, 0, 0);
   double yaw_std = 0.0;
+  double dt = 0.0;  // the time step of this sample's prediction (s); 0 when it made none
+};
+
+// What follows from each state alone, in sample order: the sign confidence, the low-rate
+// flag and the orientation integrated from w (orientation.hpp). Estimator::step() runs one
+// on its own output unless set_annotation(false); the consumer then runs its own, as
+// gfimu-replay does on its formatting thread, off the estimation thread's path.
+class StateAnnotator {
+ public:
+  explicit StateAnnotator(const FilterConfig& cfg)
+      : sign_std_scale_(cfg.sign_std_scale), observability_rate_(cfg.observability_rate) {}
+  void annotate(State& s);
+
+ private:
+  double sign_std_scale_, observability_rate_;
+  Orientation orient_;
+  bool started_ = false;
 };
 
 class Estimator {
@@ -77,6 +94,9 @@ class Estimator {
   // step fills record() with the published filter's prediction, update and F.
   virtual void set_recording(bool on) = 0;
   virtual const StepRecord& record() const = 0;
+  // Off: step() leaves sign_conf, kFlagLowRate, q and yaw_std as a State starts them, for
+  // the caller's StateAnnotator (on by default).
+  virtual void set_annotation(bool on) = 0;
 };
 
 std::unique_ptr<Estimator> make_estimator(const Model& model, const FilterConfig& cfg,

@@ -376,12 +376,9 @@ char* put_sd(char* p, double v) {
 }
 }  // namespace
 
-void EstimateWriter::write(const State& s) {
+char* format_estimate(char* line, const State& s) {
   // The time and the 9 state columns (the contract) are the shortest text that reads back
   // exactly; the standard deviations carry 10 significant digits.
-  // Worst case: 32 fields of at most 32 characters each plus separators (ASan found 512
-  // overflowing once the orientation columns came in).
-  char line[1024];
   char* p = write_shortest(line, s.t);
   for (int i = 0; i < kXDim; ++i) {
     *p++ = ',';
@@ -411,7 +408,12 @@ void EstimateWriter::write(const State& s) {
   *p++ = ',';
   p = put_sd(p, s.nis);
   *p++ = '\n';
-  file_.write(std::string_view(line, static_cast<size_t>(p - line)));
+  return p;
+}
+
+void EstimateWriter::write(const State& s) {
+  char line[kEstimateRowMax];
+  file_.write(std::string_view(line, static_cast<size_t>(format_estimate(line, s) - line)));
 }
 
 }  // namespace gfimu

@@ -117,6 +117,12 @@ inline constexpr std::string_view kEstimateStateColumns = kEstimateColumns.subst
 
 // Writes estimates: t,ax,ay,az,wx,wy,wz,dwx,dwy,dwz (shortest exact round trip), then sd_*
 // (one std per state, 10 significant digits), flags.
+// One estimate CSV row of s, newline included, at line (kEstimateRowMax characters of
+// room); returns its end. Worst case: 32 fields of at most 32 characters each plus
+// separators (ASan found 512 overflowing once the orientation columns came in).
+inline constexpr size_t kEstimateRowMax = 1024;
+char* format_estimate(char* line, const State& s);
+
 class EstimateWriter {
  public:
   explicit EstimateWriter(const std::string& path);

@@ -19,8 +19,8 @@ namespace gfimu {
 namespace {
 
 // Replay is pipelined over two threads (the estimator costs about as much as parsing and
-// formatting together): the calling thread parses rows into a ring of batches and formats
-// the estimates that come back, a worker runs the estimator. Batches go around in order,
+// formatting together): the calling thread parses rows into a ring of batches and
+// annotates and formats the estimates that come back, a worker runs the estimator. Batches go around in order,
 // counted by parsed >= estimated >= written, parsed - written <= kSlots.
 constexpr size_t kBatchRows = 1024;
 constexpr std::uint64_t kSlots = 8;
@@ -92,6 +92,11 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
     est->set_recording(true);
     if (opt.lag > 0.0) sm.fixed.emplace(opt.lag, FixedLagSmoother::max_lag_for(opt.lag));
   }
+  // Without smoothing, the sign confidence and the orientation are worked out on this
+  // (the formatting) thread, as each batch comes back: the estimation thread is the
+  // longer of the two (docs/performance.md, "Offline replay").
+  StateAnnotator annotator(cfg.filter);
+  est->set_annotation(opt.smooth);
 
   Pipeline pl;
   for (auto& b : pl.slots) {
@@ -145,10 +150,13 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
     bool eof = false;
     for (;;) {
       const std::uint64_t done = pl.estimated.load(std::memory_order_acquire);
-      if (written < done) {  // format what the estimator finished
-        const Batch& b = pl.slots[written % kSlots];
+      if (written < done) {  // annotate and format what the estimator finished
+        Batch& b = pl.slots[written % kSlots];
         if (!opt.smooth) {
-          for (size_t i = 0; i < b.rows; ++i) writer.write(b.out[i]);
+          for (size_t i = 0; i < b.rows; ++i) {
+            annotator.annotate(b.out[i]);
+            writer.write(b.out[i]);
+          }
         }
         ++written;
         continue;

@@ -14,6 +14,8 @@
 //   BM_Calibrate        eq. 7 over 2 min at 250 Hz (30k samples)
 //   BM_LogParse         LogReader alone over the same log as BM_Replay (parse-only pass)
 //   BM_Replay       gfimu-replay's job: CSV in, estimate CSV out, samples/s
+//   BM_FormatEstimate   format_estimate(), the text of one estimate CSV row (the 10 exact
+//                       columns, 21 of 10 digits, roll/pitch/yaw), as EstimateWriter writes it
 //   BM_WriteShortest, BM_ToChars
 //                       the shortest round-trip text of one double (io/shortest.hpp)
 //                       against std::to_chars, on state-like values (1e-6 .. 1e3, either sign)
@@ -232,6 +234,26 @@ void BM_LogParse(benchmark::State& state) {
   state.SetItemsProcessed(static_cast<int64_t>(state.iterations()) * static_cast<int64_t>(tl.d.tr.t.size()));
 }
 BENCHMARK(BM_LogParse)->Unit(benchmark::kMillisecond);
+
+void BM_FormatEstimate(benchmark::State& state) {
+  // The states of a replay (default model, the table motion), written again and again.
+  const auto unit = unit_with_nodes(4);
+  const Model model(unit);
+  const Data d = simulate(unit, "table", 20.0);
+  auto est = make_estimator(model, FilterConfig{});
+  std::vector<State> states;
+  for (size_t k = 0; k < d.tr.t.size() && states.size() < 4096; ++k)
+    states.push_back(est->step(d.tr.t[k], std::span<const double>(&d.y[k * 12], 12)));
+  char line[kEstimateRowMax];
+  size_t chars = 0;
+  for (auto _ : state) {
+    for (const State& s : states) chars += static_cast<size_t>(format_estimate(line, s) - line);
+    benchmark::DoNotOptimize(line);
+  }
+  benchmark::DoNotOptimize(chars);
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations()) * static_cast<int64_t>(states.size()));
+}
+BENCHMARK(BM_FormatEstimate)->Unit(benchmark::kMicrosecond);
 
 std::vector<double> state_like_values() {
   std::mt19937_64 rng(7);
