@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Writes src/io/shortest_table.inc, the powers of ten of the shortest double formatter.
 
-src/io/shortest.cpp (Giulietti, "The Schubfach way to render doubles", 2020, section 9)
+src/io/shortest.cpp (Giulietti, "The Schubfach way to render doubles", 2020)
 needs, for each power 10^e with 1 <= e <= 325, the 126-bit integer g = floor(beta) + 1 where
 10^e = beta 2^r and 2^125 <= beta < 2^126, split as g = g1 2^63 + g0 with g0 < 2^63. Exact
 integer arithmetic throughout; the result is checked in, and tests/test_shortest.cpp checks

@@ -308,10 +308,6 @@ namespace {
 // replay's). Magnitudes outside [1e-13, 1e16) take to_chars; zeros and negative values
 // stay on the fast path.
 constexpr int kSdDigits = 10;  // the digit stores below write exactly 10
-constexpr char kDigitPairs[] =
-    "00010203040506070809101112131415161718192021222324252627282930313233343536373839"
-    "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
-    "8081828384858687888990919293949596979899";
 char* put_sd(char* p, double v) {
   constexpr long long kLo = 1000000000LL, kHi = 10000000000LL;  // 10^(digits-1), 10^digits
   if (v == 0.0) {  // both zeros, as to_chars writes them

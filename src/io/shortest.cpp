@@ -1,9 +1,9 @@
 // Shortest round-trip digits by Schubfach: R. Giulietti, "The Schubfach way to render
-// doubles" (2020). Section numbers below are that paper's. v = c 2^q is scaled once by a
+// doubles" (2020), as in its reference implementation for Java. v = c 2^q is scaled once by a
 // 126-bit overestimate g of 10^-k (shortest_table.inc, scripts/gen-shortest-table.py), with
 // k = floor(log10 2^q), so that the rounding interval R_v of v, 2^q wide, is between 1 and
 // 10 units of 10^k wide: it holds at most one multiple of 10^(k+1) (the shorter
-// candidate, section 9.3) and at least one of s 10^k, (s + 1) 10^k, of which the closer
+// candidate) and at least one of s 10^k, (s + 1) 10^k, of which the closer
 // to v wins (ties to the even one, as Ryu and std::to_chars choose).
 #include "io/shortest.hpp"
 
@@ -28,7 +28,8 @@ constexpr int kTableMax = kTableMin + static_cast<int>(sizeof kG / sizeof kG[0])
 static_assert(kTableMax == 325);
 
 // floor(e log10 2), floor(log10(3/4 2^e)) and floor(e log2 10) in integer arithmetic,
-// exact for |e| <= 1233 or more (section 10).
+// exact far beyond the exponents of a double (the paper gives their ranges); the test
+// covers every binary exponent.
 constexpr int flog10pow2(int e) { return static_cast<int>((static_cast<std::int64_t>(e) * 661971961083LL) >> 41); }
 constexpr int flog10_three_quarters_pow2(int e) {
   return static_cast<int>((static_cast<std::int64_t>(e) * 661971961083LL - 274743187321LL) >> 41);
@@ -37,8 +38,8 @@ constexpr int flog2pow10(int e) { return static_cast<int>((static_cast<std::int6
 
 u64 mul_high(u64 a, u64 b) { return static_cast<u64>((static_cast<u128>(a) * b) >> 64); }
 
-// floor(g cp / 2^127), rounded to odd (section 9.1): its low bit is set when bits below
-// were dropped, so comparisons with the interval's ends stay exact.
+// floor(g cp / 2^127), rounded to odd: its low bit is set when bits below were dropped,
+// so comparisons with the interval's ends stay exact.
 u64 rop(u64 g1, u64 g0, u64 cp) {
   const u64 x1 = mul_high(g0, cp);
   const u64 y0 = g1 * cp;
@@ -49,10 +50,6 @@ u64 rop(u64 g1, u64 g0, u64 cp) {
   return vbp | (((z & kMask63) + kMask63) >> 63);
 }
 
-constexpr char kDigitPairs[] =
-    "00010203040506070809101112131415161718192021222324252627282930313233343536373839"
-    "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
-    "8081828384858687888990919293949596979899";
 constexpr u64 kPow10[] = {1ULL,
                           10ULL,
                           100ULL,
@@ -164,7 +161,7 @@ char* write_shortest(char* p, double v) {
     const u64 f = c >> -q;
     if (f << -q == c) return write_decimal(p, f, 0);
   }
-  // Section 9: the interval R_v = [vl, vr] around v in units of 2^(q-2); its ends belong
+  // The interval R_v = [vl, vr] around v in units of 2^(q-2); its ends belong
   // to it when c is even (round-half-even reads them back as v). The spacing below v is
   // half as wide at a power of two (c = 2^52), except at the smallest normal exponent.
   const u64 out = c & 1;
@@ -185,7 +182,7 @@ char* write_shortest(char* p, double v) {
   const u64 vbl = rop(g.g1, g.g0, cbl << h);
   const u64 vbr = rop(g.g1, g.g0, cbr << h);
   const u64 s = vb >> 2;  // floor(v 10^-k)
-  // Section 9.3: a multiple of 10^(k+1) in R_v is the one shorter candidate.
+  // A multiple of 10^(k+1) in R_v is the one shorter candidate.
   const u64 sp10 = 10 * (s / 10), tp10 = sp10 + 10;
   const bool upin = vbl + out <= sp10 << 2;
   const bool wpin = (tp10 << 2) + out <= vbr;

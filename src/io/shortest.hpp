@@ -13,4 +13,11 @@ namespace gfimu {
 // go to std::to_chars itself.
 char* write_shortest(char* p, double v);
 
+// "00" to "99": the two digits of each number below 100, for writers that emit two digits
+// a store (this one and the estimate CSV's 10-digit columns).
+inline constexpr char kDigitPairs[] =
+    "00010203040506070809101112131415161718192021222324252627282930313233343536373839"
+    "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
+    "8081828384858687888990919293949596979899";
+
 }  // namespace gfimu
