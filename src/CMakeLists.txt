@@ -11,8 +11,8 @@ target_link_libraries(gfimu_estimation PUBLIC gfimu_model PRIVATE gfimu_warnings
 # on the build machine. The default flags have no FMA, so this changes nothing there.
 target_compile_options(gfimu_estimation PRIVATE -ffp-contract=off)
 # GCC leaves many of Eigen's small fixed-size assignment loops as calls at its default
-# limits; inlining them into the filter saves 5-8 % of the step's instructions with the
-# same results (docs/performance.md, "Inlining").
+# limits; inlining them into the filter saves 8 % of the step's instructions with the
+# same results (docs/performance.md, "Both replay threads, session 8").
 target_compile_options(gfimu_estimation PRIVATE
   "$<$<CXX_COMPILER_ID:GNU>:--param=max-inline-insns-auto=400;--param=inline-unit-growth=400;--param=large-function-growth=400>")
 

@@ -627,8 +627,6 @@ bool Ukf<N, D>::update(const YVec& y) {
   const Eigen::Matrix3d Pww = P_.template topLeftCorner<3, 3>();
   const Vec3 m = x_.template segment<3>(kFW);
   const Vec6 p(Pww(0, 0), Pww(1, 1), Pww(2, 2), Pww(0, 1), Pww(0, 2), Pww(1, 2));
-  Mat63 J;  // d quad(w) / dw at the mean
-  J << 2 * m.x(), 0, 0, 0, 2 * m.y(), 0, 0, 0, 2 * m.z(), m.y(), m.x(), 0, m.z(), 0, m.x(), 0, m.z(), m.y();
 
   // Unscented mean of z: the quadratic terms gain the w covariance, E[wi wj] = mi mj + Pij.
   ZVec zbar;
@@ -641,7 +639,8 @@ bool Ukf<N, D>::update(const YVec& y) {
   Pxz.template leftCols<6>() = P_.template middleCols<6>(kFA);
   Mat6 Pqq;
   if constexpr (D == kFMaxDim) {
-    // J has one or two entries a row (quad(w) = [wx^2, wy^2, wz^2, wx wy, wx wz, wy wz]):
+    // J = d quad(w) / dw at the mean has one or two entries a row (quad(w) = [wx^2, wy^2,
+    // wz^2, wx wy, wx wz, wy wz]):
     // P_xw J^T column by column from the nonzero ones, a third of the dense product's
     // arithmetic; and J P_ww J^T row by row from its top (w) rows, G = P_ww J^T. Only
     // rounding differs from the dense products (12 states, not bound to earlier output).
@@ -660,6 +659,8 @@ bool Ukf<N, D>::update(const YVec& y) {
     Pqq.row(4) = m.z() * G.row(0) + m.x() * G.row(2);
     Pqq.row(5) = m.z() * G.row(1) + m.y() * G.row(2);
   } else {
+    Mat63 J;  // d quad(w) / dw at the mean
+    J << 2 * m.x(), 0, 0, 0, 2 * m.y(), 0, 0, 0, 2 * m.z(), m.y(), m.x(), 0, m.z(), 0, m.x(), 0, m.z(), m.y();
     Pxz.template rightCols<6>().noalias() = P_.template leftCols<3>() * J.transpose();
     Pqq = J * Pww * J.transpose();
   }

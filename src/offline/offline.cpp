@@ -18,10 +18,11 @@ namespace gfimu {
 
 namespace {
 
-// Replay is pipelined over two threads (the estimator costs about as much as parsing and
-// formatting together): the calling thread parses rows into a ring of batches and
-// annotates and formats the estimates that come back, a worker runs the estimator. Batches go around in order,
-// counted by parsed >= estimated >= written, parsed - written <= kSlots.
+// Replay is pipelined over two threads (the estimator costs about as much as parsing,
+// annotating and formatting together): the calling thread parses rows into a ring of
+// batches and annotates and formats the estimates that come back, a worker runs the
+// estimator. Batches go around in order, counted by parsed >= estimated >= written,
+// parsed - written <= kSlots.
 constexpr size_t kBatchRows = 1024;
 constexpr std::uint64_t kSlots = 8;
 constexpr std::uint64_t kEndBit = 1ull << 63;  // in Pipeline::parsed: no more batches will come
@@ -93,8 +94,8 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
     if (opt.lag > 0.0) sm.fixed.emplace(opt.lag, FixedLagSmoother::max_lag_for(opt.lag));
   }
   // Without smoothing, the sign confidence and the orientation are worked out on this
-  // (the formatting) thread, as each batch comes back: the estimation thread is the
-  // longer of the two (docs/performance.md, "Offline replay").
+  // (the formatting) thread, as each batch comes back, which evens out the two threads'
+  // work with the default model (docs/performance.md, "Both replay threads, session 8").
   StateAnnotator annotator(cfg.filter);
   est->set_annotation(opt.smooth);
 
