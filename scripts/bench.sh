@@ -68,17 +68,21 @@ def wall(cmd):
     t0 = time.monotonic(); r = subprocess.run(cmd, capture_output=True, text=True, check=True)
     return time.monotonic() - t0, r.stderr
 cat = statistics.median(wall(["sh", "-c", "cat %s > /dev/null" % log])[0] for _ in range(reps))
-def replay():
-    # A new output each run: replacing an existing 300 MB file adds the filesystem's freeing
-    # of its blocks (about 0.1 s here) to the rename, which is not the replay's work.
-    if os.path.exists(w + "/est.csv"):
-        os.remove(w + "/est.csv")
-    return wall([build + "/src/gfimu-replay", "--config", root + "/config/paper-unit.yaml",
-                 "--input", log, "--output", w + "/est.csv"])
-runs = [replay() for _ in range(reps)]
-t = statistics.median(r[0] for r in runs)
-cpu = [re.search(r"CPU ([\d.]+) s parse \+ format, ([\d.]+) s estimation", r[1]).groups() for r in runs]
-io = statistics.median(float(c[0]) for c in cpu); est = statistics.median(float(c[1]) for c in cpu)
+def replay(config, out):
+    """Median wall time and CPU per sample (parse + format, estimation) of REPS runs."""
+    runs = []
+    for _ in range(reps):
+        # A new output each run: replacing an existing 300 MB file adds the filesystem's
+        # freeing of its blocks (about 0.1 s here) to the rename, which is not the replay's work.
+        if os.path.exists(out):
+            os.remove(out)
+        runs.append(wall([build + "/src/gfimu-replay", "--config", config, "--input", log, "--output", out]))
+    cpu = [re.search(r"CPU ([\d.]+) s parse \+ format, ([\d.]+) s estimation", r[1]).groups() for r in runs]
+    return (statistics.median(r[0] for r in runs), statistics.median(float(c[0]) for c in cpu),
+            statistics.median(float(c[1]) for c in cpu))
+n = 600000
+unit = root + "/config/paper-unit.yaml"
+t, io, est = replay(unit, w + "/est.csv")
 out_mb = os.path.getsize(w + "/est.csv") / 1e6
 # The floor of the output side: writing a file of the output's size to the same file
 # system with fsync (dd), and the replay with its output on tmpfs, where nothing goes to disk.
@@ -88,18 +92,15 @@ def dd():
     return wall(["dd", "if=" + w + "/est.csv", "of=" + w + "/copy", "bs=1M", "conv=fsync"])[0]
 write = statistics.median(dd() for _ in range(reps))
 os.remove(w + "/copy")
-shm = "/dev/shm/gfimu-bench-%d.csv" % os.getpid()
 tmpfs = None
 if os.path.isdir("/dev/shm") and os.statvfs("/dev/shm").f_bavail * os.statvfs("/dev/shm").f_frsize > 3 * out_mb * 1e6:
-    def replay_shm():
-        t0 = time.monotonic()
-        subprocess.run([build + "/src/gfimu-replay", "--config", root + "/config/paper-unit.yaml",
-                        "--input", log, "--output", shm], capture_output=True, check=True)
-        dt = time.monotonic() - t0
-        os.remove(shm)
-        return dt
-    tmpfs = statistics.median(replay_shm() for _ in range(reps))
-n = 600000
+    shm = "/dev/shm/gfimu-bench-%d.csv" % os.getpid()
+    tmpfs = replay(unit, shm)[0]
+    os.remove(shm)
+# The paper's 9-state filter (filter.model: paper), whose step costs less than the default's.
+with open(unit) as f, open(w + "/paper.yaml", "w") as g:
+    g.write(f.read() + "filter:\n  model: paper\n")
+tp, iop, estp = replay(w + "/paper.yaml", w + "/est.csv")
 print("| step | wall | samples/s |")
 print("|---|---|---|")
 print("| cat log > /dev/null (%.0f MB, page cache) | %.3f s | %.2f M |" % (os.path.getsize(log) / 1e6, cat, n / cat / 1e6))
@@ -109,19 +110,8 @@ print("| of which CPU: parse + format thread | %.3f s | %.2f us/sample |" % (io,
 print("| of which CPU: estimation thread | %.3f s | %.2f us/sample |" % (est, est / n * 1e6))
 if tmpfs is not None:
     print("| gfimu-replay, output on tmpfs (/dev/shm) | %.3f s | %.2f M |" % (tmpfs, n / tmpfs / 1e6))
-# The paper's 9-state filter (filter.model: paper), whose step costs less than the default's.
-with open(root + "/config/paper-unit.yaml") as f, open(w + "/paper.yaml", "w") as g:
-    g.write(f.read() + "filter:\n  model: paper\n")
-def replay_paper():
-    if os.path.exists(w + "/est.csv"):
-        os.remove(w + "/est.csv")
-    return wall([build + "/src/gfimu-replay", "--config", w + "/paper.yaml", "--input", log, "--output", w + "/est.csv"])
-paper = [replay_paper() for _ in range(reps)]
-tp = statistics.median(r[0] for r in paper)
-cp = [re.search(r"CPU ([\d.]+) s parse \+ format, ([\d.]+) s estimation", r[1]).groups() for r in paper]
 print("| gfimu-replay, filter.model: paper (9 states), whole process | %.3f s | %.2f M |" % (tp, n / tp / 1e6))
-print("| of which CPU: parse + format / estimation thread | %.2f / %.2f us/sample | |" % (
-    statistics.median(float(c[0]) for c in cp) / n * 1e6, statistics.median(float(c[1]) for c in cp) / n * 1e6))
+print("| of which CPU: parse + format / estimation thread | %.2f / %.2f us/sample | |" % (iop / n * 1e6, estp / n * 1e6))
 PY
 fi
 

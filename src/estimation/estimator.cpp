@@ -276,11 +276,17 @@ class UkfEstimator final : public Estimator {
 
 }  // namespace
 
-void StateAnnotator::annotate(State& s) {
+Vec3 sign_confidence(const XVec& x, const XVec& sd, double std_scale) {
+  Vec3 p;
   for (int i = 0; i < 3; ++i) {
-    const double sd = s.std(kXW + i) * sign_std_scale_, m = std::abs(s.x(kXW + i));
-    s.sign_conf(i) = sd > 0.0 ? 0.5 * std::erfc(-m / (sd * std::sqrt(2.0))) : 1.0;
+    const double s = sd(kXW + i) * std_scale, m = std::abs(x(kXW + i));
+    p(i) = s > 0.0 ? 0.5 * std::erfc(-m / (s * std::sqrt(2.0))) : 1.0;
   }
+  return p;
+}
+
+void StateAnnotator::annotate(State& s) {
+  s.sign_conf = sign_confidence(s.x, s.std, sign_std_scale_);
   if (s.x.segment<3>(kXW).norm() < observability_rate_) s.flags |= kFlagLowRate;
   // Orientation: levelled on the first valid sample, then integrated over each predicted
   // one (heading kept across filter re-initialisations).

@@ -65,6 +65,10 @@ struct State {
   double dt = 0.0;  // the time step of this sample's prediction (s); 0 when it made none
 };
 
+// P(the sign of w_i is right) for each axis: Phi(|w_i| / (std_scale sd(w_i))), 1 where
+// sd is 0. x and sd in the published order [a, w, dw].
+Vec3 sign_confidence(const XVec& x, const XVec& sd, double std_scale);
+
 // What follows from each state alone, in sample order: the sign confidence, the low-rate
 // flag and the orientation integrated from w (orientation.hpp). Estimator::step() runs one
 // on its own output unless set_annotation(false); the consumer then runs its own, as

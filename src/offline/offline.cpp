@@ -60,10 +60,7 @@ struct Smoothing {
     State& s = states[o.seq];
     s.x = o.x;
     s.std = o.std;
-    for (int i = 0; i < 3; ++i) {
-      const double sd = s.std(kXW + i), m = std::abs(s.x(kXW + i));
-      s.sign_conf(i) = sd > 0.0 ? 0.5 * std::erfc(-m / (sd * std::sqrt(2.0))) : 1.0;
-    }
+    s.sign_conf = sign_confidence(s.x, s.std, 1.0);  // without filter.sign_std_scale, as smoothed rows always were
     ++count;
   }
 };
