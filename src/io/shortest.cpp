@@ -88,9 +88,8 @@ void put17(char* d, u64 f) {
   put8(d + 9, static_cast<std::uint32_t>(f % 100000000));
 }
 
-// f 10^e (f > 0) as std::to_chars writes it: trailing zeros dropped, then fixed notation
-// unless scientific is shorter.
-char* write_decimal(char* p, u64 f, int e) {
+// f 10^e with the trailing zeros of f moved into e.
+void strip_zeros(u64& f, int& e) {
   while (f % 10000 == 0) {
     f /= 10000;
     e += 4;
@@ -99,6 +98,11 @@ char* write_decimal(char* p, u64 f, int e) {
     f /= 10;
     ++e;
   }
+}
+
+// f 10^e (f > 0, no trailing zeros) as std::to_chars writes it: fixed notation unless
+// scientific is shorter.
+char* write_decimal(char* p, u64 f, int e) {
   // n digits: a first guess from the bit length (log10 2 ~ 1233/4096), one off at most.
   int n = ((64 - __builtin_clzll(f)) * 1233) >> 12;
   if (f >= kPow10[n]) ++n;
@@ -158,8 +162,12 @@ char* write_shortest(char* p, double v) {
   const u64 c = kCMin | (bits & (kCMin - 1));
   const int q = be - 1075;  // v = c 2^q, -1074 <= q <= 0
   if (-q < 53) {            // a whole number is its own shortest text
-    const u64 f = c >> -q;
-    if (f << -q == c) return write_decimal(p, f, 0);
+    u64 f = c >> -q;
+    if (f << -q == c) {
+      int e = 0;
+      strip_zeros(f, e);
+      return write_decimal(p, f, e);
+    }
   }
   // The interval R_v = [vl, vr] around v in units of 2^(q-2); its ends belong
   // to it when c is even (round-half-even reads them back as v). The spacing below v is
@@ -186,8 +194,15 @@ char* write_shortest(char* p, double v) {
   const u64 sp10 = 10 * (s / 10), tp10 = sp10 + 10;
   const bool upin = vbl + out <= sp10 << 2;
   const bool wpin = (tp10 << 2) + out <= vbr;
-  if (upin != wpin) return write_decimal(p, upin ? sp10 : tp10, k);
-  // Otherwise s 10^k or (s + 1) 10^k: the one in R_v, or the closer one.
+  if (upin != wpin) {
+    u64 f = upin ? sp10 : tp10;
+    int e = k;
+    strip_zeros(f, e);
+    return write_decimal(p, f, e);
+  }
+  // Otherwise s 10^k or (s + 1) 10^k: the one in R_v, or the closer one. Neither ends in 0
+  // here (such a one is a multiple of 10^(k+1) in R_v, taken above), so there are no zeros
+  // to strip.
   const u64 t = s + 1;
   const bool uin = vbl + out <= s << 2;
   const bool win = (t << 2) + out <= vbr;
