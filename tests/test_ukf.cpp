@@ -491,14 +491,25 @@ TEST_CASE("a covariance that is not positive definite is repaired and counted", 
   cfg.init_std_a = 1e-200;
   cfg.init_std_dw = 1e-200;
   cfg.q_a = cfg.q_dw = 0.0;
-  Ukf<12> ukf(model, cfg);
-  Ukf<12>::YVec y = model.predict(z_of(Vec3(0, 0, 9.81), Vec3(1, 2, 3), Vec3::Zero()));
-  ukf.init(y);
-  ukf.predict(0.004);
-  ukf.update(y);
-  REQUIRE(ukf.counters().cholesky_recoveries >= 1);
-  REQUIRE(ukf.x().allFinite());
-  REQUIRE(ukf.P().allFinite());
+  const Ukf<12>::YVec y = model.predict(z_of(Vec3(0, 0, 9.81), Vec3(1, 2, 3), Vec3::Zero()));
+  const auto check = [&](auto& ukf) {
+    ukf.init(y);
+    ukf.predict(0.004);
+    ukf.update(y);
+    REQUIRE(ukf.counters().cholesky_recoveries >= 1);
+    REQUIRE(ukf.x().allFinite());
+    REQUIRE(ukf.P().allFinite());
+  };
+  SECTION("9 states") {
+    cfg.linear_accel = false;
+    Ukf<12> ukf(model, cfg);
+    check(ukf);
+  }
+  SECTION("12 states (linear_accel)") {
+    cfg.lin_std = 1e-200;
+    Ukf<12, kFMaxDim> ukf(model, cfg);
+    check(ukf);
+  }
 }
 
 TEST_CASE("a steady step performs no heap allocation", "[ukf][alloc]") {

@@ -59,6 +59,35 @@ bool cholesky_columns(const ZMat& S, ZMat& L, std::integer_sequence<int, J...>) 
   return (cholesky_column<J>(S, L) && ...);  // in order, stopping at the first failure
 }
 
+// The 12-state filter's factor: the same L by the LDL^T recurrence. Column J's sum takes
+// L(:,k) L(J,k) as a_k (a_k(J) / d_k), a_k being column k before its scaling (kept in A)
+// and d_k its pivot. From one pivot to the next the chain of dependent operations is then a
+// division and two products, where L(J,k) costs a square root and a division; the square
+// roots and the scaled columns of L are off that chain. 1/d_k is kept in invd. Column J of
+// A is stored whole from kStart: its entries from kStart to J are partial sums of dropped
+// rows, which only ever reach dropped rows again (finite where S is).
+template <int J>
+bool ldl_column(const ZMat& S, ZMat& L, ZMat& A, double* invd) {
+  constexpr int kStart = J & ~1, kLen = kZDim - kStart;
+  Eigen::Matrix<double, kLen, 1> acc = S.col(J).template tail<kLen>();
+  for (int k = 0; k < J; ++k) acc -= A.col(k).template tail<kLen>() * (A(J, k) * invd[k]);
+  const double d = acc(J - kStart);
+  if (!(d > 0.0) || !std::isfinite(d)) return false;
+  invd[J] = 1.0 / d;
+  A.col(J).template tail<kLen>() = acc;  // whole, as one vector store per pair
+  const double ljj = std::sqrt(d);
+  L(J, J) = ljj;
+  const double inv = 1.0 / ljj;
+  for (int i = J + 1; i < kZDim; ++i) L(i, J) = acc(i - kStart) * inv;
+  return true;
+}
+
+template <int... J>
+bool ldl_columns(const ZMat& S, ZMat& L, ZMat& A, std::integer_sequence<int, J...>) {
+  double invd[kZDim];
+  return (ldl_column<J>(S, L, A, invd) && ...);
+}
+
 // Only the lower triangle of L is written, and the generic code reads only it (here and in
 // the forward substitution); the AVX kernel also reads some strictly upper entries of the
 // columns before J, so L's strictly upper triangle must be zero (Ukf keeps L_ so).
@@ -151,6 +180,33 @@ __attribute__((target("avx"))) bool cholesky_column(const ZMat& S, ZMat& L) {
 template <int... J>
 __attribute__((target("avx"))) bool cholesky_columns(const ZMat& S, ZMat& L, std::integer_sequence<int, J...>) {
   return (cholesky_column<J>(S, L) && ...);
+}
+
+// ldl_column above, four rows at a time.
+template <int J>
+__attribute__((target("avx"))) bool ldl_column(const ZMat& S, ZMat& L, ZMat& A, double* invd) {
+  constexpr int kStart = J & ~3, kVecs = (kZDim - kStart) / 4;
+  V acc[kVecs];
+  for (int v = 0; v < kVecs; ++v) acc[v] = _mm256_loadu_pd(&S(kStart + 4 * v, J));
+  for (int k = 0; k < J; ++k) {
+    const V c = _mm256_set1_pd(A(J, k) * invd[k]);
+    for (int v = 0; v < kVecs; ++v) acc[v] = _mm256_sub_pd(acc[v], _mm256_mul_pd(_mm256_loadu_pd(&A(kStart + 4 * v, k)), c));
+  }
+  for (int v = 0; v < kVecs; ++v) _mm256_storeu_pd(&A(kStart + 4 * v, J), acc[v]);
+  const double d = A(J, J);
+  if (!(d > 0.0) || !std::isfinite(d)) return false;
+  invd[J] = 1.0 / d;
+  const double ljj = std::sqrt(d);
+  L(J, J) = ljj;
+  const double inv = 1.0 / ljj;
+  for (int i = J + 1; i < kZDim; ++i) L(i, J) = A(i, J) * inv;
+  return true;
+}
+
+template <int... J>
+__attribute__((target("avx"))) bool ldl_columns(const ZMat& S, ZMat& L, ZMat& A, std::integer_sequence<int, J...>) {
+  double invd[kZDim];
+  return (ldl_column<J>(S, L, A, invd) && ...);
 }
 
 // Row i of the row-major B (C = D + 1 columns) is held in registers, kVecs vectors and
@@ -271,11 +327,22 @@ const bool kCpuHasAvx = false;
 #endif
 std::atomic<bool> g_vector_kernels{kCpuHasAvx};
 
-bool factor(const ZMat& S, ZMat& L) {
+// S = L L^T; the 12-state filter by the LDL^T recurrence, with A as scratch.
+template <int D>
+bool factor(const ZMat& S, ZMat& L, ZMat& A) {
+  constexpr auto kCols = std::make_integer_sequence<int, kZDim>{};
+  if constexpr (D == kFMaxDim) {
 #if GFIMU_AVX_KERNELS
-  if (vector_kernels()) return avx::cholesky_columns(S, L, std::make_integer_sequence<int, kZDim>{});
+    if (vector_kernels()) return avx::ldl_columns(S, L, A, kCols);
 #endif
-  return cholesky(S, L);
+    return ldl_columns(S, L, A, kCols);
+  } else {
+    (void)A;
+#if GFIMU_AVX_KERNELS
+    if (vector_kernels()) return avx::cholesky_columns(S, L, kCols);
+#endif
+    return cholesky(S, L);
+  }
 }
 
 template <int D>
@@ -711,12 +778,12 @@ bool Ukf<N, D>::update(const YVec& y) {
     eps_dw_ = std::max(edw / 3.0 * noise_scale_dw(), 1.0 + (eps_dw_ - 1.0) * decay);
   }
   ZMat& L = L_;
-  if (!factor(S, L)) {
+  if (!factor<D>(S, L, A_ldl_)) {
     ++counters_.cholesky_recoveries;
     clean = false;
     symmetrise(S);
     S += Rz_;  // the measurement noise alone is positive definite
-    if (!factor(S, L)) {
+    if (!factor<D>(S, L, A_ldl_)) {
       reset_from(y);
       return false;
     }

@@ -163,6 +163,7 @@ class Ukf {
   ProjMat proj_;   // Rz A^T R^-1: zhat = proj_ (y - a_o)
   ZMat Rz_;        // (A^T R^-1 A)^-1
   ZMat L_ = ZMat::Zero();  // the update's factor of Pzz + Rz: its strictly upper triangle stays 0
+  ZMat A_ldl_ = ZMat::Zero();  // the 12-state factor's scratch: its columns before scaling
   FilterConfig cfg_;
   double lambda_ = 0.0, wc0_ = 0.0, wi_ = 0.0, gamma2_ = 0.0;
 
