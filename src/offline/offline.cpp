@@ -18,11 +18,10 @@ namespace gfimu {
 
 namespace {
 
-// Replay is pipelined over two threads (the estimator costs about as much as parsing,
-// annotating and formatting together): the calling thread parses rows into a ring of
-// batches and annotates and formats the estimates that come back, a worker runs the
-// estimator. Batches go around in order, counted by parsed >= estimated >= written,
-// parsed - written <= kSlots.
+// Replay is pipelined over two threads (the estimator and its annotation cost about as
+// much as parsing and formatting together): the calling thread parses rows into a ring of
+// batches and formats the estimates that come back, a worker runs the estimator. Batches
+// go around in order, counted by parsed >= estimated >= written, parsed - written <= kSlots.
 constexpr size_t kBatchRows = 1024;
 constexpr std::uint64_t kSlots = 8;
 constexpr std::uint64_t kEndBit = 1ull << 63;  // in Pipeline::parsed: no more batches will come
@@ -90,11 +89,9 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
     est->set_recording(true);
     if (opt.lag > 0.0) sm.fixed.emplace(opt.lag, FixedLagSmoother::max_lag_for(opt.lag));
   }
-  // Without smoothing, the sign confidence and the orientation are worked out on this
-  // (the formatting) thread, as each batch comes back, which evens out the two threads'
-  // work with the default model (docs/performance.md, "Both replay threads, session 8").
-  StateAnnotator annotator(cfg.filter);
-  est->set_annotation(opt.smooth);
+  // The sign confidence and the orientation are worked out in step(), on the estimation
+  // thread: with the 12-state factor of session 9 that evens out the two threads' work
+  // (docs/performance.md, "The replay's two threads balanced again, session 9").
 
   Pipeline pl;
   for (auto& b : pl.slots) {
@@ -151,10 +148,7 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
       if (written < done) {  // annotate and format what the estimator finished
         Batch& b = pl.slots[written % kSlots];
         if (!opt.smooth) {
-          for (size_t i = 0; i < b.rows; ++i) {
-            annotator.annotate(b.out[i]);
-            writer.write(b.out[i]);
-          }
+          for (size_t i = 0; i < b.rows; ++i) writer.write(b.out[i]);
         }
         ++written;
         continue;
