@@ -189,13 +189,23 @@ TEST_CASE("estimate CSV: contract columns read back exactly, the others to 10 si
   std::mt19937_64 rng(7);
   std::uniform_real_distribution<double> mant(-1.0, 1.0);
   std::uniform_int_distribution<int> ex(-16, 18);
-  const std::vector<double> special = {0.0, -0.0, 1.0, -1.0, 9.9999999995, 0.99999999995, 9.99999999949,
-                                       1e-13, -1e-13, 9.99e-14, 1e16, -1e16, 123456789012345.0, 5e-324, 1.7e308};
+  std::vector<double> special = {0.0, -0.0, 1.0, -1.0, 9.9999999995, 0.99999999995, 9.99999999949,
+                                 1e-13, -1e-13, 9.99e-14, 1e16, -1e16, 123456789012345.0, 5e-324, 1.7e308};
+  // Either side of each power of ten and of each power of two in range: put_sd takes the
+  // decimal exponent from the binary one's octave (log_csv.cpp, kSdOctaves).
+  for (int k = -13; k <= 15; ++k) {
+    special.push_back(std::nextafter(std::pow(10.0, k), 0.0));
+    special.push_back(std::pow(10.0, k));
+  }
+  for (int b = -44; b <= 53; b += 7) {
+    special.push_back(std::nextafter(std::ldexp(1.0, b), 0.0));
+    special.push_back(-std::ldexp(1.0, b));
+  }
   std::vector<State> rows;
   for (int r = 0; r < 400; ++r) {
     State s;
     auto next = [&](int k) { return k < static_cast<int>(special.size()) ? special[static_cast<size_t>(k)] : mant(rng) * std::pow(10.0, ex(rng)); };
-    int k = r * 32 % 97;  // cycles through the special values, then random ones
+    int k = r * 32 % 211;  // cycles through the special values, then random ones
     s.t = 0.001 * r + mant(rng) * 1e-7;
     for (int i = 0; i < 9; ++i) s.x(i) = next(k++);
     for (int i = 0; i < 9; ++i) s.std(i) = next(k++);

@@ -6,10 +6,12 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <array>
 #include <cerrno>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <limits>
 
 namespace gfimu {
 
@@ -308,6 +310,55 @@ namespace {
 // replay's). Magnitudes outside [1e-13, 1e16) take to_chars; zeros and negative values
 // stay on the fast path.
 constexpr int kSdDigits = 10;  // the digit stores below write exactly 10
+
+// The decimal exponent e of v in [1e-13, 1e16): for v >= 1 the largest e <= 15 with
+// v >= 10^e; below 1 the largest e >= -13 with v 10^-e >= 1, that product rounded (both
+// tests monotone in e and in v). This walk defines e; put_sd takes it from kSdOctaves.
+constexpr int sd_exponent_walk(double v) {
+  int e = 0;
+  if (v >= 1.0) {
+    while (e < 15 && v >= kPow10[e + 1]) ++e;
+  } else {
+    while (e > -13 && !(v * kPow10[-e] >= 1.0)) --e;
+  }
+  return e;
+}
+
+// An octave [2^b, 2^(b+1)) holds at most one power of ten, so over it e is the walk's e0
+// at 2^b or e0 + 1, and the walk's next test decides which: v mul >= thr (mul = 1 for
+// v >= 1, where the product is exact; thr = inf where e0 is already the largest).
+struct SdOctave {
+  double mul, thr;
+  int e0;
+};
+constexpr int kSdOctaveMin = -44, kSdOctaveMax = 53;  // the octaves of [1e-13, 1e16)
+constexpr auto kSdOctaves = [] {
+  std::array<SdOctave, kSdOctaveMax - kSdOctaveMin + 1> t{};
+  for (int b = kSdOctaveMin; b <= kSdOctaveMax; ++b) {
+    double v = 1.0;  // 2^b, exactly
+    for (int i = 0; i < b; ++i) v *= 2.0;
+    for (int i = 0; i > b; --i) v *= 0.5;
+    const int e = sd_exponent_walk(v);
+    SdOctave& o = t[static_cast<size_t>(b - kSdOctaveMin)];
+    o.e0 = e;
+    if (b >= 0) {
+      o.mul = 1.0;
+      o.thr = e < 15 ? kPow10[e + 1] : std::numeric_limits<double>::infinity();
+    } else {
+      o.mul = kPow10[-(e + 1)];  // e <= -1 below 1
+      o.thr = 1.0;
+    }
+  }
+  return t;
+}();
+
+// A value (standard deviation, probability, quaternion, angle) with 10 significant digits
+// in scientific notation, the form of to_chars(scientific, 9), without its cost: one
+// correctly rounded scaling by an exact power of ten, so the last digit can differ from
+// correct rounding only when the value lies within an ulp of a half (relative error below
+// 6e-10 either way, inside the 1e-9 to which the daemon's output is compared with
+// replay's). Magnitudes outside [1e-13, 1e16) take to_chars; zeros and negative values
+// stay on the fast path.
 char* put_sd(char* p, double v) {
   constexpr long long kLo = 1000000000LL, kHi = 10000000000LL;  // 10^(digits-1), 10^digits
   if (v == 0.0) {  // both zeros, as to_chars writes them
@@ -320,23 +371,12 @@ char* put_sd(char* p, double v) {
     v = -v;
   }
   if (!(v >= 1e-13 && v < 1e16)) return std::to_chars(p, p + 32, v, std::chars_format::scientific, kSdDigits - 1).ptr;
-  // Decimal exponent e: for v >= 1 the largest e <= 15 with v >= 10^e; below 1 the largest
-  // e >= -13 with v 10^-e >= 1 (both tests monotone in e). A first guess from the binary
-  // exponent (log10 2 ~ 1233/4096, at most one off) is walked to the boundary by the same
-  // tests, so e is exactly what a walk from 0 would give.
+  // e without a walk or a branch: v lies in the octave of its binary exponent, in
+  // [-44, 53] for these magnitudes (1e-13 > 2^-44, 1e16 < 2^54).
   std::uint64_t bits;
   std::memcpy(&bits, &v, sizeof bits);
-  int e = ((static_cast<int>((bits >> 52) & 0x7ff) - 1023) * 1233) >> 12;
-  if (v >= 1.0) {
-    e = std::clamp(e, 0, 15);
-    while (e < 15 && v >= kPow10[e + 1]) ++e;
-    while (e > 0 && v < kPow10[e]) --e;
-  } else {
-    const auto at_least_one = [v](int ex) { return v * kPow10[-ex] >= 1.0; };
-    e = std::clamp(e, -13, 0);
-    while (e < 0 && at_least_one(e + 1)) ++e;
-    while (e > -13 && !at_least_one(e)) --e;
-  }
+  const SdOctave& o = kSdOctaves[((bits >> 52) & 0x7ff) - (1023 + kSdOctaveMin)];
+  int e = o.e0 + (v * o.mul >= o.thr ? 1 : 0);
   const auto scaled = [v](int ex) {  // v * 10^(digits - 1 - ex), rounded once, half away from 0
     const int k = kSdDigits - 1 - ex;
     const double x = k >= 0 ? v * kPow10[k] : v / kPow10[-k];
