@@ -5,6 +5,10 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 #include <algorithm>
 #include <array>
 #include <cerrno>
@@ -25,12 +29,47 @@ constexpr size_t kBlock = 1 << 20;
 constexpr double kPow10[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8,  1e9,  1e10, 1e11,
                              1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
 
+constexpr std::uint64_t kPow10u[] = {1ULL, 10ULL, 100ULL, 1000ULL, 10000ULL, 100000ULL, 1000000ULL, 10000000ULL,
+                                     100000000ULL, 1000000000ULL, 10000000000ULL, 100000000000ULL,
+                                     1000000000000ULL, 10000000000000ULL, 100000000000000ULL, 1000000000000000ULL};
+
 // A run of digits at p, accumulated into m; returns its length.
 int scan_digits(const char*& p, const char* end, std::uint64_t& m) {
   const char* const d0 = p;
   while (p < end && static_cast<unsigned>(*p - '0') < 10u) m = m * 10 + static_cast<unsigned>(*p++ - '0');
   return static_cast<int>(p - d0);
 }
+
+#if defined(__SSE2__)
+// The length (up to 16) of the run of digits at p, p < end, in one 16-byte load: the bytes
+// from end on count as non-digits. The load may reach 16 bytes past p, into the block's
+// spare bytes (LogReader::kPad).
+int digit_run(const char* p, const char* end) {
+  const __m128i x = _mm_sub_epi8(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p)), _mm_set1_epi8('0'));
+  const __m128i digit = _mm_cmpeq_epi8(_mm_max_epu8(x, _mm_set1_epi8(9)), _mm_set1_epi8(9));  // x <= 9
+  unsigned stop = ~static_cast<unsigned>(_mm_movemask_epi8(digit)) & 0xffffu;
+  const auto avail = end - p;
+  if (avail < 16) stop |= 0xffffu << avail;
+  return __builtin_ctz(stop | 0x10000u);
+}
+
+// The value of the n digits (1 <= n <= 15) that end at q: one 16-byte load ending there
+// (it may reach 15 bytes before the line, into the block's spare bytes), the bytes before
+// the run zeroed, then pairs, quads and halves of eight by multiply-adds (10, 100, 10^4).
+std::uint64_t digits_value(const char* q, int n) {
+  __m128i x = _mm_sub_epi8(_mm_loadu_si128(reinterpret_cast<const __m128i*>(q - 16)), _mm_set1_epi8('0'));
+  const __m128i lane = _mm_setr_epi8(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  x = _mm_and_si128(x, _mm_cmpgt_epi8(lane, _mm_set1_epi8(static_cast<char>(15 - n))));
+  const __m128i zero = _mm_setzero_si128();
+  const __m128i ten = _mm_setr_epi16(10, 1, 10, 1, 10, 1, 10, 1);
+  const __m128i pairs = _mm_packs_epi32(_mm_madd_epi16(_mm_unpacklo_epi8(x, zero), ten),
+                                        _mm_madd_epi16(_mm_unpackhi_epi8(x, zero), ten));  // <= 99
+  const __m128i quads = _mm_madd_epi16(pairs, _mm_setr_epi16(100, 1, 100, 1, 100, 1, 100, 1));  // <= 9999
+  const __m128i eights = _mm_madd_epi16(_mm_packs_epi32(quads, quads), _mm_setr_epi16(10000, 1, 10000, 1, 0, 0, 0, 0));
+  const auto both = static_cast<std::uint64_t>(_mm_cvtsi128_si64(eights));
+  return (both & 0xffffffffu) * 100000000u + (both >> 32);
+}
+#endif
 
 // The common case of a log field, [spaces][-]digits[.digits][spaces or CR] with at most 19
 // digits and a mantissa below 2^53, in one pass that also finds the field's end (the ','
@@ -49,7 +88,19 @@ const char* scan_field(const char* p, const char* end, double& out) {
   int frac = 0;
   if (p < end && *p == '.') {
     ++p;
+#if defined(__SSE2__)
+    // The decimals without a loop (whose exit, after 8 to 10 of them, mispredicts).
+    const int n = p < end ? digit_run(p, end) : 0;
+    if (n > 0 && n < 16) {
+      m = m * kPow10u[n] + digits_value(p + n, n);  // wraps only where ni + frac > 19, refused below
+      p += n;
+      frac = n;
+    } else {
+      frac = scan_digits(p, end, m);
+    }
+#else
     frac = scan_digits(p, end, m);
+#endif
     if (frac == 0) return nullptr;
   }
   if (ni + frac > 19 || m > (std::uint64_t{1} << 53)) return nullptr;  // also frac <= 19 < 22
@@ -68,7 +119,7 @@ std::string_view trim(std::string_view s) {
 }  // namespace
 
 LogReader::LogReader(std::string path, const std::vector<std::string>& names, bool require_ref)
-    : path_(std::move(path)), buf_(kBlock), n_sensors_(names.size()) {
+    : path_(std::move(path)), buf_(kBlock + 2 * kPad), n_sensors_(names.size()) {
   fd_ = ::open(path_.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd_ < 0) throw LogError(path_ + ": cannot open log: " + std::strerror(errno));
   std::string_view line;
@@ -147,13 +198,13 @@ void LogReader::fail_column(size_t col, const std::string& why) const {
 
 void LogReader::fill() {
   if (begin_ > 0) {
-    std::memmove(buf_.data(), buf_.data() + begin_, end_ - begin_);
+    std::memmove(data(), data() + begin_, end_ - begin_);
     end_ -= begin_;
     begin_ = 0;
   }
-  if (end_ == buf_.size()) buf_.resize(buf_.size() * 2);  // a very long line
+  if (end_ == capacity()) buf_.resize(2 * capacity() + 2 * kPad);  // a very long line
   for (;;) {
-    const ssize_t n = ::read(fd_, buf_.data() + end_, buf_.size() - end_);
+    const ssize_t n = ::read(fd_, data() + end_, capacity() - end_);
     if (n < 0) {
       if (errno == EINTR) continue;
       throw LogError(path_ + ": read error: " + std::strerror(errno));
@@ -166,7 +217,7 @@ void LogReader::fill() {
 
 bool LogReader::next_line(std::string_view& line) {
   for (;;) {
-    const char* b = buf_.data() + begin_;
+    const char* b = data() + begin_;
     const void* nl = std::memchr(b, '\n', end_ - begin_);
     if (nl) {
       const size_t len = static_cast<size_t>(static_cast<const char*>(nl) - b);

@@ -61,8 +61,13 @@ class LogReader {
 
   std::string path_;
   int fd_ = -1;
+  // The block read from the file, at buf_.data() + kPad: kPad spare bytes either side let
+  // the field scanner load 16 bytes around any position of a line (log_csv.cpp).
+  static constexpr size_t kPad = 16;
+  char* data() { return buf_.data() + kPad; }
+  size_t capacity() const { return buf_.size() - 2 * kPad; }
   std::vector<char> buf_;
-  size_t begin_ = 0, end_ = 0;
+  size_t begin_ = 0, end_ = 0;  // the unread bytes, data() + [begin_, end_)
   bool eof_ = false;
   std::uint64_t line_ = 0;
   std::uint64_t header_line_ = 0;
