@@ -417,11 +417,11 @@ char* put_sd(char* p, double v) {
     std::memcpy(p, "0.000000000e+00", 15);
     return p + 15;
   }
-  if (v < 0.0 && v > -1e16) {  // quaternion, angles, ... : the sign, then the magnitude
-    *p++ = '-';
-    v = -v;
-  }
-  if (!(v >= 1e-13 && v < 1e16)) return std::to_chars(p, p + 32, v, std::chars_format::scientific, kSdDigits - 1).ptr;
+  const double mag = std::fabs(v);
+  if (!(mag >= 1e-13 && mag < 1e16)) return std::to_chars(p, p + 32, v, std::chars_format::scientific, kSdDigits - 1).ptr;
+  *p = '-';  // quaternion, angles, ... : the sign without a branch (half of them are negative)
+  p += v < 0.0 ? 1 : 0;
+  v = mag;
   // e without a walk or a branch: v lies in the octave of its binary exponent, in
   // [-44, 53] for these magnitudes (1e-13 > 2^-44, 1e16 < 2^54).
   std::uint64_t bits;

@@ -157,7 +157,8 @@ char* write_shortest(char* p, double v) {
   // Normal and below 2^53 (biased exponent 1 .. 1075); the rest keeps to_chars, whose
   // fixed notation of large whole numbers prints their exact value.
   if (be == 0 || be > 1075) return std::to_chars(p, p + 32, v).ptr;
-  if (bits >> 63) *p++ = '-';
+  *p = '-';  // the sign without a branch (half the values are negative)
+  p += bits >> 63;
   constexpr u64 kCMin = u64{1} << 52;
   const u64 c = kCMin | (bits & (kCMin - 1));
   const int q = be - 1075;  // v = c 2^q, -1074 <= q <= 0
