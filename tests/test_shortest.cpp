@@ -100,3 +100,25 @@ TEST_CASE("write_shortest writes what std::to_chars writes", "[io][shortest]") {
   CHECK(cmp.checked > 0);
   CHECK(cmp.wrong == 0);
 }
+
+TEST_CASE("put8_digits writes the 8 digits of every 4-digit half", "[io][shortest]") {
+  // Each half (x / 10^4, x % 10^4) goes through its own four lanes with the same
+  // constants, so every value of both halves is covered: h with l = h and l = 9999 - h,
+  // then random x.
+  const auto check = [](std::uint32_t x) {
+    char got[8], want[8];
+    gfimu::put8_digits(got, x);
+    std::uint32_t r = x;
+    for (int i = 7; i >= 0; --i, r /= 10) want[i] = static_cast<char>('0' + r % 10);
+    return std::memcmp(got, want, 8) == 0;
+  };
+  int bad = 0;
+  for (std::uint32_t h = 0; h < 10000; ++h) {
+    bad += check(h * 10000 + h) ? 0 : 1;
+    bad += check(h * 10000 + (9999 - h)) ? 0 : 1;
+  }
+  std::mt19937_64 rng(11);
+  std::uniform_int_distribution<std::uint32_t> any(0, 99999999);
+  for (int i = 0; i < 200000; ++i) bad += check(any(rng)) ? 0 : 1;
+  REQUIRE(bad == 0);
+}

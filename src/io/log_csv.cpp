@@ -439,20 +439,14 @@ char* put_sd(char* p, double v) {
   if (m >= kHi && e < 15) m = scaled(++e);
   if (m < kLo && e > -13) m = scaled(--e);
   if (m >= kHi || m < kLo) return std::to_chars(p, p + 32, v, std::chars_format::scientific, kSdDigits - 1).ptr;
-  // d.ddddddddd: the first digit, the point, then 9 digits as 4 + 5 in 32-bit arithmetic,
-  // two at a time, stored where they belong (a copy from a scratch buffer of such small
-  // stores would stall on store-to-load forwarding).
+  // d.ddddddddd: the first two digits around the point, then the other eight at once,
+  // stored where they belong.
   const auto um = static_cast<std::uint64_t>(m);
-  const auto rest = static_cast<std::uint32_t>(um % 1000000000);
-  p[0] = static_cast<char>('0' + um / 1000000000);
+  const auto top = static_cast<std::uint32_t>(um / 100000000);  // 10 .. 99
+  p[0] = static_cast<char>('0' + top / 10);
   p[1] = '.';
-  const std::uint32_t a = rest / 100000, b = rest % 100000;  // 4 and 5 digits
-  std::memcpy(p + 2, kDigitPairs + 2 * (a / 100), 2);
-  std::memcpy(p + 4, kDigitPairs + 2 * (a % 100), 2);
-  const std::uint32_t b1 = b / 1000, b2 = b % 1000;
-  std::memcpy(p + 6, kDigitPairs + 2 * b1, 2);
-  p[8] = static_cast<char>('0' + b2 / 100);
-  std::memcpy(p + 9, kDigitPairs + 2 * (b2 % 100), 2);
+  p[2] = static_cast<char>('0' + top % 10);
+  put8_digits(p + 3, static_cast<std::uint32_t>(um % 100000000));
   p += 1 + kSdDigits;
   *p++ = 'e';
   *p++ = e < 0 ? '-' : '+';

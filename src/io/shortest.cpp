@@ -71,21 +71,14 @@ constexpr u64 kPow10[] = {1ULL,
                           1000000000000000000ULL};
 
 // The 17 decimal digits of f < 10^17, leading zeros included, at d[0..17): three
-// independent parts (1 + 8 + 8 digits) in 32-bit arithmetic, two digits at a time, with
-// no branch. (Storing the digits where they belong instead, in loops of variable length
-// that avoid the copy below, measured slower: the loop exits mispredict.)
+// independent parts (1 + 8 + 8 digits), with no branch. (Storing the digits where they
+// belong instead, in loops of variable length that avoid the copy below, measured slower:
+// the loop exits mispredict.)
 void put17(char* d, u64 f) {
-  const auto put8 = [](char* q, std::uint32_t x) {
-    const std::uint32_t hi = x / 10000, lo = x % 10000;
-    std::memcpy(q, kDigitPairs + 2 * (hi / 100), 2);
-    std::memcpy(q + 2, kDigitPairs + 2 * (hi % 100), 2);
-    std::memcpy(q + 4, kDigitPairs + 2 * (lo / 100), 2);
-    std::memcpy(q + 6, kDigitPairs + 2 * (lo % 100), 2);
-  };
   const u64 top = f / 100000000;
   d[0] = static_cast<char>('0' + top / 100000000);
-  put8(d + 1, static_cast<std::uint32_t>(top % 100000000));
-  put8(d + 9, static_cast<std::uint32_t>(f % 100000000));
+  put8_digits(d + 1, static_cast<std::uint32_t>(top % 100000000));
+  put8_digits(d + 9, static_cast<std::uint32_t>(f % 100000000));
 }
 
 // f 10^e with the trailing zeros of f moved into e.

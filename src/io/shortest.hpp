@@ -5,6 +5,13 @@
 // ten such numbers a row; docs/performance.md, "Offline replay".
 #pragma once
 
+#include <cstdint>
+#include <cstring>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 namespace gfimu {
 
 // Writes v at p and returns the end; p needs room for 32 characters (the longest result,
@@ -19,5 +26,31 @@ inline constexpr char kDigitPairs[] =
     "00010203040506070809101112131415161718192021222324252627282930313233343536373839"
     "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
     "8081828384858687888990919293949596979899";
+
+// The 8 decimal digits of x < 10^8, leading zeros included, at q[0..8). With SSE2 all
+// eight at once: x = 10^4 h + l, h and l each spread over four 16-bit lanes, which two
+// multiply-highs turn into floor(h / 10^3), floor(h / 10^2), floor(h / 10), h (and the same
+// of l); each digit is then q_k - 10 q_(k-1). The constants M and s of
+// floor(floor(4h M / 2^16) 2^(16-s) / 2^16) = floor(h / d) were found by an exhaustive
+// search over h < 10^4 (d = 1000: 8389, 9; 100: 5243, 5; 10: 3277, 1; 1: 32768, 1), and
+// tests/test_shortest.cpp checks every x.
+inline void put8_digits(char* q, std::uint32_t x) {
+  const std::uint32_t h = x / 10000, l = x % 10000;
+#if defined(__SSE2__)
+  const auto hs = static_cast<short>(h << 2), ls = static_cast<short>(l << 2);
+  const __m128i v = _mm_set_epi16(ls, ls, ls, ls, hs, hs, hs, hs);  // lanes 0-3 h, 4-7 l
+  constexpr short kTop = static_cast<short>(0x8000);
+  const __m128i quot = _mm_mulhi_epu16(_mm_mulhi_epu16(v, _mm_setr_epi16(8389, 5243, 3277, kTop, 8389, 5243, 3277, kTop)),
+                                       _mm_setr_epi16(1 << 7, 1 << 11, kTop, kTop, 1 << 7, 1 << 11, kTop, kTop));
+  const __m128i tens = _mm_mullo_epi16(_mm_slli_epi64(quot, 16), _mm_set1_epi16(10));  // 10 q_(k-1), 0 for k = 0
+  const __m128i digits = _mm_sub_epi16(quot, tens);
+  _mm_storel_epi64(reinterpret_cast<__m128i*>(q), _mm_add_epi8(_mm_packus_epi16(digits, digits), _mm_set1_epi8('0')));
+#else
+  std::memcpy(q, kDigitPairs + 2 * (h / 100), 2);
+  std::memcpy(q + 2, kDigitPairs + 2 * (h % 100), 2);
+  std::memcpy(q + 4, kDigitPairs + 2 * (l / 100), 2);
+  std::memcpy(q + 6, kDigitPairs + 2 * (l % 100), 2);
+#endif
+}
 
 }  // namespace gfimu
