@@ -301,19 +301,75 @@ __attribute__((target("avx"))) void subtract_gram_column(const BMat<D>& B, Eigen
     gram_add(r, t6, t9);
     gram_add(g, l, r);
   }
-  alignas(32) double col[D];
-  for (int v = 0; v < G::kVecs; ++v) _mm256_store_pd(col + 4 * v, g.v[v]);
-  for (int r = 0; r < G::kRest; ++r) col[4 * G::kVecs + r] = g.r[r];
-  for (int i = J; i < D; ++i) {
-    P(i, J) -= col[i - G::kStart];
-    P(J, i) = P(i, J);
+  if constexpr (D == kFMaxDim) {
+    // Whole segments of the column (kRest = 0): the rows above J subtract 0 and keep their
+    // value, which subtract_gram's mirror then overwrites.
+    static_assert(G::kRest == 0);
+    g.v[0] = _mm256_blend_pd(g.v[0], _mm256_setzero_pd(), (1 << (J - G::kStart)) - 1);
+    for (int v = 0; v < G::kVecs; ++v) {
+      double* pv = &P(G::kStart + 4 * v, J);
+      _mm256_storeu_pd(pv, _mm256_sub_pd(_mm256_loadu_pd(pv), g.v[v]));
+    }
+  } else {
+    alignas(32) double col[D];
+    for (int v = 0; v < G::kVecs; ++v) _mm256_store_pd(col + 4 * v, g.v[v]);
+    for (int r = 0; r < G::kRest; ++r) col[4 * G::kVecs + r] = g.r[r];
+    for (int i = J; i < D; ++i) {
+      P(i, J) -= col[i - G::kStart];
+      P(J, i) = P(i, J);
+    }
   }
+}
+
+// The 4 x 4 block whose columns are a, b, c, d becomes its transpose (a, b, c, d its rows).
+__attribute__((target("avx"))) inline void transpose4(V& a, V& b, V& c, V& d) {
+  const V t0 = _mm256_unpacklo_pd(a, b), t1 = _mm256_unpackhi_pd(a, b);  // a0 b0 a2 b2, a1 b1 a3 b3
+  const V t2 = _mm256_unpacklo_pd(c, d), t3 = _mm256_unpackhi_pd(c, d);  // c0 d0 c2 d2, c1 d1 c3 d3
+  a = _mm256_permute2f128_pd(t0, t2, 0x20);
+  b = _mm256_permute2f128_pd(t1, t3, 0x20);
+  c = _mm256_permute2f128_pd(t0, t2, 0x31);
+  d = _mm256_permute2f128_pd(t1, t3, 0x31);
+}
+
+// mirror_lower() of a 12 x 12 P by 4 x 4 blocks: each block below the diagonal is
+// transposed into its mirror above; a diagonal block takes its entries above the diagonal
+// from its own transpose, column by column (a blend). Copies only, so the same result.
+__attribute__((target("avx"))) inline void mirror_lower12(Eigen::Matrix<double, kFMaxDim, kFMaxDim>& P) {
+  double* const p = P.data();
+  const auto at = [p](int row, int col) { return p + kFMaxDim * col + row; };
+  for (int bj = 0; bj < kFMaxDim; bj += 4) {
+    for (int bi = bj; bi < kFMaxDim; bi += 4) {
+      V c[4], orig[4];
+      for (int k = 0; k < 4; ++k) c[k] = orig[k] = _mm256_loadu_pd(at(bi, bj + k));
+      transpose4(c[0], c[1], c[2], c[3]);  // c[k]: row bi + k of the block, i.e. column bi + k above
+      if (bi != bj) {
+        for (int k = 0; k < 4; ++k) _mm256_storeu_pd(at(bj, bi + k), c[k]);
+      } else {
+        _mm256_storeu_pd(at(bj, bj + 1), _mm256_blend_pd(orig[1], c[1], 0x1));
+        _mm256_storeu_pd(at(bj, bj + 2), _mm256_blend_pd(orig[2], c[2], 0x3));
+        _mm256_storeu_pd(at(bj, bj + 3), _mm256_blend_pd(orig[3], c[3], 0x7));
+      }
+    }
+  }
+}
+
+// all_finite() of a 12 x 12 matrix, four entries at a time (the same test: the sum of
+// 0 * v is 0 exactly when every v is finite).
+__attribute__((target("avx"))) inline bool all_finite12(const Eigen::Matrix<double, kFMaxDim, kFMaxDim>& P) {
+  const double* const p = P.data();
+  const V zero = _mm256_setzero_pd();
+  V acc = zero;
+  for (int i = 0; i < kFMaxDim * kFMaxDim; i += 4) acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_loadu_pd(p + i), zero));
+  alignas(32) double s[4];
+  _mm256_store_pd(s, acc);
+  return (s[0] + s[1]) + (s[2] + s[3]) == 0.0;
 }
 
 template <int D, int... J>
 __attribute__((target("avx"))) void subtract_gram(const BMat<D>& B, Eigen::Matrix<double, D, D>& P,
                                                   std::integer_sequence<int, J...>) {
   (subtract_gram_column<J, D>(B, P), ...);
+  if constexpr (D == kFMaxDim) mirror_lower12(P);
 }
 }  // namespace avx
 
@@ -405,6 +461,27 @@ void mirror_lower(Mat& P) {
 template <typename M>
 bool all_finite(const M& m) {
   return (m.array() * 0.0).sum() == 0.0;
+}
+
+// mirror_lower() and all_finite() of the filter's P, by the AVX kernels where it is 12 x 12.
+template <typename Mat>
+void mirror_cov(Mat& P) {
+#if GFIMU_AVX_KERNELS
+  if constexpr (std::is_same_v<Mat, Eigen::Matrix<double, kFMaxDim, kFMaxDim>>) {
+    if (vector_kernels()) return avx::mirror_lower12(P);
+  }
+#endif
+  mirror_lower(P);
+}
+
+template <typename Mat>
+bool finite_cov(const Mat& P) {
+#if GFIMU_AVX_KERNELS
+  if constexpr (std::is_same_v<Mat, Eigen::Matrix<double, kFMaxDim, kFMaxDim>>) {
+    if (vector_kernels()) return avx::all_finite12(P);
+  }
+#endif
+  return all_finite(P);
 }
 
 // chol(A) of a 3x3 symmetric matrix: the operations of Eigen's LLT<Matrix3d>
@@ -636,7 +713,7 @@ void Ukf<N, D>::predict(double dt) {
       P_(kFA + i, kFL + i) += ql;
       P_(kFL + i, kFA + i) += ql;
     }
-    mirror_lower(P_);  // the lower triangle formed above
+    mirror_cov(P_);  // the lower triangle formed above
   } else {
     symmetrise(P_);
   }
@@ -803,7 +880,7 @@ bool Ukf<N, D>::update(const YVec& y) {
   downdate<D>(B, P_);
   nis_ = B.col(D).squaredNorm();
 
-  if (!all_finite(x_) || !all_finite(P_) || !std::isfinite(nis_)) {
+  if (!all_finite(x_) || !finite_cov(P_) || !std::isfinite(nis_)) {
     reset_from(y);
     nis_ = 0.0;
     return false;
