@@ -365,6 +365,49 @@ __attribute__((target("avx"))) inline bool all_finite12(const Eigen::Matrix<doub
   return (s[0] + s[1]) + (s[2] + s[3]) == 0.0;
 }
 
+// zhat = proj (y - a_o) for N = 12 (12 x 12, column-major): the sums in the order of
+// Eigen's coefficient-based product (lazyProduct), column by column from the first
+// product, four rows at a time.
+__attribute__((target("avx"))) inline void project12(const double* proj, const double* y, const double* offset,
+                                                     double* zhat) {
+  V acc[3];
+  for (int j = 0; j < 12; ++j) {
+    const V r = _mm256_set1_pd(y[j] - offset[j]);
+    for (int v = 0; v < 3; ++v) {
+      const V t = _mm256_mul_pd(_mm256_loadu_pd(proj + 12 * j + 4 * v), r);
+      acc[v] = j == 0 ? t : _mm256_add_pd(t, acc[v]);
+    }
+  }
+  for (int v = 0; v < 3; ++v) _mm256_storeu_pd(zhat + 4 * v, acc[v]);
+}
+
+// x += B_x^T b_nu for 12 states: dx from zero, B's rows added in order, then x + dx.
+__attribute__((target("avx"))) inline void add_gain12(const BMat<kFMaxDim>& B, double* x) {
+  V dx[3] = {_mm256_setzero_pd(), _mm256_setzero_pd(), _mm256_setzero_pd()};
+  for (int k = 0; k < kZDim; ++k) {
+    const V b = _mm256_set1_pd(B(k, kFMaxDim));
+    for (int v = 0; v < 3; ++v) dx[v] = _mm256_add_pd(dx[v], _mm256_mul_pd(_mm256_loadu_pd(&B(k, 4 * v)), b));
+  }
+  for (int v = 0; v < 3; ++v) _mm256_storeu_pd(x + 4 * v, _mm256_add_pd(_mm256_loadu_pd(x + 4 * v), dx[v]));
+}
+
+// Pqq += Rc Rm^T (6 x 4 by 4 x 6): each entry's four products summed in order from the
+// first, then added to Pqq, as Eigen's lazyProduct; rows 0-3 and 4-5 of each column.
+__attribute__((target("avx"))) inline void add_rank4(const Eigen::Matrix<double, 6, 4>& Rc,
+                                                     const Eigen::Matrix<double, 6, 4>& Rm,
+                                                     Eigen::Matrix<double, 6, 6>& Pqq) {
+  for (int j = 0; j < 6; ++j) {
+    V hi = _mm256_mul_pd(_mm256_loadu_pd(&Rc(0, 0)), _mm256_set1_pd(Rm(j, 0)));
+    __m128d lo = _mm_mul_pd(_mm_loadu_pd(&Rc(4, 0)), _mm_set1_pd(Rm(j, 0)));
+    for (int k = 1; k < 4; ++k) {
+      hi = _mm256_add_pd(_mm256_mul_pd(_mm256_loadu_pd(&Rc(0, k)), _mm256_set1_pd(Rm(j, k))), hi);
+      lo = _mm_add_pd(_mm_mul_pd(_mm_loadu_pd(&Rc(4, k)), _mm_set1_pd(Rm(j, k))), lo);
+    }
+    _mm256_storeu_pd(&Pqq(0, j), _mm256_add_pd(_mm256_loadu_pd(&Pqq(0, j)), hi));
+    _mm_storeu_pd(&Pqq(4, j), _mm_add_pd(_mm_loadu_pd(&Pqq(4, j)), lo));
+  }
+}
+
 template <int D, int... J>
 __attribute__((target("avx"))) void subtract_gram(const BMat<D>& B, Eigen::Matrix<double, D, D>& P,
                                                   std::integer_sequence<int, J...>) {
@@ -758,7 +801,19 @@ bool Ukf<N, D>::update(const YVec& y) {
   bool clean = true;
   // Coefficient-based products: for these fixed sizes Eigen's GEMV kernel costs more than
   // the arithmetic (same sums, same order).
+#if GFIMU_AVX_KERNELS
+  if constexpr (N == 12) {
+    if (vector_kernels()) {
+      avx::project12(proj_.data(), y.data(), offset_.data(), zhat_.data());
+    } else {
+      zhat_.noalias() = proj_.lazyProduct(y - offset_);
+    }
+  } else {
+    zhat_.noalias() = proj_.lazyProduct(y - offset_);
+  }
+#else
   zhat_.noalias() = proj_.lazyProduct(y - offset_);
+#endif
 
   // The sigma points are x and x +- gamma L_i, L = chol(P) in the order [w, a, dw]: only
   // L_0..L_2 move w, and their w-block is chol(P_ww).
@@ -819,7 +874,15 @@ bool Ukf<N, D>::update(const YVec& y) {
     for (int i = 0; i < 3; ++i) Rm.col(1 + i) = gamma2_ * quad(Lw.col(i)) - p;
     Rc.col(0) = (wc0_ + static_cast<double>(2 * D - 6) * wi_) * p;
     Rc.template rightCols<3>() = (2.0 * wi_) * Rm.template rightCols<3>();
+#if GFIMU_AVX_KERNELS
+    if (vector_kernels()) {
+      avx::add_rank4(Rc, Rm, Pqq);
+    } else {
+      Pqq.noalias() += Rc.lazyProduct(Rm.transpose());
+    }
+#else
     Pqq.noalias() += Rc.lazyProduct(Rm.transpose());
+#endif
   } else {
     Pqq.noalias() += (wc0_ + static_cast<double>(2 * D - 6) * wi_) * p * p.transpose();
     for (int i = 0; i < 3; ++i) {
@@ -873,9 +936,20 @@ bool Ukf<N, D>::update(const YVec& y) {
   substitute<D>(L, B);
   // x += B_x^T b_nu: each entry's 12 products summed in order from zero, then added to x, as
   // Eigen's column-major GEMV kernel does (GeneralMatrixVector.h), along B's rows at once.
-  FVec dx = FVec::Zero();
-  for (int k = 0; k < kZDim; ++k) dx += B.row(k).template head<D>().transpose() * B(k, D);
-  x_ += dx;
+  const auto add_gain = [&] {
+    FVec dx = FVec::Zero();
+    for (int k = 0; k < kZDim; ++k) dx += B.row(k).template head<D>().transpose() * B(k, D);
+    x_ += dx;
+  };
+#if GFIMU_AVX_KERNELS
+  if (D == kFMaxDim && vector_kernels()) {
+    if constexpr (D == kFMaxDim) avx::add_gain12(B, x_.data());
+  } else {
+    add_gain();
+  }
+#else
+  add_gain();
+#endif
   // P - B_x^T B_x, lower triangle, then mirrored (P stays exactly symmetric).
   downdate<D>(B, P_);
   nis_ = B.col(D).squaredNorm();
