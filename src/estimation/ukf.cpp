@@ -365,6 +365,47 @@ __attribute__((target("avx"))) inline bool all_finite12(const Eigen::Matrix<doub
   return (s[0] + s[1]) + (s[2] + s[3]) == 0.0;
 }
 
+// The 12-state predict's a_B columns of P F^T from row kFrom (Ukf::predict, a_cols): the
+// same expression, written once for T = double and T = four doubles (GCC's vector
+// arithmetic), so that every entry gets its operations in the same order.
+template <typename T>
+__attribute__((target("avx"), always_inline)) inline void a_col_entries(const T (&ca)[3], const T (&cl)[3],
+                                                                      const T (&cw)[3], double pm1, const Vec3& gd,
+                                                                      const Vec3& wd, T (&r)[3]) {
+  const T d0 = ca[0] - cl[0], d1 = ca[1] - cl[1], d2 = ca[2] - cl[2];
+  r[0] = ca[0] + pm1 * cl[0] + (gd.y() * cw[2] - gd.z() * cw[1]) - (wd.y() * d2 - wd.z() * d1);
+  r[1] = ca[1] + pm1 * cl[1] + (gd.z() * cw[0] - gd.x() * cw[2]) - (wd.z() * d0 - wd.x() * d2);
+  r[2] = ca[2] + pm1 * cl[2] + (gd.x() * cw[1] - gd.y() * cw[0]) - (wd.x() * d1 - wd.y() * d0);
+}
+
+template <int kFrom>
+__attribute__((target("avx"))) void a_cols12(const Eigen::Matrix<double, kFMaxDim, kFMaxDim>& P, double pm1,
+                                             const Vec3& gd, const Vec3& wd,
+                                             Eigen::Matrix<double, kFMaxDim - kFrom, 3>& R) {
+  constexpr int kLen = kFMaxDim - kFrom, kVecs = kLen / 4;
+  const auto col = [&P](int c, int row) { return &P(kFrom + row, c); };
+  for (int v = 0; v < kVecs; ++v) {
+    V ca[3], cl[3], cw[3], r[3];
+    for (int k = 0; k < 3; ++k) {
+      ca[k] = _mm256_loadu_pd(col(kFA + k, 4 * v));
+      cl[k] = _mm256_loadu_pd(col(kFL + k, 4 * v));
+      cw[k] = _mm256_loadu_pd(col(kFW + k, 4 * v));
+    }
+    a_col_entries(ca, cl, cw, pm1, gd, wd, r);
+    for (int k = 0; k < 3; ++k) _mm256_storeu_pd(&R(4 * v, k), r[k]);
+  }
+  for (int i = 4 * kVecs; i < kLen; ++i) {
+    double ca[3], cl[3], cw[3], r[3];
+    for (int k = 0; k < 3; ++k) {
+      ca[k] = *col(kFA + k, i);
+      cl[k] = *col(kFL + k, i);
+      cw[k] = *col(kFW + k, i);
+    }
+    a_col_entries(ca, cl, cw, pm1, gd, wd, r);
+    for (int k = 0; k < 3; ++k) R(i, k) = r[k];
+  }
+}
+
 // zhat = proj (y - a_o) for N = 12 (12 x 12, column-major): the sums in the order of
 // Eigen's coefficient-based product (lazyProduct), column by column from the first
 // product, four rows at a time.
@@ -684,14 +725,25 @@ void Ukf<N, D>::predict(double dt) {
       R.col(1) = ca(1) + pm1 * cl(1) + (gd.z() * cw(0) - gd.x() * cw(2)) - (wd.z() * d0 - wd.x() * d2);
       R.col(2) = ca(2) + pm1 * cl(2) + (gd.x() * cw(1) - gd.y() * cw(0)) - (wd.x() * d1 - wd.y() * d0);
     };
+#if GFIMU_AVX_KERNELS
+    const auto a_cols_of = [&](auto from, Eigen::Matrix<double, D - decltype(from)::value, 3>& R) {
+      if (vector_kernels()) {
+        avx::a_cols12<decltype(from)::value>(P_, pm1, gd, wd, R);
+      } else {
+        a_cols(from, R);
+      }
+    };
+#else
+    const auto& a_cols_of = a_cols;
+#endif
     Eigen::Matrix<double, D, 3> Ra;
     Eigen::Matrix<double, D - kFA, 3> Ca;
-    a_cols(std::integral_constant<int, 0>{}, Ra);
+    a_cols_of(std::integral_constant<int, 0>{}, Ra);
     P_.template block<3, 3>(kFW, kFW) += dt * P_.template block<3, 3>(kFDw, kFW);
     P_.template block<3, 3>(kFW, kFDw) += dt * P_.template block<3, 3>(kFDw, kFDw);
     P_.template middleRows<3>(kFA) = Ra.transpose();
     P_.template middleRows<3>(kFL) *= phi;
-    a_cols(std::integral_constant<int, kFA>{}, Ca);
+    a_cols_of(std::integral_constant<int, kFA>{}, Ca);
     P_.template leftCols<3>() += dt * P_.template middleCols<3>(kFDw);
     P_.template block<D - kFA, 3>(kFA, kFA) = Ca;
     P_.template block<3, 3>(kFL, kFL) *= phi;
