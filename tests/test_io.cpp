@@ -88,7 +88,9 @@ TEST_CASE("log CSV: comments, columns in any order, extra columns ignored", "[io
 
 TEST_CASE("log CSV numbers read back bit for bit as std::from_chars reads them", "[io][csv]") {
   // The reader's one-pass scanner takes short decimals itself and everything else to
-  // from_chars: both must give the correctly rounded value of every field's text.
+  // from_chars: both must give the correctly rounded value of every field's text. 1 to 17
+  // decimals (the SSE2 scan takes up to 15), over several 1 MB blocks (whose refills leave
+  // stale bytes past the data), and a last line without its newline.
   TempDir d;
   std::mt19937_64 rng(42);
   std::uniform_real_distribution<double> lg(-12.0, 12.0);
@@ -101,18 +103,22 @@ TEST_CASE("log CSV numbers read back bit for bit as std::from_chars reads them",
       case 2: std::snprintf(buf, sizeof buf, "%.22f", v / 1e6); return std::string(buf);  // over 19 digits
       case 3: return " " + std::to_string(static_cast<long long>(rng() % 100000)) + "\t";
       case 4: std::snprintf(buf, sizeof buf, "%.17g", v); return std::string(buf);
+      case 6: std::snprintf(buf, sizeof buf, "%.*f", 13 + static_cast<int>(rng() % 5), v / 1e4); return std::string(buf);
       default: std::snprintf(buf, sizeof buf, "%.9f", static_cast<double>(rng() % 9007199254740993ULL) / 1e9);
         return std::string(buf);  // mantissas around 2^53
     }
   };
   std::string text = "t,S1,S2,S3,S4,S5,S6,S7,S8,S9,S10,S11,S12\n";
   std::vector<std::vector<std::string>> rows;
-  for (int r = 0; r < 3000; ++r) {
+  constexpr int kRows = 30000;
+  for (int r = 0; r < kRows; ++r) {
     std::vector<std::string> f;
-    for (int c = 0; c < 13; ++c) f.push_back(field(static_cast<int>(rng() % 6)));
+    for (int c = 0; c < 13; ++c) f.push_back(field(static_cast<int>(rng() % 7)));
     for (int c = 0; c < 13; ++c) text += f[static_cast<size_t>(c)] + (c < 12 ? "," : r % 2 ? "\r\n" : "\n");
     rows.push_back(f);
   }
+  while (text.back() == '\n' || text.back() == '\r') text.pop_back();  // no newline after the last line
+  REQUIRE(text.size() > 3 * (1u << 20));
   LogReader reader(d.write("numbers.csv", text), names12());
   LogRow row;
   int checked = 0, wrong = 0;
@@ -130,8 +136,35 @@ TEST_CASE("log CSV numbers read back bit for bit as std::from_chars reads them",
     }
   }
   REQUIRE_FALSE(reader.next(row));
-  CHECK(checked == 3000 * 13);
+  CHECK(checked == kRows * 13);
   CHECK(wrong == 0);
+}
+
+TEST_CASE("log CSV: a last line without a newline ends at the end of the file", "[io][csv]") {
+  // Over 1 MB of long decimals first, so that the last block's bytes after the data are
+  // digits left from earlier ones: the scanner must not read them as part of the field.
+  TempDir d;
+  std::string text = "t,S1,S2,S3,S4,S5,S6,S7,S8,S9,S10,S11,S12\n";
+  const std::string digits = "1.11111111111111";
+  while (text.size() < (3u << 19)) {
+    text += digits;
+    for (int c = 0; c < 12; ++c) text += "," + digits;
+    text += "\n";
+  }
+  // The last line at 17 offsets (a first field of growing length), so that some of them
+  // end where a stale digit follows.
+  for (int k = 0; k < 17; ++k) {
+    const std::string path = d.write("last" + std::to_string(k) + ".csv",
+                                     text + "2.5" + std::string(static_cast<size_t>(k), '0') +
+                                         ",0.25,1.5,1.5,1.5,1.5,1.5,1.5,1.5,1.5,1.5,1.5,3.75");
+    LogReader reader(path, names12());
+    LogRow row, last;
+    while (reader.next(row)) last = row;
+    CAPTURE(k);
+    REQUIRE(last.t == 2.5);
+    REQUIRE(last.y[0] == 0.25);
+    REQUIRE(last.y[11] == 3.75);
+  }
 }
 
 TEST_CASE("log CSV errors name the file, the line and the column", "[io][csv]") {
