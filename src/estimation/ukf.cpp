@@ -34,6 +34,19 @@ Eigen::Matrix3d skew(const Vec3& v) {
   return m;
 }
 
+// Column J of L from acc, its unscaled entries from row kStart on: false if the pivot
+// acc(J - kStart) is not positive.
+template <int J, int kStart, typename Acc>
+bool scale_column(const Acc& acc, ZMat& L) {
+  const double d = acc(J - kStart);
+  if (!(d > 0.0) || !std::isfinite(d)) return false;
+  const double ljj = std::sqrt(d);
+  L(J, J) = ljj;
+  const double inv = 1.0 / ljj;
+  for (int i = J + 1; i < kZDim; ++i) L(i, J) = acc(i - kStart) * inv;
+  return true;
+}
+
 // Lower Cholesky factor of a 12x12 symmetric positive-definite matrix (plain loops: for
 // this size they beat Eigen's blocked LLT). False if a pivot is not positive.
 // Column J is S(:,J) - sum_k L(:,k) L(J,k), k in increasing order: each entry sees the
@@ -45,13 +58,7 @@ bool cholesky_column(const ZMat& S, ZMat& L) {
   constexpr int kStart = J & ~1, kLen = kZDim - kStart;
   Eigen::Matrix<double, kLen, 1> acc = S.col(J).template tail<kLen>();
   for (int k = 0; k < J; ++k) acc -= L.col(k).template tail<kLen>() * L(J, k);
-  const double d = acc(J - kStart);
-  if (!(d > 0.0) || !std::isfinite(d)) return false;
-  const double ljj = std::sqrt(d);
-  L(J, J) = ljj;
-  const double inv = 1.0 / ljj;
-  for (int i = J + 1; i < kZDim; ++i) L(i, J) = acc(i - kStart) * inv;
-  return true;
+  return scale_column<J, kStart>(acc, L);
 }
 
 template <int... J>
@@ -71,14 +78,9 @@ bool ldl_column(const ZMat& S, ZMat& L, ZMat& A, double* invd) {
   constexpr int kStart = J & ~1, kLen = kZDim - kStart;
   Eigen::Matrix<double, kLen, 1> acc = S.col(J).template tail<kLen>();
   for (int k = 0; k < J; ++k) acc -= A.col(k).template tail<kLen>() * (A(J, k) * invd[k]);
-  const double d = acc(J - kStart);
-  if (!(d > 0.0) || !std::isfinite(d)) return false;
-  invd[J] = 1.0 / d;
+  if (!scale_column<J, kStart>(acc, L)) return false;
+  invd[J] = 1.0 / acc(J - kStart);
   A.col(J).template tail<kLen>() = acc;  // whole, as one vector store per pair
-  const double ljj = std::sqrt(d);
-  L(J, J) = ljj;
-  const double inv = 1.0 / ljj;
-  for (int i = J + 1; i < kZDim; ++i) L(i, J) = acc(i - kStart) * inv;
   return true;
 }
 
@@ -168,13 +170,7 @@ __attribute__((target("avx"))) bool cholesky_column(const ZMat& S, ZMat& L) {
   }
   alignas(32) double col[kZDim];
   for (int v = 0; v < kVecs; ++v) _mm256_store_pd(col + 4 * v, acc[v]);
-  const double d = col[J - kStart];
-  if (!(d > 0.0) || !std::isfinite(d)) return false;
-  const double ljj = std::sqrt(d);
-  L(J, J) = ljj;
-  const double inv = 1.0 / ljj;
-  for (int i = J + 1; i < kZDim; ++i) L(i, J) = col[i - kStart] * inv;
-  return true;
+  return scale_column<J, kStart>([&col](int i) { return col[i]; }, L);
 }
 
 template <int... J>
@@ -193,13 +189,8 @@ __attribute__((target("avx"))) bool ldl_column(const ZMat& S, ZMat& L, ZMat& A, 
     for (int v = 0; v < kVecs; ++v) acc[v] = _mm256_sub_pd(acc[v], _mm256_mul_pd(_mm256_loadu_pd(&A(kStart + 4 * v, k)), c));
   }
   for (int v = 0; v < kVecs; ++v) _mm256_storeu_pd(&A(kStart + 4 * v, J), acc[v]);
-  const double d = A(J, J);
-  if (!(d > 0.0) || !std::isfinite(d)) return false;
-  invd[J] = 1.0 / d;
-  const double ljj = std::sqrt(d);
-  L(J, J) = ljj;
-  const double inv = 1.0 / ljj;
-  for (int i = J + 1; i < kZDim; ++i) L(i, J) = A(i, J) * inv;
+  if (!scale_column<J, kStart>([&A](int i) { return A(kStart + i, J); }, L)) return false;
+  invd[J] = 1.0 / A(J, J);
   return true;
 }
 
