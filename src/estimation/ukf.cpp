@@ -844,18 +844,15 @@ bool Ukf<N, D>::update(const YVec& y) {
   bool clean = true;
   // Coefficient-based products: for these fixed sizes Eigen's GEMV kernel costs more than
   // the arithmetic (same sums, same order).
+  const auto project = [&] { zhat_.noalias() = proj_.lazyProduct(y - offset_); };
 #if GFIMU_AVX_KERNELS
-  if constexpr (N == 12) {
-    if (vector_kernels()) {
-      avx::project12(proj_.data(), y.data(), offset_.data(), zhat_.data());
-    } else {
-      zhat_.noalias() = proj_.lazyProduct(y - offset_);
-    }
+  if (N == 12 && vector_kernels()) {
+    if constexpr (N == 12) avx::project12(proj_.data(), y.data(), offset_.data(), zhat_.data());
   } else {
-    zhat_.noalias() = proj_.lazyProduct(y - offset_);
+    project();
   }
 #else
-  zhat_.noalias() = proj_.lazyProduct(y - offset_);
+  project();
 #endif
 
   // The sigma points are x and x +- gamma L_i, L = chol(P) in the order [w, a, dw]: only
@@ -917,14 +914,15 @@ bool Ukf<N, D>::update(const YVec& y) {
     for (int i = 0; i < 3; ++i) Rm.col(1 + i) = gamma2_ * quad(Lw.col(i)) - p;
     Rc.col(0) = (wc0_ + static_cast<double>(2 * D - 6) * wi_) * p;
     Rc.template rightCols<3>() = (2.0 * wi_) * Rm.template rightCols<3>();
+    const auto rank4 = [&] { Pqq.noalias() += Rc.lazyProduct(Rm.transpose()); };
 #if GFIMU_AVX_KERNELS
     if (vector_kernels()) {
       avx::add_rank4(Rc, Rm, Pqq);
     } else {
-      Pqq.noalias() += Rc.lazyProduct(Rm.transpose());
+      rank4();
     }
 #else
-    Pqq.noalias() += Rc.lazyProduct(Rm.transpose());
+    rank4();
 #endif
   } else {
     Pqq.noalias() += (wc0_ + static_cast<double>(2 * D - 6) * wi_) * p * p.transpose();

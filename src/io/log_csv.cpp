@@ -353,13 +353,6 @@ EstimateWriter::EstimateWriter(const std::string& path) : file_(path) {
 }
 
 namespace {
-// A value (standard deviation, probability, quaternion, angle) with 10 significant digits
-// in scientific notation, the form of to_chars(scientific, 9), without its cost: one
-// correctly rounded scaling by an exact power of ten, so the last digit can differ from
-// correct rounding only when the value lies within an ulp of a half (relative error below
-// 6e-10 either way, inside the 1e-9 to which the daemon's output is compared with
-// replay's). Magnitudes outside [1e-13, 1e16) take to_chars; zeros and negative values
-// stay on the fast path.
 constexpr int kSdDigits = 10;  // the digit stores below write exactly 10
 
 // The decimal exponent e of v in [1e-13, 1e16): for v >= 1 the largest e <= 15 with

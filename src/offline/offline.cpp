@@ -90,8 +90,8 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
     if (opt.lag > 0.0) sm.fixed.emplace(opt.lag, FixedLagSmoother::max_lag_for(opt.lag));
   }
   // The sign confidence and the orientation are worked out in step(), on the estimation
-  // thread: with the 12-state factor of session 9 that evens out the two threads' work
-  // (docs/performance.md, "The replay's two threads balanced again, session 9").
+  // thread: since session 9 that evens out the two threads' work (docs/performance.md,
+  // "Session 9"; session 8 did them on this thread).
 
   Pipeline pl;
   for (auto& b : pl.slots) {
@@ -145,7 +145,7 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
     bool eof = false;
     for (;;) {
       const std::uint64_t done = pl.estimated.load(std::memory_order_acquire);
-      if (written < done) {  // annotate and format what the estimator finished
+      if (written < done) {  // format what the estimator finished
         Batch& b = pl.slots[written % kSlots];
         if (!opt.smooth) {
           for (size_t i = 0; i < b.rows; ++i) writer.write(b.out[i]);
