@@ -37,8 +37,9 @@ inline constexpr char kDigitPairs[] =
 inline void put8_digits(char* q, std::uint32_t x) {
   const std::uint32_t h = x / 10000, l = x % 10000;
 #if defined(__SSE2__)
-  const auto hs = static_cast<short>(h << 2), ls = static_cast<short>(l << 2);
-  const __m128i v = _mm_set_epi16(ls, ls, ls, ls, hs, hs, hs, hs);  // lanes 0-3 h, 4-7 l
+  __m128i v = _mm_cvtsi32_si128(static_cast<int>((h | l << 16) << 2));  // 4h, 4l in lanes 0, 1
+  v = _mm_unpacklo_epi16(v, v);
+  v = _mm_unpacklo_epi32(v, v);  // lanes 0-3 4h, 4-7 4l
   constexpr short kTop = static_cast<short>(0x8000);
   const __m128i quot = _mm_mulhi_epu16(_mm_mulhi_epu16(v, _mm_setr_epi16(8389, 5243, 3277, kTop, 8389, 5243, 3277, kTop)),
                                        _mm_setr_epi16(1 << 7, 1 << 11, kTop, kTop, 1 << 7, 1 << 11, kTop, kTop));
