@@ -72,7 +72,7 @@ Vec3 sign_confidence(const XVec& x, const XVec& sd, double std_scale);
 // What follows from each state alone, in sample order: the sign confidence, the low-rate
 // flag and the orientation integrated from w (orientation.hpp). Estimator::step() runs one
 // on its own output unless set_annotation(false); the consumer may then run its own on
-// another thread (gfimu-replay did in session 8, when its estimation thread was the slower).
+// another thread, to move that work off the estimation thread.
 class StateAnnotator {
  public:
   explicit StateAnnotator(const FilterConfig& cfg)

@@ -72,7 +72,9 @@ bool cholesky_columns(const ZMat& S, ZMat& L, std::integer_sequence<int, J...>) 
 // division and two products, where L(J,k) costs a square root and a division; the square
 // roots and the scaled columns of L are off that chain. 1/d_k is kept in invd. Column J of
 // A is stored whole from kStart: its entries from kStart to J are partial sums of dropped
-// rows, which only ever reach dropped rows again (finite where S is).
+// rows, which only ever reach dropped rows again. A carries nothing from one call to the
+// next (column J reads column k < J from row kStart(J) >= kStart(k) on, all written by
+// then); it is Ukf's member only because a local measured 2 % slower.
 template <int J>
 bool ldl_column(const ZMat& S, ZMat& L, ZMat& A, double* invd) {
   constexpr int kStart = J & ~1, kLen = kZDim - kStart;

@@ -29,10 +29,6 @@ constexpr size_t kBlock = 1 << 20;
 constexpr double kPow10[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8,  1e9,  1e10, 1e11,
                              1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
 
-constexpr std::uint64_t kPow10u[] = {1ULL, 10ULL, 100ULL, 1000ULL, 10000ULL, 100000ULL, 1000000ULL, 10000000ULL,
-                                     100000000ULL, 1000000000ULL, 10000000000ULL, 100000000000ULL,
-                                     1000000000000ULL, 10000000000000ULL, 100000000000000ULL, 1000000000000000ULL};
-
 // A run of digits at p, accumulated into m; returns its length.
 int scan_digits(const char*& p, const char* end, std::uint64_t& m) {
   const char* const d0 = p;
@@ -92,7 +88,7 @@ const char* scan_field(const char* p, const char* end, double& out) {
     // The decimals without a loop (whose exit, after 8 to 10 of them, mispredicts).
     const int n = p < end ? digit_run(p, end) : 0;
     if (n > 0 && n < 16) {
-      m = m * kPow10u[n] + digits_value(p + n, n);  // wraps only where ni + frac > 19, refused below
+      m = m * kPow10Int[n] + digits_value(p + n, n);  // wraps only where ni + frac > 19, refused below
       p += n;
       frac = n;
     } else {

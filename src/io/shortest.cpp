@@ -50,25 +50,6 @@ u64 rop(u64 g1, u64 g0, u64 cp) {
   return vbp | (((z & kMask63) + kMask63) >> 63);
 }
 
-constexpr u64 kPow10[] = {1ULL,
-                          10ULL,
-                          100ULL,
-                          1000ULL,
-                          10000ULL,
-                          100000ULL,
-                          1000000ULL,
-                          10000000ULL,
-                          100000000ULL,
-                          1000000000ULL,
-                          10000000000ULL,
-                          100000000000ULL,
-                          1000000000000ULL,
-                          10000000000000ULL,
-                          100000000000000ULL,
-                          1000000000000000ULL,
-                          10000000000000000ULL,
-                          100000000000000000ULL,
-                          1000000000000000000ULL};
 
 // The 17 decimal digits of f < 10^17, leading zeros included, at d[0..17): three
 // independent parts (1 + 8 + 8 digits), with no branch. (Storing the digits where they
@@ -98,7 +79,7 @@ void strip_zeros(u64& f, int& e) {
 char* write_decimal(char* p, u64 f, int e) {
   // n digits: a first guess from the bit length (log10 2 ~ 1233/4096), one off at most.
   int n = ((64 - __builtin_clzll(f)) * 1233) >> 12;
-  if (f >= kPow10[n]) ++n;
+  if (f >= kPow10Int[n]) ++n;
   // The copies have fixed lengths (the caller's 32 characters of room allow it), so they
   // compile to a few moves instead of calls.
   char digits[48] = {};

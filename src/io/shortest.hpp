@@ -27,6 +27,28 @@ inline constexpr char kDigitPairs[] =
     "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
     "8081828384858687888990919293949596979899";
 
+// 10^0 .. 10^19 as integers (the shortest writer's digit counts, the log reader's decimals).
+inline constexpr std::uint64_t kPow10Int[] = {1ULL,
+                                              10ULL,
+                                              100ULL,
+                                              1000ULL,
+                                              10000ULL,
+                                              100000ULL,
+                                              1000000ULL,
+                                              10000000ULL,
+                                              100000000ULL,
+                                              1000000000ULL,
+                                              10000000000ULL,
+                                              100000000000ULL,
+                                              1000000000000ULL,
+                                              10000000000000ULL,
+                                              100000000000000ULL,
+                                              1000000000000000ULL,
+                                              10000000000000000ULL,
+                                              100000000000000000ULL,
+                                              1000000000000000000ULL,
+                                              10000000000000000000ULL};
+
 // The 8 decimal digits of x < 10^8, leading zeros included, at q[0..8). With SSE2 all
 // eight at once: x = 10^4 h + l, h and l each spread over four 16-bit lanes, which two
 // multiply-highs turn into floor(h / 10^3), floor(h / 10^2), floor(h / 10), h (and the same

@@ -90,8 +90,7 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
     if (opt.lag > 0.0) sm.fixed.emplace(opt.lag, FixedLagSmoother::max_lag_for(opt.lag));
   }
   // The sign confidence and the orientation are worked out in step(), on the estimation
-  // thread: since session 9 that evens out the two threads' work (docs/performance.md,
-  // "Session 9"; session 8 did them on this thread).
+  // thread: that evens out the two threads' work (docs/performance.md, "Session 9").
 
   Pipeline pl;
   for (auto& b : pl.slots) {
