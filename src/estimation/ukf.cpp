@@ -150,6 +150,19 @@ void forward_substitute(const ZMat& L, BMat<D>& B) {
   }
 }
 
+// The 12-state predict's a_B columns of P F^T, one row (T = double), four rows (T = four
+// doubles, GCC's vector arithmetic) or a column segment (T = an Eigen vector) at a time:
+// written once, so that the generic code, the AVX kernel and its scalar tail give every
+// entry the same operations in the same order (Ukf::predict, a_cols).
+template <typename T>
+__attribute__((always_inline)) inline void a_col_entries(const T (&ca)[3], const T (&cl)[3], const T (&cw)[3],
+                                                         double pm1, const Vec3& gd, const Vec3& wd, T (&r)[3]) {
+  const T d0 = ca[0] - cl[0], d1 = ca[1] - cl[1], d2 = ca[2] - cl[2];  // C_a - C_l
+  r[0] = ca[0] + pm1 * cl[0] + (gd.y() * cw[2] - gd.z() * cw[1]) - (wd.y() * d2 - wd.z() * d1);
+  r[1] = ca[1] + pm1 * cl[1] + (gd.z() * cw[0] - gd.x() * cw[2]) - (wd.z() * d0 - wd.x() * d2);
+  r[2] = ca[2] + pm1 * cl[2] + (gd.x() * cw[1] - gd.y() * cw[0]) - (wd.x() * d1 - wd.y() * d0);
+}
+
 #if GFIMU_AVX_KERNELS
 // The same three kernels with 256-bit vectors (AVX, no FMA): every entry gets the IEEE
 // operations of the generic code above in the same order (a product, then a difference or
@@ -356,19 +369,6 @@ __attribute__((target("avx"))) inline bool all_finite12(const Eigen::Matrix<doub
   alignas(32) double s[4];
   _mm256_store_pd(s, acc);
   return (s[0] + s[1]) + (s[2] + s[3]) == 0.0;
-}
-
-// The 12-state predict's a_B columns of P F^T from row kFrom (Ukf::predict, a_cols): the
-// same expression, written once for T = double and T = four doubles (GCC's vector
-// arithmetic), so that every entry gets its operations in the same order.
-template <typename T>
-__attribute__((target("avx"), always_inline)) inline void a_col_entries(const T (&ca)[3], const T (&cl)[3],
-                                                                      const T (&cw)[3], double pm1, const Vec3& gd,
-                                                                      const Vec3& wd, T (&r)[3]) {
-  const T d0 = ca[0] - cl[0], d1 = ca[1] - cl[1], d2 = ca[2] - cl[2];
-  r[0] = ca[0] + pm1 * cl[0] + (gd.y() * cw[2] - gd.z() * cw[1]) - (wd.y() * d2 - wd.z() * d1);
-  r[1] = ca[1] + pm1 * cl[1] + (gd.z() * cw[0] - gd.x() * cw[2]) - (wd.z() * d0 - wd.x() * d2);
-  r[2] = ca[2] + pm1 * cl[2] + (gd.x() * cw[1] - gd.y() * cw[0]) - (wd.x() * d1 - wd.y() * d0);
 }
 
 template <int kFrom>
@@ -709,14 +709,13 @@ void Ukf<N, D>::predict(double dt) {
     // R = the a_B columns of P F^T from row From down: segments of whole columns, vectorised.
     const auto a_cols = [&](auto from, Eigen::Matrix<double, D - decltype(from)::value, 3>& R) {
       constexpr int kFrom = decltype(from)::value, kLen = D - kFrom;
-      const auto cw = [&](int k) { return P_.col(kFW + k).template segment<kLen>(kFrom); };
-      const auto ca = [&](int k) { return P_.col(kFA + k).template segment<kLen>(kFrom); };
-      const auto cl = [&](int k) { return P_.col(kFL + k).template segment<kLen>(kFrom); };
       using Col = Eigen::Matrix<double, kLen, 1>;
-      const Col d0 = ca(0) - cl(0), d1 = ca(1) - cl(1), d2 = ca(2) - cl(2);  // C_a - C_l
-      R.col(0) = ca(0) + pm1 * cl(0) + (gd.y() * cw(2) - gd.z() * cw(1)) - (wd.y() * d2 - wd.z() * d1);
-      R.col(1) = ca(1) + pm1 * cl(1) + (gd.z() * cw(0) - gd.x() * cw(2)) - (wd.z() * d0 - wd.x() * d2);
-      R.col(2) = ca(2) + pm1 * cl(2) + (gd.x() * cw(1) - gd.y() * cw(0)) - (wd.x() * d1 - wd.y() * d0);
+      const auto seg = [&](int c) -> Col { return P_.col(c).template segment<kLen>(kFrom); };
+      const Col ca[3] = {seg(kFA), seg(kFA + 1), seg(kFA + 2)}, cl[3] = {seg(kFL), seg(kFL + 1), seg(kFL + 2)},
+                cw[3] = {seg(kFW), seg(kFW + 1), seg(kFW + 2)};
+      Col r[3];
+      a_col_entries(ca, cl, cw, pm1, gd, wd, r);
+      for (int k = 0; k < 3; ++k) R.col(k) = r[k];
     };
 #if GFIMU_AVX_KERNELS
     const auto a_cols_of = [&](auto from, Eigen::Matrix<double, D - decltype(from)::value, 3>& R) {
