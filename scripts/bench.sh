@@ -6,7 +6,9 @@
 #   2. gfimu-replay as a whole process over a 10-minute 1 kHz 12-sensor log, against
 #      cat (reading the file) and dd (writing a file of the output's size with fsync), and
 #      with its output on tmpfs (no disk).
-#   3. gfimud at 1 kHz replay (speed 1.0, real time) with W full-rate C++ watchers
+#   3. The floor under socket delivery (BM_FormatState, BM_SocketFanout: the system calls
+#      of handing one STATE to 1, 4, 16 socket watchers on one thread), then
+#      gfimud at 1 kHz replay (speed 1.0, real time) with W full-rate C++ watchers
 #      (gfimu-latency): sample -> client latency p50/p99 from the STATE's rx_mono,
 #      estimation-thread CPU (/proc/PID/task/TID of "gfimu-estimate"), RSS. Once with
 #      socket watchers (WATCH) and once with shared-memory watchers (SHM);
@@ -116,6 +118,23 @@ PY
 fi
 
 if has daemon; then
+  echo
+  echo "## The floor under socket delivery: system calls alone, one thread, no wake-up (median of $REPS)"
+  "$BUILD/tests/bench/gfimu-bench" --benchmark_filter='BM_FormatState|BM_SocketFanout' \
+    --benchmark_repetitions="$REPS" --benchmark_report_aggregates_only=true --benchmark_format=json 2>/dev/null |
+    python3 -c '
+import json, sys
+rows = {b["run_name"]: b for b in json.load(sys.stdin)["benchmarks"] if b.get("aggregate_name") == "median"}
+print("| step | median | per watcher |")
+print("|---|---|---|")
+for name, r in rows.items():
+    t = r["real_time"] * {"ns": 1e-3, "us": 1.0, "ms": 1e3}[r["time_unit"]]
+    if name == "BM_FormatState":
+        print("| format one STATE line (%d bytes) | %.2f us | |" % (r["bytes"], t))
+    else:
+        w = int(name.split("/")[1])
+        print("| %d x send(), epoll_wait(), %d x recv() | %.1f us | %.2f us |" % (w, w, t, t / w))
+'
   echo
   "$BUILD/src/gfimu-sim" --config "$ROOT/config/paper-unit.yaml" --out "$W/b" --motion table \
     --seconds $((SECS + 10)) --rate 1000 >/dev/null 2>&1

@@ -19,6 +19,12 @@
 //   BM_WriteShortest, BM_ToChars
 //                       the shortest round-trip text of one double (io/shortest.hpp)
 //                       against std::to_chars, on state-like values (1e-6 .. 1e3, either sign)
+//   BM_FormatState      the daemon's STATE line (daemon/protocol.hpp), once per sample
+//   BM_SocketFanout     W = 1, 4, 16 Unix stream socket pairs, one thread: one send() of a
+//                       STATE line to each, one epoll_wait(), one recv() from each. The
+//                       system calls of delivering one state to W socket watchers, with no
+//                       wake-up and no scheduling: the floor under the daemon's socket
+//                       latency (docs/performance.md, "Session 10")
 #include "baseline_ukf.hpp"
 #include "estimation/calibration.hpp"
 #include "estimation/estimator.hpp"
@@ -26,11 +32,15 @@
 #include "io/config.hpp"
 #include "io/config_writer.hpp"
 #include "io/log_csv.hpp"
+#include "daemon/protocol.hpp"
+#include "daemon/published.hpp"
 #include "offline/offline.hpp"
 #include "sim/sim.hpp"
 
 #include <benchmark/benchmark.h>
 
+#include <sys/epoll.h>
+#include <sys/socket.h>
 #include <unistd.h>
 
 #include <charconv>
@@ -280,6 +290,70 @@ void BM_ToChars(benchmark::State& state) {
   format_values(state, [](char* p, double x) { return std::to_chars(p, p + 32, x).ptr; });
 }
 BENCHMARK(BM_ToChars);
+
+// A STATE with values like a replay's: full-precision doubles of mixed sign and size.
+daemon::PublishedState published_state() {
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  daemon::PublishedState p;
+  p.index = p.seq = 123'456;
+  p.t = 123.456;
+  for (size_t i = 0; i < 9; ++i) p.x[i] = 10.0 * u(rng), p.sd[i] = 0.01 * (1.5 + u(rng));
+  p.nis = 11.0 + u(rng);
+  for (auto& c : p.sign_conf) c = 0.75 + 0.25 * u(rng);
+  const double h = 0.5 * u(rng);
+  p.q = {std::cos(h), 0.6 * std::sin(h), 0.0, 0.8 * std::sin(h)};
+  p.yaw_std = 0.02;
+  p.rx_ns = 1'234'567'890'123;
+  p.pub_ns = p.rx_ns + 6'000;
+  return p;
+}
+
+void BM_FormatState(benchmark::State& state) {
+  const daemon::PublishedState p = published_state();
+  std::string line;
+  for (auto _ : state) {
+    line.clear();
+    daemon::format_state(line, p);
+    benchmark::DoNotOptimize(line.data());
+  }
+  state.counters["bytes"] = static_cast<double>(line.size());
+}
+BENCHMARK(BM_FormatState);
+
+void BM_SocketFanout(benchmark::State& state) {
+  const auto w = static_cast<size_t>(state.range(0));
+  std::string line;
+  daemon::format_state(line, published_state());
+  std::vector<std::array<int, 2>> pairs(w);
+  const int ep = ::epoll_create1(EPOLL_CLOEXEC);
+  for (size_t i = 0; i < w; ++i) {
+    if (::socketpair(AF_UNIX, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0, pairs[i].data()) != 0 || ep < 0) {
+      state.SkipWithError("socketpair/epoll failed");
+      return;
+    }
+    epoll_event ev{};
+    ev.events = EPOLLIN;
+    ev.data.u64 = i;
+    ::epoll_ctl(ep, EPOLL_CTL_ADD, pairs[i][1], &ev);
+  }
+  std::vector<epoll_event> evs(w);
+  char buf[1 << 16];
+  size_t got = 0;
+  for (auto _ : state) {
+    for (const auto& sp : pairs) ::send(sp[0], line.data(), line.size(), MSG_NOSIGNAL | MSG_DONTWAIT);
+    const int n = ::epoll_wait(ep, evs.data(), static_cast<int>(w), 0);
+    for (int e = 0; e < n; ++e) {
+      const ssize_t r = ::recv(pairs[evs[static_cast<size_t>(e)].data.u64][1], buf, sizeof buf, 0);
+      got += r > 0 ? static_cast<size_t>(r) : 0;
+    }
+  }
+  if (got != state.iterations() * w * line.size()) state.SkipWithError("a copy did not arrive whole");
+  for (const auto& sp : pairs) ::close(sp[0]), ::close(sp[1]);
+  ::close(ep);
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations()) * static_cast<int64_t>(w));  // copies delivered
+}
+BENCHMARK(BM_SocketFanout)->Arg(1)->Arg(4)->Arg(16)->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 

@@ -4,14 +4,17 @@
 //   time the backend delivered the sample; same host, so the clocks are one), the part
 //   spent in the daemon before publication (pub_mono - rx_mono), the CPU share of the
 //   daemon's estimation thread (/proc/PID/task/TID/stat of the thread named
-//   gfimu-estimate), the whole daemon's CPU and its RSS.
-// One thread, epoll, non-blocking sockets; the per-line work is a few memchr/from_chars,
-// so the client adds little to what it measures. With --shm 1 each watcher is a
+//   gfimu-estimate), the whole daemon's CPU and its RSS; per state, the latency of its
+//   first and of its last copy (the fan-out), and this client's own CPU.
+// One thread, epoll, non-blocking sockets. Each ready watcher gets one recv() and its
+// arrival time before any line is parsed, so one watcher's parsing is not counted in the
+// next one's latency (as with W separate clients). With --shm 1 each watcher is a
 // daemon::ShmWatcher instead (the shared-memory ring; latency = now - its rx_ns).
 // Errors: a message and exit status 1.
 #include "daemon/client.hpp"
 
 #include <sys/epoll.h>
+#include <sys/resource.h>
 #include <sys/socket.h>
 #include <sys/un.h>
 #include <unistd.h>
@@ -50,6 +53,7 @@ struct Watcher {
   std::unique_ptr<gfimu::daemon::ShmWatcher> shm;  // --shm 1
   int fd = -1;
   std::string buf;
+  std::int64_t arrived_ns = 0;  // when the last recv() returned
   std::uint64_t first_seq = 0, last_seq = 0, received = 0;
 };
 
@@ -198,10 +202,26 @@ int main(int argc, char** argv) {
   std::int64_t w0 = 0;
   // A shared-memory watcher's states: latency from the state's own rx_ns.
   gfimu::daemon::PublishedState shm_state;
+  // Per state, the latency of its first and of its last copy among the watchers: the spread
+  // between the two is the fan-out.
+  std::vector<double> first_copy, last_copy;
+  std::uint64_t seq0 = ~std::uint64_t{0};
+  const auto spread = [&](std::uint64_t sq, double l) {
+    if (seq0 == ~std::uint64_t{0}) seq0 = sq;
+    if (sq < seq0) return;
+    const auto k = static_cast<size_t>(sq - seq0);
+    if (k >= first_copy.size()) {
+      first_copy.resize(k + 1, -1.0);
+      last_copy.resize(k + 1, -1.0);
+    }
+    if (first_copy[k] < 0 || l < first_copy[k]) first_copy[k] = l;
+    if (l > last_copy[k]) last_copy[k] = l;
+  };
   const auto record_shm = [&](Watcher& w) {
     const std::int64_t now = mono_ns();
     if (!measuring) return;
     lat.push_back(static_cast<double>(now - shm_state.rx_ns) * 1e-9);
+    spread(shm_state.seq, lat.back());
     inner.push_back(static_cast<double>(shm_state.pub_ns - shm_state.rx_ns) * 1e-9);
     if (w.received++ == 0) w.first_seq = shm_state.seq;
     w.last_seq = shm_state.seq;
@@ -211,6 +231,9 @@ int main(int argc, char** argv) {
   };
   char rbuf[1 << 16];
   epoll_event evs[64];
+  std::vector<std::uint64_t> arrived;
+  arrived.reserve(64);
+  rusage ru0{};
   for (;;) {
     const std::int64_t now0 = mono_ns();
     if (!measuring && now0 >= t_measure) {
@@ -219,6 +242,7 @@ int main(int argc, char** argv) {
       est_run0 = schedstat_s(est_sched);
       proc0 = stat_ticks(proc_stat);
       w0 = now0;
+      ::getrusage(RUSAGE_SELF, &ru0);
       for (auto& w : ws) w.received = 0, w.first_seq = 0;
     }
     if (now0 >= t_end) break;
@@ -244,33 +268,48 @@ int main(int argc, char** argv) {
         }
         continue;
       }
+      // One recv() per readiness (level-triggered: what is left is reported again) and the
+      // arrival time taken at once; the lines are parsed after the whole batch, so one
+      // watcher's parsing does not count in the next watcher's latency.
       auto& w = wk;
-      for (;;) {
-        const ssize_t r = ::recv(w.fd, rbuf, sizeof rbuf, 0);
-        if (r < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) break;
-        if (r <= 0) die("the daemon closed a watcher");
-        const std::int64_t now = mono_ns();
-        w.buf.append(rbuf, static_cast<size_t>(r));
-        size_t pos = 0;
-        for (size_t nl; (nl = w.buf.find('\n', pos)) != std::string::npos; pos = nl + 1) {
-          const std::string_view line(w.buf.data() + pos, nl - pos);
-          double rx = 0, pub = 0, seq = 0;
-          if (line.find("\"class\":\"STATE\"") == std::string_view::npos) continue;
-          if (!field(line, "\"rx_mono\":", rx) || !field(line, "\"pub_mono\":", pub) || !field(line, "\"seq\":", seq)) {
-            continue;
-          }
-          if (!measuring) continue;
-          lat.push_back(static_cast<double>(now) * 1e-9 - rx);
-          inner.push_back(pub - rx);
-          const auto sq = static_cast<std::uint64_t>(seq);
-          if (w.received++ == 0) w.first_seq = sq;
-          w.last_seq = sq;
-        }
-        w.buf.erase(0, pos);
-      }
+      const ssize_t r = ::recv(w.fd, rbuf, sizeof rbuf, 0);
+      if (r < 0 && (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR)) continue;
+      if (r <= 0) die("the daemon closed a watcher");
+      w.arrived_ns = mono_ns();
+      w.buf.append(rbuf, static_cast<size_t>(r));
+      arrived.push_back(evs[e].data.u64);
     }
+    for (const auto i : arrived) {
+      auto& w = ws[i];
+      size_t pos = 0;
+      for (size_t nl; (nl = w.buf.find('\n', pos)) != std::string::npos; pos = nl + 1) {
+        const std::string_view line(w.buf.data() + pos, nl - pos);
+        double rx = 0, pub = 0, seq = 0;
+        if (line.find("\"class\":\"STATE\"") == std::string_view::npos) continue;
+        if (!field(line, "\"rx_mono\":", rx) || !field(line, "\"pub_mono\":", pub) || !field(line, "\"seq\":", seq)) {
+          continue;
+        }
+        if (!measuring) continue;
+        const double l = static_cast<double>(w.arrived_ns) * 1e-9 - rx;
+        lat.push_back(l);
+        inner.push_back(pub - rx);
+        const auto sq = static_cast<std::uint64_t>(seq);
+        spread(sq, l);
+        if (w.received++ == 0) w.first_seq = sq;
+        w.last_seq = sq;
+      }
+      w.buf.erase(0, pos);
+    }
+    arrived.clear();
   }
   const double wall = static_cast<double>(mono_ns() - w0) * 1e-9;
+  rusage ru1{};
+  ::getrusage(RUSAGE_SELF, &ru1);
+  const auto tv = [](const timeval& t) { return static_cast<double>(t.tv_sec) + static_cast<double>(t.tv_usec) * 1e-6; };
+  const double client_cpu = tv(ru1.ru_utime) + tv(ru1.ru_stime) - tv(ru0.ru_utime) - tv(ru0.ru_stime);
+  const auto drop_unset = [](std::vector<double>& v) { v.erase(std::remove(v.begin(), v.end(), -1.0), v.end()); };
+  drop_unset(first_copy);
+  drop_unset(last_copy);
   const double tick = static_cast<double>(::sysconf(_SC_CLK_TCK));
   const double est_cpu = static_cast<double>(stat_ticks(est_stat) - est0) / tick;
   const double proc_cpu = static_cast<double>(stat_ticks(proc_stat) - proc0) / tick;
@@ -294,6 +333,10 @@ int main(int argc, char** argv) {
   std::printf("| latency sample -> client p50 | %.0f us |\n", p50);
   std::printf("| latency sample -> client p99 | %.0f us |\n", p99);
   std::printf("| latency sample -> client max | %.0f us |\n", mx);
+  std::printf("| first copy of each state p50 / p99 | %.0f / %.0f us |\n", pct(first_copy, 0.50) * 1e6,
+              pct(first_copy, 0.99) * 1e6);
+  std::printf("| last copy of each state p50 / p99 | %.0f / %.0f us |\n", pct(last_copy, 0.50) * 1e6,
+              pct(last_copy, 0.99) * 1e6);
   std::printf("| sample -> published in the daemon p50 / p99 | %.1f / %.1f us |\n", i50, i99);
   if (est_run0 >= 0.0 && est_run1 >= 0.0) {
     const double run = est_run1 - est_run0;
@@ -305,5 +348,7 @@ int main(int argc, char** argv) {
   std::printf("| daemon CPU, all threads | %.1f %% of one core (%.1f us/sample) |\n", 100.0 * proc_cpu / wall,
               samples ? proc_cpu / static_cast<double>(samples) * 1e6 : 0.0);
   std::printf("| daemon RSS | %.1f MiB |\n", rss_mib(pid));
+  std::printf("| client CPU (this process, all watchers) | %.1f %% of one core (%.1f us/sample) |\n",
+              100.0 * client_cpu / wall, samples ? client_cpu / static_cast<double>(samples) * 1e6 : 0.0);
   return 0;
 }
