@@ -1,8 +1,10 @@
 // Lock-free publication of plain values from one writer to many readers.
 //   SeqLock<T>: the latest value (Lamport/Linux seqcount). The payload is copied as
-//     relaxed atomic 64-bit words, so readers racing a write are well-defined C++
-//     (Boehm, "Can seqlocks get along with programming language memory models?", 2012)
-//     and ThreadSanitizer-clean; a torn read is detected by the sequence and retried.
+//     atomic 64-bit words, so readers racing a write are well-defined C++ (Boehm, "Can
+//     seqlocks get along with programming language memory models?", 2012); a torn read
+//     is detected by the sequence and retried. The order comes from release stores and
+//     acquire loads of the words themselves, not from standalone fences, so
+//     ThreadSanitizer models all of it (on x86 both are plain moves).
 //   SeqRing<T, N>: the last N values by index, so a reader that woke late can still
 //     hand every sample to a full-rate watcher.
 // Threading: one writer thread, any number of reader threads; writers never wait,
@@ -31,8 +33,8 @@ class SeqLock {
     std::memcpy(w.data(), &v, sizeof(T));
     const std::uint64_t s = seq_.load(std::memory_order_relaxed);
     seq_.store(s + 1, std::memory_order_relaxed);  // odd: write in progress
-    std::atomic_thread_fence(std::memory_order_release);
-    for (std::size_t i = 0; i < kWords; ++i) data_[i].store(w[i], std::memory_order_relaxed);
+    // Release: a reader that loads a new word (acquire) also sees the odd sequence.
+    for (std::size_t i = 0; i < kWords; ++i) data_[i].store(w[i], std::memory_order_release);
     seq_.store(s + 2, std::memory_order_release);
   }
 
@@ -42,8 +44,8 @@ class SeqLock {
     for (;;) {
       const std::uint64_t s1 = seq_.load(std::memory_order_acquire);
       if (s1 & 1u) continue;
-      for (std::size_t i = 0; i < kWords; ++i) w[i] = data_[i].load(std::memory_order_relaxed);
-      std::atomic_thread_fence(std::memory_order_acquire);
+      // Acquire: the second load of the sequence cannot move before any word's load.
+      for (std::size_t i = 0; i < kWords; ++i) w[i] = data_[i].load(std::memory_order_acquire);
       if (seq_.load(std::memory_order_relaxed) == s1) {
         std::memcpy(static_cast<void*>(&out), w.data(), sizeof(T));  // T is trivially copyable
         return s1;
