@@ -18,6 +18,8 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <thread>
+#include <chrono>
 
 using namespace gfimu;
 namespace fs = std::filesystem;
@@ -449,4 +451,55 @@ TEST_CASE("atomic output: nothing appears until commit, and a failed run keeps t
   std::ifstream in2(p);
   std::getline(in2, line);
   REQUIRE(line == "new");
+}
+
+TEST_CASE("atomic output: a large file is made durable in the background while it is written", "[io][atomic]") {
+  TempDir d;
+  const auto p = d.write("out.csv", "keep\n");
+  // Three sync steps and a bit, in rows like a replay's, so every step ends mid-row.
+  std::string expect;
+  for (long long k = 0; static_cast<long long>(expect.size()) < 3 * AtomicFile::kSyncStepBytes + 123; ++k) {
+    expect += "row " + std::to_string(k * 7919 % 1000003) + ",0.123456789e-01\n";
+  }
+  const auto count_entries = [&] {
+    size_t n = 0;
+    for (const auto& e : fs::directory_iterator(d.dir)) n += e.is_regular_file() ? 1 : 0;
+    return n;
+  };
+  const auto write_all = [&](AtomicFile& f) {
+    for (size_t at = 0; at < expect.size(); at += 4093) f.write(std::string_view(expect).substr(at, 4093));
+  };
+  const auto wait_for_sync = [](const AtomicFile& f) {
+    for (int i = 0; i < 2000 && f.background_syncs() == 0; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    return f.background_syncs();
+  };
+  SECTION("a small file has no background thread") {
+    AtomicFile f(p);
+    f.write(std::string_view(expect).substr(0, 1 << 20));
+    f.commit();
+    REQUIRE(f.background_syncs() == 0);
+  }
+  SECTION("the whole content arrives, synced on the way") {
+    AtomicFile f(p);
+    write_all(f);
+    REQUIRE(wait_for_sync(f) >= 1);
+    f.commit();
+    std::ifstream in(p, std::ios::binary);
+    const std::string got((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    REQUIRE(got.size() == expect.size());
+    REQUIRE(got == expect);
+    REQUIRE(count_entries() == 1);
+  }
+  SECTION("abandoned while the background thread runs: the old file stays, no temporary") {
+    {
+      AtomicFile f(p);
+      write_all(f);
+      REQUIRE(wait_for_sync(f) >= 1);
+    }
+    std::ifstream in(p);
+    std::string line;
+    std::getline(in, line);
+    REQUIRE(line == "keep");
+    REQUIRE(count_entries() == 1);
+  }
 }

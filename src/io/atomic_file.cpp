@@ -5,9 +5,12 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <condition_variable>
 #include <cstdio>
 #include <cstring>
+#include <mutex>
 #include <stdexcept>
+#include <thread>
 #include <vector>
 
 namespace gfimu {
@@ -15,6 +18,59 @@ namespace gfimu {
 namespace {
 std::string errno_text() { return std::strerror(errno); }
 }  // namespace
+
+// The background fdatasync(2) of a large output. request() never waits: a request made
+// while a sync runs is served by one more sync after it. The first error is kept for
+// commit(): once fdatasync has reported an error on this file, a later fsync on it need
+// not report it again (fsync(2), "error reporting"), so it must not be lost here.
+struct AtomicFile::Syncer {
+  explicit Syncer(int fd) : fd_(fd), thread_([this] { run(); }) {}
+  ~Syncer() { stop(); }
+  void request() {
+    {
+      std::lock_guard<std::mutex> lk(m_);
+      pending_ = true;
+    }
+    cv_.notify_one();
+  }
+  // Joins the thread (after the sync in progress, if any); returns 0 or the first errno.
+  int stop() {
+    {
+      std::lock_guard<std::mutex> lk(m_);
+      stop_ = true;
+    }
+    cv_.notify_one();
+    if (thread_.joinable()) thread_.join();
+    return err_;
+  }
+  int syncs() const {
+    std::lock_guard<std::mutex> lk(m_);
+    return syncs_;
+  }
+
+ private:
+  void run() {
+    std::unique_lock<std::mutex> lk(m_);
+    for (;;) {
+      cv_.wait(lk, [this] { return pending_ || stop_; });
+      if (stop_) return;  // commit() makes the final fsync itself
+      pending_ = false;
+      lk.unlock();
+      const int e = ::fdatasync(fd_) == 0 ? 0 : errno;
+      lk.lock();
+      if (e != 0 && err_ == 0) err_ = e;
+      ++syncs_;
+    }
+  }
+
+  int fd_;
+  mutable std::mutex m_;
+  std::condition_variable cv_;
+  bool pending_ = false, stop_ = false;
+  int err_ = 0;
+  int syncs_ = 0;
+  std::thread thread_;  // last: it starts in the constructor and uses the members above
+};
 
 AtomicFile::AtomicFile(std::string path, size_t buffer_bytes) : path_(std::move(path)), cap_(buffer_bytes) {
   const auto slash = path_.rfind('/');
@@ -31,6 +87,7 @@ AtomicFile::AtomicFile(std::string path, size_t buffer_bytes) : path_(std::move(
 }
 
 AtomicFile::~AtomicFile() {
+  syncer_.reset();  // joins the thread before its descriptor goes
   if (fd_ >= 0) ::close(fd_);
   if (!committed_) ::unlink(tmp_.c_str());
 }
@@ -47,17 +104,28 @@ void AtomicFile::flush() {
     p += n;
     left -= static_cast<size_t>(n);
   }
-  // Start the write-back of what was just written now, asynchronously, so that the fsync
-  // in commit() finds little left to do (a 150 MB replay output otherwise waits ~0.2 s).
-  // Advisory: a failure here changes nothing, commit()'s fsync still decides.
+  // Start the write-back of what was just written now, asynchronously, so that the device
+  // receives the file while it is being written. Advisory: a failure here changes nothing,
+  // commit()'s fsync still decides. Every kSyncStepBytes the background fdatasync also
+  // makes the device commit what it has (its write cache flushed).
   const auto len = static_cast<long long>(buf_.size());
   ::sync_file_range(fd_, written_, len, SYNC_FILE_RANGE_WRITE);
   written_ += len;
   buf_.clear();
+  if (written_ - sync_requested_ >= kSyncStepBytes) {
+    if (!syncer_) syncer_ = std::make_unique<Syncer>(fd_);
+    syncer_->request();
+    sync_requested_ = written_;
+  }
 }
+
+int AtomicFile::background_syncs() const { return syncer_ ? syncer_->syncs() : 0; }
 
 void AtomicFile::commit() {
   flush();
+  if (syncer_) {
+    if (const int e = syncer_->stop()) throw std::runtime_error(path_ + ": fdatasync failed: " + std::strerror(e));
+  }
   if (::fsync(fd_) != 0) throw std::runtime_error(path_ + ": fsync failed: " + errno_text());
   if (::close(fd_) != 0) {
     fd_ = -1;

@@ -2,8 +2,17 @@
 // destination's directory, and commit() fsyncs and renames it over the destination.
 // Destroying an uncommitted AtomicFile removes the temporary, so a failed run leaves any
 // existing output untouched. Errors: std::runtime_error naming the path and errno text.
+//
+// Large outputs are made durable while they are written, not all at the end: each time
+// kSyncStepBytes more have gone to write(2), a background thread (started at the first
+// step, so small files never have one) calls fdatasync(2), and sleeps in it while the
+// device writes. commit()'s fsync then has only the last step left. On a disk with a
+// write cache (a virtual disk backed by the host's page cache, an SSD) the flush of the
+// whole file at the end was most of the fsync's 0.14 s for a 313 MB replay output
+// (docs/performance.md, "Session 10").
 #pragma once
 
+#include <memory>
 #include <string>
 #include <string_view>
 
@@ -22,8 +31,13 @@ class AtomicFile {
   }
   void commit();
   const std::string& path() const { return path_; }
+  // fdatasync(2) calls the background thread has completed so far (for tests).
+  int background_syncs() const;
+
+  static constexpr long long kSyncStepBytes = 16LL << 20;
 
  private:
+  struct Syncer;
   void flush();
   std::string path_;
   std::string tmp_;
@@ -31,6 +45,8 @@ class AtomicFile {
   size_t cap_;
   std::string buf_;
   long long written_ = 0;  // bytes handed to write(2) so far
+  long long sync_requested_ = 0;  // written_ when the background sync was last asked for
+  std::unique_ptr<Syncer> syncer_;
   bool committed_ = false;
 };
 
