@@ -187,8 +187,14 @@ int main(int argc, char** argv) {
   }
 
   std::vector<double> lat, inner;
-  lat.reserve(static_cast<size_t>(secs * 1000 * nw * 1.2));
-  inner.reserve(lat.capacity());
+  // Room for a 1 kHz run, touched now: a page fault in the middle of a batch (about one
+  // every 512 copies otherwise) would delay the copies after it and count as latency.
+  const auto prefault = [](std::vector<double>& v, size_t n) {
+    v.resize(n);
+    v.clear();  // keeps the capacity and its pages
+  };
+  prefault(lat, static_cast<size_t>(secs * 1000 * nw * 1.2));
+  prefault(inner, lat.capacity());
   bool measuring = false;
   const std::int64_t t_start = mono_ns();
   const std::int64_t t_measure = t_start + static_cast<std::int64_t>(warm * 1e9);
@@ -205,6 +211,8 @@ int main(int argc, char** argv) {
   // Per state, the latency of its first and of its last copy among the watchers: the spread
   // between the two is the fan-out.
   std::vector<double> first_copy, last_copy;
+  prefault(first_copy, static_cast<size_t>(secs * 1000 * 1.2) + 1000);
+  prefault(last_copy, first_copy.capacity());
   std::uint64_t seq0 = ~std::uint64_t{0};
   const auto spread = [&](std::uint64_t sq, double l) {
     if (seq0 == ~std::uint64_t{0}) seq0 = sq;
