@@ -392,6 +392,18 @@ constexpr auto kSdOctaves = [] {
   return t;
 }();
 
+// put_sd's exponent field for e = -13 .. 15 ("e-13" .. "e+15"), stored as one 4-byte copy.
+constexpr int kSdExpMin = -13, kSdExpMax = 15;
+constexpr auto kSdExponents = [] {
+  std::array<std::array<char, 4>, kSdExpMax - kSdExpMin + 1> t{};
+  for (int e = kSdExpMin; e <= kSdExpMax; ++e) {
+    const int ae = e < 0 ? -e : e;
+    t[static_cast<size_t>(e - kSdExpMin)] = {'e', e < 0 ? '-' : '+', static_cast<char>('0' + ae / 10),
+                                             static_cast<char>('0' + ae % 10)};
+  }
+  return t;
+}();
+
 // A value (standard deviation, probability, quaternion, angle) with 10 significant digits
 // in scientific notation, the form of to_chars(scientific, 9), without its cost: one
 // correctly rounded scaling by an exact power of ten, so the last digit can differ from
@@ -432,17 +444,13 @@ char* put_sd(char* p, double v) {
   // stored where they belong.
   const auto um = static_cast<std::uint64_t>(m);
   const auto top = static_cast<std::uint32_t>(um / 100000000);  // 10 .. 99
-  p[0] = static_cast<char>('0' + top / 10);
+  p[0] = kDigitPairs[2 * top];
   p[1] = '.';
-  p[2] = static_cast<char>('0' + top % 10);
+  p[2] = kDigitPairs[2 * top + 1];
   put8_digits(p + 3, static_cast<std::uint32_t>(um % 100000000));
   p += 1 + kSdDigits;
-  *p++ = 'e';
-  *p++ = e < 0 ? '-' : '+';
-  const int ae = e < 0 ? -e : e;
-  *p++ = static_cast<char>('0' + ae / 10);
-  *p++ = static_cast<char>('0' + ae % 10);
-  return p;
+  std::memcpy(p, kSdExponents[static_cast<size_t>(e - kSdExpMin)].data(), 4);  // e in [-13, 15] here
+  return p + 4;
 }
 }  // namespace
 
