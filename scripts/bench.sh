@@ -38,14 +38,20 @@ has() { [[ " $PARTS " == *" $1 "* ]]; }
 
 echo "machine: $(nproc) CPUs, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), load $(cut -d' ' -f1-3 /proc/loadavg)"
 
+# The medians of REPS repetitions of the gfimu-bench benchmarks matching $1, printed by
+# the Python code $2, which finds them in `rows` (name -> Google Benchmark's JSON record).
+bench_table() {
+  "$BUILD/tests/bench/gfimu-bench" --benchmark_filter="$1" \
+    --benchmark_repetitions="$REPS" --benchmark_report_aggregates_only=true --benchmark_format=json 2>/dev/null |
+    python3 -c 'import json, sys
+rows = {b["run_name"]: b for b in json.load(sys.stdin)["benchmarks"] if b.get("aggregate_name") == "median"}
+'"$2"
+}
+
 if has ukf; then
   echo
   echo "## gfimu-bench (median of $REPS repetitions)"
-  "$BUILD/tests/bench/gfimu-bench" --benchmark_filter='BM_UkfStep|BM_Calibrate|BM_LogParse' \
-    --benchmark_repetitions="$REPS" --benchmark_report_aggregates_only=true --benchmark_format=json 2>/dev/null |
-    python3 -c '
-import json, sys
-rows = {b["run_name"]: b for b in json.load(sys.stdin)["benchmarks"] if b.get("aggregate_name") == "median"}
+  bench_table 'BM_UkfStep|BM_Calibrate|BM_LogParse' '
 base = rows["BM_UkfStepBaseline"]["real_time"]
 print("| benchmark | median | vs straightforward UKF |")
 print("|---|---|---|")
@@ -120,11 +126,7 @@ fi
 if has daemon; then
   echo
   echo "## The floor under socket delivery: system calls alone, one thread, no wake-up (median of $REPS)"
-  "$BUILD/tests/bench/gfimu-bench" --benchmark_filter='BM_FormatState|BM_SocketFanout' \
-    --benchmark_repetitions="$REPS" --benchmark_report_aggregates_only=true --benchmark_format=json 2>/dev/null |
-    python3 -c '
-import json, sys
-rows = {b["run_name"]: b for b in json.load(sys.stdin)["benchmarks"] if b.get("aggregate_name") == "median"}
+  bench_table 'BM_FormatState|BM_SocketFanout' '
 print("| step | median | per watcher |")
 print("|---|---|---|")
 for name, r in rows.items():
