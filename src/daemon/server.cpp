@@ -511,34 +511,50 @@ void Server::dispatch_states() {
     stats_.states_skipped += count - StateRing::capacity() / 2 - next_index_;
     next_index_ = count - StateRing::capacity() / 2;
   }
+  // The usual wake-up brings one state: a client with nothing queued gets it by one send()
+  // straight from the formatted line, and only what the socket did not take is queued.
+  const bool single = count - next_index_ == 1;
   PublishedState p;
-  std::string line;
   for (; next_index_ < count; ++next_index_) {
     if (!ring_.read(next_index_, p)) {
       ++stats_.states_skipped;
       continue;
     }
-    line.clear();
+    state_line_.clear();
     for (auto it = clients_.begin(); it != clients_.end();) {
       Client& c = *it->second;
-      ++it;  // enqueue may erase the current client
+      ++it;  // enqueue and send_now may erase the current client
       bool send = c.pending_poll && next_index_ + 1 == count;
       if (c.watching && c.decimator.pass(p.t)) send = true;
       if (!send) continue;
       if (c.pending_poll && next_index_ + 1 == count) c.pending_poll = false;
-      if (line.empty()) format_state(line, p);
-      enqueue(c, line);
+      if (state_line_.empty()) format_state(state_line_, p);
+      if (single && c.pending() == 0 && !c.write_shut) {
+        send_now(c, state_line_);
+      } else {
+        enqueue(c, state_line_);
+      }
     }
   }
   // One send() per client per wake-up, however many states it got.
-  std::vector<int> ready;
+  ready_.clear();
   for (const auto& [fd, c] : clients_) {
-    if (c->pending() > 0 && !c->want_out) ready.push_back(fd);
+    if (c->pending() > 0 && !c->want_out) ready_.push_back(fd);
   }
-  for (const int fd : ready) {
+  for (const int fd : ready_) {
     auto it = clients_.find(fd);
     if (it != clients_.end()) flush(*it->second);
   }
+}
+
+void Server::send_now(Client& c, std::string_view msg) {
+  const ssize_t n = ::send(c.fd.get(), msg.data(), msg.size(), MSG_NOSIGNAL | MSG_DONTWAIT);
+  if (n == static_cast<ssize_t>(msg.size())) return;
+  if (n < 0 && errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR) {
+    close_client(c.fd.get());
+    return;
+  }
+  enqueue(c, msg.substr(n > 0 ? static_cast<std::size_t>(n) : 0));  // flushed below, or on EPOLLOUT
 }
 
 void Server::on_tick() {

@@ -21,6 +21,7 @@
 #include <memory>
 #include <string>
 #include <unordered_map>
+#include <vector>
 
 namespace gfimu::daemon {
 
@@ -107,6 +108,7 @@ class Server {
   void dispatch_states();
   void send_shm(Client& c);
   bool enqueue(Client& c, std::string_view msg);  // false: client dropped
+  void send_now(Client& c, std::string_view msg);  // nothing queued: send, queue the rest
   void flush(Client& c);
   void start_drain(Client& c);
   void update_events(Client& c);
@@ -128,6 +130,8 @@ class Server {
   bool wanted_ = true;             // some client watches or waits for a POLL (want_states)
   ServerStats stats_;
   std::string scratch_;
+  std::string state_line_;  // dispatch_states' STATE line and ready list, kept between calls
+  std::vector<int> ready_;
 };
 
 }  // namespace gfimu::daemon

@@ -15,7 +15,7 @@ set(e2e_args
 foreach(t replay_matches_offline requests backend_end_and_loop decimated_watch many_clients sighup_reload
           signals_exit_clean no_nan_published recording recording_full_disk systemd_integration
           realtime_fallback backend_stall fault_events recording_dir_removed client_storms socket_permissions
-          smoothed_state realtime_cpu shm_watch idle_socket_thread)
+          smoothed_state realtime_cpu shm_watch idle_socket_thread slow_watcher)
   add_test(NAME daemon.e2e.${t} COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/e2e.py ${e2e_args} ${t})
   set_tests_properties(daemon.e2e.${t} PROPERTIES LABELS daemon TIMEOUT 120)
 endforeach()

@@ -608,6 +608,32 @@ def test_many_clients():
     print("ok: 64 clients, rate %.0f/s, stats %r" % (rate, cs))
 
 
+def test_slow_watcher():
+    """A full-rate watcher that stops reading for 1.5 s and then catches up gets every state,
+    whole and in order: its socket fills (the daemon's send() is refused and the states queue
+    in the daemon), then the queue drains on EPOLLOUT behind the states sent directly."""
+    log = gen_log("sw", seconds=30)
+    cfg, sock = write_config("sw", log, speed=1.0)
+    d = Daemon(cfg, sock)
+    c = Conn(sock)
+    c.request({"class": "WATCH", "enable": True}, "WATCH")
+    first = c.states(5)
+    # 1.5 s at 250 Hz is about 290 KB of STATE lines: more than the socket holds (about 115
+    # of them), less than the socket plus the daemon's 256 KiB buffer for the client.
+    time.sleep(1.5)
+    states = c.states(600, timeout=10.0)
+    seqs = [m["seq"] for m in first + states]
+    check(seqs == list(range(seqs[0], seqs[0] + len(seqs))), "states missing or out of order after the pause: %r" %
+          [b for a, b in zip(seqs, seqs[1:]) if b != a + 1][:5])
+    st = d.status()
+    cs = st["client_stats"]
+    check(cs["overflowed"] == 0 and cs["messages_dropped"] == 0, "the paused watcher was dropped: %r" % cs)
+    c.close()
+    rc, _ = d.stop()
+    check(rc == 0, "exit status %r" % rc)
+    print("ok: %d states in order across a 1.5 s pause, stats %r" % (len(seqs), cs))
+
+
 def test_sighup_reload():
     """SIGHUP with a good calibration swaps it in without dropping clients; a broken one is
     refused and the old calibration kept."""
