@@ -6,7 +6,7 @@ usage: e2e.py --bin DIR --tools DIR --plan paper-unit.yaml TEST
 Each TEST is one ctest case (label "daemon"). Every process started here is stopped
 before exit, and every temporary file lives in one directory removed at the end.
 """
-import argparse, json, math, os, re, shutil, signal, socket, subprocess, sys, tempfile, time
+import argparse, array, fcntl, json, math, os, re, shutil, signal, socket, subprocess, sys, tempfile, termios, time
 
 ARGS = None
 WORK = None
@@ -609,29 +609,42 @@ def test_many_clients():
 
 
 def test_slow_watcher():
-    """A full-rate watcher that stops reading for 1.5 s and then catches up gets every state,
-    whole and in order: its socket fills (the daemon's send() is refused and the states queue
-    in the daemon), then the queue drains on EPOLLOUT behind the states sent directly."""
+    """A full-rate watcher that stops reading until its socket is full, and then catches up,
+    gets every state whole and in order: with the socket full the daemon's send() is refused
+    and the states queue in the daemon, then the queue drains on EPOLLOUT ahead of the
+    states that follow."""
     log = gen_log("sw", seconds=30)
     cfg, sock = write_config("sw", log, speed=1.0)
     d = Daemon(cfg, sock)
     c = Conn(sock)
     c.request({"class": "WATCH", "enable": True}, "WATCH")
     first = c.states(5)
-    # 1.5 s at 250 Hz is about 290 KB of STATE lines: more than the socket holds (about 115
-    # of them), less than the socket plus the daemon's 256 KiB buffer for the client.
-    time.sleep(1.5)
-    states = c.states(600, timeout=10.0)
+
+    def unread():  # bytes waiting in this end of the socket (FIONREAD)
+        n = array.array("i", [0])
+        fcntl.ioctl(c.s.fileno(), termios.FIONREAD, n)
+        return n[0]
+
+    # Full: no growth for 0.2 s while the daemon publishes 250 states a second. Then 0.2 s
+    # more, about 50 states (40 KB) queued in the daemon, far below its 256 KiB.
+    last, since, deadline = -1, time.monotonic(), time.monotonic() + 20.0
+    while time.monotonic() - since < 0.2:
+        check(time.monotonic() < deadline, "the socket never filled (%d bytes unread)" % last)
+        time.sleep(0.02)
+        n = unread()
+        if n != last:
+            last, since = n, time.monotonic()
+    time.sleep(0.2)
+    states = c.states(len(first) + last // 700 + 100, timeout=10.0)
     seqs = [m["seq"] for m in first + states]
     check(seqs == list(range(seqs[0], seqs[0] + len(seqs))), "states missing or out of order after the pause: %r" %
           [b for a, b in zip(seqs, seqs[1:]) if b != a + 1][:5])
-    st = d.status()
-    cs = st["client_stats"]
+    cs = d.status()["client_stats"]
     check(cs["overflowed"] == 0 and cs["messages_dropped"] == 0, "the paused watcher was dropped: %r" % cs)
     c.close()
     rc, _ = d.stop()
     check(rc == 0, "exit status %r" % rc)
-    print("ok: %d states in order across a 1.5 s pause, stats %r" % (len(seqs), cs))
+    print("ok: %d states in order across a pause with %d bytes in the full socket, stats %r" % (len(seqs), last, cs))
 
 
 def test_sighup_reload():
