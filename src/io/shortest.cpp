@@ -50,7 +50,6 @@ u64 rop(u64 g1, u64 g0, u64 cp) {
   return vbp | (((z & kMask63) + kMask63) >> 63);
 }
 
-
 // The 17 decimal digits of f < 10^17, leading zeros included, at d[0..17): three
 // independent parts (1 + 8 + 8 digits), with no branch. (Storing the digits where they
 // belong instead, in loops of variable length that avoid the copy below, measured slower:

@@ -21,6 +21,7 @@
 
 #include <algorithm>
 #include <charconv>
+#include <cmath>
 #include <cerrno>
 #include <cstdint>
 #include <cstdio>
@@ -29,6 +30,7 @@
 #include <ctime>
 #include <dirent.h>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <memory>
 #include <stdexcept>
@@ -210,29 +212,34 @@ int main(int argc, char** argv) {
   gfimu::daemon::PublishedState shm_state;
   // Per state, the latency of its first and of its last copy among the watchers: the spread
   // between the two is the fan-out.
+  // (+inf / -inf: no copy of that state yet.)
   std::vector<double> first_copy, last_copy;
   prefault(first_copy, static_cast<size_t>(secs * 1000 * 1.2) + 1000);
   prefault(last_copy, first_copy.capacity());
+  constexpr double kInf = std::numeric_limits<double>::infinity();
   std::uint64_t seq0 = ~std::uint64_t{0};
-  const auto spread = [&](std::uint64_t sq, double l) {
-    if (seq0 == ~std::uint64_t{0}) seq0 = sq;
-    if (sq < seq0) return;
-    const auto k = static_cast<size_t>(sq - seq0);
+  // One copy of state seq received by w while measuring: l = sample -> client, in = sample
+  // -> published (s).
+  const auto record = [&](Watcher& w, std::uint64_t seq, double l, double in) {
+    lat.push_back(l);
+    inner.push_back(in);
+    if (w.received++ == 0) w.first_seq = seq;
+    w.last_seq = seq;
+    if (seq0 == ~std::uint64_t{0}) seq0 = seq;
+    if (seq < seq0) return;
+    const auto k = static_cast<size_t>(seq - seq0);
     if (k >= first_copy.size()) {
-      first_copy.resize(k + 1, -1.0);
-      last_copy.resize(k + 1, -1.0);
+      first_copy.resize(k + 1, kInf);
+      last_copy.resize(k + 1, -kInf);
     }
-    if (first_copy[k] < 0 || l < first_copy[k]) first_copy[k] = l;
-    if (l > last_copy[k]) last_copy[k] = l;
+    first_copy[k] = std::min(first_copy[k], l);
+    last_copy[k] = std::max(last_copy[k], l);
   };
   const auto record_shm = [&](Watcher& w) {
     const std::int64_t now = mono_ns();
     if (!measuring) return;
-    lat.push_back(static_cast<double>(now - shm_state.rx_ns) * 1e-9);
-    spread(shm_state.seq, lat.back());
-    inner.push_back(static_cast<double>(shm_state.pub_ns - shm_state.rx_ns) * 1e-9);
-    if (w.received++ == 0) w.first_seq = shm_state.seq;
-    w.last_seq = shm_state.seq;
+    record(w, shm_state.seq, static_cast<double>(now - shm_state.rx_ns) * 1e-9,
+           static_cast<double>(shm_state.pub_ns - shm_state.rx_ns) * 1e-9);
   };
   const auto take_shm = [&](Watcher& w) {
     while (w.shm->try_next(shm_state)) record_shm(w);
@@ -297,14 +304,7 @@ int main(int argc, char** argv) {
         if (!field(line, "\"rx_mono\":", rx) || !field(line, "\"pub_mono\":", pub) || !field(line, "\"seq\":", seq)) {
           continue;
         }
-        if (!measuring) continue;
-        const double l = static_cast<double>(w.arrived_ns) * 1e-9 - rx;
-        lat.push_back(l);
-        inner.push_back(pub - rx);
-        const auto sq = static_cast<std::uint64_t>(seq);
-        spread(sq, l);
-        if (w.received++ == 0) w.first_seq = sq;
-        w.last_seq = sq;
+        if (measuring) record(w, static_cast<std::uint64_t>(seq), static_cast<double>(w.arrived_ns) * 1e-9 - rx, pub - rx);
       }
       w.buf.erase(0, pos);
     }
@@ -315,7 +315,9 @@ int main(int argc, char** argv) {
   ::getrusage(RUSAGE_SELF, &ru1);
   const auto tv = [](const timeval& t) { return static_cast<double>(t.tv_sec) + static_cast<double>(t.tv_usec) * 1e-6; };
   const double client_cpu = tv(ru1.ru_utime) + tv(ru1.ru_stime) - tv(ru0.ru_utime) - tv(ru0.ru_stime);
-  const auto drop_unset = [](std::vector<double>& v) { v.erase(std::remove(v.begin(), v.end(), -1.0), v.end()); };
+  const auto drop_unset = [](std::vector<double>& v) {
+    v.erase(std::remove_if(v.begin(), v.end(), [](double x) { return !std::isfinite(x); }), v.end());
+  };
   drop_unset(first_copy);
   drop_unset(last_copy);
   const double tick = static_cast<double>(::sysconf(_SC_CLK_TCK));
