@@ -66,6 +66,39 @@ TEST_CASE("calibration recovers a perturbed unit: A, offsets, positions and axes
   REQUIRE(std::isfinite(res.condition));
 }
 
+TEST_CASE("calibration agrees with a pivoted least-squares solve, and its residual with Y - [Z 1] X", "[calibration]") {
+  const auto plan = paper_unit();
+  std::mt19937_64 grng(9);
+  const auto real = sim::perturb(plan, 0.5e-3, 0.5 * 3.14159265358979 / 180, grng);
+  const std::vector<double> offset{0.1, -0.2, 0.05, 0.0, 0.3, -0.1, 0.02, 0.07, -0.05, 0.2, -0.3, 0.11};
+  const RefRun run = reference_run(real, "calibration", 60.0, offset);
+  const Eigen::Index n = run.Y.rows();
+  Eigen::MatrixXd M(n, kZDim + 1);
+  M << run.Z, Eigen::VectorXd::Ones(n);
+
+  SECTION("noisy run: [A a_o] and the RMS of eq. 6's residual per sensor") {
+    const CalibrationResult res = calibrate(run.Y, run.Z, plan);
+    const Eigen::MatrixXd X = M.colPivHouseholderQr().solve(run.Y);  // 13 x N, unscaled
+    REQUIRE((res.A - X.topRows(kZDim).transpose()).cwiseAbs().maxCoeff() < 1e-9);
+    REQUIRE((res.offset - X.row(kZDim).transpose()).cwiseAbs().maxCoeff() < 1e-9);
+    const Eigen::VectorXd rms =
+        ((run.Y - M * X).colwise().squaredNorm() / static_cast<double>(n)).cwiseSqrt().transpose();
+    for (Eigen::Index i = 0; i < rms.size(); ++i) {
+      INFO("sensor " << i);
+      REQUIRE(res.residual_rms(i) == Approx(rms(i)).epsilon(1e-9));
+    }
+  }
+  SECTION("exact fit: the residual is zero to rounding, never NaN") {
+    const Model truth(real);
+    Eigen::MatrixXd Y = run.Z * truth.A().transpose();
+    for (Eigen::Index i = 0; i < Y.cols(); ++i) Y.col(i).array() += offset[static_cast<size_t>(i)];
+    const CalibrationResult res = calibrate(Y, run.Z, plan);
+    REQUIRE((res.A - truth.A()).cwiseAbs().maxCoeff() < 1e-9);
+    REQUIRE(res.residual_rms.allFinite());
+    REQUIRE(res.residual_rms.maxCoeff() < 1e-6);
+  }
+}
+
 TEST_CASE("recover_sensor inverts a row of A exactly", "[calibration]") {
   std::mt19937_64 rng(3);
   std::normal_distribution<double> n(0, 1);

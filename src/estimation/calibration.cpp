@@ -38,16 +38,17 @@ std::vector<int> unidentifiable(const Eigen::MatrixXd& M) {
 }
 
 // eq. 6 as M X = Y with M = [Z 1] (n x 13); columns scaled to unit RMS for conditioning.
+// One pass over Z for the norms and one that writes M (the constant column has RMS 1).
 Eigen::MatrixXd scaled_reference(const Eigen::MatrixXd& Z, Eigen::Matrix<double, kCols, 1>& scale) {
   const Eigen::Index n = Z.rows();
   Eigen::MatrixXd M(n, kCols);
-  M.leftCols(kZDim) = Z;
-  M.col(kZDim).setOnes();
-  for (int j = 0; j < kCols; ++j) {
-    const double rms = M.col(j).norm() / std::sqrt(static_cast<double>(n));
+  for (int j = 0; j < kZDim; ++j) {
+    const double rms = Z.col(j).norm() / std::sqrt(static_cast<double>(n));
     scale(j) = rms > 0.0 ? rms : 1.0;
-    M.col(j) /= scale(j);
+    M.col(j) = Z.col(j) * (1.0 / scale(j));
   }
+  scale(kZDim) = 1.0;
+  M.col(kZDim).setOnes();
   return M;
 }
 
@@ -119,20 +120,34 @@ CalibrationResult calibrate(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, 
     throw CalibrationError(msg.str());
   }
 
-  // eq. 7: [A a_o]^T = R^-1 (Q^T Y)_top for all sensors at once. Q^T is applied as one block
-  // reflector I - V T^T V^T (two matrix products over the n rows; Eigen's HouseholderSequence
-  // would apply the 13 reflectors one by one, since it blocks only from 48). The rows of
-  // Q^T Y below the top 13 are the residual of eq. 6, exactly.
-  Eigen::MatrixXd QtY = Y;
-  Eigen::internal::apply_block_householder_on_the_left(QtY, qr.matrixQR(), qr.hCoeffs(), false);
-  Eigen::MatrixXd X = R.triangularView<Eigen::Upper>().solve(QtY.topRows(kCols));  // 13 x N
+  // eq. 7: [A a_o]^T = R^-1 C for all sensors at once, C = (Q^T Y)_top. Q^T is the block
+  // reflector I - V T^T V^T (V: the unit-lower Householder vectors of M's QR, T: their
+  // triangular factor). Only its top 13 rows are needed, C = Y_top - V_top T^T (V^T Y): one
+  // matrix product over the n rows, V^T Y, where applying Q^T whole would take two (and
+  // Eigen's HouseholderSequence applies the 13 reflectors one by one: it blocks from 48).
+  const auto& VR = qr.matrixQR();
+  const auto V_top = VR.topRows(kCols).triangularView<Eigen::UnitLower>();
+  Eigen::Matrix<double, kCols, kCols, Eigen::RowMajor> T;
+  Eigen::internal::make_block_householder_triangular_factor(T, VR, qr.hCoeffs());
+  Eigen::Matrix<double, kCols, Eigen::Dynamic> VtY = V_top.transpose() * Y.topRows(kCols);
+  VtY.noalias() += VR.bottomRows(n - kCols).transpose() * Y.bottomRows(n - kCols);
+  const Eigen::Matrix<double, kCols, Eigen::Dynamic> TtVtY = T.triangularView<Eigen::Upper>().transpose() * VtY;
+  Eigen::Matrix<double, kCols, Eigen::Dynamic> C = Y.topRows(kCols);
+  C.noalias() -= V_top * TtVtY;
+  Eigen::MatrixXd X = R.triangularView<Eigen::Upper>().solve(C);  // 13 x N
   for (int j = 0; j < kCols; ++j) X.row(j) /= scale(j);
 
   CalibrationResult res;
   res.A = X.topRows(kZDim).transpose();
   res.offset = X.row(kZDim).transpose();
   res.condition = condition;
-  res.residual_rms = (QtY.bottomRows(n - kCols).colwise().squaredNorm() / static_cast<double>(n)).cwiseSqrt().transpose();
+  // The residual of eq. 6 is the part of Q^T Y below C, and Q is orthogonal, so its squared
+  // norm per sensor is |y|^2 - |c|^2 (clamped at 0 against rounding in an exact fit). The
+  // subtraction loses about eps |y|^2, 1e-9 (m/s^2)^2 in a 2 min run at 250 Hz, where the
+  // sum of squares of a 0.05 m/s^2 noise floor is 75 (m/s^2)^2.
+  res.residual_rms = ((Y.colwise().squaredNorm() - C.colwise().squaredNorm()).cwiseMax(0.0) / static_cast<double>(n))
+                         .cwiseSqrt()
+                         .transpose();
   res.sensors.resize(static_cast<size_t>(N));
   for (Eigen::Index i = 0; i < N; ++i) {
     auto& rs = res.sensors[static_cast<size_t>(i)];
