@@ -99,6 +99,33 @@ TEST_CASE("calibration agrees with a pivoted least-squares solve, and its residu
   }
 }
 
+TEST_CASE("an ill-conditioned but identifiable run is solved to the QR's accuracy", "[calibration]") {
+  // Two entries of z that move together but for 1.5e-3 of their RMS: identifiable (the
+  // check asks for 1e-3), cond([Z 1]) about 1300. The normal equations would lose
+  // eps cond^2, about 2e-10 relative, where the QR loses about eps cond.
+  const Eigen::Index n = 20000;
+  std::mt19937_64 rng(31);
+  std::normal_distribution<double> g(0.0, 1.0);
+  Eigen::MatrixXd Z(n, kZDim);
+  for (Eigen::Index k = 0; k < n; ++k) {
+    for (int j = 0; j < kZDim; ++j) Z(k, j) = g(rng);
+    Z(k, 1) = Z(k, 0) + 1.5e-3 * g(rng);
+  }
+  Eigen::MatrixXd M(n, kZDim + 1);
+  M << Z, Eigen::VectorXd::Ones(n);
+  const Eigen::MatrixXd Xt = Eigen::MatrixXd::Random(kZDim + 1, 12);
+  Eigen::MatrixXd Y = M * Xt;
+  for (Eigen::Index k = 0; k < n; ++k) {
+    for (Eigen::Index i = 0; i < Y.cols(); ++i) Y(k, i) += 1e-3 * g(rng);
+  }
+  const CalibrationResult res = calibrate(Y, Z, paper_unit());
+  REQUIRE(res.condition > 1000.0);
+  const Eigen::MatrixXd X = M.colPivHouseholderQr().solve(Y);
+  Eigen::MatrixXd got(kZDim + 1, 12);
+  got << res.A.transpose(), res.offset.transpose();
+  REQUIRE((got - X).cwiseAbs().maxCoeff() < 1e-11 * X.cwiseAbs().maxCoeff());
+}
+
 TEST_CASE("recover_sensor inverts a row of A exactly", "[calibration]") {
   std::mt19937_64 rng(3);
   std::normal_distribution<double> n(0, 1);

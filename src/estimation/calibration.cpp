@@ -13,6 +13,9 @@ constexpr int kCols = kZDim + 1;  // [z 1] of eq. 5
 // A column whose part outside the span of the others is below this fraction of its norm
 // is not identifiable from the run.
 constexpr double kIdentTol = 1e-3;
+// The normal equations solve eq. 7 to about eps cond(M)^2 relative: 1e-12 at this bound,
+// where the QR reaches about eps cond(M).
+constexpr double kNormalEqMaxCond = 100.0;
 
 const char* column_name(int j) { return j < kZDim ? z_entry_name(j) : "offset (constant)"; }
 
@@ -77,6 +80,76 @@ RecoveredSensor recover_sensor(const Eigen::Ref<const Eigen::Matrix<double, 1, k
   return out;
 }
 
+// eq. 7 reduced to 13 x 13: M = [Z 1] with unit-RMS columns (M_j = [Z 1]_j / scale_j) and
+// M = Q R (R 13 x 13 upper triangular, Q orthonormal columns), C = Q^T Y (13 x N), and the
+// squared norm per sensor of the residual of eq. 6, Y - M R^-1 C.
+struct Reduced {
+  Eigen::Matrix<double, kCols, 1> scale;
+  Eigen::Matrix<double, kCols, kCols> R;
+  Eigen::Matrix<double, kCols, Eigen::Dynamic> C;
+  Eigen::RowVectorXd residual_ss;
+};
+
+// The residual is Y's part outside the columns of Q, so its squared norm per sensor is
+// |y|^2 - |c|^2 (clamped at 0 against rounding in an exact fit). The subtraction loses about
+// eps |y|^2, 1e-9 (m/s^2)^2 in a 2 min run at 250 Hz, where the sum of squares of a
+// 0.05 m/s^2 noise floor is 75 (m/s^2)^2.
+Eigen::RowVectorXd residual_ss(const Eigen::RowVectorXd& yy, const Eigen::Matrix<double, kCols, Eigen::Dynamic>& C) {
+  return (yy - C.colwise().squaredNorm()).cwiseMax(0.0);
+}
+
+// By the normal equations: G = M^T M = R^T R (Cholesky) and C = R^-T M^T Y, from the
+// products [Z 1]^T [Z 1] and [Z 1]^T Y, one pass each over the n rows, scaled afterwards.
+// Their rounding is that of the products, about eps cond(M)^2 relative in [A a_o], so
+// calibrate() keeps them only for cond(M) <= kNormalEqMaxCond. False if G is not positive
+// definite.
+bool reduce_normal(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, const Eigen::RowVectorXd& yy, Reduced& r) {
+  const auto n = static_cast<double>(Z.rows());
+  Eigen::Matrix<double, kCols, kCols> G = Eigen::Matrix<double, kCols, kCols>::Zero();
+  G.topLeftCorner<kZDim, kZDim>().selfadjointView<Eigen::Lower>().rankUpdate(Z.transpose());
+  G.row(kZDim).head<kZDim>() = Z.colwise().sum();
+  G(kZDim, kZDim) = n;
+  Eigen::Matrix<double, kCols, Eigen::Dynamic> B(kCols, Y.cols());
+  B.topRows<kZDim>().noalias() = Z.transpose() * Y;
+  B.row(kZDim) = Y.colwise().sum();
+  for (int j = 0; j < kCols; ++j) {
+    const double rms = std::sqrt(G(j, j) / n);
+    r.scale(j) = rms > 0.0 ? rms : 1.0;
+  }
+  const Eigen::Matrix<double, kCols, 1> inv = r.scale.cwiseInverse();
+  const Eigen::Matrix<double, kCols, kCols> Gs =
+      inv.asDiagonal() * Eigen::Matrix<double, kCols, kCols>(G.selfadjointView<Eigen::Lower>()) * inv.asDiagonal();
+  const Eigen::LLT<Eigen::Matrix<double, kCols, kCols>> llt(Gs);
+  if (llt.info() != Eigen::Success) return false;
+  r.R = llt.matrixU();
+  r.C = llt.matrixL().solve(inv.asDiagonal() * B);
+  r.residual_ss = residual_ss(yy, r.C);
+  return true;
+}
+
+// By Householder QR of M in place (blocked, no pivoting: the 13 columns are few and the
+// pivoting QR costs 6x more at n = 30k). Q^T is the block reflector I - V T^T V^T (V: the
+// unit-lower Householder vectors, T: their triangular factor), and only its top 13 rows are
+// needed: C = Y_top - V_top T^T (V^T Y), one matrix product over the n rows, V^T Y, where
+// applying Q^T whole would take two (and Eigen's HouseholderSequence applies the 13
+// reflectors one by one: it blocks from 48).
+void reduce_qr(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, const Eigen::RowVectorXd& yy, Reduced& r) {
+  const Eigen::Index n = Z.rows();
+  Eigen::MatrixXd M = scaled_reference(Z, r.scale);
+  const Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> qr(M);
+  const auto& VR = qr.matrixQR();
+  r.R = VR.topRows(kCols).triangularView<Eigen::Upper>();
+  const auto V_top = VR.topRows(kCols).triangularView<Eigen::UnitLower>();
+  Eigen::Matrix<double, kCols, kCols, Eigen::RowMajor> T;
+  Eigen::internal::make_block_householder_triangular_factor(T, VR, qr.hCoeffs());
+  Eigen::Matrix<double, kCols, Eigen::Dynamic> VtY = V_top.transpose() * Y.topRows(kCols);
+  VtY.noalias() += VR.bottomRows(n - kCols).transpose() * Y.bottomRows(n - kCols);
+  const Eigen::Matrix<double, kCols, Eigen::Dynamic> TtVtY = T.triangularView<Eigen::Upper>().transpose() * VtY;
+  r.C = Y.topRows(kCols);
+  r.C.noalias() -= V_top * TtVtY;
+  r.residual_ss = residual_ss(yy, r.C);
+}
+
 CalibrationResult calibrate(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, const std::vector<Sensor>& plan) {
   const Eigen::Index n = Y.rows();
   const Eigen::Index N = Y.cols();
@@ -87,15 +160,24 @@ CalibrationResult calibrate(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, 
   }
   if (!Y.allFinite() || !Z.allFinite()) throw CalibrationError("calibration run contains NaN or Inf");
 
-  Eigen::Matrix<double, kCols, 1> scale;
-  Eigen::MatrixXd M = scaled_reference(Z, scale);
-  // Householder QR of M in place (blocked, no pivoting: the 13 columns are few and the
-  // pivoting QR costs 6x more at n = 30k). M = Q R, so R has the singular values of M, and
-  // the SVD of the 13 x 13 R below is the rank-revealing step.
-  Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> qr(M);
-  const Eigen::Matrix<double, kCols, kCols> R = qr.matrixQR().topRows(kCols).triangularView<Eigen::Upper>();
-  const Eigen::JacobiSVD<Eigen::Matrix<double, kCols, kCols>> svd(R, Eigen::ComputeFullV);
+  // M = Q R, so R has the singular values of M, and the SVD of the 13 x 13 R is the
+  // rank-revealing step. The normal equations are kept only where M is well conditioned
+  // (a calibration motion gives cond(M) of about 4); otherwise, and for every run that
+  // fails the checks below, R comes from the QR.
+  const Eigen::RowVectorXd yy = Y.colwise().squaredNorm();
+  Reduced red;
+  bool by_qr = !reduce_normal(Y, Z, yy, red);
+  Eigen::JacobiSVD<Eigen::Matrix<double, kCols, kCols>> svd;
+  if (!by_qr) {
+    svd.compute(red.R, Eigen::ComputeFullV);
+    by_qr = !(svd.singularValues()(0) <= kNormalEqMaxCond * svd.singularValues()(kCols - 1));
+  }
+  if (by_qr) {
+    reduce_qr(Y, Z, yy, red);
+    svd.compute(red.R, Eigen::ComputeFullV);
+  }
   const auto& sv = svd.singularValues();
+  const auto& scale = red.scale;
 
   // Identifiability from the SVD: rank 13 (singular values above 1e-10 of the largest),
   // and, with unit-RMS columns, the residual of column j against the others,
@@ -115,39 +197,21 @@ CalibrationResult calibrate(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, 
     std::ostringstream msg;
     msg << "the calibration run does not excite every entry of z (eq. 7 needs at least 2 distinct values "
            "of each, independent of the others); not identifiable:";
-    for (int j : unidentifiable(scaled_reference(Z, scale))) msg << ' ' << column_name(j);
+    Eigen::Matrix<double, kCols, 1> unused;
+    for (int j : unidentifiable(scaled_reference(Z, unused))) msg << ' ' << column_name(j);
     msg << ". Use a run that rotates about all three axes (for example gfimu-sim --motion calibration)";
     throw CalibrationError(msg.str());
   }
 
-  // eq. 7: [A a_o]^T = R^-1 C for all sensors at once, C = (Q^T Y)_top. Q^T is the block
-  // reflector I - V T^T V^T (V: the unit-lower Householder vectors of M's QR, T: their
-  // triangular factor). Only its top 13 rows are needed, C = Y_top - V_top T^T (V^T Y): one
-  // matrix product over the n rows, V^T Y, where applying Q^T whole would take two (and
-  // Eigen's HouseholderSequence applies the 13 reflectors one by one: it blocks from 48).
-  const auto& VR = qr.matrixQR();
-  const auto V_top = VR.topRows(kCols).triangularView<Eigen::UnitLower>();
-  Eigen::Matrix<double, kCols, kCols, Eigen::RowMajor> T;
-  Eigen::internal::make_block_householder_triangular_factor(T, VR, qr.hCoeffs());
-  Eigen::Matrix<double, kCols, Eigen::Dynamic> VtY = V_top.transpose() * Y.topRows(kCols);
-  VtY.noalias() += VR.bottomRows(n - kCols).transpose() * Y.bottomRows(n - kCols);
-  const Eigen::Matrix<double, kCols, Eigen::Dynamic> TtVtY = T.triangularView<Eigen::Upper>().transpose() * VtY;
-  Eigen::Matrix<double, kCols, Eigen::Dynamic> C = Y.topRows(kCols);
-  C.noalias() -= V_top * TtVtY;
-  Eigen::MatrixXd X = R.triangularView<Eigen::Upper>().solve(C);  // 13 x N
+  // eq. 7: [A a_o]^T = R^-1 C for all sensors at once, unscaled.
+  Eigen::MatrixXd X = red.R.triangularView<Eigen::Upper>().solve(red.C);  // 13 x N
   for (int j = 0; j < kCols; ++j) X.row(j) /= scale(j);
 
   CalibrationResult res;
   res.A = X.topRows(kZDim).transpose();
   res.offset = X.row(kZDim).transpose();
   res.condition = condition;
-  // The residual of eq. 6 is the part of Q^T Y below C, and Q is orthogonal, so its squared
-  // norm per sensor is |y|^2 - |c|^2 (clamped at 0 against rounding in an exact fit). The
-  // subtraction loses about eps |y|^2, 1e-9 (m/s^2)^2 in a 2 min run at 250 Hz, where the
-  // sum of squares of a 0.05 m/s^2 noise floor is 75 (m/s^2)^2.
-  res.residual_rms = ((Y.colwise().squaredNorm() - C.colwise().squaredNorm()).cwiseMax(0.0) / static_cast<double>(n))
-                         .cwiseSqrt()
-                         .transpose();
+  res.residual_rms = (red.residual_ss / static_cast<double>(n)).cwiseSqrt().transpose();
   res.sensors.resize(static_cast<size_t>(N));
   for (Eigen::Index i = 0; i < N; ++i) {
     auto& rs = res.sensors[static_cast<size_t>(i)];

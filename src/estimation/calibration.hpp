@@ -38,9 +38,10 @@ struct CalibrationResult {
 };
 
 // Y: n x N measurements; Z: n x 12 reference z (eq. 2) for the same samples; plan: the
-// construction plan, used only to report the deviations. Solves eq. 7 by blocked
-// Householder QR of the column-scaled [Z 1], with the rank and condition from an SVD of
-// its 13x13 R (rank-revealing; never the normal equations).
+// construction plan, used only to report the deviations. Reduces eq. 7 to the 13x13 R of
+// the column-scaled [Z 1] = Q R and C = Q^T Y, with the rank and condition from an SVD of
+// R (rank-revealing). R and C come from the normal equations where cond([Z 1]) <= 100
+// (they then lose about eps cond^2, 1e-12 at most), and from Householder QR otherwise.
 CalibrationResult calibrate(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, const std::vector<Sensor>& plan);
 
 // Invert one row of A (eq. 1 expanded, see a_row()) into axis, scale and position.
