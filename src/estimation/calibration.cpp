@@ -92,8 +92,9 @@ struct Reduced {
 
 // The residual is Y's part outside the columns of Q, so its squared norm per sensor is
 // |y|^2 - |c|^2 (clamped at 0 against rounding in an exact fit). The subtraction loses about
-// eps |y|^2, 1e-9 (m/s^2)^2 in a 2 min run at 250 Hz, where the sum of squares of a
-// 0.05 m/s^2 noise floor is 75 (m/s^2)^2.
+// eps |y|^2 with the QR's C, 1e-9 (m/s^2)^2 in a 2 min run at 250 Hz, and eps cond |y|^2
+// with the normal equations' C, under 1e-7, where the sum of squares of a 0.05 m/s^2 noise
+// floor is 75 (m/s^2)^2.
 Eigen::RowVectorXd residual_ss(const Eigen::RowVectorXd& yy, const Eigen::Matrix<double, kCols, Eigen::Dynamic>& C) {
   return (yy - C.colwise().squaredNorm()).cwiseMax(0.0);
 }
