@@ -40,14 +40,20 @@ std::vector<int> unidentifiable(const Eigen::MatrixXd& M) {
   return bad;
 }
 
+// The scale of a column of [Z 1] with squared norm sq over n rows: its RMS, or 1 for a
+// column of zeros.
+double column_scale(double sq, double n) {
+  const double rms = std::sqrt(sq / n);
+  return rms > 0.0 ? rms : 1.0;
+}
+
 // eq. 6 as M X = Y with M = [Z 1] (n x 13); columns scaled to unit RMS for conditioning.
 // One pass over Z for the norms and one that writes M (the constant column has RMS 1).
 Eigen::MatrixXd scaled_reference(const Eigen::MatrixXd& Z, Eigen::Matrix<double, kCols, 1>& scale) {
   const Eigen::Index n = Z.rows();
   Eigen::MatrixXd M(n, kCols);
   for (int j = 0; j < kZDim; ++j) {
-    const double rms = Z.col(j).norm() / std::sqrt(static_cast<double>(n));
-    scale(j) = rms > 0.0 ? rms : 1.0;
+    scale(j) = column_scale(Z.col(j).squaredNorm(), static_cast<double>(n));
     M.col(j) = Z.col(j) * (1.0 / scale(j));
   }
   scale(kZDim) = 1.0;
@@ -113,10 +119,7 @@ bool reduce_normal(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, const Eig
   Eigen::Matrix<double, kCols, Eigen::Dynamic> B(kCols, Y.cols());
   B.topRows<kZDim>().noalias() = Z.transpose() * Y;
   B.row(kZDim) = Y.colwise().sum();
-  for (int j = 0; j < kCols; ++j) {
-    const double rms = std::sqrt(G(j, j) / n);
-    r.scale(j) = rms > 0.0 ? rms : 1.0;
-  }
+  for (int j = 0; j < kCols; ++j) r.scale(j) = column_scale(G(j, j), n);
   const Eigen::Matrix<double, kCols, 1> inv = r.scale.cwiseInverse();
   const Eigen::Matrix<double, kCols, kCols> Gs =
       inv.asDiagonal() * Eigen::Matrix<double, kCols, kCols>(G.selfadjointView<Eigen::Lower>()) * inv.asDiagonal();
@@ -178,7 +181,6 @@ CalibrationResult calibrate(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, 
     svd.compute(red.R, Eigen::ComputeFullV);
   }
   const auto& sv = svd.singularValues();
-  const auto& scale = red.scale;
 
   // Identifiability from the SVD: rank 13 (singular values above 1e-10 of the largest),
   // and, with unit-RMS columns, the residual of column j against the others,
@@ -206,7 +208,7 @@ CalibrationResult calibrate(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, 
 
   // eq. 7: [A a_o]^T = R^-1 C for all sensors at once, unscaled.
   Eigen::MatrixXd X = red.R.triangularView<Eigen::Upper>().solve(red.C);  // 13 x N
-  for (int j = 0; j < kCols; ++j) X.row(j) /= scale(j);
+  for (int j = 0; j < kCols; ++j) X.row(j) /= red.scale(j);
 
   CalibrationResult res;
   res.A = X.topRows(kZDim).transpose();
