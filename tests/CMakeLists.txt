@@ -38,3 +38,7 @@ add_subdirectory(bench)
 
 # Fuzz targets; without GFIMU_FUZZ, ctest replays their corpora (label fuzz).
 add_subdirectory(fuzz)
+
+# The systemd unit's hardening and restart policy, read by systemd-analyze.
+add_test(NAME systemd.unit COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/systemd/check_unit.sh ${CMAKE_SOURCE_DIR})
+set_tests_properties(systemd.unit PROPERTIES LABELS systemd)

@@ -1,4 +1,5 @@
 // Log CSV and config parsing: formats, and errors that name the file, line, column or key.
+#include "estimation/estimator.hpp"
 #include "estimation/orientation.hpp"
 #include "io/atomic_file.hpp"
 #include "io/config.hpp"
@@ -429,6 +430,103 @@ TEST_CASE("config errors name the file, the line and the key", "[io][config]") {
   }
 }
 
+// A sensors_text() line "noise_std: 0.05" of sensor k (0-based) set to v.
+std::string with_noise(std::string t, int k, const std::string& v) {
+  std::size_t pos = 0;
+  for (int i = 0; i <= k; ++i) pos = t.find("noise_std: ", pos) + 11;
+  t.replace(pos, t.find('\n', pos) - pos, v);
+  return t;
+}
+
+// A CAN config over sensors_text(): one node that carries all 12 sensors, with `key: value`
+// set in the node (e.g. "id: 0100") or in a signal (e.g. "start: 4294967296").
+std::string can_text(const std::string& node_key, const std::string& signal_key) {
+  std::string t = sensors_text() + "backend:\n  type: candump\n  file: x.log\n  nodes:\n    - " + node_key +
+                  "\n      signals:\n";
+  for (int i = 1; i <= 12; ++i) {
+    t += "        - {sensor: S" + std::to_string(i) + ", start: " + (i == 1 ? signal_key : std::to_string(0)) + "}\n";
+  }
+  return t;
+}
+
+TEST_CASE("config: what the filter needs is checked at load, naming the file, the key and the sensors", "[io][config]") {
+  SECTION("one sensor whose noise hides what only it observes") {
+    // Sensor 5 of 12 is the only one to see its direction of z: with noise_std 1e3 m/s^2
+    // against 1e-3 for the others (each within the key's range) the whitened A has a
+    // condition number of about 4e7.
+    std::string t = sensors_text();
+    for (std::size_t p = 0; (p = t.find("noise_std: 0.05", p)) != std::string::npos;) t.replace(p, 15, "noise_std: 0.001");
+    t = with_noise(t, 4, "1000");
+    const std::string e = error_of([&] { build_model(parse_config(t, "noisy.yaml")); });
+    REQUIRE_THAT(e, Catch::Contains("noisy.yaml") && Catch::Contains("key 'sensors'") && Catch::Contains("'S5'") &&
+                        Catch::Contains("noise_std"));
+  }
+  SECTION("every model build_model accepts, the filter accepts") {
+    for (const char* v : {"0.5", "5", "50"}) {
+      const Config cfg = parse_config(with_noise(sensors_text(), 4, v), "u.yaml");
+      const Model m = build_model(cfg);
+      REQUIRE(m.condition_number() <= Model::kMaxCondition);
+      REQUIRE_NOTHROW(make_estimator(m, cfg.filter));
+    }
+  }
+  SECTION("noise_std out of its range is refused with the key") {
+    REQUIRE_THAT(error_of([] { parse_config(with_noise(sensors_text(), 4, "1e7"), "u.yaml"); }),
+                 Catch::Contains("u.yaml:") && Catch::Contains("key 'sensors[4].noise_std'") &&
+                     Catch::Contains("1e-06..1000"));
+    REQUIRE_THAT(error_of([] { parse_config(with_noise(sensors_text(), 0, "1e-300"), "u.yaml"); }),
+                 Catch::Contains("key 'sensors[0].noise_std'"));
+  }
+}
+
+TEST_CASE("config: integers are decimal or 0x hex, in range, never wrapped, rounded or octal", "[io][config]") {
+  const auto err = [](const std::string& text) { return error_of([&] { parse_config(text, "i.yaml"); }); };
+  SECTION("a CAN signal start beyond 32 bits does not wrap to 0") {
+    REQUIRE_THAT(err(can_text("id: 0x100", "4294967296")),
+                 Catch::Contains("key 'backend.nodes[0].signals[0].start'") && Catch::Contains("0..63"));
+    REQUIRE(parse_config(can_text("id: 0x100", "8"), "i.yaml").backend.can_nodes[0].signals[0].start == 8);
+  }
+  SECTION("a leading zero is refused, not read as octal") {
+    REQUIRE_THAT(err(can_text("id: 0100", "0")), Catch::Contains("key 'backend.nodes[0].id'") &&
+                                                      Catch::Contains("leading zero"));
+    REQUIRE(parse_config(can_text("id: 100", "0"), "i.yaml").backend.can_nodes[0].id == 100u);
+    REQUIRE(parse_config(can_text("id: 0x100", "0"), "i.yaml").backend.can_nodes[0].id == 0x100u);
+  }
+  SECTION("floats and huge values are not cast") {
+    REQUIRE_THAT(err(sensors_text() + "socket:\n  max_clients: 1e300\n"),
+                 Catch::Contains("key 'socket.max_clients'") && Catch::Contains("1..4096"));
+    REQUIRE_THAT(err(sensors_text() + "socket:\n  max_clients: 12.0\n"), Catch::Contains("key 'socket.max_clients'"));
+    REQUIRE_THAT(err(sensors_text() + "socket:\n  max_clients: 99999999999999999999999\n"),
+                 Catch::Contains("out of range"));
+    REQUIRE_THAT(err(sensors_text() + "realtime:\n  priority: -0x1\n"), Catch::Contains("key 'realtime.priority'"));
+    REQUIRE_THAT(err(sensors_text() + "recording:\n  path: /tmp/r\n  max_files: 1.5\n"),
+                 Catch::Contains("key 'recording.max_files'"));
+    REQUIRE_THAT(err(sensors_text() + "health:\n  nis_window: 1e3\n"), Catch::Contains("key 'health.nis_window'"));
+    REQUIRE(parse_config(sensors_text() + "realtime:\n  cpu: -1\n  priority: +10\n", "i.yaml").realtime.priority == 10);
+  }
+}
+
+TEST_CASE("config: a unit over the sensor limit is refused before its sensors are read", "[io][config]") {
+  SECTION("65 sensors: the count is named") {
+    REQUIRE_THAT(error_of([] { parse_config(sensors_text(kMaxSensors + 1), "big.yaml"); }),
+                 Catch::Contains("big.yaml:") && Catch::Contains("key 'sensors'") && Catch::Contains("65 sensors") &&
+                     Catch::Contains("at most 64"));
+    REQUIRE(parse_config(sensors_text(kMaxSensors), "u.yaml").sensors.size() == static_cast<std::size_t>(kMaxSensors));
+  }
+  SECTION("20000 sensors in flow style: refused by the count, whatever their content") {
+    // An invalid sensor entry: read one by one, it would be named instead of the count.
+    std::string t = "sensors: [";
+    for (int i = 0; i < 20000; ++i) t += "{bad: 1},";
+    t += "]\n";
+    REQUIRE(t.size() < kMaxConfigBytes);
+    REQUIRE_THAT(error_of([&] { parse_config(t, "big.yaml"); }), Catch::Contains("20000 sensors"));
+  }
+  SECTION("a file over the size limit is refused unparsed") {
+    TempDir d;
+    const std::string p = d.write("huge.yaml", sensors_text() + "# " + std::string(kMaxConfigBytes, 'x') + "\n");
+    REQUIRE_THAT(error_of([&] { load_config(p); }), Catch::Contains("huge.yaml") && Catch::Contains("at most 262144 bytes"));
+  }
+}
+
 TEST_CASE("atomic output: nothing appears until commit, and a failed run keeps the old file", "[io][atomic]") {
   TempDir d;
   const auto p = d.write("out.csv", "keep\n");
@@ -451,6 +549,35 @@ TEST_CASE("atomic output: nothing appears until commit, and a failed run keeps t
   std::ifstream in2(p);
   std::getline(in2, line);
   REQUIRE(line == "new");
+}
+
+TEST_CASE("atomic output: commit fsyncs the folder after the rename, so the new file survives a power loss",
+          "[io][atomic]") {
+  TempDir d;
+  const auto p = d.write("out.csv", "keep\n");
+  SECTION("a path with a folder") {
+    AtomicFile f(p);
+    f.write("new\n");
+    REQUIRE_FALSE(f.folder_synced());
+    f.commit();
+    REQUIRE(f.folder_synced());
+  }
+  SECTION("a bare name, in the working directory") {
+    const auto cwd = fs::current_path();
+    fs::current_path(d.dir);
+    {
+      AtomicFile f("out.csv");
+      f.write("new\n");
+      f.commit();
+      REQUIRE(f.folder_synced());
+    }
+    fs::current_path(cwd);
+  }
+  SECTION("an abandoned file syncs nothing") {
+    AtomicFile f(p);
+    f.write("partial");
+    REQUIRE_FALSE(f.folder_synced());
+  }
 }
 
 TEST_CASE("atomic output: a large file is made durable in the background while it is written", "[io][atomic]") {

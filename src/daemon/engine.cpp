@@ -26,7 +26,11 @@ std::string calibration_hash(const Model& m) {
 
 std::unique_ptr<Engine> make_engine(const Config& cfg, std::uint64_t generation) {
   auto e = std::make_unique<Engine>(build_model(cfg), cfg.filter);
-  e->est = make_estimator(e->model, e->filter, cfg.health);
+  try {
+    e->est = make_estimator(e->model, e->filter, cfg.health);
+  } catch (const ModelError& err) {  // build_model checks what the filter needs; this is the backstop
+    throw ConfigError(cfg.path + ": key 'sensors': the filter cannot use this model: " + err.what());
+  }
   if (cfg.smoothing.lag > 0.0) {
     e->smoothing_lag = cfg.smoothing.lag;
     e->smoother = std::make_unique<FixedLagSmoother>(cfg.smoothing.lag, FixedLagSmoother::max_lag_for(cfg.smoothing.lag));

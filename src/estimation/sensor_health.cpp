@@ -5,7 +5,7 @@
 
 namespace gfimu {
 
-SensorHealth::SensorHealth(int n, const HealthConfig& cfg) : n_(std::clamp(n, 0, kMaxHealthSensors)), cfg_(cfg) {}
+SensorHealth::SensorHealth(int n, const HealthConfig& cfg) : n_(std::clamp(n, 0, kMaxSensors)), cfg_(cfg) {}
 
 bool SensorHealth::in_range(std::span<const double> y) const noexcept {
   for (double v : y)

@@ -11,8 +11,10 @@
 // least-squares fit (eq. 3) predicts for it, so the update uses only the others.
 //
 // Threading: one instance belongs to one thread. Errors: none; observe() never throws
-// and never allocates (fixed-size storage for kMaxHealthSensors sensors).
+// and never allocates (fixed-size storage for kMaxSensors sensors).
 #pragma once
+
+#include "model/limits.hpp"
 
 #include <array>
 #include <cstdint>
@@ -20,7 +22,7 @@
 
 namespace gfimu {
 
-inline constexpr int kMaxHealthSensors = 64;  // = kMaxSensors (ukf.hpp), one bit each
+static_assert(kMaxSensors <= 64, "the health masks hold one bit per sensor");
 
 struct HealthConfig {
   double max_abs = 1.0e4;     // m/s^2 (about 1000 g): above this a reading is malformed
@@ -54,11 +56,11 @@ class SensorHealth {
   int n_;
   HealthConfig cfg_;
   bool have_last_ = false;
-  std::array<double, kMaxHealthSensors> last_{};
-  std::array<std::int32_t, kMaxHealthSensors> same_{};
-  std::array<std::int32_t, kMaxHealthSensors> clipped_{};
-  std::array<std::int32_t, kMaxHealthSensors> good_{};
-  std::array<SensorFault, kMaxHealthSensors> fault_{};
+  std::array<double, kMaxSensors> last_{};
+  std::array<std::int32_t, kMaxSensors> same_{};
+  std::array<std::int32_t, kMaxSensors> clipped_{};
+  std::array<std::int32_t, kMaxSensors> good_{};
+  std::array<SensorFault, kMaxSensors> fault_{};
   std::uint64_t faulty_ = 0;
   std::uint64_t stuck_events_ = 0, clip_events_ = 0, recoveries_ = 0;
 };

@@ -37,8 +37,6 @@
 
 namespace gfimu {
 
-inline constexpr int kMaxSensors = 64;
-
 // Indices into the published state x = [a_B, w, dw] (State::x).
 inline constexpr int kXDim = 9;
 inline constexpr int kXA = 0;

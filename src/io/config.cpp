@@ -2,7 +2,10 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <algorithm>
+#include <cctype>
 #include <cerrno>
+#include <cstdlib>
 #include <cmath>
 #include <cstring>
 #include <fstream>
@@ -12,6 +15,13 @@
 namespace gfimu {
 
 namespace {
+
+// Largest recording.max_bytes: 1 TiB, far beyond any SBC's card.
+constexpr long long kMaxRecordingBytes = 1LL << 40;
+// A white noise std outside this range (m/s^2) is a typo: 1e-6 is far below any MEMS
+// accelerometer, 1e3 (100 g) hides every motion the filter could see.
+constexpr double kMinNoiseStd = 1e-6;
+constexpr double kMaxNoiseStd = 1e3;
 
 // Carries the file name and builds "file:line:col: key 'k': reason" messages.
 class Ctx {
@@ -54,10 +64,29 @@ class Ctx {
     if (v < 0) fail(n, key, "must be >= 0");
     return v;
   }
-  long integer(const YAML::Node& n, const std::string& key) const {
-    const double v = num(n, key);
-    if (v != std::floor(v)) fail(n, key, "must be an integer");
-    return static_cast<long>(v);
+  // An integer lo..hi written as decimal digits (optional sign) or 0x-prefixed hexadecimal.
+  // Leading zeros are refused: YAML 1.1 and C read "0100" as octal, YAML 1.2 as decimal.
+  long long integer(const YAML::Node& n, const std::string& key, long long lo, long long hi) const {
+    if (!n.IsScalar()) fail(n, key, "must be an integer " + std::to_string(lo) + ".." + std::to_string(hi));
+    const std::string& v = n.Scalar();
+    const std::string range = "an integer " + std::to_string(lo) + ".." + std::to_string(hi);
+    std::size_t i = (!v.empty() && (v[0] == '-' || v[0] == '+')) ? 1 : 0;
+    const bool hex = v.size() > i + 2 && v[i] == '0' && (v[i + 1] == 'x' || v[i + 1] == 'X');
+    const std::string digits = v.substr(hex ? i + 2 : i);
+    const auto is_digit = [hex](char ch) { return hex ? std::isxdigit(static_cast<unsigned char>(ch)) != 0 : (ch >= '0' && ch <= '9'); };
+    if (digits.empty() || !std::all_of(digits.begin(), digits.end(), is_digit)) fail(n, key, "'" + v + "' is not " + range);
+    if (!hex && digits.size() > 1 && digits[0] == '0') {
+      fail(n, key, "'" + v + "' has a leading zero (octal is not read here): write it in decimal or as 0x...");
+    }
+    errno = 0;
+    char* end = nullptr;
+    const long long x = std::strtoll(v.c_str(), &end, hex ? 16 : 10);
+    if (errno == ERANGE || x < lo || x > hi) fail(n, key, "'" + v + "' is out of range: must be " + range);
+    return x;
+  }
+  template <typename T>
+  T integer_as(const YAML::Node& n, const std::string& key, long long lo, long long hi) const {
+    return static_cast<T>(integer(n, key, lo, hi));
   }
   bool boolean(const YAML::Node& n, const std::string& key) const {
     bool b = false;
@@ -88,6 +117,10 @@ class Ctx {
 void parse_sensors(const Ctx& c, const YAML::Node& n, Config& cfg) {
   if (!n.IsDefined()) c.fail(n, "sensors", "missing (a list of {name, position, axis, noise_std})");
   if (!n.IsSequence()) c.fail(n, "sensors", "must be a list");
+  // Refused before any sensor is read: each one costs the checks below and a row of A.
+  if (n.size() > static_cast<std::size_t>(kMaxSensors)) {
+    c.fail(n, "sensors", std::to_string(n.size()) + " sensors: at most " + std::to_string(kMaxSensors) + " are supported");
+  }
   std::set<std::string> names;
   for (size_t i = 0; i < n.size(); ++i) {
     const auto& s = n[i];
@@ -107,6 +140,11 @@ void parse_sensors(const Ctx& c, const YAML::Node& n, Config& cfg) {
     if (!(ax.norm() > 1e-9)) c.fail(s["axis"], where + ".axis", "must not be the zero vector");
     sensor.axis = ax.normalized();  // normalised on load
     sensor.noise_std = c.positive(s["noise_std"], where + ".noise_std");
+    if (sensor.noise_std < kMinNoiseStd || sensor.noise_std > kMaxNoiseStd) {
+      std::ostringstream range;
+      range << "must be " << kMinNoiseStd << ".." << kMaxNoiseStd << " m/s^2";
+      c.fail(s["noise_std"], where + ".noise_std", range.str());
+    }
     cfg.sensors.push_back(sensor);
   }
 }
@@ -243,20 +281,6 @@ ChannelTarget parse_target(const Ctx& c, const YAML::Node& n, const std::string&
   return t;
 }
 
-unsigned parse_uint(const Ctx& c, const YAML::Node& n, const std::string& key, unsigned long max) {
-  // Accepts decimal or 0x-prefixed hexadecimal (CAN ids, I2C addresses).
-  const std::string v = c.str(n, key);
-  size_t used = 0;
-  unsigned long x = 0;
-  try {
-    x = std::stoul(v, &used, 0);
-  } catch (const std::exception&) {
-    used = 0;
-  }
-  if (used == 0 || used != v.size() || x > max) c.fail(n, key, "'" + v + "' is not an integer 0.." + std::to_string(max));
-  return static_cast<unsigned>(x);
-}
-
 CanSignalConfig parse_signal(const Ctx& c, const YAML::Node& n, const std::string& key, const Config& cfg, bool counter) {
   c.check_keys(n, key, counter ? std::set<std::string>{"start", "length", "byte_order"}
                                : std::set<std::string>{"sensor", "start", "length", "byte_order", "signed", "scale", "offset"});
@@ -266,8 +290,8 @@ CanSignalConfig parse_signal(const Ctx& c, const YAML::Node& n, const std::strin
     s.target = parse_target(c, n["sensor"], key + ".sensor", cfg);
   }
   if (!n["start"]) c.fail(n, key + ".start", "missing");
-  s.start = static_cast<int>(c.integer(n["start"], key + ".start"));
-  if (n["length"]) s.length = static_cast<int>(c.integer(n["length"], key + ".length"));
+  s.start = c.integer_as<int>(n["start"], key + ".start", 0, 63);
+  if (n["length"]) s.length = c.integer_as<int>(n["length"], key + ".length", 1, 64);
   if (counter) {
     s.length = n["length"] ? s.length : 8;
     s.is_signed = false;
@@ -280,9 +304,7 @@ CanSignalConfig parse_signal(const Ctx& c, const YAML::Node& n, const std::strin
   if (n["signed"]) s.is_signed = c.boolean(n["signed"], key + ".signed");
   if (n["scale"]) s.scale = c.num(n["scale"], key + ".scale");
   if (n["offset"]) s.offset = c.num(n["offset"], key + ".offset");
-  if (s.length < 1 || s.length > 64 || s.start < 0 || s.start > 63 || s.scale == 0.0) {
-    c.fail(n, key, "start must be 0..63, length 1..64 and scale non-zero");
-  }
+  if (s.scale == 0.0) c.fail(n["scale"], key + ".scale", "must be non-zero");
   return s;
 }
 
@@ -319,7 +341,7 @@ void parse_backend(const Ctx& c, const YAML::Node& n, Config& cfg) {
   std::vector<const ChannelTarget*> targets;
   if (b.type == "spi" || b.type == "i2c") {
     if (n["range_g"]) {
-      b.range_g = static_cast<int>(c.integer(n["range_g"], "backend.range_g"));
+      b.range_g = c.integer_as<int>(n["range_g"], "backend.range_g", 2, 8);
       if (b.range_g != 2 && b.range_g != 4 && b.range_g != 8) c.fail(n["range_g"], "backend.range_g", "must be 2, 4 or 8");
     }
     if (b.rate > 4000) c.fail(n["rate"], "backend.rate", "the ADXL355 runs at most at 4000 Hz");
@@ -329,13 +351,13 @@ void parse_backend(const Ctx& c, const YAML::Node& n, Config& cfg) {
       c.check_keys(d, "backend.data_ready", {"chip", "line"});
       if (!d["chip"] || !d["line"]) c.fail(d, "backend.data_ready", "needs chip and line");
       b.drdy_chip = c.path(d["chip"], "backend.data_ready.chip");
-      b.drdy_line = parse_uint(c, d["line"], "backend.data_ready.line", 1023);
+      b.drdy_line = c.integer_as<unsigned>(d["line"], "backend.data_ready.line", 0, 1023);
     }
     if (const auto& sp = n["spi"]) {
       c.check_keys(sp, "backend.spi", {"mode", "speed_hz", "bits"});
-      if (sp["mode"]) b.spi_mode = static_cast<std::uint8_t>(parse_uint(c, sp["mode"], "backend.spi.mode", 3));
-      if (sp["speed_hz"]) b.spi_speed_hz = parse_uint(c, sp["speed_hz"], "backend.spi.speed_hz", 100000000);
-      if (sp["bits"]) b.spi_bits = static_cast<std::uint8_t>(parse_uint(c, sp["bits"], "backend.spi.bits", 32));
+      if (sp["mode"]) b.spi_mode = c.integer_as<std::uint8_t>(sp["mode"], "backend.spi.mode", 0, 3);
+      if (sp["speed_hz"]) b.spi_speed_hz = c.integer_as<std::uint32_t>(sp["speed_hz"], "backend.spi.speed_hz", 1, 100000000);
+      if (sp["bits"]) b.spi_bits = c.integer_as<std::uint8_t>(sp["bits"], "backend.spi.bits", 0, 32);
     }
     const auto& nodes = n["nodes"];
     if (!nodes || !nodes.IsSequence() || nodes.size() == 0) c.fail(n, "backend.nodes", "missing (a list of chips)");
@@ -347,7 +369,7 @@ void parse_backend(const Ctx& c, const YAML::Node& n, Config& cfg) {
       ChipNodeConfig chip;
       if (!nd["device"]) c.fail(nd, key + ".device", "missing");
       chip.device = c.path(nd["device"], key + ".device");
-      if (nd["address"]) chip.address = parse_uint(c, nd["address"], key + ".address", 0x7F);
+      if (nd["address"]) chip.address = c.integer_as<unsigned>(nd["address"], key + ".address", 0, 0x7F);
       const auto& ax = nd["axes"];
       if (!ax) c.fail(nd, key + ".axes", "missing (e.g. {x: S1, y: S2, z: -S3})");
       c.check_keys(ax, key + ".axes", {"x", "y", "z"});
@@ -369,7 +391,7 @@ void parse_backend(const Ctx& c, const YAML::Node& n, Config& cfg) {
     if (const auto& sy = n["sync"]) {
       c.check_keys(sy, "backend.sync", {"id"});
       b.sync = true;
-      if (sy["id"]) b.sync_id = parse_uint(c, sy["id"], "backend.sync.id", 0x7FF);
+      if (sy["id"]) b.sync_id = c.integer_as<std::uint32_t>(sy["id"], "backend.sync.id", 0, 0x7FF);
     }
     const auto& nodes = n["nodes"];
     if (!nodes || !nodes.IsSequence() || nodes.size() == 0) c.fail(n, "backend.nodes", "missing (a list of CAN nodes)");
@@ -380,7 +402,7 @@ void parse_backend(const Ctx& c, const YAML::Node& n, Config& cfg) {
       CanNodeConfig node;
       if (!nd["id"]) c.fail(nd, key + ".id", "missing");
       if (nd["extended"]) node.extended = c.boolean(nd["extended"], key + ".extended");
-      node.id = parse_uint(c, nd["id"], key + ".id", node.extended ? 0x1FFFFFFF : 0x7FF);
+      node.id = c.integer_as<std::uint32_t>(nd["id"], key + ".id", 0, node.extended ? 0x1FFFFFFF : 0x7FF);
       const auto& sigs = nd["signals"];
       if (!sigs || !sigs.IsSequence() || sigs.size() == 0) c.fail(nd, key + ".signals", "missing (a list of signals)");
       for (size_t k = 0; k < sigs.size(); ++k) {
@@ -421,23 +443,17 @@ void parse_socket(const Ctx& c, const YAML::Node& n, SocketConfig& s) {
   }
   if (n["group"]) s.group = c.str(n["group"], "socket.group");
   if (n["max_clients"]) {
-    const long v = c.integer(n["max_clients"], "socket.max_clients");
-    if (v < 1 || v > 4096) c.fail(n["max_clients"], "socket.max_clients", "must be 1..4096");
-    s.max_clients = static_cast<int>(v);
+    s.max_clients = c.integer_as<int>(n["max_clients"], "socket.max_clients", 1, 4096);
   }
 }
 
 void parse_realtime(const Ctx& c, const YAML::Node& n, RealtimeConfig& r) {
   c.check_keys(n, "realtime", {"priority", "cpu", "mlockall"});
   if (n["priority"]) {
-    const long v = c.integer(n["priority"], "realtime.priority");
-    if (v < 0 || v > 99) c.fail(n["priority"], "realtime.priority", "must be 0..99");
-    r.priority = static_cast<int>(v);
+    r.priority = c.integer_as<int>(n["priority"], "realtime.priority", 0, 99);
   }
   if (n["cpu"]) {
-    const long v = c.integer(n["cpu"], "realtime.cpu");
-    if (v < -1 || v > 1023) c.fail(n["cpu"], "realtime.cpu", "must be -1..1023");
-    r.cpu = static_cast<int>(v);
+    r.cpu = c.integer_as<int>(n["cpu"], "realtime.cpu", -1, 1023);
   }
   if (n["mlockall"]) r.mlockall = c.boolean(n["mlockall"], "realtime.mlockall");
 }
@@ -448,9 +464,7 @@ void parse_health(const Ctx& c, const YAML::Node& n, HealthConfig& h) {
   const auto count = [&](const char* k, long lo, long hi, int& out) {
     if (!n[k]) return;
     const std::string key = std::string("health.") + k;
-    const long v = c.integer(n[k], key);
-    if (v < lo || v > hi) c.fail(n[k], key, "must be " + std::to_string(lo) + ".." + std::to_string(hi));
-    out = static_cast<int>(v);
+    out = c.integer_as<int>(n[k], key, lo, hi);
   };
   if (n["max_abs"]) h.max_abs = c.positive(n["max_abs"], "health.max_abs");
   if (n["full_scale"]) h.full_scale = c.non_negative(n["full_scale"], "health.full_scale");
@@ -465,14 +479,10 @@ void parse_recording(const Ctx& c, const YAML::Node& n, RecordingConfig& r) {
   c.check_keys(n, "recording", {"path", "max_bytes", "max_files"});
   if (n["path"]) r.path = c.path(n["path"], "recording.path");
   if (n["max_bytes"]) {
-    const long v = c.integer(n["max_bytes"], "recording.max_bytes");
-    if (v < 4096) c.fail(n["max_bytes"], "recording.max_bytes", "must be >= 4096");
-    r.max_bytes = static_cast<std::uint64_t>(v);
+    r.max_bytes = c.integer_as<std::uint64_t>(n["max_bytes"], "recording.max_bytes", 4096, kMaxRecordingBytes);
   }
   if (n["max_files"]) {
-    const long v = c.integer(n["max_files"], "recording.max_files");
-    if (v < 1 || v > 1000) c.fail(n["max_files"], "recording.max_files", "must be 1..1000");
-    r.max_files = static_cast<int>(v);
+    r.max_files = c.integer_as<int>(n["max_files"], "recording.max_files", 1, 1000);
   }
 }
 
@@ -487,6 +497,10 @@ void parse_smoothing(const Ctx& c, const YAML::Node& n, SmoothingConfig& sm) {
 }  // namespace
 
 Config parse_config(const std::string& text, const std::string& name) {
+  if (text.size() > kMaxConfigBytes) {
+    throw ConfigError(name + ": " + std::to_string(text.size()) + " bytes: a config is at most " +
+                      std::to_string(kMaxConfigBytes) + " bytes");
+  }
   YAML::Node root;
   try {
     root = YAML::Load(text);
@@ -524,17 +538,18 @@ Config parse_config(const std::string& text, const std::string& name) {
   if (cfg.sensors.size() < static_cast<size_t>(kZDim)) {
     throw ConfigError(name + ": key 'sensors': at least 12 sensors are needed, got " + std::to_string(cfg.sensors.size()));
   }
-  if (cfg.sensors.size() > 64) throw ConfigError(name + ": key 'sensors': at most 64 sensors are supported");
   return cfg;
 }
 
 Config load_config(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw ConfigError(path + ": cannot open config: " + std::string(std::strerror(errno)));
-  std::stringstream ss;
-  ss << in.rdbuf();
+  // At most one byte more than the limit is read, so a huge file is refused at once.
+  std::string text(kMaxConfigBytes + 1, '\0');
+  in.read(text.data(), static_cast<std::streamsize>(text.size()));
   if (in.bad()) throw ConfigError(path + ": read error");
-  return parse_config(ss.str(), path);
+  text.resize(static_cast<std::size_t>(in.gcount()));
+  return parse_config(text, path);
 }
 
 Model build_model(const Config& cfg) {

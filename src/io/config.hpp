@@ -10,6 +10,7 @@
 #include <Eigen/Dense>
 
 #include <array>
+#include <cstddef>
 #include <cstdint>
 #include <optional>
 #include <stdexcept>
@@ -122,8 +123,11 @@ struct Config {
   RecordingConfig recording;
   SmoothingConfig smoothing;
   std::string log_level = "info";
-  double publish_rate = 0.0;  // unused by the core; reserved
 };
+
+// A config file is at most this size: a 64-sensor unit with its calibration block is
+// about 25 KB, so a larger file is refused before it is parsed.
+inline constexpr std::size_t kMaxConfigBytes = 256 * 1024;
 
 Config load_config(const std::string& path);
 Config parse_config(const std::string& text, const std::string& name);

@@ -1,6 +1,8 @@
 #include "model/model.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <cstddef>
 #include <sstream>
 
 namespace gfimu {
@@ -59,6 +61,38 @@ std::string describe_degeneracy(const std::vector<Sensor>& sensors, const Eigen:
   return why.str();
 }
 
+// The entries of z that a direction of z-space mixes, for messages.
+std::string z_names(const Eigen::VectorXd& v) {
+  std::string out;
+  for (int i = 0; i < kZDim; ++i) {
+    if (std::abs(v(i)) > 0.1) out += std::string(" ") + z_entry_name(i);
+  }
+  return out;
+}
+
+// The sensors that observe the lost direction v of z (|A_i v| well above the rest) but
+// whose noise is so much larger than the median that whitening removes them: the cause
+// when the unwhitened A is well conditioned. Empty when the geometry itself is at fault.
+std::string noisy_observers(const std::vector<Sensor>& sensors, const Eigen::MatrixXd& A,
+                            const Eigen::VectorXd& var, const Eigen::VectorXd& v) {
+  const Eigen::VectorXd seen = (A * v).cwiseAbs();
+  const double most = seen.maxCoeff();
+  std::vector<double> sorted(var.data(), var.data() + var.size());
+  std::nth_element(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(sorted.size() / 2), sorted.end());
+  const double median = sorted[sorted.size() / 2];
+  std::ostringstream out;
+  bool any = false;
+  for (Eigen::Index i = 0; i < A.rows(); ++i) {
+    if (seen(i) >= 0.3 * most && var(i) > 1e4 * median) {
+      const auto& s = sensors[static_cast<std::size_t>(i)];
+      out << (any ? ", " : "") << "'" << s.name << "' (sensors[" << i << "].noise_std " << s.noise_std << " m/s^2)";
+      any = true;
+    }
+  }
+  if (any) out << " against a median noise_std of " << std::sqrt(median) << " m/s^2";
+  return out.str();
+}
+
 }  // namespace
 
 Model::Model(const std::vector<Sensor>& sensors) : sensors_(sensors) {
@@ -99,17 +133,28 @@ void Model::validate_and_factor() {
     }
     noise_var_(i) = sd * sd;
   }
-  // Rank and condition from the SVD of the noise-whitened A.
+  // What the filter needs: the noise-whitened A = R^-1/2 A of full column rank with a
+  // condition number whose square (that of the information matrix A^T R^-1 A, which the
+  // UKF factors by Cholesky) keeps most of double's 16 digits.
   const Eigen::VectorXd winv = noise_var_.cwiseSqrt().cwiseInverse();
   const Eigen::MatrixXd Aw = winv.asDiagonal() * A_;
-  Eigen::JacobiSVD<Eigen::MatrixXd> svd(A_);
+  Eigen::JacobiSVD<Eigen::MatrixXd> svd(Aw, Eigen::ComputeFullV);
   const auto& sv = svd.singularValues();
   cond_ = sv(kZDim - 1) > 0.0 ? sv(0) / sv(kZDim - 1) : INFINITY;
-  if (!(cond_ < 1e10)) {
+  const bool factors = Eigen::LLT<Eigen::MatrixXd>(Aw.transpose() * Aw).info() == Eigen::Success;
+  if (!(cond_ <= kMaxCondition) || !factors) {
     std::ostringstream msg;
-    msg << "degenerate sensor placement: A (" << n << "x12) does not have full column rank (condition number "
-        << cond_ << "): ";
-    msg << describe_degeneracy(sensors_, A_);
+    const Eigen::VectorXd lost = svd.matrixV().col(kZDim - 1);
+    const std::string noisy = noisy_observers(sensors_, A_, noise_var_, lost);
+    if (!noisy.empty()) {
+      msg << "the noise-whitened A (" << n << "x12) is too ill-conditioned for the filter (condition number "
+          << cond_ << ", at most " << kMaxCondition << "): the combination of z" << z_names(lost)
+          << " is seen only by sensors whose noise_std hides it: " << noisy;
+    } else {
+      msg << "degenerate sensor placement: the noise-whitened A (" << n
+          << "x12) does not have full column rank (condition number " << cond_ << ", at most " << kMaxCondition
+          << "): " << describe_degeneracy(sensors_, A_);
+    }
     throw ModelError(msg.str());
   }
   // eq. 3; for N > 12 the weighted least-squares solution (A^T R^-1 A)^-1 A^T R^-1.

@@ -6,6 +6,8 @@
 // construction. Objects are immutable once built and safe to share between threads.
 #pragma once
 
+#include "model/limits.hpp"
+
 #include <Eigen/Dense>
 
 #include <stdexcept>
@@ -59,6 +61,10 @@ inline ZVec z_of(const Vec3& a, const Vec3& w, const Vec3& dw) {
 // left pseudo-inverse (weighted by the sensor noise when N > 12).
 class Model {
  public:
+  // Largest condition number of the noise-whitened A accepted: the information matrix
+  // A^T R^-1 A then has one of at most 1e12 and its Cholesky factor keeps 4 digits.
+  static constexpr double kMaxCondition = 1e6;
+
   // A from geometry (eq. 1), zero offsets. Throws ModelError on a degenerate placement.
   explicit Model(const std::vector<Sensor>& sensors);
   // An explicit [A a_o] (calibration block) for the given sensors (names and noise).
@@ -69,6 +75,7 @@ class Model {
   const Eigen::MatrixXd& A() const { return A_; }
   const Eigen::VectorXd& offset() const { return offset_; }
   const Eigen::VectorXd& noise_var() const { return noise_var_; }
+  // Of the noise-whitened A, R^-1/2 A (equal to that of A when all sensors are alike).
   double condition_number() const { return cond_; }
   bool from_calibration() const { return from_calibration_; }
 

@@ -210,10 +210,11 @@ if [ -f "$MANIFEST" ]; then
 fi
 
 # scripts and data, at their repository paths
-mkdir -p "$ROOT/tests/kernel" "$ROOT/tests/data" "$ROOT/config"
+mkdir -p "$ROOT/tests/kernel" "$ROOT/tests/data" "$ROOT/config" "$ROOT/systemd"
 cp -r "$HERE/guest" "$ROOT/tests/kernel/guest"
 cp -r "$SRC_ROOT/tests/data/." "$ROOT/tests/data/" 2>/dev/null || true
 cp -r "$SRC_ROOT/config/." "$ROOT/config/" 2>/dev/null || true
+cp -r "$SRC_ROOT/systemd/." "$ROOT/systemd/"
 cp "$ROOT/tests/kernel/guest/init" "$ROOT/init"
 chmod +x "$ROOT/init" "$ROOT"/tests/kernel/guest/*.sh 2>/dev/null || true
 

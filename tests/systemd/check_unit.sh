@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# The shipped unit's hardening, read by systemd itself (systemd-analyze security --offline):
+# the exposure of gfimud.service alone and with the SocketCAN drop-in, no capabilities,
+# and a restart policy that never gives up. (That each DeviceAllow= class is one the real
+# drivers register is checked in the kernel tier: tests/kernel/guest/sanity.sh unit-devices.)
+#   usage: tests/systemd/check_unit.sh SOURCE_DIR
+set -euo pipefail
+src=${1:?source dir}
+unit=$src/systemd/gfimud.service
+fail() { echo "check_unit: FAIL: $*"; exit 1; }
+command -v systemd-analyze >/dev/null || fail "systemd-analyze not found (Debian package systemd; scripts/setup-deps.sh)"
+
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+
+# exposure FILE...: systemd-analyze's overall exposure of gfimud.service in a root of its own.
+exposure() {
+  local root=$work/root-$#
+  mkdir -p "$root/etc/systemd/system/gfimud.service.d"
+  cp "$unit" "$root/etc/systemd/system/gfimud.service"
+  [ $# -eq 0 ] || cp "$1" "$root/etc/systemd/system/gfimud.service.d/"
+  systemd-analyze security --offline=true --root="$root" gfimud.service 2>&1 |
+    sed -n 's/.*Overall exposure level for gfimud.service: \([0-9.]*\).*/\1/p'
+}
+within() { awk -v v="$1" -v max="$2" 'BEGIN { exit !(v != "" && v + 0 <= max + 0) }'; }
+
+e=$(exposure)
+within "$e" 1.2 || fail "exposure of gfimud.service is '$e', want <= 1.2"
+echo "check_unit: exposure of gfimud.service $e (<= 1.2) ok"
+cp "$src/systemd/gfimud-can.conf" "$work/can.conf"
+e=$(exposure "$work/can.conf")
+within "$e" 1.7 || fail "exposure with the CAN drop-in is '$e', want <= 1.7"
+echo "check_unit: exposure with gfimud-can.conf $e (<= 1.7) ok"
+
+# key NAME: the value of the last NAME= line of the unit (systemd: the last one wins).
+key() { sed -n "s/^$1=//p" "$unit" | tail -1; }
+grep -q '^AmbientCapabilities=' "$unit" && fail "AmbientCapabilities= is set: LimitRTPRIO/LimitMEMLOCK cover SCHED_FIFO and mlockall"
+grep -q '^CapabilityBoundingSet=$' "$unit" && [ "$(key CapabilityBoundingSet)" = "" ] ||
+  fail "CapabilityBoundingSet='$(key CapabilityBoundingSet)', want empty"
+[ "$(key LimitRTPRIO)" -ge 1 ] && [ "$(key LimitMEMLOCK)" = infinity ] || fail "LimitRTPRIO/LimitMEMLOCK"
+echo "check_unit: no capabilities, LimitRTPRIO=$(key LimitRTPRIO) LimitMEMLOCK=$(key LimitMEMLOCK) ok"
+[ "$(key StartLimitIntervalSec)" = 0 ] || fail "StartLimitIntervalSec='$(key StartLimitIntervalSec)': a start limit gives up on a device missing at boot"
+[ "$(key Restart)" = on-failure ] && [ -n "$(key RestartSec)" ] || fail "Restart=$(key Restart) RestartSec=$(key RestartSec)"
+[ -n "$(key RestartMaxDelaySec)" ] && [ "$(key RestartSteps)" -ge 1 ] || fail "no restart back-off (RestartSteps=, RestartMaxDelaySec=)"
+echo "check_unit: restarts every $(key RestartSec) growing to $(key RestartMaxDelaySec), no start limit ok"
