@@ -50,6 +50,10 @@ class Backend {
   // Backend-specific counters for STATUS (dropped epochs, reconfigured chips, bus errors,
   // error frames ...). Safe to call from any thread.
   virtual std::vector<std::pair<std::string, std::uint64_t>> counters() const { return {}; }
+  // Why the backend is running in a fallback mode right now (polling by timer because its
+  // data-ready line went silent, re-opening a CAN interface that went down), for STATUS's
+  // health_reason; empty while it runs normally. Safe to call from any thread.
+  virtual std::string degraded() const { return {}; }
 };
 
 }  // namespace hal

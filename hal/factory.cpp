@@ -7,6 +7,7 @@
 #include "hal/replay/replay_backend.hpp"
 #include "hal/spidev/spi_device.hpp"
 
+#include <algorithm>
 #include <system_error>
 
 namespace hal {
@@ -43,6 +44,9 @@ std::unique_ptr<Backend> make_chip_backend(const gfimu::Config& cfg) {
   o.rate_hz = b.rate;
   o.recheck_s = b.recheck;
   o.channels = cfg.sensors.size();
+  // The line counts as silent after backend.timeout, but never within two sample periods
+  // (a slow ODR with a short timeout is not a dead line).
+  o.drdy_timeout_s = std::max(b.timeout, 2.0 / b.rate);
   if (!b.drdy_chip.empty()) o.data_ready = std::make_unique<DataReady>(b.drdy_chip, b.drdy_line);
   return std::make_unique<ChipBackend>(std::move(nodes), std::move(o));
 }
@@ -84,6 +88,11 @@ EpochAssembler make_assembler(const gfimu::Config& cfg) {
                         static_cast<std::int64_t>(cfg.backend.epoch_timeout * 1e9));
 }
 
+// A paced log's gap longer than this (in wall time) is skipped rather than waited out:
+// 10 s, or 20 x backend.timeout when that is longer, so a hole of a few timeouts still
+// replays as a silent sensor (STATUS stalled) while a clock jump does not hold the replay.
+double max_replay_wait(const gfimu::BackendConfig& b) { return std::max(10.0, 20.0 * b.timeout); }
+
 }  // namespace
 
 std::unique_ptr<Backend> make_backend(const gfimu::Config& cfg) {
@@ -94,6 +103,7 @@ std::unique_ptr<Backend> make_backend(const gfimu::Config& cfg) {
     for (const auto& s : cfg.sensors) o.channels.push_back(s.name);
     o.speed = b.speed;
     o.loop = b.loop;
+    o.max_wait_s = max_replay_wait(b);
     return std::make_unique<ReplayBackend>(std::move(o));
   }
   if (b.type == "spi" || b.type == "i2c") return make_chip_backend(cfg);
@@ -103,11 +113,13 @@ std::unique_ptr<Backend> make_backend(const gfimu::Config& cfg) {
     auto sock = std::make_unique<CanSocket>(b.interface, ids);
     std::optional<CanSyncOptions> sync;
     if (b.sync) sync = CanSyncOptions{b.sync_id, false, b.rate};
-    return std::make_unique<CanBackend>(std::move(sock), make_assembler(cfg), cfg.sensors.size(), sync);
+    // An interface that goes down or away while running is re-opened by the same name.
+    CanReopen reopen = [ifname = b.interface, ids] { return std::make_unique<CanSocket>(ifname, ids); };
+    return std::make_unique<CanBackend>(std::move(sock), make_assembler(cfg), cfg.sensors.size(), sync, std::move(reopen));
   }
   if (b.type == "candump") {
-    return std::make_unique<CandumpBackend>(CandumpOptions{b.file, b.speed, b.loop}, make_assembler(cfg),
-                                            cfg.sensors.size());
+    return std::make_unique<CandumpBackend>(CandumpOptions{b.file, b.speed, b.loop, max_replay_wait(b)},
+                                            make_assembler(cfg), cfg.sensors.size());
   }
   throw BackendError(cfg.path + ": key 'backend.type': '" + b.type + "' is not supported");
 }

@@ -4,21 +4,24 @@
 // Threading: a value type, no sharing. Errors: none.
 #pragma once
 
+#include "model/limits.hpp"
+
 #include <array>
 #include <cstdint>
 #include <type_traits>
 
 namespace hal {
 
-// Capacity of a sample. Equals gfimu::kMaxSensors (checked by a static_assert in the
-// daemon); hal does not include the estimator, see ../shared/DESIGN.md.
-inline constexpr int kMaxChannels = 64;
+// Capacity of a sample: every sensor a unit may have.
+inline constexpr int kMaxChannels = gfimu::kMaxSensors;
 
 // Bits of Sample::status.
 enum SampleStatus : std::uint32_t {
   kSampleLooped = 1u << 0,    // first sample after a replay backend started its file again
   kSampleOverrun = 1u << 1,   // the backend missed its schedule before this sample
   kSampleBadValue = 1u << 2,  // a channel was not finite (the estimator flags it invalid)
+  kSampleNoDataReady = 1u << 3,  // polled by timer: the data-ready line has been silent for backend.timeout
+  kSampleGapSkipped = 1u << 4,   // a replayed log jumped forward further than the replay waits: not waited out
 };
 
 struct Sample {

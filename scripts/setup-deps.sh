@@ -7,7 +7,7 @@ PKGS=(
   build-essential cmake pkg-config
   libeigen3-dev libyaml-cpp-dev libspdlog-dev catch2 libbenchmark-dev
   libgpiod-dev libsystemd-dev
-  clang libclang-rt-14-dev passwd util-linux systemd
+  clang libclang-rt-14-dev passwd util-linux systemd strace
   python3 python3-numpy python3-yaml python3-matplotlib
 )
 

@@ -10,6 +10,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <charconv>
 #include <cstdio>
 #include <cstring>
@@ -213,6 +214,23 @@ TEST_CASE("log CSV errors name the file, the line and the column", "[io][csv]") 
     REQUIRE_THAT(error_of([&] { read_log(p, names12(), true); }),
                  Catch::Contains("noref.csv:1:") && Catch::Contains("ref_ax"));
   }
+}
+
+TEST_CASE("log CSV errors quote a bad field cut short, with its non-printable bytes escaped", "[io][csv]") {
+  TempDir d;
+  const std::string header = "t,S1,S2,S3,S4,S5,S6,S7,S8,S9,S10,S11,S12\n";
+  const std::string field = "\xff\xfe" + std::string(300000, '7') + "\x1b[2J";
+  const auto p = d.write("huge.csv", header + "0,1," + field + ",3,4,5,6,7,8,9,10,11,12\n");
+  const auto e = error_of([&] {
+    LogReader r(p, names12());
+    LogRow row;
+    while (r.next(row)) {
+    }
+  });
+  REQUIRE_THAT(e, Catch::Contains("huge.csv:2:") && Catch::Contains("column 'S2'") &&
+                      Catch::Contains("'\\xff\\xfe777") && Catch::Contains("... (300006 bytes)' is not a number"));
+  CHECK(e.size() < 300);
+  CHECK(std::none_of(e.begin(), e.end(), [](char c) { return static_cast<unsigned char>(c) < 0x20 || c & 0x80; }));
 }
 
 TEST_CASE("estimate CSV: contract columns read back exactly, the others to 10 significant digits", "[io][csv]") {

@@ -12,6 +12,7 @@
 #include <time.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <cstring>
 
 namespace hal {
@@ -112,5 +113,7 @@ CanErrorInfo classify_error(const CanFrame& f) {
   e.ack = (f.id & CAN_ERR_ACK) != 0;
   return e;
 }
+
+bool is_link_error(int err) { return err == ENETDOWN || err == ENODEV || err == ENXIO; }
 
 }  // namespace hal

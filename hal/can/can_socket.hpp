@@ -3,8 +3,11 @@
 // (CAN_RAW_ERR_FILTER) and kernel receive timestamps (SO_TIMESTAMPNS, CLOCK_REALTIME).
 // It can also wrap an already connected fd (a socketpair in unit tests), which carries
 // struct can_frame records without timestamps.
-// Threading: one owner thread. Errors: construction and send() throw std::system_error
-// naming the interface; receive() returns false on timeout.
+// receive() and send() are virtual so that a unit test can stand in for a link that goes
+// down or away (ENETDOWN, ENODEV) without a kernel.
+// Threading: one owner thread. Errors: construction, receive() and send() throw
+// std::system_error naming the interface, with the errno as its code (is_link_error()
+// tells an interface that went down or away); receive() returns false on timeout.
 #pragma once
 
 #include "hal/can/can_frame.hpp"
@@ -25,10 +28,13 @@ class CanSocket {
  public:
   CanSocket(const std::string& ifname, const std::vector<CanFilterId>& ids);
   CanSocket(Fd fd, std::string name);  // an already connected fd (tests)
+  virtual ~CanSocket() = default;
+  CanSocket(const CanSocket&) = delete;
+  CanSocket& operator=(const CanSocket&) = delete;
 
   // Waits up to timeout_ms for a frame; t_ns is the kernel receive time when available.
-  bool receive(CanFrame& f, std::int64_t& t_ns, int timeout_ms);
-  void send(const CanFrame& f);
+  virtual bool receive(CanFrame& f, std::int64_t& t_ns, int timeout_ms);
+  virtual void send(const CanFrame& f);
   const std::string& name() const { return name_; }
   int fd() const { return fd_.get(); }
 
@@ -46,5 +52,10 @@ struct CanErrorInfo {
   bool ack = false;
 };
 CanErrorInfo classify_error(const CanFrame& f);
+
+// An errno that means the interface went down (ENETDOWN: `ip link set down`, a controller
+// that stopped) or away (ENODEV: the adapter was unplugged and the socket unbound; ENXIO:
+// sending on a socket whose interface is gone). The socket is then re-opened, not failed.
+bool is_link_error(int err);
 
 }  // namespace hal

@@ -2,6 +2,8 @@
 
 #include "hal/clock.hpp"
 
+#include <spdlog/spdlog.h>
+
 #include <time.h>
 
 #include <algorithm>
@@ -99,7 +101,17 @@ bool CandumpBackend::read_record(CandumpRecord& r) {
   char buf[512];
   for (;;) {
     if (!std::fgets(buf, sizeof buf, f_)) {
-      if (!opt_.loop || line_ == 0) return false;
+      if (!opt_.loop) return false;
+      if (pass_epochs_ == 0) {
+        // Looping would spin on this file for ever without delivering a sample.
+        throw BackendError(opt_.file + ": loop: a whole pass of the log gave no epoch (" + std::to_string(line_) +
+                           " lines, " + std::to_string(pass_frames_) + " frames, " +
+                           std::to_string(asm_.unknown_frames()) + " of unknown ids so far, " +
+                           std::to_string(error_frames_.load()) +
+                           " error frames): no usable frame of the configured nodes to replay");
+      }
+      pass_epochs_ = 0;
+      pass_frames_ = 0;
       std::rewind(f_);
       line_ = 0;
       t_offset_ += (t_last_ - t_first_) + 1e-3;  // time keeps increasing across passes
@@ -114,6 +126,7 @@ bool CandumpBackend::read_record(CandumpRecord& r) {
     } catch (const CandumpError& e) {
       throw BackendError(e.what());
     }
+    ++pass_frames_;
     if (!have_first_) {
       have_first_ = true;
       t_first_ = r.t;
@@ -137,12 +150,31 @@ NextResult CandumpBackend::next(Sample& out, std::stop_token stop) {
     missing_.store(asm_.missing_nodes(), std::memory_order_relaxed);
     unknown_.store(asm_.unknown_frames(), std::memory_order_relaxed);
     if (!e) continue;
+    ++pass_epochs_;
     const double t = static_cast<double>(e->t_ns) * 1e-9;
+    std::uint32_t status = 0;
     if (!started_) {
       started_ = true;
       t0_ = t;
       wall0_ns_ = mono_ns();
+    } else if (opt_.speed > 0 && ((t - t_prev_) / opt_.speed > opt_.max_wait_s || t < t_prev_)) {
+      // A jump forward not waited out (flagged, counted, logged), or backwards: pace from here on.
+      if (t > t_prev_) {
+        status |= kSampleGapSkipped;
+        skipped_gaps_.fetch_add(1, std::memory_order_relaxed);
+        if (gap_log_.allow(mono_ns())) {
+          const std::uint64_t n = gap_log_.take_left_out();
+          spdlog::warn("{}: t jumps by {} s after t = {} (more than {} s of waiting at speed {}): not waited out{}",
+                       opt_.file, t - t_prev_, t_prev_, opt_.max_wait_s, opt_.speed,
+                       n ? " (" + std::to_string(n) + " more not logged)" : std::string());
+        }
+      } else {
+        backward_steps_.fetch_add(1, std::memory_order_relaxed);
+      }
+      t0_ = t;
+      wall0_ns_ = mono_ns();
     }
+    t_prev_ = t;
     if (opt_.speed > 0) {
       const auto due = wall0_ns_ + static_cast<std::int64_t>((t - t0_) / opt_.speed * 1e9);
       for (std::int64_t left; (left = due - mono_ns()) > 0;) {
@@ -155,7 +187,7 @@ NextResult CandumpBackend::next(Sample& out, std::stop_token stop) {
     out.seq = seq_++;
     out.rx_ns = mono_ns();
     out.n = static_cast<int>(channels_);
-    out.status = 0;
+    out.status = status;
     std::copy(e->y.begin(), e->y.end(), out.y.begin());
     return NextResult::kSample;
   }
@@ -164,7 +196,8 @@ NextResult CandumpBackend::next(Sample& out, std::stop_token stop) {
 
 std::vector<std::pair<std::string, std::uint64_t>> CandumpBackend::counters() const {
   return {{"dropped_epochs", dropped_.load()}, {"missing_nodes", missing_.load()},
-          {"unknown_frames", unknown_.load()}, {"error_frames", error_frames_.load()}};
+          {"unknown_frames", unknown_.load()}, {"error_frames", error_frames_.load()},
+          {"skipped_gaps", skipped_gaps_.load()}, {"backward_steps", backward_steps_.load()}};
 }
 
 }  // namespace hal

@@ -13,6 +13,14 @@ namespace hal {
 
 namespace {
 constexpr std::int64_t kStopSliceNs = 50'000'000;  // wake within 50 ms of a stop request
+
+// The tail of a rate-limited line: how many were left out before it, or that the next
+// ones will be.
+std::string left_out_note(LogLimiter& l) {
+  if (const std::uint64_t n = l.take_left_out(); n > 0) return fmt::format(" ({} more like it not logged)", n);
+  if (l.exhausted()) return " (further ones are counted in STATUS, not logged for a while)";
+  return {};
+}
 }  // namespace
 
 ChipBackend::ChipBackend(std::vector<ChipNode> nodes, ChipBackendOptions opt) : nodes_(std::move(nodes)), opt_(std::move(opt)) {
@@ -27,26 +35,17 @@ std::string ChipBackend::source() const {
   return s;
 }
 
-bool ChipBackend::wait_trigger(std::int64_t& t_ns, const std::stop_token& stop) {
-  if (opt_.data_ready) {
-    while (!stop.stop_requested()) {
-      if (opt_.data_ready->wait(std::chrono::nanoseconds(kStopSliceNs), t_ns)) {
-        counters_.missed_edges.store(opt_.data_ready->missed(), std::memory_order_relaxed);
-        return true;
-      }
-    }
-    return false;
-  }
-  // No data-ready line: a timer at the sample rate; the due time is the sample time. When
-  // the thread falls behind, the missed ticks are skipped (and counted), so the sample
-  // times stay on the rate's grid.
+bool ChipBackend::wait_tick(std::int64_t& t_ns, const std::stop_token& stop) {
+  // A timer at the sample rate; the due time is the sample time. When the thread falls
+  // behind, the missed ticks are skipped (and counted), so the sample times stay on the
+  // rate's grid.
   const auto period = static_cast<std::int64_t>(1e9 / opt_.rate_hz);
   const std::int64_t now = mono_ns();
   if (next_due_ns_ == 0) next_due_ns_ = now;
   if (now - next_due_ns_ > period) {
     const std::int64_t missed = (now - next_due_ns_) / period;
     next_due_ns_ += missed * period;
-    counters_.missed_edges.fetch_add(static_cast<std::uint64_t>(missed), std::memory_order_relaxed);
+    timer_missed_ += static_cast<std::uint64_t>(missed);
   }
   while (!stop.stop_requested()) {
     const std::int64_t left = next_due_ns_ - mono_ns();
@@ -59,6 +58,67 @@ bool ChipBackend::wait_trigger(std::int64_t& t_ns, const std::stop_token& stop) 
     ::nanosleep(&ts, nullptr);
   }
   return false;
+}
+
+bool ChipBackend::wait_edge(std::int64_t& t_ns, const std::stop_token& stop) {
+  // Waits for an edge for at most drdy_timeout after the last one; false on silence (or stop).
+  const auto timeout = static_cast<std::int64_t>(opt_.drdy_timeout_s * 1e9);
+  if (last_edge_ns_ == 0) last_edge_ns_ = mono_ns();
+  while (!stop.stop_requested()) {
+    const std::int64_t left = last_edge_ns_ + timeout - mono_ns();
+    if (left <= 0) return false;
+    if (opt_.data_ready->wait(std::chrono::nanoseconds(std::min(left, kStopSliceNs)), t_ns)) {
+      last_edge_ns_ = mono_ns();
+      return true;
+    }
+  }
+  return false;
+}
+
+bool ChipBackend::wait_trigger(std::int64_t& t_ns, std::uint32_t& status, const std::stop_token& stop) {
+  if (!opt_.data_ready) {
+    const bool ok = wait_tick(t_ns, stop);
+    counters_.missed_edges.store(timer_missed_, std::memory_order_relaxed);
+    return ok;
+  }
+  bool ok = false;
+  if (!polling_) {
+    ok = wait_edge(t_ns, stop);
+    if (!ok && !stop.stop_requested()) {
+      // The line has been silent for drdy_timeout: a wire off, or a chip that reset into a
+      // state without DRDY. Count it, re-check every chip with the next epoch (a chip that
+      // reset is reconfigured, which restores its DRDY output) and poll by timer meanwhile.
+      polling_ = true;
+      polling_flag_.store(true, std::memory_order_relaxed);
+      counters_.drdy_timeouts.fetch_add(1, std::memory_order_relaxed);
+      if (drdy_log_.allow(mono_ns())) {
+        spdlog::warn("{}: data-ready line {} silent for {} s; re-checking the chips and polling at {} Hz until its edges "
+                     "return{}",
+                     name(), opt_.data_ready->name(), opt_.drdy_timeout_s, opt_.rate_hz, left_out_note(drdy_log_));
+      }
+      next_check_ns_ = 0;
+      next_due_ns_ = mono_ns() + static_cast<std::int64_t>(1e9 / opt_.rate_hz);
+    }
+  }
+  if (polling_ && !ok) {
+    ok = wait_tick(t_ns, stop);
+    std::int64_t edge_ns = 0;
+    if (ok && opt_.data_ready->wait(std::chrono::nanoseconds(0), edge_ns)) {
+      // An edge again: back on the line, with the edge's time as the sample time.
+      polling_ = false;
+      polling_flag_.store(false, std::memory_order_relaxed);
+      last_edge_ns_ = mono_ns();
+      t_ns = edge_ns;
+      if (drdy_log_.allow(mono_ns())) {
+        spdlog::info("{}: data-ready line {} has edges again; polling stopped{}", name(), opt_.data_ready->name(),
+                     left_out_note(drdy_log_));
+      }
+    } else if (ok) {
+      status |= kSampleNoDataReady;
+    }
+  }
+  counters_.missed_edges.store(opt_.data_ready->missed() + timer_missed_, std::memory_order_relaxed);
+  return ok;
 }
 
 NextResult ChipBackend::next(Sample& out, std::stop_token stop) {
@@ -74,27 +134,37 @@ NextResult ChipBackend::next(Sample& out, std::stop_token stop) {
       if (stop.stop_requested()) return NextResult::kStopped;
       next_check_ns_ = 0;
       next_due_ns_ = 0;  // the timer grid restarts: the pause is not counted as missed ticks
+      if (last_edge_ns_ != 0) last_edge_ns_ = mono_ns();  // nor as silence of the data-ready line
     }
     std::int64_t t_ns = 0;
-    if (!wait_trigger(t_ns, stop)) return NextResult::kStopped;
+    std::uint32_t status = 0;
+    if (!wait_trigger(t_ns, status, stop)) return NextResult::kStopped;
     const std::int64_t now = mono_ns();
     counters_.epochs.fetch_add(1, std::memory_order_relaxed);
     bool ok = true;
+    bool reconfigured = false;
     if (now >= next_check_ns_) {
       next_check_ns_ = now + static_cast<std::int64_t>(opt_.recheck_s * 1e9);
       for (auto& n : nodes_) {
         try {
-          if (n.chip->verify_and_repair()) counters_.reconfigured.fetch_add(1, std::memory_order_relaxed);
-        } catch (const std::system_error&) {
-          ok = false;  // a bus error during the check: this epoch is not trusted
+          if (n.chip->verify_and_repair()) {
+            counters_.reconfigured.fetch_add(1, std::memory_order_relaxed);
+            reconfigured = true;
+          }
+        } catch (const std::system_error& e) {
+          // A bus error during the check, or a chip that does not answer (IDs read 0x00 or
+          // 0xFF): this epoch is not trusted, and every epoch is checked until it passes.
+          ok = false;
+          next_check_ns_ = 0;
           counters_.bus_errors.fetch_add(1, std::memory_order_relaxed);
+          if (check_log_.allow(now)) spdlog::warn("{}{}", e.what(), left_out_note(check_log_));
         }
       }
     }
     out.n = static_cast<int>(opt_.channels);
     for (auto& n : nodes_) {
       std::array<double, 3> v{};
-      if (!ok) break;
+      if (!ok || reconfigured) break;
       if (!n.chip->read_sample(v)) {
         ok = false;
         counters_.bus_errors.fetch_add(1, std::memory_order_relaxed);
@@ -103,6 +173,12 @@ NextResult ChipBackend::next(Sample& out, std::stop_token stop) {
       for (size_t a = 0; a < 3; ++a) {
         if (n.axes[a].channel >= 0) out.y[static_cast<size_t>(n.axes[a].channel)] = n.axes[a].sign * v[a];
       }
+    }
+    if (ok && reconfigured) {
+      // A chip just reconfigured has not measured in its configuration yet: drop the
+      // epoch (never fuse its reset-state registers), but it is not a bus failure.
+      counters_.dropped.fetch_add(1, std::memory_order_relaxed);
+      continue;
     }
     if (!ok) {
       counters_.dropped.fetch_add(1, std::memory_order_relaxed);  // never fuse a stale value
@@ -122,7 +198,7 @@ NextResult ChipBackend::next(Sample& out, std::stop_token stop) {
     out.t = static_cast<double>(t_ns) * 1e-9;
     out.seq = seq_++;
     out.rx_ns = now;
-    out.status = 0;
+    out.status = status;
     return NextResult::kSample;
   }
 }
@@ -134,7 +210,13 @@ std::vector<std::pair<std::string, std::uint64_t>> ChipBackend::counters() const
           {"missed_edges", counters_.missed_edges.load()},
           {"bus_errors", counters_.bus_errors.load()},
           {"backoffs", counters_.backoffs.load()},
-          {"recoveries", counters_.recoveries.load()}};
+          {"recoveries", counters_.recoveries.load()},
+          {"drdy_timeouts", counters_.drdy_timeouts.load()}};
+}
+
+std::string ChipBackend::degraded() const {
+  if (!polling_flag_.load(std::memory_order_relaxed)) return {};
+  return fmt::format("data-ready line {} silent: polling the chips at {} Hz", opt_.data_ready->name(), opt_.rate_hz);
 }
 
 }  // namespace hal

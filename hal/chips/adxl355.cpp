@@ -1,6 +1,7 @@
 #include "hal/chips/adxl355.hpp"
 
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
 #include <stdexcept>
@@ -66,6 +67,15 @@ void Adxl355::configure() {
 }
 
 bool Adxl355::verify_and_repair() {
+  // DEVID_AD, DEVID_MST, PARTID, REVID, STATUS in one burst (0x00-0x04).
+  std::uint8_t id[5] = {};
+  dev_->read_registers(u8(Reg::kDevIdAd), id);
+  if (id[0] != kDevIdAdValue || id[1] != kDevIdMstValue || id[2] != kPartIdValue || (id[4] & kStatusReservedMask)) {
+    throw std::system_error(EIO, std::generic_category(),
+                            dev_->name() + ": ADXL355 check: DEVID_AD/DEVID_MST/PARTID/STATUS read " + hex(id[0]) +
+                                " " + hex(id[1]) + " " + hex(id[2]) + " " + hex(id[4]) +
+                                ", expected 0xAD 0x1D 0xED and STATUS bits 7:5 clear (chip unplugged or bus fault)");
+  }
   for (const auto& [reg, value] : table_) {
     if (dev_->read_register(u8(reg)) != value) {
       write_table();

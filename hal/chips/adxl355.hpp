@@ -30,8 +30,11 @@ class Adxl355 {
   // Software reset (RESET <- 0x52), then writes the configuration table and enters
   // measurement mode.
   void configure();
-  // Reads the configuration table back; on a mismatch (a chip that reset or browned out)
-  // writes it again and returns true. Bus errors throw.
+  // The periodic check: reads DEVID_AD, DEVID_MST, PARTID and STATUS first; a mismatch
+  // there is a bus error (std::system_error, EIO, naming the device and the bytes read):
+  // an unplugged chip reads 0x00 or 0xFF without any bus error, and must not be taken for
+  // a chip that reset. Then reads the configuration table back; on a mismatch (a chip
+  // that reset or browned out) writes it again and returns true. Bus errors throw.
   bool verify_and_repair();
 
   // Latest sample in m/s^2 (x, y, z). With fifo, the newest complete FIFO entry is taken

@@ -37,6 +37,9 @@ inline constexpr std::uint8_t kResetCode = 0x52;
 inline constexpr std::uint8_t kStatusDataRdy = 0x01;
 inline constexpr std::uint8_t kStatusFifoFull = 0x02;
 inline constexpr std::uint8_t kStatusFifoOvr = 0x04;
+// Bits 7:5 of STATUS are reserved (datasheet, "STATUS" register): a STATUS with any of them
+// set did not come from the chip (MISO floating high reads 0xFF).
+inline constexpr std::uint8_t kStatusReservedMask = 0xE0;
 // POWER_CTL bits.
 inline constexpr std::uint8_t kPowerStandby = 0x01;
 inline constexpr std::uint8_t kPowerTempOff = 0x02;

@@ -1,5 +1,6 @@
-// A data-ready line through libgpiod 1.6 (C++ bindings): the line is requested for
-// rising-edge events and the kernel's event timestamp is the sample time (STYLE: take
+// A data-ready line: the interface (DataReadyLine, so a test can hand the chip backend a
+// fake line) and its libgpiod 1.6 implementation (C++ bindings): the line is requested
+// for rising-edge events and the kernel's event timestamp is the sample time (STYLE: take
 // timestamps from the kernel, not after the read).
 // Threading: one owner thread. Errors: the constructor throws naming chip and line;
 // wait() returns false on timeout and throws std::system_error on a read failure.
@@ -17,18 +18,27 @@ class line;
 
 namespace hal {
 
-class DataReady {
+class DataReadyLine {
+ public:
+  virtual ~DataReadyLine() = default;
+  // Waits up to `timeout` (0: only looks) for a rising edge; on success stores the edge's
+  // timestamp (CLOCK_MONOTONIC, ns) and drains any further queued edges (counted as missed).
+  virtual bool wait(std::chrono::nanoseconds timeout, std::int64_t& timestamp_ns) = 0;
+  virtual std::uint64_t missed() const = 0;
+  // "CHIP line N", for messages.
+  virtual const std::string& name() const = 0;
+};
+
+class DataReady final : public DataReadyLine {
  public:
   DataReady(const std::string& chip, unsigned line, const std::string& consumer = "gfimud");
-  ~DataReady();
+  ~DataReady() override;
   DataReady(const DataReady&) = delete;
   DataReady& operator=(const DataReady&) = delete;
 
-  // Waits up to `timeout` for a rising edge; on success stores the event's kernel
-  // timestamp (CLOCK_MONOTONIC, ns) and drains any further queued edges (counted as missed).
-  bool wait(std::chrono::nanoseconds timeout, std::int64_t& timestamp_ns);
-  std::uint64_t missed() const { return missed_; }
-  const std::string& name() const { return name_; }
+  bool wait(std::chrono::nanoseconds timeout, std::int64_t& timestamp_ns) override;
+  std::uint64_t missed() const override { return missed_; }
+  const std::string& name() const override { return name_; }
 
  private:
   std::string name_;

@@ -2,6 +2,8 @@
 
 #include "io/log_csv.hpp"
 
+#include <spdlog/spdlog.h>
+
 #include <cerrno>
 #include <algorithm>
 #include <cmath>
@@ -20,6 +22,10 @@ std::int64_t mono_ns() {
 // Wake at least this often while pacing, so a stop request is seen quickly.
 constexpr std::int64_t kMaxSleepNs = 50'000'000;
 
+std::string left_out_note(std::uint64_t n) {
+  return n ? " (" + std::to_string(n) + " more not logged)" : std::string();
+}
+
 }  // namespace
 
 ReplayBackend::ReplayBackend(ReplayOptions opt) : opt_(std::move(opt)), row_(std::make_unique<gfimu::LogRow>()) {
@@ -28,6 +34,7 @@ ReplayBackend::ReplayBackend(ReplayOptions opt) : opt_(std::move(opt)), row_(std
                        std::to_string(kMaxChannels) + " are supported");
   }
   if (!(opt_.speed >= 0.0) || !std::isfinite(opt_.speed)) throw BackendError(opt_.file + ": replay speed must be >= 0");
+  if (!(opt_.max_wait_s > 0.0)) throw BackendError(opt_.file + ": replay max_wait_s must be > 0");
   try {
     reader_ = std::make_unique<gfimu::LogReader>(opt_.file, opt_.channels);
   } catch (const std::exception& e) {
@@ -77,10 +84,28 @@ NextResult ReplayBackend::next(Sample& out, std::stop_token stop) {
     t_first_ = row_->t;
     t0_ = t;
     wall0_ns_ = mono_ns();
-  } else if (period_ == 0.0 && t_offset_ == 0.0 && row_->t > t_last_) {
-    period_ = row_->t - t_last_;
+  } else {
+    const double step = t - t_prev_;
+    if (opt_.speed > 0.0 && step / opt_.speed > opt_.max_wait_s) {
+      // Not waited out: deliver now with its own t, and pace the rest from this row.
+      status |= kSampleGapSkipped;
+      skipped_gaps_.fetch_add(1, std::memory_order_relaxed);
+      if (gap_log_.allow(mono_ns())) {
+        spdlog::warn("{}: t jumps by {} s after t = {} (more than {} s of waiting at speed {}): not waited out{}", opt_.file,
+                     step, t_prev_, opt_.max_wait_s, opt_.speed, left_out_note(gap_log_.take_left_out()));
+      }
+      t0_ = t;
+      wall0_ns_ = mono_ns();
+    } else if (opt_.speed > 0.0 && step < 0.0) {
+      backward_steps_.fetch_add(1, std::memory_order_relaxed);
+      t0_ = t;
+      wall0_ns_ = mono_ns();
+    } else if (period_ == 0.0 && t_offset_ == 0.0 && row_->t > t_last_) {
+      period_ = row_->t - t_last_;
+    }
   }
   t_last_ = row_->t;
+  t_prev_ = t;
 
   if (opt_.speed > 0.0) {
     const double wall_s = (t - t0_) / opt_.speed;
@@ -100,6 +125,10 @@ NextResult ReplayBackend::next(Sample& out, std::stop_token stop) {
   }
   out.rx_ns = mono_ns();
   return NextResult::kSample;
+}
+
+std::vector<std::pair<std::string, std::uint64_t>> ReplayBackend::counters() const {
+  return {{"skipped_gaps", skipped_gaps_.load()}, {"backward_steps", backward_steps_.load()}};
 }
 
 }  // namespace hal

@@ -3,12 +3,20 @@
 //   speed 1: real time; speed k: k times faster; speed 0: as fast as the consumer takes.
 //   loop: at the end of the file start again; t keeps increasing (each pass adds the
 //   file's duration plus one median sample period) so the estimator sees no time fault.
+//   A step in t that would hold a paced replay for more than max_wait_s of wall time (a
+//   clock jump in the recording, two recordings joined) is not waited out: the row is
+//   delivered at once with its own t (the estimator sees the gap and re-initialises),
+//   flagged kSampleGapSkipped and counted (skipped_gaps); pacing restarts from it. A step
+//   backwards restarts pacing from that row too (backward_steps), so the rest of the file
+//   is not delivered at full speed.
 // Threading and errors: see backend.hpp; a malformed row throws BackendError carrying
 // the LogError text "FILE:LINE: column 'NAME': reason".
 #pragma once
 
 #include "hal/backend.hpp"
+#include "hal/log_limiter.hpp"
 
+#include <atomic>
 #include <chrono>
 #include <memory>
 #include <string>
@@ -26,6 +34,7 @@ struct ReplayOptions {
   std::vector<std::string> channels;  // column names, in model order
   double speed = 1.0;
   bool loop = false;
+  double max_wait_s = 10.0;  // the longest wall-clock wait between two rows (speed > 0)
 };
 
 class ReplayBackend final : public Backend {
@@ -38,6 +47,7 @@ class ReplayBackend final : public Backend {
   std::size_t channels() const override { return opt_.channels.size(); }
   bool paced() const override { return opt_.speed > 0.0; }
   NextResult next(Sample& out, std::stop_token stop) override;
+  std::vector<std::pair<std::string, std::uint64_t>> counters() const override;
 
  private:
   bool read_row();
@@ -54,8 +64,11 @@ class ReplayBackend final : public Backend {
   double t_last_ = 0.0;    // the last t read in this pass
   double t_offset_ = 0.0;  // added to t after each loop
   double period_ = 0.0;    // median-ish sample period (first intervals) for the loop gap
-  std::int64_t wall0_ns_ = 0;  // monotonic time of the first delivered sample
-  double t0_ = 0.0;            // (offset) t of the first delivered sample
+  std::int64_t wall0_ns_ = 0;  // monotonic time of the sample pacing is anchored on
+  double t0_ = 0.0;            // (offset) t of that sample
+  double t_prev_ = 0.0;        // (offset) t of the previous delivered sample
+  std::atomic<std::uint64_t> skipped_gaps_{0}, backward_steps_{0};
+  LogLimiter gap_log_{3, 10'000'000'000};
 };
 
 }  // namespace hal

@@ -5,6 +5,7 @@ pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 add_library(gfimu_daemon
   protocol.cpp
   engine.cpp
+  reload.cpp
   pipeline.cpp
   shm.cpp
   recorder.cpp

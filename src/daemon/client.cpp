@@ -2,6 +2,7 @@
 
 #include "io/log_csv.hpp"
 
+#include <fcntl.h>
 #include <poll.h>
 #include <sys/epoll.h>
 #include <sys/socket.h>
@@ -232,10 +233,15 @@ ShmWatcher::ShmWatcher(const std::string& socket_path, int timeout_ms, double ra
   } catch (const ShmError& e) {
     throw ClientError(e.what());
   }
+  // The eventfd is this watcher's own: it may read it (and must not block on it).
+  const int fl = ::fcntl(fds_[1].get(), F_GETFL);
+  if (fl < 0 || ::fcntl(fds_[1].get(), F_SETFL, fl | O_NONBLOCK) != 0) {
+    throw ClientError(std::string("the SHM eventfd: fcntl: ") + std::strerror(errno));
+  }
   epoll_.reset(::epoll_create1(EPOLL_CLOEXEC));
   if (!epoll_) throw ClientError(std::string("epoll_create1: ") + std::strerror(errno));
   epoll_event ev{};
-  ev.events = EPOLLIN | EPOLLET;  // edge-triggered: one event per publish, counter never read
+  ev.events = EPOLLIN;  // level-triggered: readable until next() reads the counter
   ev.data.u32 = 1;
   if (::epoll_ctl(epoll_.get(), EPOLL_CTL_ADD, fds_[1].get(), &ev) != 0) {
     throw ClientError(std::string("epoll_ctl on the SHM eventfd: ") + std::strerror(errno));
@@ -250,39 +256,86 @@ ShmWatcher::ShmWatcher(const std::string& socket_path, int timeout_ms, double ra
 
 ShmWatcher::~ShmWatcher() = default;
 
-bool ShmWatcher::try_next(PublishedState& out) {
+namespace {
+// Attempts at one slot before it counts as mid-write for now (SeqLock::try_load): each is
+// a pause and a read of the slot, well over the time a live writer's store takes.
+constexpr unsigned kShmReadTries = 256;
+std::int64_t mono_ns() {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
+}  // namespace
+
+ShmWatcher::Take ShmWatcher::take(PublishedState& out) {
   const StateRing& ring = view_->ring();
   for (;;) {
     const std::uint64_t c = ring.count();
-    if (next_ >= c) return false;
+    if (next_ >= c) return Take::kNone;
     if (c - next_ > StateRing::capacity()) {  // fell behind by more than the ring
       lost_ += c - StateRing::capacity() - next_;
       next_ = c - StateRing::capacity();
     }
-    if (!ring.read(next_++, out)) {
-      ++lost_;  // overwritten between count() and read()
-    } else if (decimator_.pass(out.t)) {
-      return true;
+    switch (ring.try_read(next_, out, kShmReadTries)) {
+      case StateRing::Read::kBusy: {
+        // Mid-write: a live daemon finishes within microseconds; one that died or hung in
+        // the middle of the store never does, and the slot would hold a reader for ever.
+        const std::int64_t now = mono_ns();
+        if (busy_since_ns_ == 0) busy_since_ns_ = now;
+        if (now - busy_since_ns_ > std::int64_t{kShmStuckMs} * 1'000'000) {
+          throw ClientError("the state ring from " + client_.path() + " has been stuck in the middle of a write for " +
+                            std::to_string((now - busy_since_ns_) / 1'000'000) +
+                            " ms (state " + std::to_string(next_) + "): gfimud died or hung while publishing");
+        }
+        return Take::kBusy;
+      }
+      case StateRing::Read::kMissing:
+        busy_since_ns_ = 0;
+        ++next_;
+        ++lost_;  // overwritten between count() and the read
+        break;
+      case StateRing::Read::kOk:
+        busy_since_ns_ = 0;
+        ++next_;
+        if (decimator_.pass(out.t)) return Take::kState;
+        break;
     }
   }
+}
+
+bool ShmWatcher::try_next(PublishedState& out) { return take(out) == Take::kState; }
+
+void ShmWatcher::drain_wakeup() noexcept {
+  std::uint64_t n = 0;
+  [[maybe_unused]] const ssize_t r = ::read(fds_[1].get(), &n, sizeof n);  // EAGAIN: nothing pending
 }
 
 bool ShmWatcher::next(PublishedState& out, int timeout_ms) {
   const std::int64_t start = now_ms();
   for (;;) {
-    if (try_next(out)) return true;
-    // Nothing new: wait for the next publish. A publish after count() above has already
-    // queued its edge, so this cannot sleep through it. With the time used up, the wait is
-    // 0, which still takes the pending edges (fd() stops being readable).
+    const Take t = take(out);
+    if (t == Take::kState) return true;
+    // Nothing new: wait for the next publish. The eventfd is read before the ring is looked
+    // at again, so a publish after that read leaves it readable: no wake-up is lost. With
+    // the time used up, the wait is 0, which still takes the pending wake-up (fd() stops
+    // being readable). A slot mid-write is retried every millisecond until take() gives up.
+    int wait = remaining_ms(start, timeout_ms);
+    if (t == Take::kBusy && (wait < 0 || wait > 1)) wait = 1;
     epoll_event evs[2];
-    const int n = ::epoll_wait(epoll_.get(), evs, 2, remaining_ms(start, timeout_ms));
+    const int n = ::epoll_wait(epoll_.get(), evs, 2, wait);
     if (n < 0) {
       if (errno == EINTR) continue;
       throw ClientError(std::string("epoll_wait: ") + std::strerror(errno));
     }
-    if (n == 0) return false;
+    if (n == 0) {
+      if (t == Take::kBusy && remaining_ms(start, timeout_ms) != 0) continue;
+      return false;
+    }
     for (int i = 0; i < n; ++i) {
-      if (evs[i].data.u32 != 2) continue;
+      if (evs[i].data.u32 == 1) {
+        drain_wakeup();
+        continue;
+      }
       char buf[4096];
       const ssize_t r = ::recv(client_.fd(), buf, sizeof buf, MSG_DONTWAIT);
       if (r == 0 || (r < 0 && errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR)) {

@@ -45,15 +45,23 @@ class Client {
 };
 
 // A shared-memory watcher (docs/protocol.md, "Shared memory"): asks gfimud for its state
-// ring with SHM, maps it read-only and hands out every state published after that, in
-// order, from the ring itself. It waits on the daemon's eventfd edge-triggered, through
-// a private epoll, and never reads it (a read would take the wake-up from the other
-// watchers). fd() is that epoll, for a caller's own poll loop: when it polls readable,
-// call next(state, 0) until it returns false (which also takes the wake-up, so that fd()
-// is not readable again until the next publish). try_next() alone never takes it. The
-// connection stays open so that the daemon's exit is seen.
+// ring with SHM, maps it read-only (after checking its seals, shm.hpp) and hands out every
+// state published after that, in order, from the ring itself. It waits on its own eventfd,
+// which the daemon writes after each publish, through a private epoll that also watches
+// the connection. fd() is that epoll, for a caller's own poll loop: when it polls
+// readable, call next(state, 0) until it returns false (which also reads the eventfd, so
+// that fd() is not readable again until the next publish). try_next() alone never takes
+// it. The connection stays open so that the daemon's exit is seen.
+//
+// A slot that stays mid-write (its writer died or hung in the middle of a store) is not
+// waited on for ever: next() and try_next() throw ClientError once the ring has been stuck
+// so for kShmStuckMs (and next() sooner if the daemon's connection closes meanwhile).
 class ShmWatcher {
  public:
+  // How long a slot may stay mid-write before the watcher reports the daemon gone. A
+  // publish takes under a microsecond; this covers a daemon descheduled mid-write.
+  static constexpr int kShmStuckMs = 1000;
+
   // rate > 0: decimate to that many states a second on the samples' clock, as the daemon
   // does for WATCH (WatchDecimator); the states skipped do not count as lost.
   ShmWatcher(const std::string& socket_path, int timeout_ms, double rate = 0.0);
@@ -62,22 +70,29 @@ class ShmWatcher {
   ShmWatcher& operator=(const ShmWatcher&) = delete;
 
   // The next state; false when none came within timeout_ms (< 0: wait forever). Throws
-  // ClientError when gfimud closes the connection.
+  // ClientError when gfimud closes the connection or the ring is stuck mid-write.
   bool next(PublishedState& out, int timeout_ms);
-  // The next state if one is published already; never waits and makes no system call.
+  // The next state if one is published already; never waits and makes no system call
+  // (but a clock read while a slot is mid-write). Throws ClientError when the ring has
+  // been stuck mid-write for kShmStuckMs.
   bool try_next(PublishedState& out);
   // States overwritten before this watcher read them (it fell more than the ring behind).
   std::uint64_t lost() const { return lost_; }
   int fd() const { return epoll_.get(); }
 
  private:
+  enum class Take { kState, kNone, kBusy };
+  Take take(PublishedState& out);
+  void drain_wakeup() noexcept;
+
   Client client_;
-  std::vector<Fd> fds_;  // the memfd and the eventfd
+  std::vector<Fd> fds_;  // the memfd and this watcher's eventfd
   std::unique_ptr<ShmView> view_;
   Fd epoll_;
   WatchDecimator decimator_;
   std::uint64_t next_ = 0;
   std::uint64_t lost_ = 0;
+  std::int64_t busy_since_ns_ = 0;  // when next_'s slot was first found mid-write (0: it was not)
 };
 
 // The "class" of a protocol line ("" when there is none).

@@ -4,6 +4,7 @@
 #include "daemon/pipeline.hpp"
 #include "daemon/protocol.hpp"
 #include "daemon/recorder.hpp"
+#include "daemon/reload.hpp"
 #include "daemon/server.hpp"
 #include "hal/factory.hpp"
 #include "io/config.hpp"
@@ -54,11 +55,17 @@ void append_kv(std::string& out, const char* key, std::uint64_t v) {
   out += std::to_string(v);
 }
 
-void append_kv(std::string& out, const char* key, std::string_view v) {
+void append_kv(std::string& out, const char* key, std::string_view v, std::size_t max_bytes = SIZE_MAX) {
   out += ",\"";
   out += key;
   out += "\":";
-  append_json_string(out, v);
+  append_json_string(out, v, max_bytes);
+}
+
+std::string join(const std::vector<std::string>& v) {
+  std::string out;
+  for (const auto& s : v) out += (out.empty() ? "" : ", ") + s;
+  return out;
 }
 
 void append_kd(std::string& out, const char* key, double v) {
@@ -91,6 +98,8 @@ class Daemon {
 
     // Signals are blocked before any thread exists, so only the signalfd sees them.
     block_signals();
+    // Room for socket.max_clients (RLIMIT_NOFILE's soft limit raised, or the config refused).
+    raise_fd_limit(cfg_.socket.max_clients);
     listener_.emplace(cfg_.socket);
     spdlog::info("socket: {}{}", listener_->path(), listener_->activated() ? " (systemd socket activation)" : "");
     if (!cfg_.recording.path.empty()) {
@@ -117,8 +126,7 @@ class Daemon {
     hooks.want_states = [this](bool on) { pipeline_->want_socket_states(on); };
     ShmExport shm;
     shm.shm = &pipeline_->shm();
-    shm.notify_fd = pipeline_->shm_notify_fd();
-    shm.arm = [this] { pipeline_->arm_shm(); };
+    shm.wakeups = &pipeline_->shm_wakeups();
     server_ = std::make_unique<Server>(*listener_, cfg_.socket.max_clients, pipeline_->states(),
                                        pipeline_->notify_fd(), std::move(hooks), release(), std::move(shm));
     std::uint64_t wd_usec = 0;
@@ -195,12 +203,30 @@ class Daemon {
       sd_notify(0, st.c_str());
       last_backend_state_ = bs;
     }
+    // A backend entering or leaving a fallback mode (hal::Backend::degraded()): one event.
+    if (std::string d = pipeline_->backend().degraded(); d != last_backend_degraded_) {
+      event(d.empty() ? "backend: " + last_backend_degraded_ + ": over" : "backend: " + d);
+      last_backend_degraded_ = std::move(d);
+    }
     if (recorder_) {
       const RecorderStatus rs = recorder_->status();
       if (rs.state == RecorderStatus::State::kError && !recording_error_logged_) {
         recording_error_logged_ = true;
         spdlog::error("recording stopped: {} (estimation continues)", rs.error);
         event("recording stopped: " + rs.error);
+      }
+      // A full disk: the counter catches a suspension that ended between two ticks.
+      if (rs.disk_full_events > recording_suspensions_seen_) {
+        recording_suspensions_seen_ = rs.disk_full_events;
+        recording_suspended_ = true;
+        spdlog::warn("recording suspended: {}; rows are dropped and counted, and written again once there is space "
+                     "(estimation continues)", rs.error.empty() ? "disk full" : rs.error);
+        event("recording suspended: " + (rs.error.empty() ? std::string("disk full") : rs.error));
+      }
+      if (recording_suspended_ && rs.state == RecorderStatus::State::kRecording) {
+        recording_suspended_ = false;
+        spdlog::info("recording resumed ({} samples not recorded while the disk was full)", rs.disk_full_dropped);
+        event("recording resumed (" + std::to_string(rs.disk_full_dropped) + " samples lost to the full disk)");
       }
     }
     // Watchdog from the estimation loop's own heartbeat: a stuck estimator stops the
@@ -223,12 +249,22 @@ class Daemon {
       if (sensor_names(next) != names_) {
         throw ConfigError(next.path + ": key 'sensors': the sensor list changed; restart gfimud to apply it");
       }
-      auto e = make_engine(next, ++generation_);
+      // The generation counts applied reloads: a refused one (make_engine throws) uses none.
+      auto e = make_engine(next, generation_ + 1);
       const std::string hash = e->hash;
+      std::vector<std::string> skipped = keys_not_applied(cfg_, next);
       pipeline_->install(std::move(e));
+      ++generation_;
       ++reloads_;
+      take_reloaded(cfg_, next);
       spdlog::info("SIGHUP: calibration reloaded from {} (hash {})", next.path, hash);
       event("reload: calibration " + hash);
+      if (!skipped.empty()) {
+        const std::string keys = join(skipped);
+        spdlog::warn("SIGHUP: changed but not applied (restart gfimud to apply): {}", keys);
+        event("reload: not applied (restart to apply): " + keys);
+      }
+      not_applied_ = std::move(skipped);
     } catch (const std::exception& ex) {
       ++reload_errors_;
       last_reload_error_ = ex.what();
@@ -239,7 +275,30 @@ class Daemon {
     sd_notify(0, "READY=1");
   }
 
+  // STATUS, always valid JSON and at most kMaxStatusBytes: every text it echoes from an
+  // input (error messages quoting a log or a config, paths, names) is escaped and cut at
+  // kMaxEchoBytes; should the whole still be too long, it goes again without the events
+  // and with texts cut shorter, and as a last resort as its counters alone.
   void format_status(std::string& out) const {
+    const std::size_t start = out.size();
+    format_status(out, kMaxEchoBytes, true);
+    if (out.size() - start <= kMaxStatusBytes) return;
+    out.resize(start);
+    format_status(out, 32, false);
+    if (out.size() - start <= kMaxStatusBytes) return;
+    out.resize(start);
+    const HealthSnapshot h = pipeline_->health();
+    out += "{\"class\":\"STATUS\"";
+    append_kv(out, "release", release());
+    append_kv(out, "samples", h.samples);
+    append_kv(out, "dropped", pipeline_->dropped());
+    append_kv(out, "backend_state", backend_state_name(pipeline_->backend_state()));
+    out += ",\"shortened\":true";
+    out += ready_ ? ",\"ready\":true}\n" : ",\"ready\":false}\n";
+  }
+
+  // tm: the bound of each echoed text; with_events: the events list (else only its count).
+  void format_status(std::string& out, std::size_t tm, bool with_events) const {
     const HealthSnapshot h = pipeline_->health();
     const Engine* e = pipeline_->active();
     const ServerStats& ss = server_->stats();
@@ -248,18 +307,20 @@ class Daemon {
     append_kd(out, "uptime", static_cast<double>(monotonic_ns() - start_ns_) * 1e-9);
     append_kv(out, "samples", h.samples);
     append_kv(out, "dropped", pipeline_->dropped());
-    append_kv(out, "backend", pipeline_->backend().name());
+    append_kv(out, "backend", pipeline_->backend().name(), tm);
     const BackendState bs = pipeline_->backend_state();
     append_kv(out, "backend_state", backend_state_name(bs));
     // degraded: states are not live (backend stalled or failed) or a sensor is faulty.
     std::string why;
     if (bs == BackendState::kStalled || bs == BackendState::kError) why += std::string("backend ") + backend_state_name(bs);
     if (h.faulty_mask) why += (why.empty() ? "" : "; ") + std::string("faulty sensors ") + sensor_list(h.faulty_mask);
-    append_kv(out, "health", !ready_ ? "starting" : why.empty() ? "ok" : "degraded");
-    if (!why.empty()) append_kv(out, "health_reason", why);
-    append_kv(out, "backend_source", pipeline_->backend().source());
+    // A backend in a fallback mode (data-ready line silent, CAN link lost) says why.
+    if (const std::string r = pipeline_->backend().degraded(); !r.empty()) why += (why.empty() ? "" : "; ") + r;
+    append_kv(out, "health", !ready_ ? "starting" : why.empty() ? "ok" : "degraded", tm);
+    if (!why.empty()) append_kv(out, "health_reason", why, tm);
+    append_kv(out, "backend_source", pipeline_->backend().source(), tm);
     append_kv(out, "backend_delivered", pipeline_->delivered());
-    if (const std::string err = pipeline_->backend_error(); !err.empty()) append_kv(out, "backend_error", err);
+    if (const std::string err = pipeline_->backend_error(); !err.empty()) append_kv(out, "backend_error", err, tm);
     // Backend counters: dropped epochs, reconfigured chips, CAN error frames and bus-off ...
     out += ",\"backend_counters\":{";
     bool first = true;
@@ -284,33 +345,42 @@ class Daemon {
     for (std::size_t i = 0, k = 0; i < names_.size() && i < 64; ++i) {
       if (!((h.faulty_mask >> i) & 1u)) continue;
       if (k++) out += ',';
-      append_json_string(out, names_[i]);
+      append_json_string(out, names_[i], tm);
     }
     out += "],\"excluded_sensors\":[";
     for (std::size_t i = 0, k = 0; i < names_.size() && i < 64; ++i) {
       if (!((h.excluded_mask >> i) & 1u)) continue;
       if (k++) out += ',';
-      append_json_string(out, names_[i]);
+      append_json_string(out, names_[i], tm);
     }
     out += "]}";
     append_kv(out, "events_total", events_total_);
     out += ",\"events\":[";
-    for (std::size_t i = 0; i < events_.size(); ++i) {
+    for (std::size_t i = 0; with_events && i < events_.size(); ++i) {
       out += i ? ",{\"uptime\":" : "{\"uptime\":";
       append_json_number(out, events_[i].uptime);
-      append_kv(out, "event", events_[i].what);
+      append_kv(out, "event", events_[i].what, tm);
       out += '}';
     }
     out += ']';
     out += ",\"calibration\":{\"file\":";
-    append_json_string(out, e ? e->file : "");
-    append_kv(out, "hash", e ? e->hash : "");
-    append_kv(out, "source", e && e->model.from_calibration() ? "calibration" : "geometry");
+    append_json_string(out, e ? e->file : "", tm);
+    append_kv(out, "hash", e ? e->hash : "", tm);
+    append_kv(out, "source", e && e->model.from_calibration() ? "calibration" : "geometry", tm);
     append_kv(out, "generation", e ? e->generation : 0);
     append_kv(out, "reloads", reloads_);
     append_kv(out, "reload_errors", reload_errors_);
-    if (!last_reload_error_.empty()) append_kv(out, "last_reload_error", last_reload_error_);
-    out += "}";
+    if (!last_reload_error_.empty()) append_kv(out, "last_reload_error", last_reload_error_, tm);
+    // What the last applied reload changed in the file but could not apply (a restart does).
+    out += ",\"not_applied\":[";
+    for (std::size_t i = 0; i < not_applied_.size() && i < kMaxNotApplied; ++i) {
+      if (i) out += ',';
+      append_json_string(out, not_applied_[i], tm);
+    }
+    if (not_applied_.size() > kMaxNotApplied) {
+      out += ",\"... " + std::to_string(not_applied_.size() - kMaxNotApplied) + " more\"";
+    }
+    out += "]}";
     append_kv(out, "clients", static_cast<std::uint64_t>(ss.clients));
     out += ",\"client_stats\":{\"total\":" + std::to_string(ss.clients_total) +
            ",\"rejected\":" + std::to_string(ss.clients_rejected) +
@@ -327,14 +397,17 @@ class Daemon {
     } else {
       const RecorderStatus rs = recorder_->status();
       out += rs.state == RecorderStatus::State::kRecording ? "\"recording\"" :
+             rs.state == RecorderStatus::State::kDiskFull  ? "\"disk_full\"" :
              rs.state == RecorderStatus::State::kError     ? "\"error\"" :
                                                             "\"stopped\"";
-      append_kv(out, "path", rs.path);
+      append_kv(out, "path", rs.path, tm);
       append_kv(out, "samples", rs.samples);
       append_kv(out, "bytes", rs.bytes);
       append_kv(out, "rotations", rs.rotations);
       append_kv(out, "dropped", rs.dropped);
-      if (!rs.error.empty()) append_kv(out, "error", rs.error);
+      append_kv(out, "disk_full_dropped", rs.disk_full_dropped);
+      append_kv(out, "disk_full_events", rs.disk_full_events);
+      if (!rs.error.empty()) append_kv(out, "error", rs.error, tm);
       out += "}";
     }
     out += ready_ ? ",\"ready\":true}\n" : ",\"ready\":false}\n";
@@ -417,9 +490,14 @@ class Daemon {
   bool ready_ = false;
   bool recording_error_logged_ = false;
   BackendState last_backend_state_ = BackendState::kStarting;
+  std::string last_backend_degraded_;  // hal::Backend::degraded() at the last tick
   std::uint64_t generation_ = 1;
   std::uint64_t reloads_ = 0, reload_errors_ = 0;
   std::string last_reload_error_;
+  std::vector<std::string> not_applied_;  // keys the last applied reload left as they were
+  static constexpr std::size_t kMaxNotApplied = 64;  // listed in STATUS; the log has them all
+  std::uint64_t recording_suspensions_seen_ = 0;
+  bool recording_suspended_ = false;
   struct Event {
     double uptime;
     std::string what;

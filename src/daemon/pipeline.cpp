@@ -15,7 +15,6 @@
 
 namespace gfimu::daemon {
 
-static_assert(hal::kMaxChannels == kMaxSensors, "a Sample must hold every sensor the estimator supports");
 
 std::int64_t monotonic_ns() noexcept {
   timespec ts{};
@@ -66,9 +65,6 @@ Pipeline::Pipeline(std::unique_ptr<hal::Backend> backend, std::unique_ptr<Engine
   const int fd = ::eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
   if (fd < 0) throw_errno("eventfd");
   notify_.reset(fd);
-  const int sfd = ::eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
-  if (sfd < 0) throw_errno("eventfd");
-  shm_notify_.reset(sfd);
   current_ = engine.release();
   active_.store(current_, std::memory_order_release);
 }
@@ -83,6 +79,7 @@ Pipeline::~Pipeline() {
 std::string Pipeline::start() {
   estimation_ = std::jthread([this](std::stop_token st) { estimation_loop(st); });
   backend_thread_ = std::jthread([this](std::stop_token st) { backend_loop(st); });
+  shm_notifier_ = std::jthread([this](std::stop_token st) { shm_notify_loop(st); });
 
   // Real-time settings: each failure is collected so the operator gets one warning that
   // says everything, and the daemon carries on with normal scheduling.
@@ -108,6 +105,7 @@ std::string Pipeline::start() {
     CPU_SET(static_cast<unsigned>(rt.cpu), &set);
     int e = pthread_setaffinity_np(estimation_.native_handle(), sizeof set, &set);
     if (e == 0) e = pthread_setaffinity_np(backend_thread_.native_handle(), sizeof set, &set);
+    if (e == 0) e = pthread_setaffinity_np(shm_notifier_.native_handle(), sizeof set, &set);
     if (e == 0) e = pthread_setaffinity_np(::pthread_self(), sizeof set, &set);
     if (e != 0) warn += "CPU affinity " + std::to_string(rt.cpu) + ": " + std::strerror(e) + "; ";
   }
@@ -124,6 +122,9 @@ void Pipeline::stop() {
   wake_consumer();
   if (backend_thread_.joinable()) backend_thread_.join();
   if (estimation_.joinable()) estimation_.join();
+  shm_notifier_.request_stop();
+  wake_shm_notifier();
+  if (shm_notifier_.joinable()) shm_notifier_.join();
   const int s = backend_state_.load();
   if (s == static_cast<int>(BackendState::kRunning) || s == static_cast<int>(BackendState::kStarting)) {
     backend_state_.store(static_cast<int>(BackendState::kStopped));
@@ -167,9 +168,39 @@ void Pipeline::signal_published() noexcept {
   [[maybe_unused]] ssize_t n = 0;
   // Non-blocking: the counter cannot overflow in practice (the socket thread drains it).
   if (socket_wanted_.fetch_add(0, std::memory_order_acq_rel) != 0) n = ::write(notify_.get(), &one, sizeof one);
-  // Shared-memory watchers poll this one edge-triggered and never read it: one write
-  // wakes all of them. Its counter would take 580 million years at 1 kHz to saturate.
-  if (shm_armed_.load(std::memory_order_relaxed)) n = ::write(shm_notify_.get(), &one, sizeof one);
+  // Shared-memory watchers: the notifier thread writes each one's eventfd. Against
+  // ShmWakeups::add, any() is a read-modify-write: a watcher it misses was handed its
+  // eventfd after this state was published, and finds it in the ring itself.
+  if (shm_wakeups_.any()) wake_shm_notifier();
+}
+
+void Pipeline::wake_shm_notifier() noexcept {
+  // The handshake of wake_consumer()/wait_for_sample(): one futex wake, only while the
+  // notifier sleeps (it always does between two publishes, unless it fell behind).
+  shm_publishes_.fetch_add(1, std::memory_order_seq_cst);
+  if (shm_notifier_waiting_.load(std::memory_order_seq_cst)) {
+    syscall(SYS_futex, reinterpret_cast<std::uint32_t*>(&shm_publishes_), FUTEX_WAKE_PRIVATE, 1, nullptr, nullptr, 0);
+  }
+}
+
+void Pipeline::shm_notify_loop(std::stop_token stop) {
+  ::pthread_setname_np(::pthread_self(), "gfimu-shm");
+  std::uint32_t seen = shm_publishes_.load(std::memory_order_acquire);
+  while (!stop.stop_requested()) {
+    shm_notifier_waiting_.store(1, std::memory_order_seq_cst);
+    if (shm_publishes_.load(std::memory_order_seq_cst) == seen && !stop.stop_requested()) {
+      // No timeout: stop() requests the stop and then wakes this unconditionally.
+      syscall(SYS_futex, reinterpret_cast<std::uint32_t*>(&shm_publishes_), FUTEX_WAIT_PRIVATE, seen, nullptr,
+              nullptr, 0);
+    }
+    shm_notifier_waiting_.store(0, std::memory_order_relaxed);
+    const std::uint32_t now = shm_publishes_.load(std::memory_order_acquire);
+    if (now == seen) continue;  // spurious, or stop()
+    seen = now;
+    // Publishes that came while this thread was busy are covered by one write: a watcher
+    // reads every state from the ring, not one per wake-up.
+    shm_wakeups_.notify_all();
+  }
 }
 
 void Pipeline::wait_for_sample(std::uint32_t seen) noexcept {
@@ -283,7 +314,7 @@ void Pipeline::estimation_loop(std::stop_token stop) {
       p.sd[static_cast<std::size_t>(i)] = st.std(i);
     }
     p.flags = st.flags;
-    if ((st.flags & (kFlagRepaired | kFlagTimeFault | kFlagSensorFault | kFlagDiverged)) || (s.status & (hal::kSampleOverrun | hal::kSampleLooped))) {
+    if ((st.flags & (kFlagRepaired | kFlagTimeFault | kFlagSensorFault | kFlagDiverged)) || (s.status & (hal::kSampleOverrun | hal::kSampleLooped | hal::kSampleNoDataReady | hal::kSampleGapSkipped))) {
       p.flags |= kFlagDegraded;
     }
     p.nis = st.nis;

@@ -1,12 +1,16 @@
 // The sample pipeline: a backend thread (hal::Backend::next) feeding a bounded SPSC
 // queue, and the estimation thread stepping the Estimator and publishing each State to
 // a seqlock ring in shared memory (shm.hpp), then poking an eventfd for the socket thread
-// and, once a client has asked for the ring, a second one for shared-memory watchers.
+// and, while a shared-memory watcher exists, waking the shared-memory notifier thread,
+// which writes each watcher's own eventfd (ShmWakeups).
 //
 // The estimation thread never blocks on I/O, a client, a lock or an allocation: it waits
 // for samples on a futex with a timeout, publishes with plain atomic stores, and signals
-// with a non-blocking eventfd write. A new calibration arrives as a pointer swapped in at
-// a sample boundary; the old one is freed by the control thread, not the RT thread.
+// with a non-blocking eventfd write and a futex wake. A new calibration arrives as a
+// pointer swapped in at a sample boundary; the old one is freed by the control thread,
+// not the RT thread. What a client can make expensive (the writes to the watchers'
+// eventfds, each as slow as the epoll instances its owner registered it in) is done by
+// the notifier thread, never by the estimation thread.
 //
 // Threading: start/stop/install/reap from one control thread (the socket thread); the
 // getters from any thread. Errors: the constructor and start() throw std::system_error;
@@ -61,12 +65,10 @@ class Pipeline {
   const Engine* active() const { return active_.load(std::memory_order_acquire); }
 
   const StateRing& states() const { return shm_.ring(); }
-  // The ring's sealed memfd (shm.hpp) and the eventfd written after each publish once
-  // arm_shm() has been called (idempotent): what an SHM reply hands a client. Clients must
-  // not read the eventfd (docs/protocol.md): they poll it edge-triggered.
+  // The ring's sealed memfd (shm.hpp) and the shared-memory watchers' eventfds, each
+  // written after every publish: what an SHM reply hands a client (its own eventfd).
   const StateShm& shm() const { return shm_; }
-  int shm_notify_fd() const { return shm_notify_.get(); }
-  void arm_shm() { shm_armed_.store(true, std::memory_order_relaxed); }
+  ShmWakeups& shm_wakeups() { return shm_wakeups_; }
   HealthSnapshot health() const {
     HealthSnapshot h;
     health_.load(h);
@@ -92,6 +94,8 @@ class Pipeline {
   void wake_consumer() noexcept;
   void signal_published() noexcept;
   void wait_for_sample(std::uint32_t seen) noexcept;
+  void shm_notify_loop(std::stop_token stop);
+  void wake_shm_notifier() noexcept;
 
   std::unique_ptr<hal::Backend> backend_;
   PipelineOptions opt_;
@@ -100,8 +104,7 @@ class Pipeline {
   StateShm shm_;  // the published ring, in a sealed memfd
   SeqLock<HealthSnapshot> health_;
   Fd notify_;
-  Fd shm_notify_;
-  std::atomic<bool> shm_armed_{false};
+  ShmWakeups shm_wakeups_;
   std::atomic<std::uint32_t> socket_wanted_{1};
 
   Engine* current_ = nullptr;  // owned; touched by the estimation thread only while it runs
@@ -111,6 +114,8 @@ class Pipeline {
 
   alignas(kCacheLine) std::atomic<std::uint32_t> pushes_{0};  // futex word
   std::atomic<std::uint32_t> consumer_waiting_{0};
+  alignas(kCacheLine) std::atomic<std::uint32_t> shm_publishes_{0};  // the notifier's futex word
+  std::atomic<std::uint32_t> shm_notifier_waiting_{0};
   std::atomic<std::uint64_t> delivered_{0}, dropped_{0}, heartbeat_{0};
   std::atomic<std::int64_t> last_rx_ns_{0};
   std::atomic<int> backend_state_{static_cast<int>(BackendState::kStarting)};
@@ -119,6 +124,7 @@ class Pipeline {
 
   std::jthread estimation_;
   std::jthread backend_thread_;
+  std::jthread shm_notifier_;
 };
 
 std::int64_t monotonic_ns() noexcept;

@@ -37,7 +37,18 @@ Request parse_request(std::string_view line);
 
 // JSON pieces.
 void append_json_number(std::string& out, double v);  // null when not finite
-void append_json_string(std::string& out, std::string_view s);
+// s as a JSON string that is always valid UTF-8 whatever s holds: '"', '\\' and control
+// characters (C0 and DEL) escaped, each byte that is not part of valid UTF-8 replaced by
+// U+FFFD. A value longer than max_bytes (bytes of s) is cut at a character boundary at or
+// before max_bytes and ends in an escaped ellipsis ("\\u2026"), so the output is at most
+// 6 * max_bytes + 8 bytes long. Output outside ASCII is only the valid UTF-8 of s.
+void append_json_string(std::string& out, std::string_view s, std::size_t max_bytes = SIZE_MAX);
+// The bound for text STATUS echoes from its inputs (error messages quoting a log or a
+// config, paths, device and sensor names): one long or binary input field never makes
+// STATUS large or invalid.
+inline constexpr std::size_t kMaxEchoBytes = 256;
+// STATUS is at most this long (the daemon drops its events and shortens its texts first).
+inline constexpr std::size_t kMaxStatusBytes = 64 * 1024;
 
 void format_version(std::string& out, std::string_view release);
 void format_error(std::string& out, std::string_view message);

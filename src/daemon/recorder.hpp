@@ -2,9 +2,14 @@
 // (io/log_csv.hpp), with size-based rotation (PATH, PATH.1 ... PATH.max_files), on its
 // own thread so no file write ever sits in the estimation path.
 // Threading: offer() from the backend thread only; status() from any thread.
-// Errors: the constructor throws std::system_error if the first file cannot be opened
-// (a start-up error); a later write error (full disk, I/O error) stops the recording and
-// is reported by status().error; samples keep flowing to the estimator regardless.
+// Errors: the constructor throws std::runtime_error if the first file cannot be opened or
+// PATH is a symbolic link (a start-up error; PATH is opened with O_NOFOLLOW at every
+// rotation too). A full disk (ENOSPC, EDQUOT) suspends the recording (state kDiskFull):
+// the file keeps whole rows only (a row cut by the error is truncated off again), the
+// rows that could not be written are counted, and one row is tried again every second, so
+// the recording resumes by itself once space returns. Any other write error (EIO, a
+// folder removed) stops it for good (kError). Either way samples keep flowing to the
+// estimator.
 #pragma once
 
 #include "daemon/fd.hpp"
@@ -12,7 +17,9 @@
 #include "hal/sample.hpp"
 
 #include <atomic>
+#include <chrono>
 #include <cstdint>
+#include <mutex>
 #include <string>
 #include <thread>
 #include <vector>
@@ -26,16 +33,19 @@ struct RecorderOptions {
   std::vector<std::string> names;  // sensor column names
   std::string origin;              // written into the provenance comment
   std::size_t queue_capacity = 8192;
+  std::chrono::milliseconds retry{1000};  // while the disk is full, one row is tried this often
 };
 
 struct RecorderStatus {
-  enum class State { kRecording, kError, kStopped } state = State::kStopped;
+  enum class State { kRecording, kDiskFull, kError, kStopped } state = State::kStopped;
   std::string path;
-  std::uint64_t samples = 0;   // rows written
+  std::uint64_t samples = 0;   // rows written (whole rows in the files)
   std::uint64_t bytes = 0;     // bytes written, all files
   std::uint64_t rotations = 0;
   std::uint64_t dropped = 0;   // samples not recorded because the queue was full
-  std::string error;           // set with kError
+  std::uint64_t disk_full_dropped = 0;  // samples not recorded because the disk was full
+  std::uint64_t disk_full_events = 0;   // times the recording was suspended by a full disk
+  std::string error;           // with kError, and with kDiskFull (the ENOSPC text)
 };
 
 class Recorder {
@@ -50,20 +60,32 @@ class Recorder {
   RecorderStatus status() const;
 
  private:
+  using Clock = std::chrono::steady_clock;
   void run(std::stop_token stop);
-  void open_file();
+  bool open_file();  // false: the recording is suspended (full disk) or failed
   void rotate();
-  bool flush();  // false after a write error (state becomes kError)
+  bool flush();  // false after a write error that ends the recording (state kError)
+  void reset_buffer();
+  void suspend(int err);
   void fail(const std::string& what, int err);
+  int state() const { return state_.load(std::memory_order_acquire); }
+  void set_error(std::string e);
 
   RecorderOptions opt_;
   SpscQueue<hal::Sample> queue_;
   Fd fd_;
-  std::string buf_;
-  std::uint64_t file_bytes_ = 0;
-  std::string error_;  // written once, before state_ becomes kError (release)
+  std::string header_;     // provenance comment and column line, at the start of each file
+  std::uint64_t header_lines_ = 0;
+  std::string buf_;        // whole rows not yet written (after header_ while the file is empty)
+  std::uint64_t buf_rows_ = 0;
+  std::uint64_t file_bytes_ = 0;  // whole rows (and the header) in the current file
+  Clock::time_point retry_at_{};
+  bool started_ = false;  // the constructor is done: the first file was opened
+  mutable std::mutex error_mutex_;
+  std::string error_;  // guarded by error_mutex_
   std::atomic<int> state_{static_cast<int>(RecorderStatus::State::kRecording)};
   std::atomic<std::uint64_t> samples_{0}, bytes_{0}, rotations_{0}, dropped_{0};
+  std::atomic<std::uint64_t> disk_full_dropped_{0}, disk_full_events_{0};
   std::jthread thread_;
 };
 

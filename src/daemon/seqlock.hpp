@@ -8,7 +8,9 @@
 //   SeqRing<T, N>: the last N values by index, so a reader that woke late can still
 //     hand every sample to a full-rate watcher.
 // Threading: one writer thread, any number of reader threads; writers never wait,
-// readers retry only while a write is in progress. Errors: none; nothing allocates.
+// readers retry only while a write is in progress. A reader in another process, whose
+// writer can die in the middle of a store and leave the sequence odd for good, uses the
+// bounded try_load()/try_read() instead (shm.hpp). Errors: none; nothing allocates.
 #pragma once
 
 #include <array>
@@ -53,9 +55,36 @@ class SeqLock {
     }
   }
 
+  // load() with at most `tries` attempts: false (and `out` untouched) when every one met a
+  // write in progress, as it does for ever once a writer died in the middle of a store.
+  // A live writer's store takes well under a microsecond, so a few hundred tries (each
+  // with a pause) only fail when the writer stopped mid-store (died, or was descheduled).
+  bool try_load(T& out, unsigned tries) const noexcept {
+    std::array<std::uint64_t, kWords> w{};
+    for (unsigned k = 0; k < tries; ++k) {
+      if (k > 0) cpu_relax();
+      const std::uint64_t s1 = seq_.load(std::memory_order_acquire);
+      if (s1 & 1u) continue;
+      for (std::size_t i = 0; i < kWords; ++i) w[i] = data_[i].load(std::memory_order_acquire);
+      if (seq_.load(std::memory_order_relaxed) == s1) {
+        std::memcpy(static_cast<void*>(&out), w.data(), sizeof(T));
+        return true;
+      }
+    }
+    return false;
+  }
+
   std::uint64_t version() const noexcept { return seq_.load(std::memory_order_acquire); }
 
  private:
+  static void cpu_relax() noexcept {
+#if defined(__x86_64__) || defined(__i386__)
+    __builtin_ia32_pause();
+#elif defined(__aarch64__)
+    asm volatile("yield" ::: "memory");
+#endif
+  }
+
   std::atomic<std::uint64_t> seq_{0};
   std::array<std::atomic<std::uint64_t>, kWords> data_{};
 };
@@ -76,6 +105,14 @@ class SeqRing {
     if (index >= count()) return false;
     slots_[index % N].load(out);
     return out.index == index;
+  }
+  // read() for a reader that must not wait on a writer that may be gone: kBusy when the
+  // slot was mid-write for all of `tries` attempts (SeqLock::try_load).
+  enum class Read { kOk, kMissing, kBusy };
+  Read try_read(std::uint64_t index, T& out, unsigned tries) const noexcept {
+    if (index >= count()) return Read::kMissing;
+    if (!slots_[index % N].try_load(out, tries)) return Read::kBusy;
+    return out.index == index ? Read::kOk : Read::kMissing;
   }
   bool latest(T& out) const noexcept {
     for (;;) {

@@ -3,10 +3,13 @@
 #include "daemon/spsc_queue.hpp"
 
 #include <fcntl.h>
+#include <sys/eventfd.h>
 #include <sys/mman.h>
 #include <sys/stat.h>
+#include <sched.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstring>
 #include <new>
@@ -49,7 +52,7 @@ StateShm::StateShm() : size_(kShmBytes) {
   ring_ = new (static_cast<char*>(base_) + kRingOffset) StateRing();
   // From here on only this mapping may write: no new writable mapping, no write(2), no
   // resize, no further seals (memfd_create(2), "File sealing").
-  if (::fcntl(fd_.get(), F_ADD_SEALS, F_SEAL_SHRINK | F_SEAL_GROW | F_SEAL_FUTURE_WRITE | F_SEAL_SEAL) != 0) {
+  if (::fcntl(fd_.get(), F_ADD_SEALS, shm_required_seals()) != 0) {
     const int e = errno;
     ::munmap(base_, size_);
     base_ = nullptr;
@@ -78,25 +81,92 @@ std::string shm_header_mismatch(const ShmHeader& h, std::size_t size) {
   return {};
 }
 
+int shm_required_seals() { return F_SEAL_SHRINK | F_SEAL_GROW | F_SEAL_FUTURE_WRITE | F_SEAL_SEAL; }
+
+std::string shm_seals_missing(int seals) {
+  // F_SEAL_WRITE forbids every write, the daemon's too: stronger than F_SEAL_FUTURE_WRITE.
+  if (seals & F_SEAL_WRITE) seals |= F_SEAL_FUTURE_WRITE;
+  std::string missing;
+  for (const auto& [bit, name] : {std::pair{F_SEAL_SHRINK, "F_SEAL_SHRINK"}, std::pair{F_SEAL_GROW, "F_SEAL_GROW"},
+                                  std::pair{F_SEAL_FUTURE_WRITE, "F_SEAL_FUTURE_WRITE"},
+                                  std::pair{F_SEAL_SEAL, "F_SEAL_SEAL"}}) {
+    if (seals & bit) continue;
+    missing += missing.empty() ? "" : ", ";
+    missing += name;
+  }
+  if (missing.empty()) return {};
+  return "not sealed as a gfimu state ring must be (missing " + missing +
+         "): its size or contents could change under this reader";
+}
+
 ShmView::ShmView(int fd, const std::string& what) {
+  // The seals first: until SHRINK and GROW are on, the size read below could change after
+  // the check (a mapping past a shrunk end faults with SIGBUS), and without a write seal
+  // anybody holding the fd could write the ring.
+  const int seals = ::fcntl(fd, F_GET_SEALS);
+  if (seals < 0) {
+    throw ShmError(what + ": not a sealed memfd (F_GET_SEALS: " + std::strerror(errno) + ")");
+  }
+  if (const std::string why = shm_seals_missing(seals); !why.empty()) throw ShmError(what + ": " + why);
   struct stat st{};
   if (::fstat(fd, &st) != 0) throw ShmError(what + ": fstat: " + std::strerror(errno));
   if (st.st_size < static_cast<off_t>(sizeof(ShmHeader))) {
     throw ShmError(what + ": " + std::to_string(st.st_size) + " bytes, too small for a gfimu state ring");
   }
-  size_ = static_cast<std::size_t>(st.st_size);
+  ShmHeader h;
+  const ssize_t n = ::pread(fd, &h, sizeof h, 0);
+  if (n != static_cast<ssize_t>(sizeof h)) {
+    throw ShmError(what + ": reading the header: " + (n < 0 ? std::strerror(errno) : "short read"));
+  }
+  if (const std::string why = shm_header_mismatch(h, static_cast<std::size_t>(st.st_size)); !why.empty()) {
+    throw ShmError(what + ": " + why);
+  }
+  // The header matched this build, so the ring ends at kShmBytes, within the file.
+  size_ = kShmBytes;
   void* p = ::mmap(nullptr, size_, PROT_READ, MAP_SHARED, fd, 0);
   if (p == MAP_FAILED) throw ShmError(what + ": mmap: " + std::strerror(errno));
   base_ = p;
-  ShmHeader h;
-  std::memcpy(&h, base_, sizeof h);
-  if (const std::string why = shm_header_mismatch(h, size_); !why.empty()) {
-    ::munmap(p, size_);
-    throw ShmError(what + ": " + why);
-  }
-  ring_ = reinterpret_cast<const StateRing*>(static_cast<const char*>(base_) + h.ring_offset);
+  ring_ = reinterpret_cast<const StateRing*>(static_cast<const char*>(base_) + kRingOffset);
 }
 
 ShmView::~ShmView() { ::munmap(const_cast<void*>(base_), size_); }
+
+int ShmWakeups::add() {
+  Fd fd(::eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC));
+  if (!fd) throw_errno("eventfd for a shared-memory watcher");
+  const int raw = fd.get();
+  std::lock_guard lock(m_);
+  fds_.push_back(std::move(fd));
+  count_.fetch_add(1, std::memory_order_acq_rel);
+  return raw;
+}
+
+void ShmWakeups::remove(int fd) noexcept {
+  std::lock_guard lock(m_);
+  const auto it = std::find_if(fds_.begin(), fds_.end(), [fd](const Fd& f) { return f.get() == fd; });
+  if (it == fds_.end()) return;
+  fds_.erase(it);  // closes it, under the lock: notify_all is not using it
+  count_.fetch_sub(1, std::memory_order_acq_rel);
+}
+
+void ShmWakeups::notify_all() noexcept {
+  const std::uint64_t one = 1;
+  std::lock_guard lock(m_);
+  for (std::size_t i = 0; i < fds_.size(); ++i) {
+    // EAGAIN: that watcher's counter is full (it wrote it so itself); it alone misses this.
+    const ssize_t n = ::write(fds_[i].get(), &one, sizeof one);
+    // A watcher woken on this CPU runs now rather than after the whole fan-out: the fair
+    // scheduler lets the waker run on after a wake-up, and with every watcher and this
+    // thread on one CPU (realtime.cpu) the first watcher's latency would include every
+    // other watcher's write (20 us more at the p50 with 16). After the last write this
+    // thread sleeps anyway.
+    if (n > 0 && i + 1 < fds_.size()) ::sched_yield();
+  }
+}
+
+std::size_t ShmWakeups::size() const {
+  std::lock_guard lock(m_);
+  return fds_.size();
+}
 
 }  // namespace gfimu::daemon

@@ -17,6 +17,13 @@ namespace gfimu {
 
 namespace {
 std::string errno_text() { return std::strerror(errno); }
+
+// The directory that holds path ("." for a bare name, "/" for a file in the root).
+std::string folder_of(const std::string& path) {
+  const auto slash = path.rfind('/');
+  if (slash == std::string::npos) return ".";
+  return slash == 0 ? "/" : path.substr(0, slash);
+}
 }  // namespace
 
 // The background fdatasync(2) of a large output. request() never waits: a request made
@@ -133,7 +140,21 @@ void AtomicFile::commit() {
   }
   fd_ = -1;
   if (::rename(tmp_.c_str(), path_.c_str()) != 0) throw std::runtime_error(path_ + ": rename failed: " + errno_text());
-  committed_ = true;
+  committed_ = true;  // the temporary is gone now, whatever the folder's fsync says
+  // The rename is durable only once the directory is: without this fsync a power loss
+  // can bring the old file back after commit() returned.
+  const std::string dir = folder_of(path_);
+  const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dfd < 0) {
+    throw std::runtime_error(path_ + ": cannot open folder " + dir + " to make the rename durable: " + errno_text());
+  }
+  // EINVAL: a file system that cannot sync directories (fsync(2)); nothing more to do there.
+  const int e = ::fsync(dfd) == 0 ? 0 : errno;
+  ::close(dfd);
+  if (e != 0 && e != EINVAL) {
+    throw std::runtime_error(path_ + ": fsync of folder " + dir + " failed: " + std::strerror(e));
+  }
+  folder_synced_ = e == 0;
 }
 
 void write_file_atomically(const std::string& path, std::string_view content) {

@@ -1,5 +1,9 @@
 // Output files that appear whole or not at all: data goes to a temporary file in the
-// destination's directory, and commit() fsyncs and renames it over the destination.
+// destination's directory, and commit() fsyncs and renames it over the destination,
+// then fsyncs that directory: the rename is an update of the directory, and only the
+// directory's fsync makes it durable, so after a power loss a commit() that returned never
+// gives way to the old file again (fsync(2): "calling fsync() on the file does not
+// ensure that the entry in the directory containing the file has also reached disk").
 // Destroying an uncommitted AtomicFile removes the temporary, so a failed run leaves any
 // existing output untouched. Errors: std::runtime_error naming the path and errno text.
 //
@@ -33,6 +37,9 @@ class AtomicFile {
   const std::string& path() const { return path_; }
   // fdatasync(2) calls the background thread has completed so far (for tests).
   int background_syncs() const;
+  // True once commit() has fsynced the destination's directory after the rename (for tests).
+  // A directory fsync refused with EINVAL (a file system without one) leaves it false.
+  bool folder_synced() const { return folder_synced_; }
 
   static constexpr long long kSyncStepBytes = 16LL << 20;
 
@@ -48,6 +55,7 @@ class AtomicFile {
   long long sync_requested_ = 0;  // written_ when the background sync was last asked for
   std::unique_ptr<Syncer> syncer_;
   bool committed_ = false;
+  bool folder_synced_ = false;
 };
 
 // Writes a whole text file atomically.

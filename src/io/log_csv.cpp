@@ -107,6 +107,31 @@ const char* scan_field(const char* p, const char* end, double& out) {
   return p;
 }
 
+// A field of the log as an error message quotes it: printable ASCII as it is, every other
+// byte (and the backslash) as \xHH, and at most kMaxQuotedBytes of it, so that a huge or
+// binary field neither floods the message (which STATUS and the journal carry) nor puts
+// control sequences or invalid UTF-8 into it.
+constexpr size_t kMaxQuotedBytes = 64;
+std::string quoted(std::string_view f) {
+  std::string out;
+  for (size_t i = 0; i < f.size(); ++i) {
+    if (i == kMaxQuotedBytes) {
+      out += "... (" + std::to_string(f.size()) + " bytes)";
+      break;
+    }
+    const auto c = static_cast<unsigned char>(f[i]);
+    if (c >= 0x20 && c < 0x7f && c != '\\') {
+      out.push_back(static_cast<char>(c));
+    } else {
+      static constexpr char kHex[] = "0123456789abcdef";
+      out += "\\x";
+      out.push_back(kHex[c >> 4]);
+      out.push_back(kHex[c & 15]);
+    }
+  }
+  return out;
+}
+
 std::string_view trim(std::string_view s) {
   while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
   while (!s.empty() && (s.back() == ' ' || s.back() == '\t' || s.back() == '\r')) s.remove_suffix(1);
@@ -147,7 +172,9 @@ LogReader::LogReader(std::string path, const std::vector<std::string>& names, bo
     }
     for (size_t k = 0; k < names.size(); ++k) {
       if (h == names[k]) {
-        if (found[k]) throw LogError(path_ + ":" + std::to_string(line_) + ": column '" + h + "' appears twice");
+        if (found[k]) {
+          throw LogError(path_ + ":" + std::to_string(line_) + ": column '" + quoted(h) + "' appears twice");
+        }
         found[k] = true;
         target_[i] = static_cast<int>(k);
       }
@@ -188,7 +215,7 @@ void LogReader::fail(const std::string& why) const {
 }
 
 void LogReader::fail_column(size_t col, const std::string& why) const {
-  const std::string name = col < header_.size() ? header_[col] : std::to_string(col + 1);
+  const std::string name = col < header_.size() ? quoted(header_[col]) : std::to_string(col + 1);
   throw LogError(path_ + ":" + std::to_string(line_) + ": column '" + name + "': " + why);
 }
 
@@ -264,8 +291,9 @@ bool LogReader::next(LogRow& row) {
         while (fz > fb && (fz[-1] == ' ' || fz[-1] == '\t' || fz[-1] == '\r')) --fz;
         const auto r = std::from_chars(fb, fz, v);
         if (fb == fz) fail_column(col, "empty field");
-        if (r.ec != std::errc() || r.ptr != fz) fail_column(col, "'" + std::string(fb, fz) + "' is not a number");
-        if (!std::isfinite(v)) fail_column(col, "non-finite value '" + std::string(fb, fz) + "'");
+        const std::string_view field(fb, static_cast<size_t>(fz - fb));
+        if (r.ec != std::errc() || r.ptr != fz) fail_column(col, "'" + quoted(field) + "' is not a number");
+        if (!std::isfinite(v)) fail_column(col, "non-finite value '" + quoted(field) + "'");
       }
     }
     if (tgt == kTime) {

@@ -142,8 +142,9 @@ int main(int argc, char** argv) {
     return 2;
   }
   // --shm 1: shared-memory watchers that share this thread's one wake-up (the first
-  // watcher's fd() in epoll; on a wake every watcher reads its own mapping). --shm 2: each
-  // watcher's fd() in epoll, so each wake-up is taken (one epoll_wait) per watcher.
+  // watcher's fd() in epoll; on a wake every watcher reads its own mapping; the others'
+  // eventfds are written too, but nobody waits on them). --shm 2: each watcher's fd() in
+  // epoll, so each wake-up (its own eventfd) is taken per watcher.
   // --shm 3: no wake-up; the thread spins over the watchers' try_next() (a core of its own:
   // the publishing path without the scheduler).
   const int shm_mode = opt.count("shm") ? std::stoi(opt["shm"]) : 0;
@@ -158,8 +159,8 @@ int main(int argc, char** argv) {
   for (size_t i = 0; i < ws.size(); ++i) {
     auto& w = ws[i];
     if (use_shm) {
-      // A shared-memory watcher: its own connection and SHM reply, its own epoll over the
-      // shared eventfd (what an application would put into its poll loop).
+      // A shared-memory watcher: its own connection and SHM reply, its own epoll over its
+      // own eventfd (what an application would put into its poll loop).
       try {
         w.shm = std::make_unique<gfimu::daemon::ShmWatcher>(opt["socket"], 5000);
       } catch (const std::exception& e) {

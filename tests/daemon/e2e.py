@@ -6,7 +6,7 @@ usage: e2e.py --bin DIR --tools DIR --plan paper-unit.yaml TEST
 Each TEST is one ctest case (label "daemon"). Every process started here is stopped
 before exit, and every temporary file lives in one directory removed at the end.
 """
-import argparse, array, fcntl, json, math, os, re, shutil, signal, socket, subprocess, sys, tempfile, termios, time
+import argparse, array, errno, fcntl, json, math, os, re, shutil, signal, socket, subprocess, sys, tempfile, termios, time
 
 ARGS = None
 WORK = None
@@ -855,7 +855,8 @@ def test_recording():
 
 
 def test_recording_full_disk():
-    """A full disk (/dev/full) stops the recording with an error in STATUS; estimation goes on."""
+    """A full disk (/dev/full) suspends the recording with the error in STATUS (it is tried
+    again every second, see recording_resumes_after_full_disk); estimation goes on."""
     if not os.path.exists("/dev/full"):
         print("skip: no /dev/full")
         return
@@ -863,7 +864,7 @@ def test_recording_full_disk():
     cfg, sock = write_config("f", log, speed=2.0, extra="recording:\n  path: /dev/full\n")
     d = Daemon(cfg, sock)
     deadline = time.monotonic() + 5
-    while d.status()["recording"]["state"] != "error":
+    while d.status()["recording"]["state"] != "disk_full":
         check(time.monotonic() < deadline, "no recording error: %r" % d.status()["recording"])
         time.sleep(0.05)
     st1 = d.status()
@@ -871,10 +872,12 @@ def test_recording_full_disk():
     time.sleep(0.5)
     st2 = d.status()
     check(st2["samples"] > st1["samples"] + 100 and st2["backend_state"] == "running", "estimation stopped")
-    check("recording stopped" in d.logtext(), "recording error not logged")
+    check(st2["recording"]["disk_full_dropped"] > st1["recording"]["disk_full_dropped"], "lost rows not counted: %r" %
+          st2["recording"])
+    check("recording suspended" in d.logtext(), "recording error not logged")
     rc, _ = d.stop()
     check(rc == 0, "exit %r" % rc)
-    print("ok: full disk -> recording error %r, estimation continues" % st1["recording"]["error"])
+    print("ok: full disk -> recording suspended %r, estimation continues" % st1["recording"]["error"])
 
 
 def test_systemd_integration():
@@ -1357,6 +1360,947 @@ def test_smoothed_state():
     rc, _ = d.stop()
     check(rc == 0, "exit status %r" % rc)
     print("ok: no \"smoothed\" by default; with lag 0.02 s, %d smoothed states equal gfimu-replay --smooth --lag" % len(got))
+
+
+# ---- socket server limits ----
+
+
+NOBODY = 65534  # the overflow uid/gid: a user that is neither root nor the daemon's
+
+
+def as_user(uid, gid, nofile=None):
+    """A preexec_fn: the child runs as uid/gid (this process must be root), and with
+    RLIMIT_NOFILE = nofile (soft, hard) if given."""
+    import resource
+
+    def f():
+        if nofile:
+            resource.setrlimit(resource.RLIMIT_NOFILE, nofile)
+        if uid is not None:
+            os.setgroups([])
+            os.setgid(gid)
+            os.setuid(uid)
+    return f
+
+
+class DaemonWith(Daemon):
+    """A Daemon started with a preexec_fn (another user, other limits); wait=False leaves
+    it to the test to see whether it starts."""
+
+    def __init__(self, cfg, sock, preexec_fn, wait=True, tag=""):
+        self.sock = sock
+        self.log = open(cfg + tag + ".log", "w")
+        self.p = subprocess.Popen([binary("gfimud"), "--config", cfg], stdout=self.log, stderr=subprocess.STDOUT,
+                                  preexec_fn=preexec_fn)
+        PROCS.append(self.p)
+        deadline = time.monotonic() + 10
+        while wait:
+            check(self.p.poll() is None, "gfimud exited with %s: %s" % (self.p.returncode, self.logtext()))
+            check(time.monotonic() < deadline, "gfimud did not open its socket")
+            try:
+                Conn(sock).close()
+                break
+            except (FileNotFoundError, ConnectionRefusedError):
+                time.sleep(0.02)
+
+
+def peer_first_line(sock, uid, gid):
+    """The first line a client running as uid/gid gets from the socket ('' on EOF)."""
+    probe = ("import socket,sys\ns=socket.socket(socket.AF_UNIX)\ns.connect(sys.argv[1])\ns.settimeout(5)\n"
+             "b=b''\nwhile b'\\n' not in b:\n c=s.recv(4096)\n if not c: break\n b+=c\n"
+             "print(b.split(b'\\n')[0].decode())\n")
+    r = subprocess.run(["/usr/bin/python3", "-c", probe, sock], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                       text=True, timeout=20, preexec_fn=as_user(uid, gid))
+    check(r.returncode == 0, "client as uid %d: %r" % (uid, r.stderr))
+    return r.stdout.strip()
+
+
+def test_idle_clients():
+    """With socket.max_clients: 4, connections that never send a request lose their slot
+    after 10 s (an ERROR says why) while one that asked something keeps it; one user holds at
+    most 3 of the 4, so another user (SO_PEERCRED; needs root) still gets in."""
+    log = gen_log("idle4", seconds=60)
+    cfg, sock = write_config("idle4", log, speed=1.0, extra="  max_clients: 4\n  mode: \"0666\"\n")
+    d = Daemon(cfg, sock)
+    open_fds(d.p.pid)  # the start-up's own connections closed
+    t0 = time.monotonic()
+    idle = [Conn(sock) for _ in range(2)]
+    asker = Conn(sock)
+    asker.request({"class": "POLL"}, "STATE")
+    # This user now holds 3 of the 4 slots: a 4th connection of its own is refused.
+    extra = Conn(sock, read_version=False)
+    m = parse(extra.line())
+    check(m["class"] == "ERROR" and "uid %d" % os.getuid() in m["message"],
+          "one user got all 4 slots of socket.max_clients: 4th connection answered %r" % m)
+    try:
+        more = extra.line(2.0)
+        raise Fail("refused connection still open: %r" % more)
+    except EOFError:
+        pass
+    extra.close()
+    other = "skip other user (needs root)"
+    if os.geteuid() == 0:
+        os.chmod(WORK, 0o755)
+        first = peer_first_line(sock, NOBODY, NOBODY)
+        check('"VERSION"' in first, "another user refused while one user held 3 of 4 slots: %r" % first)
+        other = "another user served"
+    # The idle ones are told and closed after 10 s; the one that asked stays.
+    for c in idle:
+        m = c.recv(14.0)
+        took = time.monotonic() - t0
+        check(m["class"] == "ERROR" and "no request" in m["message"], "idle client got %r" % m)
+        check(9.5 < took < 13.0, "idle client closed after %.1f s, not 10" % took)
+        try:
+            more = c.line(2.0)
+            raise Fail("idle client still open after its ERROR: %r" % more)
+        except EOFError:
+            pass
+        c.close()
+    late = [Conn(sock) for _ in range(2)]  # their slots are free again
+    for c in late:
+        c.request({"class": "VERSION"}, "VERSION")
+    st = asker.request({"class": "STATUS"}, "STATUS")
+    check(st["clients"] == 3, "clients %r" % st["clients"])
+    check(st["client_stats"]["rejected"] == 1, "client_stats %r" % st["client_stats"])
+    for c in late + [asker]:
+        c.close()
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    print("ok: 4th connection of one user refused, %s; idle clients closed after 10 s, the asker kept" % other)
+
+
+def open_fds(pid):
+    """The descriptors gfimud has open, once the count has held still for 0.3 s (the
+    connections a test closed are closed in the daemon too)."""
+    deadline = time.monotonic() + 10
+    n = len(os.listdir("/proc/%d/fd" % pid))
+    while True:
+        time.sleep(0.3)
+        m = len(os.listdir("/proc/%d/fd" % pid))
+        if m == n or time.monotonic() > deadline:
+            return m
+        n = m
+
+
+def nofile_limits(pid):
+    """RLIMIT_NOFILE of a process (soft, hard) from /proc/PID/limits."""
+    with open("/proc/%d/limits" % pid) as f:
+        for line in f:
+            if line.startswith("Max open files"):
+                v = line.split()[3:5]
+                return tuple(-1 if x == "unlimited" else int(x) for x in v)
+    raise Fail("no Max open files in /proc/%d/limits" % pid)
+
+
+def thread_cpu_s(pid, tid):
+    """utime + stime of one thread, s (proc(5), /proc/PID/task/TID/stat fields 14 and 15)."""
+    with open("/proc/%d/task/%d/stat" % (pid, tid)) as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def test_fd_limit():
+    """socket.max_clients: 4096 under a soft RLIMIT_NOFILE of 1024: gfimud raises the soft
+    limit (2 fds a client, 64 of its own) and serves 1100 clients; under a hard limit of 1024
+    it refuses to start, naming socket.max_clients. Out of descriptors all the same (the limit
+    lowered under it), it stops polling the listening socket instead of spinning (socket thread
+    CPU), and takes the waiting connections once there are descriptors again."""
+    import resource, select
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    need = 2 * 4096 + 64
+    log = gen_log("fdl", seconds=60)
+    cfg, sock = write_config("fdl", log, speed=1.0, extra="  max_clients: 4096\n")
+    raised = "skip raising (hard limit %d < %d)" % (hard, need)
+    if hard == resource.RLIM_INFINITY or hard >= need:
+        resource.setrlimit(resource.RLIMIT_NOFILE, (min(hard, 4096) if hard != resource.RLIM_INFINITY else 4096, hard))
+        d = DaemonWith(cfg, sock, as_user(None, None, (1024, hard)))
+        got = nofile_limits(d.p.pid)
+        check(got[0] >= need or got[0] == -1, "soft RLIMIT_NOFILE %r, socket.max_clients 4096 needs %d" % (got, need))
+        clients = [Conn(sock) for _ in range(1100)]  # each reads its VERSION
+        clients[-1].request({"class": "POLL"}, "STATE")
+        for c in clients:
+            c.close()
+        rc, _ = d.stop()
+        check(rc == 0, "exit %r" % rc)
+        raised = "soft limit raised from 1024 to %d, 1100 clients served" % got[0]
+    # A hard limit too low: refused at start, with the numbers.
+    low = 1024 if hard == resource.RLIM_INFINITY else min(1024, hard)
+    d = DaemonWith(cfg, sock, as_user(None, None, (low, low)), wait=False)
+    try:
+        rc = d.p.wait(10)
+    except subprocess.TimeoutExpired:
+        raise Fail("gfimud started with socket.max_clients 4096 under a hard RLIMIT_NOFILE of %d" % low)
+    text = d.logtext()
+    check(rc != 0 and "socket.max_clients = 4096" in text and "RLIMIT_NOFILE" in text and "%d (hard)" % low in text,
+          "hard limit %d: exit %r, log %r" % (low, rc, text[-400:]))
+    check(not os.path.exists(sock), "a refused daemon left its socket")
+
+    # Out of descriptors while running: about 2 more connections fit, the rest wait in the
+    # backlog.
+    cfg, sock = write_config("fdr", log, speed=1.0, extra="  max_clients: 64\n")
+    d = Daemon(cfg, sock)
+    pid = d.p.pid
+    dsoft, dhard = nofile_limits(pid)
+    resource.prlimit(pid, resource.RLIMIT_NOFILE, (open_fds(pid) + 2, dhard))
+    try:
+        conns = [Conn(sock, read_version=False) for _ in range(8)]
+        time.sleep(0.5)
+        ready = set(select.select([c.s for c in conns], [], [], 0)[0])
+        served = [c for c in conns if c.s in ready]
+        waiting = [c for c in conns if c.s not in ready]
+        check(len(waiting) >= 4, "%d of 8 connections served with RLIMIT_NOFILE at the open fds + 2" % len(served))
+        cpu0 = thread_cpu_s(pid, pid)
+        time.sleep(1.0)
+        cpu = thread_cpu_s(pid, pid) - cpu0
+        check(cpu < 0.2, "socket thread used %.2f s of CPU in 1 s with connections waiting on EMFILE" % cpu)
+        ready = select.select([c.s for c in waiting], [], [], 0)[0]
+        check(not ready, "%d connections served beyond the fd limit" % len(ready))
+        for c in served:
+            c.close()
+    finally:
+        resource.prlimit(pid, resource.RLIMIT_NOFILE, (dsoft, dhard))
+    for w in waiting:  # taken within a few ticks of the descriptors coming back
+        m = w.recv(3.0)
+        check(m["class"] == "VERSION", "waiting connection got %r" % m)
+        w.request({"class": "POLL"}, "STATE")
+        w.close()
+    text = d.logtext()
+    check("Too many open files" in text, "no warning about accept's EMFILE: %r" % text[-400:])
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    print("ok: %s; hard limit %d refused; EMFILE: socket thread %.2f s CPU in 1 s, waiting clients served after"
+          % (raised, low, cpu))
+
+
+def test_empty_line_flood():
+    """Empty lines are charged to the request rate limit: a POLL after 100 of them is refused.
+    A client flooding newlines is read no faster than its rate (the rest waits in its socket,
+    so it can write little), costs the socket thread little CPU, and a full-rate watcher gets
+    every state meanwhile."""
+    import threading
+    log = gen_log("nl", seconds=60)
+    cfg, sock = write_config("nl", log, speed=1.0)
+    d = Daemon(cfg, sock)
+    pid = d.p.pid
+    c = Conn(sock)
+    c.s.sendall(b"\n" * 100 + b'{"class":"POLL"}\n')
+    m = c.recv()
+    check(m["class"] == "ERROR" and "rate limit" in m["message"], "POLL after 100 empty lines answered with %r" % m)
+    c.close()
+
+    w = Conn(sock)
+    w.request({"class": "WATCH", "enable": True}, "WATCH")
+    w.states(10)
+    flood = Conn(sock)
+    stop = threading.Event()
+    sent = [0]
+
+    def run_flood():
+        flood.s.settimeout(0.1)
+        chunk = b"\n" * 65536
+        while not stop.is_set():
+            try:
+                sent[0] += flood.s.send(chunk)
+            except socket.timeout:
+                pass
+            except OSError:
+                return
+    t = threading.Thread(target=run_flood)
+    cpu0 = thread_cpu_s(pid, pid)
+    w.states(250)  # about 1 s of the watcher alone: the socket thread's usual cost
+    quiet = thread_cpu_s(pid, pid) - cpu0
+    cpu0 = thread_cpu_s(pid, pid)
+    t.start()
+    seqs, lat = [], []
+    try:
+        t_end = time.monotonic() + 3.0
+        while time.monotonic() < t_end:
+            m = w.recv(2.0)
+            if m["class"] == "STATE":
+                seqs.append(m["seq"])
+                lat.append(time.clock_gettime(time.CLOCK_MONOTONIC) - m["pub_mono"])
+    finally:
+        stop.set()
+        t.join()
+    cpu = thread_cpu_s(pid, pid) - cpu0
+    lat.sort()
+    st = d.status()
+    cs = st["client_stats"]
+    check(sent[0] < 8 << 20, "a newline flood of %d bytes in 3 s was taken in (the rate is 200 lines/s)" % sent[0])
+    check(cs["rate_limited"] > 0, "empty lines not charged: %r" % cs)
+    check(cpu < 3 * 2 * quiet + 0.3, "the socket thread spent %.2f s of CPU in 3 s of a newline flood, %.2f s in 1 s "
+          "without" % (cpu, quiet))
+    check(len(seqs) > 500 and seqs == list(range(seqs[0], seqs[0] + len(seqs))),
+          "watcher during a newline flood: %d states, gaps %r" % (len(seqs), [b for a, b in zip(seqs, seqs[1:]) if b != a + 1][:5]))
+    check(cs["overflowed"] == 0 and st["dropped"] == 0, "watcher dropped or samples lost: %r, %r" % (cs, st["dropped"]))
+    flood.close()
+    w.close()
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    print("ok: empty lines charged; the flood got %d bytes in in 3 s, socket thread %.2f s CPU; watcher %d states "
+          "in order, latency median %.1f ms, max %.1f ms" % (sent[0], cpu, len(seqs), lat[len(lat) // 2] * 1e3, lat[-1] * 1e3))
+
+
+def sanitized():
+    """Whether gfimud is built with ASan or TSan (their allocators hold freed memory back)."""
+    with open(binary("gfimud"), "rb") as f:
+        data = f.read()
+    return b"__asan_init" in data or b"__tsan_init" in data
+
+
+def vm_rss_kib(pid):
+    with open("/proc/%d/status" % pid) as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    raise Fail("no VmRSS for %d" % pid)
+
+
+def test_output_bound():
+    """The 256 KiB per-client output limit bounds the memory the daemon holds, not only the
+    bytes queued: 32 clients that keep about 230 KiB queued in the daemon while reading
+    slowly (the worst case of a buffer with a read offset) cost it under 300 KiB each."""
+    log = gen_log("ob", seconds=60)
+    cfg, sock = write_config("ob", log, speed=1.0)
+    d = Daemon(cfg, sock)
+    pid = d.p.pid
+    probe = Conn(sock)
+    probe.send({"class": "CONFIG"})
+    size = len(probe.line()) + 1  # every CONFIG reply is the same bytes
+    probe.close()
+    n, target = 32, 230 * 1024
+    clients = []
+    for _ in range(n):
+        c = Conn(sock)
+        c.produced = c.read = 0  # after the VERSION
+        c.tokens, c.t = 32.0, time.monotonic()
+        clients.append(c)
+    time.sleep(0.3)
+    base = vm_rss_kib(pid)
+
+    def queued(c):  # bytes the daemon holds for c: replies asked for, less read, less in our socket
+        q = array.array("i", [0])
+        fcntl.ioctl(c.s.fileno(), termios.FIONREAD, q)
+        return c.produced - c.read - q[0]
+
+    def ask(c, now):  # up to the target, within a burst of 32 and 60/s (the daemon allows 64 and 200/s)
+        c.tokens = min(32.0, c.tokens + (now - c.t) * 60.0)
+        c.t = now
+        while queued(c) < target - size and c.tokens >= 1.0:
+            c.send({"class": "CONFIG"})
+            c.produced += size
+            c.tokens -= 1.0
+
+    peak = base
+    t_fill = time.monotonic() + 3.5
+    t_end = t_fill + 3.0
+    while time.monotonic() < t_end:
+        now = time.monotonic()
+        for c in clients:
+            if now > t_fill and queued(c) > target - 4 * size:
+                # Read a little and ask for as much again: the queue stays, its start moves on.
+                c.s.setblocking(False)
+                try:
+                    got = c.s.recv(8192)
+                    check(got, "gfimud closed a slow client (its log says why)")
+                    c.read += len(got)
+                except BlockingIOError:
+                    pass
+                c.s.setblocking(True)
+                # A request now has the daemon send what the socket takes again, a skb or
+                # two (36 KiB) at a time, rather than most of it at EPOLLOUT.
+                if c.tokens >= 1.0 and queued(c) < 245 * 1024:
+                    c.send({"class": "CONFIG"})
+                    c.produced += size
+                    c.tokens -= 1.0
+            ask(c, now)
+        peak = max(peak, vm_rss_kib(pid))
+        time.sleep(0.02)
+    held = [queued(c) for c in clients]
+    st = d.status()
+    cs = st["client_stats"]
+    check(cs["overflowed"] == 0, "client_stats %r" % cs)
+    check(min(held) > 150 * 1024, "the clients' queues did not fill: %r" % held)
+    per_client = (peak - base) / n
+    if not sanitized():
+        check(per_client < 320, "%.0f KiB of daemon memory per client holding %d..%d KiB of output (limit 256 KiB)"
+              % (per_client, min(held) // 1024, max(held) // 1024))
+    for c in clients:
+        c.close()
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    print("ok: %d clients holding %d..%d KiB of output: RSS +%.0f KiB each (limit 256%s)"
+          % (n, min(held) // 1024, max(held) // 1024, per_client, "; not checked under a sanitizer" if sanitized() else ""))
+
+
+def test_socket_takeover():
+    """A second gfimud on a live daemon's socket never removes it: not when it cannot
+    connect to it (EACCES as another user, needs root), not when it can; a stale file is
+    still replaced."""
+    log = gen_log("to", seconds=60)
+    cfg, sock = write_config("to", log, speed=1.0, extra="  mode: \"0600\"\n")
+    skipped = "skip other user (needs root)"
+    d = Daemon(cfg, sock)
+    ino = os.stat(sock).st_ino
+    if os.geteuid() == 0:
+        os.chmod(WORK, 0o777)  # the second user may remove files here: only the probe decides
+        b = DaemonWith(cfg, sock, as_user(NOBODY, NOBODY), wait=False, tag=".nobody")
+        try:
+            rc = b.p.wait(10)
+        except subprocess.TimeoutExpired:
+            rc = None
+        text = b.logtext()
+        check(os.stat(sock).st_ino == ino, "a daemon of another user replaced the live socket: %r" % text[-400:])
+        check(rc not in (None, 0) and "Permission denied" in text and "not replacing" in text,
+              "second daemon (EACCES): exit %r, log %r" % (rc, text[-400:]))
+        os.chmod(WORK, 0o700)
+        skipped = "another user's daemon refused (EACCES)"
+    # The same user: refused too.
+    b = DaemonWith(cfg, sock, None, wait=False, tag=".second")
+    rc = b.p.wait(10)
+    check(rc != 0 and "already listening" in b.logtext(), "second daemon: exit %r %r" % (rc, b.logtext()[-300:]))
+    check(os.stat(sock).st_ino == ino, "the live socket was replaced")
+    Conn(sock).request({"class": "POLL"}, "STATE")
+    # A stale file (the daemon killed) is replaced.
+    d.p.kill()
+    d.p.wait()
+    check(os.path.exists(sock), "no stale socket after SIGKILL")
+    d = Daemon(cfg, sock)
+    rc, _ = d.stop()
+    check(rc == 0 and not os.path.exists(sock), "exit %r over a stale socket" % rc)
+    print("ok: %s; the same user's refused; a stale file replaced" % skipped)
+
+
+def test_socket_appears_listening():
+    """The socket path never exists bound but not yet listening (where a connect is refused as
+    from a stale file, and another daemon's probe would remove it): a client connecting in a
+    loop from before the start is never refused, over 8 starts (socket.group set: the chown
+    comes before the listen)."""
+    import grp, threading
+    log = gen_log("tw", seconds=20)
+    refused, accepted = 0, 0
+    cfg, sock = write_config("tw", log, speed=1.0, extra="  group: %s\n" % grp.getgrgid(os.getgid()).gr_name)
+    for _ in range(8):
+        stop = threading.Event()
+        seen = [0, 0]
+
+        def watch():
+            while not stop.is_set():
+                s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+                try:
+                    s.connect(sock)
+                    seen[0] += 1
+                except FileNotFoundError:
+                    pass
+                except ConnectionRefusedError:
+                    seen[1] += 1
+                finally:
+                    s.close()
+        t = threading.Thread(target=watch)
+        t.start()
+        try:
+            d = Daemon(cfg, sock, wait_ready=False)
+        finally:
+            stop.set()
+            t.join()
+        refused += seen[1]
+        d.stop()
+        check(not os.path.exists(sock), "socket left after exit")
+        accepted += seen[0]
+    check(refused == 0, "%d connects refused at a path bound but not yet listening, over 8 starts" % refused)
+    print("ok: %d connects accepted, none refused, over 8 starts" % accepted)
+
+
+# ---- shared memory ----
+
+
+def shm_request(c):
+    """Sends SHM on connection c: (reply, memfd, eventfd)."""
+    c.send({"class": "SHM"})
+    c.s.settimeout(5.0)
+    fds = array.array("i")
+    data, anc, _, _ = c.s.recvmsg(4096, socket.CMSG_LEN(4 * fds.itemsize))
+    for level, kind, payload in anc:
+        if level == socket.SOL_SOCKET and kind == socket.SCM_RIGHTS:
+            fds.frombytes(payload[: len(payload) - len(payload) % fds.itemsize])
+    reply = parse(data.decode().split("\n")[0])
+    check(reply["class"] == "SHM" and len(fds) == 2, "SHM reply %r with %d fds" % (reply, len(fds)))
+    return reply, fds[0], fds[1]
+
+
+def eventfd_id(fd):
+    """The kernel's id of the eventfd behind fd (fdinfo "eventfd-id", Linux 6.1+), or None."""
+    with open("/proc/self/fdinfo/%d" % fd) as f:
+        for line in f:
+            if line.startswith("eventfd-id:"):
+                return int(line.split(":", 1)[1])
+    return None
+
+
+def eventfd_read(fd):
+    """The eventfd's counter, reset to 0 (None when it was 0)."""
+    try:
+        return int.from_bytes(os.read(fd, 8), sys.byteorder)
+    except BlockingIOError:
+        return None
+
+
+def test_shm_wakeup_per_client():
+    """Each SHM connection gets an eventfd of its own. A client that writes its eventfd full
+    (0xfffffffffffffffe: every later write by the daemon fails) silences only itself: a
+    gfimuctl watch --shm beside it still gets every state, and another client's eventfd is
+    still written after each publish. A closed connection's eventfd is no longer written."""
+    import select
+    log = gen_log("shmev", seconds=60)
+    cfg, sock = write_config("shmev", log, speed=2.0)
+    d = Daemon(cfg, sock)
+    a, b = Conn(sock), Conn(sock)
+    _, mem_a, ev_a = shm_request(a)
+    _, mem_b, ev_b = shm_request(b)
+    ida, idb = eventfd_id(ev_a), eventfd_id(ev_b)
+    check(ida is None or ida != idb, "two SHM clients got the same eventfd (eventfd-id %r)" % ida)
+    _, _, ev_a2 = shm_request(a)  # a repeated SHM: the connection's eventfd again
+    check(ida is None or eventfd_id(ev_a2) == ida, "a second SHM on one connection got another eventfd")
+    os.close(ev_a2)
+    # Client a fills its counter (read it to 0 first, then write the maximum; the daemon
+    # may write in between, so try again).
+    full = 0xfffffffffffffffe
+    for _ in range(1000):
+        eventfd_read(ev_a)
+        try:
+            os.write(ev_a, full.to_bytes(8, sys.byteorder))
+            break
+        except BlockingIOError:
+            pass
+    else:
+        raise Fail("could not fill client a's eventfd")
+    # Nobody reads a's eventfd now: a watcher that shared it would wait for ever.
+    r = run([binary("gfimuctl"), "--socket", sock, "watch", "--shm", "-n", "200", "--csv", "--timeout", "5"])
+    lines = r.stdout.splitlines()
+    check(r.returncode == 0 and len(lines) == 201,
+          "watch --shm beside a client whose eventfd is full: rc %d, %d lines, %r" % (r.returncode, len(lines), r.stderr))
+    seqs = [int(l.split(",")[1]) for l in lines[1:]]
+    check(seqs == list(range(seqs[0], seqs[0] + 200)), "watch --shm skipped states: %r" % seqs[:10])
+    # Client b's eventfd is written after each publish, whatever a does; b reading it takes
+    # nothing from a (a's counter is still exactly what a wrote: the daemon's writes failed).
+    for _ in range(3):
+        eventfd_read(ev_b)
+        ready, _, _ = select.select([ev_b], [], [], 2.0)
+        check(ready, "client b's eventfd not written within 2 s")
+    check(eventfd_read(ev_a) == full, "client a's counter is not the value it wrote")
+    ready, _, _ = select.select([ev_a], [], [], 2.0)
+    check(ready, "client a's eventfd not written again once it had read it")
+    # a's connection closes: the daemon no longer writes its eventfd (b's still is).
+    a.close()
+    time.sleep(0.3)
+    eventfd_read(ev_a)
+    time.sleep(0.3)
+    check(eventfd_read(ev_a) is None, "the eventfd of a closed connection is still written")
+    eventfd_read(ev_b)
+    ready, _, _ = select.select([ev_b], [], [], 2.0)
+    check(ready, "client b's eventfd not written after a left")
+    for fd in (mem_a, ev_a, mem_b, ev_b):
+        os.close(fd)
+    b.close()
+    rc, _ = d.stop()
+    check(rc == 0, "exit status %r" % rc)
+    print("ok: one eventfd per SHM connection; a full one silenced only its owner; watch --shm got 200 states in order")
+
+
+# ---- hardware faults ----
+
+def test_replay_time_jump():
+    """A log whose clock jumps forward by 1e6 s (two recordings joined, a clock step) at
+    real-time speed: the gap is skipped, not slept through (it would hold the replay for 11
+    days); the row after it is delivered at once with its own t, so the filter sees the gap
+    and re-initialises; the skip is counted in STATUS and the state flagged degraded."""
+    log = gen_log("jump", seconds=4, rate=250)
+    out = []
+    for l in open(log).read().splitlines():
+        if l and l[0].isdigit():
+            v = l.split(",")
+            t = float(v[0])
+            if t >= 2.0:
+                v[0] = repr(t + 1e6)
+                l = ",".join(v)
+        out.append(l)
+    jumped = os.path.join(WORK, "jump.1e6.csv")
+    with open(jumped, "w") as f:
+        f.write("\n".join(out) + "\n")
+    cfg, sock = write_config("jump", jumped, speed=1.0)
+    d = Daemon(cfg, sock)
+    c = Conn(sock)
+    c.request({"class": "WATCH"}, "WATCH")
+    t0 = time.monotonic()
+    first = None
+    while first is None:
+        check(time.monotonic() - t0 < 6.0, "no state after the jump within 6 s: the replay sleeps through the gap")
+        m = c.recv(6.0)
+        if m["class"] == "STATE" and m["t"] > 1e6:
+            first = m
+    waited = time.monotonic() - t0
+    check("reset" in first["flags"] and "degraded" in first["flags"], "first state after the jump %r" % first)
+    deadline = time.monotonic() + 3
+    while True:  # events are taken from the counters by the socket thread's next tick
+        st = d.status()
+        ev = [e["event"] for e in st["events"]]
+        if any(e.startswith("gap") for e in ev) or time.monotonic() > deadline:
+            break
+        time.sleep(0.05)
+    check(any(e.startswith("gap") for e in ev), "events %r" % ev)
+    check(st["backend_counters"].get("skipped_gaps") == 1, "skipped_gaps %r" % st["backend_counters"])
+    check(st["filter"]["gaps"] >= 1, "the filter saw no gap: %r" % st["filter"])
+    check("not waited out" in d.logtext(), "no log line for the skipped gap")
+    rc, _ = d.stop()
+    check(rc == 0, "exit status %d" % rc)
+    print("ok: a 1e6 s jump skipped after %.1f s (skipped_gaps 1), the filter re-initialised" % waited)
+
+
+def test_candump_no_usable_frame():
+    """A candump log with loop: true and not one frame of a configured node (only unknown
+    ids): the backend fails with the file named in STATUS instead of spinning on the file for
+    ever; the daemon stays up and idle."""
+    log = os.path.join(WORK, "unknown.log")
+    with open(log, "w") as f:
+        for k in range(50):
+            f.write("(%d.%06d) can0 555#0102030405060708\n" % (100 + k // 10, 1000 * (k % 10)))
+        f.write("(106.0) can0 20000004#0000000000000000\n")
+    with open(os.path.join(os.path.dirname(ARGS.plan), "can-4-nodes.yaml")) as f:
+        text = f.read()
+    sock = os.path.join(WORK, "candump.sock")
+    text = re.sub(r"backend:\n  type: can\n  interface: can0\n  rate: 250\n  sync: \{id: 0x080\}\n",
+                  "backend:\n  type: candump\n  file: %s\n  speed: 0\n  loop: true\n" % log, text)
+    check("type: candump" in text, "could not turn config/can-4-nodes.yaml into a candump config")
+    text = text.replace("path: /run/gfimu/gfimu.sock", "path: " + sock)
+    cfg = os.path.join(WORK, "candump.yaml")
+    with open(cfg, "w") as f:
+        f.write(text)
+    d = Daemon(cfg, sock, wait_ready=False)
+    deadline = time.monotonic() + 5
+    while True:
+        st = d.status()
+        if st["backend_state"] == "error":
+            break
+        check(time.monotonic() < deadline, "backend still %r after 5 s: %r" % (st["backend_state"], st))
+        time.sleep(0.05)
+    err = st.get("backend_error", "")
+    check(log in err and "no usable frame" in err, "backend_error %r" % err)
+    check(st["health"] in ("starting", "degraded"), "health %r" % st["health"])
+    # Idle, not spinning: the daemon's CPU time over one second.
+    def cpu():
+        with open("/proc/%d/stat" % d.p.pid) as f:
+            v = f.read().rsplit(")", 1)[1].split()
+        return (int(v[11]) + int(v[12])) / os.sysconf("SC_CLK_TCK")
+    c0 = cpu()
+    time.sleep(1.0)
+    used = cpu() - c0
+    check(used < 0.3, "gfimud used %.2f s of CPU in 1 s with a failed backend" % used)
+    check(d.p.poll() is None, "gfimud exited")
+    rc, _ = d.stop()
+    check(rc == 0, "exit status %d" % rc)
+    print("ok: candump loop without a usable frame -> backend error naming %s; %.2f s CPU in 1 s after" % (log, used))
+
+
+
+# ---- recording, reload and output ----
+
+
+def rec_rows(path):
+    """The data rows of a recording, checking that every row is whole: the file ends with a
+    newline and each row has t and the 12 sensors as numbers."""
+    with open(path, "rb") as f:
+        data = f.read()
+    check(data.endswith(b"\n"), "%s ends in a partial row: %r" % (path, data[-80:]))
+    lines = data.decode().split("\n")[:-1]
+    check(lines[0].startswith("# gfimud raw recording") and lines[1].startswith("t,S1,"), "header %r" % lines[:2])
+    rows = []
+    for l in lines[2:]:
+        v = l.split(",")
+        check(len(v) == 13, "partial row %r in %s" % (l, path))
+        rows.append([float(x) for x in v])
+    return rows
+
+
+def test_recording_resumes_after_full_disk():
+    """A full file system suspends the recording instead of ending it: the file keeps whole
+    rows only, the rows not written are counted, and the recording resumes by itself once
+    there is space again."""
+    if os.geteuid() != 0 or not shutil.which("mount"):
+        print("skip: mounting a small tmpfs needs root")
+        return
+    mnt = os.path.join(WORK, "small")
+    os.mkdir(mnt)
+    r = run(["mount", "-t", "tmpfs", "-o", "size=1m,mode=0755", "tmpfs", mnt])
+    if r.returncode != 0:
+        print("skip: cannot mount a tmpfs: %s" % r.stderr.strip())
+        return
+    d = None
+    try:
+        log = gen_log("df", seconds=60)
+        rec = os.path.join(mnt, "rec.csv")
+        cfg, sock = write_config("df", log, speed=2.0,
+                                 extra="recording:\n  path: %s\n  max_bytes: 100000000\n  max_files: 1\n" % rec)
+        d = Daemon(cfg, sock)
+        deadline = time.monotonic() + 10
+        while d.status()["recording"]["samples"] < 200:
+            check(time.monotonic() < deadline, "not recording: %r" % d.status()["recording"])
+            time.sleep(0.05)
+        # Fill the file system: the recorder's next write runs out of space, mid-row.
+        filler = os.path.join(mnt, "filler")
+        fd = os.open(filler, os.O_WRONLY | os.O_CREAT, 0o600)
+        try:
+            while True:
+                os.write(fd, b"\0" * 4096)
+        except OSError as e:
+            check(e.errno == errno.ENOSPC, "filling the tmpfs: %s" % e)
+        finally:
+            os.close(fd)
+        deadline = time.monotonic() + 10
+        while d.status()["recording"]["state"] != "disk_full":
+            check(time.monotonic() < deadline, "no disk_full state: %r" % d.status()["recording"])
+            time.sleep(0.02)
+        st1 = d.status()["recording"]
+        check("No space left" in st1["error"] and st1["disk_full_events"] >= 1, "disk_full status %r" % st1)
+        time.sleep(2.0)  # samples keep coming: each is counted as not recorded, one try a second
+        st2 = d.status()
+        rs2 = st2["recording"]
+        check(rs2["disk_full_dropped"] > st1["disk_full_dropped"] + 500, "lost rows not counted: %r then %r" % (st1, rs2))
+        check(rs2["disk_full_events"] <= 3, "the recording flaps between full and resumed: %r" % rs2)
+        check(st2["backend_state"] == "running", "estimation stopped: %r" % st2["backend_state"])
+        rec_rows(rec)  # whole rows only while the disk is full
+        check(any("recording suspended" in e["event"] for e in st2["events"]), "no event: %r" % st2["events"])
+        # Space again: the recording resumes within a retry interval.
+        os.unlink(filler)
+        deadline = time.monotonic() + 5
+        while d.status()["recording"]["state"] != "recording":
+            check(time.monotonic() < deadline, "recording did not resume: %r" % d.status()["recording"])
+            time.sleep(0.05)
+        at_resume = d.status()["recording"]["samples"]
+        while d.status()["recording"]["samples"] < at_resume + 500:
+            check(time.monotonic() < deadline + 5, "no rows after the resume: %r" % d.status()["recording"])
+            time.sleep(0.05)
+        st3 = d.status()
+        rs3 = st3["recording"]
+        rc, _ = d.stop()
+        d = None
+        check(rc == 0, "exit %r" % rc)
+        check(rs3["dropped"] == 0, "queue drops %r" % rs3)
+        check(any("recording resumed" in e["event"] for e in st3["events"]), "no resume event: %r" % st3["events"])
+        rows = rec_rows(rec)
+        check(len(rows) >= rs3["samples"], "%d rows in the file, STATUS said %d" % (len(rows), rs3["samples"]))
+        # The rows are the input's, in order; the ones missing between them are those
+        # counted as lost to the full disk.
+        src = [l for l in open(log).read().splitlines() if l and l[0].isdigit()]
+        t_src = [float(l.split(",")[0]) for l in src]
+        at = {t: i for i, t in enumerate(t_src)}
+        idx = [at[row[0]] for row in rows]
+        for row, i in zip(rows, idx):
+            check(row == [float(x) for x in src[i].split(",")[:13]], "recorded %r vs input %r" % (row, src[i]))
+        check(idx == sorted(idx) and len(set(idx)) == len(idx), "rows out of order")
+        missing = (idx[-1] - idx[0] + 1) - len(idx)
+        check(missing == rs3["disk_full_dropped"], "%d rows missing, %d counted as lost" % (missing, rs3["disk_full_dropped"]))
+        print("ok: disk full -> %d rows lost and counted, whole rows kept, resumed: %d rows" % (missing, len(rows)))
+    finally:
+        if d is not None and d.p.poll() is None:
+            d.p.kill()
+            d.p.wait()
+        run(["umount", mnt])
+
+
+def test_recording_symlink_refused():
+    """A symbolic link at recording.path is neither followed nor rotated (O_NOFOLLOW): gfimud
+    refuses to start, and what the link points to stays as it was."""
+    log = gen_log("sl", seconds=5)
+    for i, kind in enumerate(("dangling", "empty", "file")):
+        victim = os.path.join(WORK, "victim%d" % i)
+        if kind != "dangling":
+            with open(victim, "w") as f:
+                f.write("" if kind == "empty" else "precious\n")
+        rec = os.path.join(WORK, "sl%d.csv" % i)
+        os.symlink(victim, rec)
+        cfg, sock = write_config("sl%d" % i, log, speed=1.0, extra="recording:\n  path: %s\n" % rec)
+        p = subprocess.Popen([binary("gfimud"), "--config", cfg], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        PROCS.append(p)
+        try:
+            out, _ = p.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+            raise Fail("%s link: gfimud started with a symbolic link at recording.path" % kind)
+        check(p.returncode == 1 and "symbolic link" in out, "%s link: exit %r: %s" % (kind, p.returncode, out))
+        check(os.path.islink(rec) and os.readlink(rec) == victim, "%s link: the link was moved" % kind)
+        check(not os.path.exists(rec + ".1"), "%s link: rotated" % kind)
+        if kind == "dangling":
+            check(not os.path.exists(victim), "the dangling link's target was created")
+        else:
+            with open(victim) as f:
+                check(f.read() == ("" if kind == "empty" else "precious\n"), "%s link: the target was written" % kind)
+    print("ok: a symbolic link at recording.path (dangling, to an empty file, to a file) is refused")
+
+
+def test_status_bad_log_bounded():
+    """A log row with a 300 KB field of bytes that are not UTF-8 fails the backend; STATUS
+    stays valid JSON (strict UTF-8) under 64 KiB, its backend_error cut short, and the log
+    line about it stays short too."""
+    log = gen_log("bl", seconds=4)
+    lines = open(log, "rb").read().split(b"\n")
+    field = b"\xff\xfe" + b"7" * 300000 + b"\x1b[2J\x01\"\\"
+    out, k = [], 0
+    for l in lines:
+        if l[:1].isdigit():
+            k += 1
+            if k == 300:
+                v = l.split(b",")
+                v[3] = field
+                l = b",".join(v)
+        out.append(l)
+    bad = os.path.join(WORK, "bl.bad.csv")
+    with open(bad, "wb") as f:
+        f.write(b"\n".join(out))
+    cfg, sock = write_config("bl", bad, speed=0)
+    d = Daemon(cfg, sock)
+    deadline = time.monotonic() + 10
+    while d.status()["backend_state"] != "error":
+        check(time.monotonic() < deadline, "the bad row did not fail the backend")
+        time.sleep(0.05)
+    for _ in range(3):  # several clients in a row: none is dropped
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        s.connect(sock)
+        s.settimeout(5)
+        s.sendall(b'{"class":"STATUS"}\n')
+        buf = b""
+        while True:
+            try:
+                chunk = s.recv(1 << 20)
+            except socket.timeout:
+                raise Fail("no STATUS within 5 s")
+            if not chunk:
+                raise Fail("gfimud closed a STATUS client's connection (%d bytes read)" % len(buf))
+            buf += chunk
+            msgs = buf.split(b"\n")
+            st = next((m for m in msgs[:-1] if b'"class":"STATUS"' in m), None)
+            if st is not None:
+                break
+        s.close()
+        check(len(st) < 65536, "STATUS is %d bytes" % len(st))
+        try:
+            text = st.decode("utf-8", errors="strict")
+        except UnicodeDecodeError as e:
+            raise Fail("STATUS is not valid UTF-8: %s" % e)
+        m = parse(text)
+        err = m.get("backend_error", "")
+        check(bad + ":" in err and "column 'S3'" in err and "\\xff\\xfe" in err and "(%d bytes)" % len(field) in err,
+              "backend_error %r" % err[:400])
+        check(len(err) <= 300, "backend_error is %d characters" % len(err))
+    with open(cfg + ".log", "rb") as f:
+        logbytes = f.read()
+    check(len(logbytes) < 20000 and b"\xff" not in logbytes and b"\x1b" not in logbytes,
+          "the daemon's log quotes the field raw (%d bytes)" % len(logbytes))
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    print("ok: a 300 KB binary field -> STATUS %d bytes, valid JSON: %s" % (len(st), err[:120]))
+
+
+def test_sighup_not_applied():
+    """SIGHUP applies the calibration side of the file (sensors, calibration, filter, health,
+    smoothing) and names every other changed key in the log and in STATUS; a refused reload
+    uses up no generation."""
+    log = gen_log("na", seconds=60)
+    cfg, sock = write_config("na", log, speed=2.0)
+    d = Daemon(cfg, sock)
+    c = Conn(sock)
+    with open(cfg) as f:
+        original = f.read()
+
+    def calibration():
+        return c.request({"class": "STATUS"}, "STATUS")["calibration"]
+
+    def reload_and_wait(text, key, want):
+        with open(cfg, "w") as f:
+            f.write(text)
+        d.p.send_signal(signal.SIGHUP)
+        deadline = time.monotonic() + 5
+        while True:
+            cal = calibration()
+            if cal[key] == want:
+                return cal
+            check(time.monotonic() < deadline, "reload not reflected: %r" % cal)
+            time.sleep(0.05)
+
+    cal0 = calibration()
+    check(cal0["generation"] == 1, "initial %r" % cal0)
+    A = c.request({"class": "CONFIG"}, "CONFIG")["calibration"]["A"]
+    # Refused inside the engine build (a singular calibration): the generation stays.
+    zero = "calibration:\n  A:\n" + "".join("    - [%s]\n" % ", ".join("0" for _ in row) for row in A)
+    zero += "  offset: [%s]\n" % ", ".join("0" for _ in A)
+    bad = reload_and_wait(original + zero, "reload_errors", 1)
+    check(bad["generation"] == 1 and bad["hash"] == cal0["hash"], "refused reload changed the engine: %r" % bad)
+    # Good calibration, plus keys a reload cannot apply.
+    block = "calibration:\n  A:\n" + "".join("    - [%s]\n" % ", ".join(repr(x) for x in row) for row in A)
+    block += "  offset: [%s]\n" % ", ".join("0.01" for _ in A)
+    edited = original.replace("  speed: 2.0\n", "  speed: 3.0\n")
+    edited = edited.replace("socket:\n  path: %s\n" % sock, "socket:\n  path: %s\n  max_clients: 7\n" % sock)
+    check(edited.count("speed: 3.0") == 1 and "max_clients: 7" in edited, "config edit")
+    edited += "realtime:\n  cpu: 0\nrecording:\n  max_files: 3\nlog_level: debug\n" + block
+    cal = reload_and_wait(edited, "reloads", 1)
+    deadline = time.monotonic() + 5
+    while cal["generation"] == 1:  # the pipeline swaps the engine in at a sample boundary
+        check(time.monotonic() < deadline, "new calibration not adopted: %r" % cal)
+        time.sleep(0.05)
+        cal = calibration()
+    want = ["backend.speed", "socket.max_clients", "realtime.cpu", "recording.max_files", "log_level"]
+    check(cal["generation"] == 2, "generation %r after a refused and an applied reload (want 2)" % cal["generation"])
+    check(cal["source"] == "calibration" and cal["hash"] != cal0["hash"], "calibration not applied: %r" % cal)
+    check(cal0.get("not_applied") == [] and cal.get("not_applied") == want,
+          "not_applied %r at start, then %r, want %r" % (cal0.get("not_applied"), cal.get("not_applied"), want))
+    check(c.request({"class": "CONFIG"}, "CONFIG")["backend"]["speed"] == 2.0, "CONFIG shows a speed not in use")
+    logtext = d.logtext()
+    check(re.search(r"warn.*not applied.*backend\.speed, socket\.max_clients, realtime\.cpu, recording\.max_files, "
+                    r"log_level", logtext), "no warning naming the keys: %s" % logtext[-2000:])
+    ev = c.request({"class": "STATUS"}, "STATUS")["events"]
+    check(any("not applied" in e["event"] and "backend.speed" in e["event"] for e in ev), "no event: %r" % ev)
+    # The original file again: everything in it runs, nothing is left unapplied.
+    cal2 = reload_and_wait(original, "reloads", 2)
+    while cal2["generation"] == 2:
+        check(time.monotonic() < deadline + 5, "geometry not adopted: %r" % cal2)
+        time.sleep(0.05)
+        cal2 = calibration()
+    check(cal2["generation"] == 3 and cal2.get("not_applied") == [] and cal2["source"] == "geometry", "back: %r" % cal2)
+    c.close()
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    print("ok: refused reload keeps generation 1; applied reload -> 2 with not_applied %r" % want)
+
+
+def test_output_folder_fsync():
+    """An output file is durable once written: after renaming it into place, the tool
+    fsyncs its folder (AtomicFile::commit), so a power cut cannot bring the old file back."""
+    check(shutil.which("strace") is not None, "strace not found (scripts/setup-deps.sh installs it)")
+    outdir = os.path.join(WORK, "out")
+    os.mkdir(outdir)
+    prefix = os.path.join(outdir, "sim")
+    trace = os.path.join(WORK, "trace.txt")
+    r = run(["strace", "-f", "-qq", "-o", trace, "-e", "trace=open,openat,rename,renameat,renameat2,fsync,fdatasync,close",
+             tool("gfimu-sim"), "--config", ARGS.plan, "--out", prefix, "--motion", "table", "--seconds", "1"])
+    check(r.returncode == 0, "gfimu-sim under strace: %s" % r.stderr)
+    with open(trace) as f:
+        calls = [l.split(None, 1)[1] for l in f.read().splitlines() if " " in l]
+    renames = [i for i, l in enumerate(calls) if l.startswith("rename") and ('"%s/' % outdir) in l]
+    check(renames, "no rename into %s traced:\n%s" % (outdir, "\n".join(calls[-30:])))
+    for i in renames:
+        dir_fd = None
+        synced = False
+        for l in calls[i + 1:]:
+            m = re.match(r'openat\(AT_FDCWD, "%s", [^)]*O_DIRECTORY[^)]*\) = (\d+)' % re.escape(outdir), l)
+            if m:
+                dir_fd = m.group(1)
+            elif dir_fd and re.match(r"f(data)?sync\(%s\)\s+= 0" % dir_fd, l):
+                synced = True
+                break
+            elif l.startswith("rename"):
+                break
+        check(synced, "no fsync of %s after %s" % (outdir, calls[i]))
+    print("ok: %d outputs renamed into place, the folder fsynced after each" % len(renames))
 
 
 def main():

@@ -6,8 +6,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <string>
+#include <string_view>
 #include <vector>
 
 using namespace gfimu::daemon;
@@ -77,6 +79,71 @@ TEST_CASE("formatters write one JSON line and escape strings", "[daemon][protoco
   SECTION("the WATCH acknowledgement echoes the request") {
     format_watch_ack(out, true, 10);
     CHECK(out == "{\"class\":\"WATCH\",\"enable\":true,\"rate\":10}\n");
+  }
+}
+
+namespace {
+// Whether s is valid UTF-8 (RFC 3629), by a decoder of its own, independent of the one
+// append_json_string uses.
+bool valid_utf8(const std::string& s) {
+  for (std::size_t i = 0; i < s.size();) {
+    const auto c = static_cast<unsigned char>(s[i]);
+    std::size_t n = c < 0x80 ? 1 : (c >> 5) == 6 ? 2 : (c >> 4) == 14 ? 3 : (c >> 3) == 30 ? 4 : 0;
+    if (n == 0 || i + n > s.size()) return false;
+    std::uint32_t cp = n == 1 ? c : c & (0x7Fu >> n);
+    for (std::size_t k = 1; k < n; ++k) {
+      const auto d = static_cast<unsigned char>(s[i + k]);
+      if ((d & 0xC0) != 0x80) return false;
+      cp = (cp << 6) | (d & 0x3Fu);
+    }
+    static constexpr std::uint32_t kMin[] = {0, 0, 0x80, 0x800, 0x10000};
+    if (cp < kMin[n] || cp > 0x10FFFF || (cp >= 0xD800 && cp <= 0xDFFF)) return false;
+    i += n;
+  }
+  return true;
+}
+
+std::string json_string(std::string_view s, std::size_t max = SIZE_MAX) {
+  std::string out;
+  append_json_string(out, s, max);
+  return out;
+}
+}  // namespace
+
+TEST_CASE("echoed text is always valid UTF-8 JSON, escaped and bounded", "[daemon][protocol]") {
+  SECTION("valid UTF-8 passes unchanged, control characters and DEL are escaped") {
+    CHECK(json_string("Beschleunigung \xc3\xa4 \xe2\x82\xac \xf0\x9f\x98\x80") ==
+          "\"Beschleunigung \xc3\xa4 \xe2\x82\xac \xf0\x9f\x98\x80\"");
+    CHECK(json_string("a\x1b[2Jb\x7f") == "\"a\\u001b[2Jb\\u007f\"");
+  }
+  SECTION("each byte that is not UTF-8 becomes U+FFFD") {
+    CHECK(json_string("x\xff\xfey") == "\"x\\ufffd\\ufffdy\"");
+    CHECK(json_string("\xc3") == "\"\\ufffd\"");                  // a sequence cut short
+    CHECK(json_string("\xc0\xaf") == "\"\\ufffd\\ufffd\"");        // overlong '/'
+    CHECK(json_string("\xed\xa0\x80") == "\"\\ufffd\\ufffd\\ufffd\"");  // a UTF-16 surrogate
+    CHECK(json_string("\xf4\x90\x80\x80") == "\"\\ufffd\\ufffd\\ufffd\\ufffd\"");  // above U+10FFFF
+  }
+  SECTION("a long value is cut at a character boundary and ends in an ellipsis") {
+    CHECK(json_string("abcdef", 6) == "\"abcdef\"");
+    CHECK(json_string("abcdefg", 6) == "\"abcdef\\u2026\"");
+    CHECK(json_string("abcde\xc3\xa4", 6) == "\"abcde\\u2026\"");  // never half of the a-umlaut
+    const std::string big(300000, 'x');
+    CHECK(json_string(big, kMaxEchoBytes).size() == kMaxEchoBytes + 2 + 6);
+  }
+  SECTION("random bytes: valid UTF-8, within 6 bytes per input byte, and nothing raw below 0x20") {
+    std::uint32_t r = 12345;
+    for (int k = 0; k < 2000; ++k) {
+      std::string in(static_cast<std::size_t>(k % 97), '\0');
+      for (auto& c : in) {
+        r = r * 1664525u + 1013904223u;
+        c = static_cast<char>(r >> 24);
+      }
+      const std::string out = json_string(in, 64);
+      INFO(k);
+      REQUIRE(valid_utf8(out));
+      REQUIRE(out.size() <= 6 * 64 + 8);
+      REQUIRE(std::none_of(out.begin(), out.end(), [](char c) { return static_cast<unsigned char>(c) < 0x20; }));
+    }
   }
 }
 

@@ -1,3 +1,4 @@
+#include "../hal/bounded_next.hpp"
 #include "hal/replay/replay_backend.hpp"
 
 #include <catch2/catch.hpp>
@@ -109,4 +110,62 @@ TEST_CASE("a missing log or column is a construction error naming it", "[daemon]
   o.file = log.path();
   o.channels = {"S1", "S9"};
   CHECK_THROWS_WITH(hal::ReplayBackend(o), Catch::Contains("S9"));
+}
+
+// ---- hardware faults: time jumps in a log ----
+
+TEST_CASE("a forward jump of 1e6 s in a paced log is skipped, flagged and counted, not slept through",
+          "[daemon][replay][fault]") {
+  TempLog log("t,S1,S2\n0,1,1\n0.01,2,2\n1000000.01,3,3\n1000000.02,4,4\n");
+  hal::ReplayOptions o = options(log, false);
+  o.speed = 1.0;
+  hal::ReplayBackend b(o);
+  hal::Sample s;
+  for (int k = 0; k < 2; ++k) REQUIRE(next_bounded(b, s, 2.0).result == hal::NextResult::kSample);
+  const BoundedNext jump = next_bounded(b, s, 3.0);
+  REQUIRE(jump.result == hal::NextResult::kSample);
+  CHECK(jump.seconds < 1.0);
+  CHECK(s.t == Approx(1000000.01));  // the log's own time: the estimator sees the gap
+  CHECK(s.y[0] == 3);
+  CHECK((s.status & hal::kSampleGapSkipped) != 0);
+  CHECK(backend_counter(b, "skipped_gaps") == 1);
+  // Pacing goes on from the row after the gap, at the log's rate.
+  const BoundedNext after = next_bounded(b, s, 2.0);
+  REQUIRE(after.result == hal::NextResult::kSample);
+  CHECK(after.seconds < 0.5);
+  CHECK(s.t == Approx(1000000.02));
+  CHECK((s.status & hal::kSampleGapSkipped) == 0);
+  CHECK(next_bounded(b, s, 2.0).result == hal::NextResult::kEnd);
+  CHECK(backend_counter(b, "skipped_gaps") == 1);
+}
+
+TEST_CASE("a gap shorter than max_wait is replayed in real time, as a silent sensor", "[daemon][replay][fault]") {
+  TempLog log("t,S1,S2\n0,1,1\n0.3,2,2\n");
+  hal::ReplayOptions o = options(log, false);
+  o.speed = 1.0;
+  o.max_wait_s = 1.0;
+  hal::ReplayBackend b(o);
+  hal::Sample s;
+  REQUIRE(next_bounded(b, s, 2.0).result == hal::NextResult::kSample);
+  const BoundedNext r = next_bounded(b, s, 2.0);
+  REQUIRE(r.result == hal::NextResult::kSample);
+  CHECK(r.seconds > 0.25);
+  CHECK((s.status & hal::kSampleGapSkipped) == 0);
+  CHECK(backend_counter(b, "skipped_gaps") == 0);
+}
+
+TEST_CASE("a step back in a paced log restarts pacing from it instead of racing through the rest",
+          "[daemon][replay][fault]") {
+  TempLog log("t,S1,S2\n100,1,1\n100.01,2,2\n0,3,3\n0.2,4,4\n");
+  hal::ReplayOptions o = options(log, false);
+  o.speed = 1.0;
+  hal::ReplayBackend b(o);
+  hal::Sample s;
+  for (int k = 0; k < 3; ++k) REQUIRE(next_bounded(b, s, 2.0).result == hal::NextResult::kSample);
+  CHECK(s.t == 0.0);  // delivered with its own t: the estimator flags the time fault
+  CHECK(backend_counter(b, "backward_steps") == 1);
+  const BoundedNext r = next_bounded(b, s, 2.0);
+  REQUIRE(r.result == hal::NextResult::kSample);
+  CHECK(r.seconds > 0.15);  // paced again: 0.2 s after the row it restarted from
+  CHECK((s.status & hal::kSampleOverrun) == 0);
 }

@@ -2,7 +2,9 @@
 // of hal/chips/adxl355_registers.hpp). Each burst read starting at XDATA3 returns the next
 // sample of `samples` (m/s^2, quantised to the configured range) and advances; FIFO_DATA
 // pops whole samples. Faults can be injected: a bus error on the next read, a reset (the
-// registers go back to their power-on values, as after a brown-out), a wrong ID.
+// registers go back to their power-on values, as after a brown-out), a wrong ID, a chip
+// that is unplugged (MISO floats: every byte reads `floating`, 0x00 or 0xFF, and writes
+// are lost).
 #pragma once
 
 #include "hal/chips/adxl355_registers.hpp"
@@ -12,6 +14,7 @@
 #include <cmath>
 #include <deque>
 #include <memory>
+#include <optional>
 #include <system_error>
 #include <vector>
 
@@ -22,6 +25,7 @@ class Adxl355Emulator final : public hal::Device {
     std::vector<std::array<double, 3>> samples;
     size_t next = 0;
     int fail_reads = 0;        // the next n register reads fail with EIO
+    std::optional<std::uint8_t> floating;  // unplugged: every read gives this byte
     std::uint64_t reads = 0;
     std::uint64_t writes = 0;
   };
@@ -61,6 +65,10 @@ class Adxl355Emulator final : public hal::Device {
       --st_->fail_reads;
       throw std::system_error(EIO, std::generic_category(), name_ + ": emulated bus error");
     }
+    if (st_->floating) {  // nobody answers: the bus reads its idle level, no error
+      for (auto& b : out) b = *st_->floating;
+      return;
+    }
     if (reg == 0x08 || reg == 0x11) {
       const bool fifo = reg == 0x11;
       std::array<double, 3> v{};
@@ -81,10 +89,15 @@ class Adxl355Emulator final : public hal::Device {
       out[0] = 3;
       return;
     }
-    for (size_t i = 0; i < out.size(); ++i) out[i] = st_->regs[(reg + i) % st_->regs.size()];
+    for (size_t i = 0; i < out.size(); ++i) {
+      const size_t r = (reg + i) % st_->regs.size();
+      // STATUS: DATA_RDY while measuring (as the kernel tier's SPI model); other bits 0.
+      out[i] = r == 0x04 ? ((st_->regs[0x2D] & 0x01) ? 0x00 : hal::adxl355::kStatusDataRdy) : st_->regs[r];
+    }
   }
   void write_register(std::uint8_t reg, std::uint8_t value) override {
     ++st_->writes;
+    if (st_->floating) return;
     if (reg == 0x2F && value == hal::adxl355::kResetCode) {
       power_on();
       return;

@@ -2,8 +2,12 @@
 // tier (tests/kernel/): spidev (the gfimu_spi_adxl355 controller module), i2c-dev on
 // i2c-stub, libgpiod line events on gpio-sim, SocketCAN on vcan. Device facts come from
 // the GFIMU_KT_* environment the guest exports; a missing one is a failure, not a skip.
+// The hardware-fault checks ([drdy], [canlink]) build the backends as gfimud does, through
+// hal::make_backend() on the config/ examples, and take the device away under them.
+#include "bounded_next.hpp"
 #include "hal/can/can_socket.hpp"
 #include "hal/chips/adxl355.hpp"
+#include "hal/factory.hpp"
 #include "hal/gpio/data_ready.hpp"
 #include "hal/i2cdev/i2c_device.hpp"
 #include "hal/spidev/spi_device.hpp"
@@ -12,10 +16,15 @@
 
 #include <time.h>
 
+#include <atomic>
 #include <cstdlib>
 #include <fstream>
+#include <memory>
 #include <sstream>
+#include <string>
+#include <system_error>
 #include <thread>
+#include <vector>
 
 using namespace hal;
 
@@ -156,4 +165,145 @@ TEST_CASE("vcan: raw sockets filter by id and carry kernel receive timestamps", 
   REQUIRE(g.extended);
   REQUIRE_FALSE(rx.receive(g, t, 100));
   REQUIRE_THROWS_WITH(CanSocket("nocan7", {}), Catch::Contains("nocan7") && Catch::Contains("no such CAN interface"));
+}
+
+// ---- hardware faults ----
+
+namespace {
+std::string read_file(const std::string& path) {
+  std::ifstream f(path);
+  if (!f) FAIL("cannot read " << path);
+  std::ostringstream out;
+  out << f.rdbuf();
+  return out.str();
+}
+void replace(std::string& s, const std::string& from, const std::string& to) {
+  const auto at = s.find(from);
+  if (at == std::string::npos) FAIL("'" << from << "' not in the example config");
+  s.replace(at, from.size(), to);
+}
+void sh(const std::string& cmd) {
+  INFO(cmd);
+  REQUIRE(std::system(cmd.c_str()) == 0);
+}
+}  // namespace
+
+TEST_CASE("gpio-sim: a data-ready line that stops is detected within backend.timeout and polled by timer",
+          "[kernel][drdy]") {
+  const std::string chip = env("GFIMU_KT_GPIOCHIP");
+  const std::string line = env("GFIMU_KT_GPIO_LINE");
+  const std::string pull = env("GFIMU_KT_GPIO_PULL");
+  std::string text = read_file("config/spi-4x-adxl355.yaml");
+  replace(text, "data_ready: {chip: /dev/gpiochip0, line: 17}", "data_ready: {chip: " + chip + ", line: " + line + "}");
+  replace(text, "rate: 1000 ", "rate: 250 ");
+  replace(text, "  type: spi\n", "  type: spi\n  timeout: 0.3\n");
+  const gfimu::Config cfg = gfimu::parse_config(text, "spi-4x-adxl355.yaml (kernel tier)");
+  auto backend = make_backend(cfg);
+  std::atomic<bool> toggling{true};
+  std::jthread edges([&](std::stop_token st) {
+    while (!st.stop_requested()) {
+      if (toggling) {
+        std::ofstream(pull) << "pull-up";
+        std::ofstream(pull) << "pull-down";
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(4));
+    }
+  });
+  Sample s;
+  for (int k = 0; k < 3; ++k) {
+    const BoundedNext r = next_bounded(*backend, s, 5.0);
+    REQUIRE(r.result == NextResult::kSample);
+    REQUIRE((s.status & kSampleNoDataReady) == 0);
+  }
+  toggling = false;  // the wire comes off
+  std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  // Edges already queued may still come; then the silence is noticed within the timeout.
+  BoundedNext r;
+  for (int k = 0; k < 50; ++k) {
+    r = next_bounded(*backend, s, 5.0);
+    INFO(r.error);
+    REQUIRE(r.result == NextResult::kSample);
+    if (s.status & kSampleNoDataReady) break;
+  }
+  REQUIRE((s.status & kSampleNoDataReady) != 0);
+  CHECK(r.seconds < 3.0);  // 0.3 s of silence, a re-check and a tick, on an emulated CPU
+  CHECK(backend_counter(*backend, "drdy_timeouts") == 1);
+  CHECK_THAT(backend->degraded(), Catch::Contains(chip) && Catch::Contains("polling"));
+  // Polled by timer meanwhile, at 250 Hz.
+  for (int k = 0; k < 5; ++k) {
+    REQUIRE(next_bounded(*backend, s, 2.0).result == NextResult::kSample);
+    CHECK((s.status & kSampleNoDataReady) != 0);
+  }
+  toggling = true;  // wired again: back on the line's edges
+  bool back = false;
+  for (int k = 0; k < 500 && !back; ++k) {
+    REQUIRE(next_bounded(*backend, s, 2.0).result == NextResult::kSample);
+    back = (s.status & kSampleNoDataReady) == 0;
+  }
+  CHECK(back);
+  CHECK(backend->degraded().empty());
+  CHECK(backend_counter(*backend, "drdy_timeouts") == 1);
+}
+
+TEST_CASE("vcan: an interface set down or deleted under the CAN backend is re-opened, not fatal", "[kernel][canlink]") {
+  const std::string ifname = env("GFIMU_KT_CAN");
+  // Whatever happens here, the interface is there and up afterwards for the tests after us.
+  struct Restore {
+    std::string ifname;
+    ~Restore() {
+      const std::string cmd = "ip link show " + ifname + " >/dev/null 2>&1 || ip link add dev " + ifname +
+                              " type vcan; ip link set " + ifname + " up";
+      [[maybe_unused]] const int rc = std::system(cmd.c_str());
+    }
+  } restore{ifname};
+  std::string text = read_file("config/can-4-nodes.yaml");
+  replace(text, "interface: can0", "interface: " + ifname);
+  replace(text, "  sync: {id: 0x080}\n", "");
+  const gfimu::Config cfg = gfimu::parse_config(text, "can-4-nodes.yaml (kernel tier)");
+  auto backend = make_backend(cfg);
+  // The four nodes: one frame each per epoch, counter in byte 6; their own socket is
+  // re-opened too when the interface goes away under it.
+  std::jthread nodes([&](std::stop_token st) {
+    std::unique_ptr<CanSocket> tx;
+    for (int k = 1; !st.stop_requested(); k = k % 240 + 1) {
+      try {
+        if (!tx) tx = std::make_unique<CanSocket>(ifname, std::vector<CanFilterId>{});
+        for (std::uint32_t n = 0; n < 4; ++n) {
+          CanFrame f;
+          f.id = 0x181 + n;
+          f.dlc = 8;
+          f.data = {static_cast<std::uint8_t>(k), 0, 0, 0, 0, 0, static_cast<std::uint8_t>(k), 0};
+          tx->send(f);
+        }
+      } catch (const std::system_error&) {
+        tx.reset();
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(4));
+    }
+  });
+  Sample s;
+  REQUIRE(next_bounded(*backend, s, 5.0).result == NextResult::kSample);
+
+  sh("ip link set " + ifname + " down");
+  BoundedNext r = next_bounded(*backend, s, 1.0);
+  INFO(r.error);
+  CHECK(r.error.empty());
+  CHECK(backend_counter(*backend, "link_errors") >= 1);
+  CHECK_THAT(backend->degraded(), Catch::Contains(ifname + " down"));
+  sh("ip link set " + ifname + " up");
+  r = next_bounded(*backend, s, 10.0);
+  INFO(r.error);
+  REQUIRE(r.result == NextResult::kSample);
+  CHECK(backend->degraded().empty());
+
+  sh("ip link del " + ifname);  // the adapter unplugged
+  r = next_bounded(*backend, s, 1.0);
+  CHECK(r.error.empty());
+  CHECK_THAT(backend->degraded(), Catch::Contains(ifname + " gone"));
+  sh("ip link add dev " + ifname + " type vcan && ip link set " + ifname + " up");
+  r = next_bounded(*backend, s, 10.0);
+  INFO(r.error);
+  REQUIRE(r.result == NextResult::kSample);
+  CHECK(backend->degraded().empty());
+  CHECK(backend_counter(*backend, "reopens") >= 2);
 }

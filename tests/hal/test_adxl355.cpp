@@ -1,13 +1,20 @@
 // ADXL355 driver and the SPI/I2C chip backend against a register-level emulator fed by
 // the simulator's motion.
 #include "adxl355_emulator.hpp"
+#include "bounded_next.hpp"
 #include "hal/chip/chip_backend.hpp"
 #include "hal/chips/adxl355.hpp"
 #include "sim/sim.hpp"
 
 #include <catch2/catch.hpp>
 
+#include <time.h>
+
+#include <atomic>
+#include <chrono>
+#include <functional>
 #include <random>
+#include <thread>
 
 using namespace hal;
 
@@ -82,13 +89,14 @@ namespace {
 struct Rig {
   std::vector<std::shared_ptr<Adxl355Emulator::State>> states;
   std::unique_ptr<ChipBackend> backend;
+  DataReadyLine* line = nullptr;  // the backend's data-ready line, when the test gave one
   std::vector<double> y;  // the simulator's readings, samples x 12
   size_t n = 0;
 };
 
 // Four emulated chips holding the paper-like unit's 12 sensors; chip c axis a is sensor
 // 3c + a, except chip 1's y axis, which is mounted reversed (sign -1).
-Rig make_rig(double rate, double recheck_s) {
+Rig make_rig(double rate, double recheck_s, const std::function<void(ChipBackendOptions&)>& tweak = {}) {
   const double L = 0.05;
   const gfimu::Vec3 nodes[4] = {{L, 0, 0}, {-L / 2, L * 0.866, 0}, {-L / 2, -L * 0.866, 0}, {0, 0, L}};
   std::vector<gfimu::Sensor> unit;
@@ -123,6 +131,8 @@ Rig make_rig(double rate, double recheck_s) {
   o.rate_hz = rate;
   o.recheck_s = recheck_s;
   o.channels = 12;
+  if (tweak) tweak(o);
+  rig.line = o.data_ready.get();
   rig.backend = std::make_unique<ChipBackend>(std::move(chips), std::move(o));
   return rig;
 }
@@ -202,4 +212,115 @@ TEST_CASE("a bus that keeps failing (EIO) is counted, backed off, re-checked and
   const std::size_t k = rig.states[0]->next - 1;
   for (const auto& st : rig.states) REQUIRE(st->next == k + 1);
   for (size_t i = 0; i < 12; ++i) REQUIRE(s.y[i] == Approx(rig.y[k * 12 + i]).margin(4e-5));
+}
+
+// ---- hardware faults: an unplugged chip, a data-ready line that stops ----
+
+TEST_CASE("an unplugged chip (bus reads 0x00 or 0xFF) fails the ID/STATUS re-check: epochs dropped, never fused",
+          "[hal][epoch][fault]") {
+  const std::uint8_t idle = GENERATE(std::uint8_t{0x00}, std::uint8_t{0xFF});
+  INFO("the bus reads 0x" << std::hex << int{idle});
+  Rig rig = make_rig(2000.0, 0.02);  // re-check every 20 ms
+  Sample s;
+  REQUIRE(next_bounded(*rig.backend, s, 2.0).result == NextResult::kSample);
+  rig.states[2]->floating = idle;  // chip 2 unplugged: MISO floats, no bus error
+  std::this_thread::sleep_for(std::chrono::milliseconds(30));  // the next epoch is re-checked
+  // While it is unplugged, no epoch is delivered: none carries its idle-level data.
+  const BoundedNext gone = next_bounded(*rig.backend, s, 0.5);
+  CHECK(gone.result == NextResult::kStopped);
+  CHECK(backend_counter(*rig.backend, "bus_errors") >= 1);
+  CHECK(backend_counter(*rig.backend, "dropped_epochs") >= 1);
+  CHECK(backend_counter(*rig.backend, "reconfigured") == 0);  // not taken for a chip that reset
+  // Plugged in again: it powers on with its reset values, is reconfigured, data flow again.
+  rig.states[2]->floating.reset();
+  Adxl355Emulator("x", rig.states[2]).power_on();
+  REQUIRE(next_bounded(*rig.backend, s, 3.0).result == NextResult::kSample);
+  CHECK(backend_counter(*rig.backend, "reconfigured") == 1);
+  CHECK(backend_counter(*rig.backend, "recoveries") == 1);
+  const std::size_t k = rig.states[0]->next - 1;
+  for (size_t i = 0; i < 12; ++i) REQUIRE(s.y[i] == Approx(rig.y[k * 12 + i]).margin(4e-5));
+}
+
+namespace {
+// A data-ready line the test drives: while `on`, an edge every `period`; while off, wait()
+// times out as a line without edges does.
+class FakeDataReady final : public DataReadyLine {
+ public:
+  explicit FakeDataReady(std::chrono::nanoseconds period) : period_(period) {}
+  std::atomic<bool> on{true};
+  std::atomic<std::uint64_t> waits{0};
+  bool wait(std::chrono::nanoseconds timeout, std::int64_t& ts) override {
+    ++waits;
+    const auto until = std::chrono::steady_clock::now() + timeout;
+    for (;;) {
+      if (on) {
+        std::this_thread::sleep_for(period_);
+        ts = mono();
+        return true;
+      }
+      if (std::chrono::steady_clock::now() >= until) return false;
+      std::this_thread::sleep_for(std::min<std::chrono::nanoseconds>(std::chrono::milliseconds(1), timeout));
+    }
+  }
+  std::uint64_t missed() const override { return 0; }
+  const std::string& name() const override { return name_; }
+
+ private:
+  static std::int64_t mono() {
+    timespec t;
+    ::clock_gettime(CLOCK_MONOTONIC, &t);
+    return static_cast<std::int64_t>(t.tv_sec) * 1'000'000'000 + t.tv_nsec;
+  }
+  std::chrono::nanoseconds period_;
+  std::string name_ = "/dev/gpiochip9 line 3";
+};
+}  // namespace
+
+TEST_CASE("a data-ready line that goes silent: counted, chips re-checked, polled by timer until edges return",
+          "[hal][epoch][fault][drdy]") {
+  Rig rig = make_rig(1000.0, 1e9, [](ChipBackendOptions& o) {
+    auto line = std::make_unique<FakeDataReady>(std::chrono::microseconds(500));
+    o.data_ready = std::move(line);
+    o.drdy_timeout_s = 0.2;
+  });
+  auto& line = dynamic_cast<FakeDataReady&>(*rig.line);
+  Sample s;
+  REQUIRE(next_bounded(*rig.backend, s, 2.0).result == NextResult::kSample);
+  CHECK((s.status & kSampleNoDataReady) == 0);
+  CHECK(rig.backend->degraded().empty());
+  // The wire comes off, and chip 1 resets into standby (POWER_CTL back to 0x01).
+  line.on = false;
+  Adxl355Emulator("x", rig.states[1]).power_on();
+  const BoundedNext first = next_bounded(*rig.backend, s, 3.0);
+  REQUIRE(first.result == NextResult::kSample);
+  CHECK(first.seconds >= 0.15);  // the line's silence was waited for, once
+  CHECK(first.seconds < 1.0);    // within backend.timeout (0.2 s) plus a re-check
+  CHECK((s.status & kSampleNoDataReady) != 0);
+  CHECK(backend_counter(*rig.backend, "drdy_timeouts") == 1);
+  CHECK(backend_counter(*rig.backend, "reconfigured") == 1);  // the re-check found chip 1 reset
+  CHECK((rig.states[1]->regs[0x2D] & 0x01) == 0);               // and put it back to measuring
+  CHECK_THAT(rig.backend->degraded(), Catch::Contains("gpiochip9 line 3") && Catch::Contains("polling"));
+  const std::size_t k = rig.states[0]->next - 1;
+  for (size_t i = 0; i < 12; ++i) REQUIRE(s.y[i] == Approx(rig.y[k * 12 + i]).margin(4e-5));
+  // Polled at `rate` meanwhile: the next samples come one timer period apart, flagged.
+  double t_prev = s.t;
+  for (int j = 0; j < 5; ++j) {
+    const BoundedNext r = next_bounded(*rig.backend, s, 1.0);
+    REQUIRE(r.result == NextResult::kSample);
+    CHECK(r.seconds < 0.1);
+    CHECK((s.status & kSampleNoDataReady) != 0);
+    const double ticks = (s.t - t_prev) * 1000;
+    CHECK(std::abs(ticks - std::round(ticks)) < 1e-5);
+    t_prev = s.t;
+  }
+  CHECK(backend_counter(*rig.backend, "drdy_timeouts") == 1);
+  // Edges again: back on the line, no flag, and a later silence is counted again.
+  line.on = true;
+  REQUIRE(next_bounded(*rig.backend, s, 1.0).result == NextResult::kSample);
+  REQUIRE(next_bounded(*rig.backend, s, 1.0).result == NextResult::kSample);
+  CHECK((s.status & kSampleNoDataReady) == 0);
+  CHECK(rig.backend->degraded().empty());
+  line.on = false;
+  REQUIRE(next_bounded(*rig.backend, s, 3.0).result == NextResult::kSample);
+  CHECK(backend_counter(*rig.backend, "drdy_timeouts") == 2);
 }

@@ -1,5 +1,6 @@
 // CAN: DBC-style signal decoding, epoch assembly with missing and late nodes, candump
 // parsing (with line numbers), and the SocketCAN backend over a socketpair.
+#include "bounded_next.hpp"
 #include "hal/can/can_backend.hpp"
 #include "hal/can/can_frame.hpp"
 #include "hal/can/epoch_assembler.hpp"
@@ -7,15 +8,25 @@
 
 #include <catch2/catch.hpp>
 
+#include <spdlog/sinks/ostream_sink.h>
+#include <spdlog/spdlog.h>
+
 #include <linux/can.h>
 #include <linux/can/error.h>
 #include <sys/socket.h>
+#include <unistd.h>
 
 #include <cmath>
+#include <cstdio>
 #include <cstring>
+#include <deque>
 #include <fstream>
 #include <map>
+#include <mutex>
+#include <sstream>
+#include <system_error>
 #include <thread>
+#include <utility>
 
 using namespace hal;
 
@@ -253,4 +264,285 @@ TEST_CASE("the SocketCAN backend sends SYNC and assembles the nodes' answers (so
   REQUIRE(c["error_frames"] == 1);
   REQUIRE(c["bus_off"] == 1);
   REQUIRE(c["sync_backoffs"] == 1);  // SYNC paused after the bus-off, resumed by the answers
+}
+
+// ---- hardware faults: candump logs without data, error-frame storms, links that go away ----
+
+namespace {
+std::string temp_file(const std::string& body) {
+  char path[] = "/tmp/gfimu-candump-XXXXXX";
+  const int fd = ::mkstemp(path);
+  ::close(fd);
+  std::ofstream(path) << body;
+  return path;
+}
+}  // namespace
+
+TEST_CASE("a looping candump log without one usable frame is an error naming the file, not a busy loop",
+          "[hal][candump][fault]") {
+  const auto [what, body] = GENERATE(table<std::string, std::string>({
+      {"comments only", "# recorded with candump -l\n# nothing else\n"},
+      {"unknown ids only", "(1.0) can0 555#0000000000000000\n(1.1) can0 556#00\n"},
+      {"error frames only", "(1.0) can0 20000004#0000000000000000\n(1.1) can0 20000004#0000000000000000\n"},
+      {"blank lines", "\n\n\n"},
+  }));
+  INFO(what);
+  const std::string path = temp_file(body);
+  for (const double speed : {0.0, 1.0}) {
+    CandumpBackend b(CandumpOptions{path, speed, true}, EpochAssembler(nodes(true), 6, 10'000'000), 6);
+    Sample s;
+    const BoundedNext r = next_bounded(b, s, 2.0);
+    CHECK(r.seconds < 1.0);
+    REQUIRE_THAT(r.error, Catch::Contains(path) && Catch::Contains("no usable frame"));
+  }
+  // Without loop the end of such a file is the end of the backend, as for any log.
+  CandumpBackend once(CandumpOptions{path, 0.0, false}, EpochAssembler(nodes(true), 6, 10'000'000), 6);
+  Sample s;
+  CHECK(next_bounded(once, s, 2.0).result == NextResult::kEnd);
+  ::unlink(path.c_str());
+}
+
+namespace {
+// Counts the lines gfimud's logger writes while it lives (the default spdlog logger is
+// swapped for one writing to a string stream, and restored).
+class LogCapture {
+ public:
+  LogCapture() : old_(spdlog::default_logger()) {
+    auto sink = std::make_shared<spdlog::sinks::ostream_sink_mt>(out_);
+    spdlog::set_default_logger(std::make_shared<spdlog::logger>("capture", sink));
+    spdlog::set_level(spdlog::level::debug);
+  }
+  ~LogCapture() { spdlog::set_default_logger(old_); }
+  LogCapture(const LogCapture&) = delete;
+  LogCapture& operator=(const LogCapture&) = delete;
+  std::size_t lines(spdlog::level::level_enum min_level = spdlog::level::info) {
+    spdlog::default_logger()->flush();
+    std::istringstream in(out_.str());
+    std::size_t n = 0;
+    for (std::string l; std::getline(in, l);) {
+      for (int lv = min_level; lv <= spdlog::level::critical; ++lv) {
+        const auto name = spdlog::level::to_string_view(static_cast<spdlog::level::level_enum>(lv));
+        if (l.find(std::string("[") + std::string(name.data(), name.size()) + "]") != std::string::npos) {
+          ++n;
+          break;
+        }
+      }
+    }
+    return n;
+  }
+  std::string text() const { return out_.str(); }
+
+ private:
+  std::ostringstream out_;
+  std::shared_ptr<spdlog::logger> old_;
+};
+
+void send_frame(int fd, std::uint32_t can_id, const std::uint8_t* data, std::uint8_t dlc) {
+  can_frame cf;
+  std::memset(&cf, 0, sizeof cf);
+  cf.can_id = can_id;
+  cf.can_dlc = dlc;
+  if (data) std::memcpy(cf.data, data, dlc);
+  REQUIRE(::send(fd, &cf, sizeof cf, 0) == sizeof cf);
+}
+}  // namespace
+
+TEST_CASE("an error-frame storm is counted in full but logged at a bounded rate", "[hal][can][fault]") {
+  int sv[2];
+  REQUIRE(::socketpair(AF_UNIX, SOCK_SEQPACKET, 0, sv) == 0);
+  int buf = 1 << 22;
+  ::setsockopt(sv[0], SOL_SOCKET, SO_RCVBUF, &buf, sizeof buf);
+  ::setsockopt(sv[1], SOL_SOCKET, SO_SNDBUF, &buf, sizeof buf);
+  LogCapture log;
+  CanBackend backend(std::make_unique<CanSocket>(Fd(sv[0]), "pair0"), EpochAssembler(nodes(true), 6, 50'000'000), 6,
+                     std::nullopt);
+  std::stop_source stop;
+  Sample s;
+  constexpr int kStorm = 2000;
+  std::jthread storm([fd = sv[1]] {
+    for (int k = 0; k < kStorm; ++k) {
+      const std::uint32_t cls = (k % 2) ? CAN_ERR_PROT : CAN_ERR_CRTL;
+      send_frame(fd, CAN_ERR_FLAG | cls, nullptr, 8);
+      if (k % 100 == 99) send_frame(fd, CAN_ERR_FLAG | CAN_ERR_BUSOFF, nullptr, 8);
+    }
+    for (std::uint32_t n = 0; n < 3; ++n) {
+      const CanFrame f = frame(0x181 + n, 1, 2, 7);
+      send_frame(fd, f.id, f.data.data(), 8);
+    }
+  });
+  REQUIRE(backend.next(s, stop.get_token()) == NextResult::kSample);
+  storm.join();
+  ::close(sv[1]);
+  CHECK(backend_counter(backend, "error_frames") == kStorm + kStorm / 100);
+  CHECK(backend_counter(backend, "bus_off") == kStorm / 100);
+  INFO(log.text().substr(0, 2000));
+  CHECK(log.lines() <= 12);  // a few lines, each saying how many frames it stands for
+  CHECK_THAT(log.text(), Catch::Contains("not logged"));
+}
+
+namespace {
+// A CAN link the test can take down (ENETDOWN: `ip link set down`) or unplug (ENODEV: the
+// adapter gone, its sockets unbound), with sockets that behave as SocketCAN's raw sockets
+// do then: the error is reported once, by the next receive or send; a socket on an
+// interface that was down keeps its binding, one on an unplugged interface never receives
+// again, and opening one while the interface is missing fails.
+struct FakeLink {
+  std::mutex m;
+  bool up = true;
+  bool present = true;
+  int generation = 0;  // bumped by each unplug: older sockets are unbound
+  std::deque<can_frame> frames;
+  std::atomic<int> opened{0};
+};
+
+class FakeCanSocket final : public CanSocket {
+ public:
+  explicit FakeCanSocket(std::shared_ptr<FakeLink> link)
+      : CanSocket(Fd(), "fakecan0"), link_(std::move(link)), generation_(link_->generation), was_up_(link_->up) {
+    if (!was_up_) pending_ = ENETDOWN;  // bound to a down interface: reported at once
+    ++link_->opened;
+  }
+  bool receive(CanFrame& f, std::int64_t& t_ns, int timeout_ms) override {
+    const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+    for (;;) {
+      {
+        std::lock_guard<std::mutex> g(link_->m);
+        if (link_->generation != generation_ && !unbound_) {
+          unbound_ = true;  // NETDEV_UNREGISTER: ENODEV once, then nothing ever again
+          pending_ = ENODEV;
+        } else if (was_up_ && !link_->up) {
+          pending_ = ENETDOWN;  // NETDEV_DOWN
+        }
+        was_up_ = link_->up;
+        if (pending_) throw std::system_error(std::exchange(pending_, 0), std::generic_category(), "fakecan0: recvmsg");
+        if (!unbound_ && link_->up && !link_->frames.empty()) {
+          const can_frame cf = link_->frames.front();
+          link_->frames.pop_front();
+          f = CanFrame{};
+          f.id = cf.can_id & CAN_SFF_MASK;
+          f.dlc = cf.can_dlc;
+          std::memcpy(f.data.data(), cf.data, 8);
+          t_ns = std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
+                     .count();
+          return true;
+        }
+      }
+      if (std::chrono::steady_clock::now() >= until) return false;
+      std::this_thread::sleep_for(std::chrono::microseconds(200));
+    }
+  }
+  void send(const CanFrame&) override {}
+
+ private:
+  std::shared_ptr<FakeLink> link_;
+  int generation_;
+  bool was_up_;
+  bool unbound_ = false;
+  int pending_ = 0;
+};
+
+// The nodes: while the link is up, one complete epoch (counter k) every 2 ms; frames sent
+// while it is down are lost, as on a real bus.
+std::jthread fake_nodes(std::shared_ptr<FakeLink> link) {
+  return std::jthread([link](std::stop_token st) {
+    for (int k = 1; !st.stop_requested(); k = k % 240 + 1) {
+      {
+        std::lock_guard<std::mutex> g(link->m);
+        if (link->up && link->present && link->frames.size() < 300) {
+          for (std::uint32_t n = 0; n < 3; ++n) {
+            const CanFrame f = frame(0x181 + n, k, n, k);
+            can_frame cf;
+            std::memset(&cf, 0, sizeof cf);
+            cf.can_id = f.id;
+            cf.can_dlc = 8;
+            std::memcpy(cf.data, f.data.data(), 8);
+            link->frames.push_back(cf);
+          }
+        }
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+  });
+}
+}  // namespace
+
+TEST_CASE("a CAN interface that goes down or is unplugged is re-opened with back-off, not a backend failure",
+          "[hal][can][fault]") {
+  auto link = std::make_shared<FakeLink>();
+  CanReopen reopen = [link]() -> std::unique_ptr<CanSocket> {
+    std::lock_guard<std::mutex> g(link->m);
+    if (!link->present) throw std::system_error(ENODEV, std::generic_category(), "fakecan0: no such CAN interface");
+    return std::make_unique<FakeCanSocket>(link);
+  };
+  CanBackend backend(std::make_unique<FakeCanSocket>(link), EpochAssembler(nodes(true), 6, 50'000'000), 6, std::nullopt,
+                     reopen);
+  auto nodes_thread = fake_nodes(link);
+  Sample s;
+  REQUIRE(next_bounded(backend, s, 2.0).result == NextResult::kSample);
+  CHECK(backend.degraded().empty());
+  auto set = [&](bool up, bool present, bool unplug) {
+    std::lock_guard<std::mutex> g(link->m);
+    link->up = up;
+    link->present = present;
+    if (unplug) ++link->generation;
+    if (!up || !present) link->frames.clear();
+  };
+
+  SECTION("ip link set down, then up (ENETDOWN)") {
+    set(false, true, false);
+    const BoundedNext down = next_bounded(backend, s, 0.5);
+    CHECK(down.error.empty());  // not a failure
+    CHECK(down.result == NextResult::kStopped);
+    CHECK(backend_counter(backend, "link_errors") >= 1);
+    CHECK_THAT(backend.degraded(), Catch::Contains("fakecan0 down"));
+    set(true, true, false);
+  }
+  SECTION("the adapter unplugged, then plugged in again (ENODEV)") {
+    set(false, false, true);
+    const BoundedNext gone = next_bounded(backend, s, 0.8);
+    CHECK(gone.error.empty());
+    CHECK(gone.result == NextResult::kStopped);
+    CHECK(backend_counter(backend, "link_errors") == 1);  // reported once; re-opens fail meanwhile
+    CHECK_THAT(backend.degraded(), Catch::Contains("fakecan0 gone"));
+    set(true, true, false);
+  }
+  const BoundedNext back = next_bounded(backend, s, 5.0);
+  INFO(back.error);
+  REQUIRE(back.result == NextResult::kSample);
+  CHECK(back.seconds < 3.0);  // the back-off stays short while the outage is short
+  CHECK(backend_counter(backend, "reopens") >= 1);
+  CHECK(backend.degraded().empty());
+  // Frames flow on the re-opened socket: whole, fresh epochs.
+  REQUIRE(next_bounded(backend, s, 2.0).result == NextResult::kSample);
+  CHECK(s.y[3] == Approx(-1).margin(1e-3));
+  nodes_thread.request_stop();
+}
+
+TEST_CASE("a forward jump in a paced candump log is skipped, flagged and counted", "[hal][candump][fault]") {
+  std::string body;
+  for (int k = 0; k < 3; ++k) {
+    const double t = k < 2 ? 100.0 + 0.01 * k : 1e6 + 100.02;
+    for (std::uint32_t n = 0; n < 3; ++n) {
+      const CanFrame fr = frame(0x181 + n, k, 0, k);
+      char buf[64];
+      std::snprintf(buf, sizeof buf, "(%.6f) can0 %03X#", t, fr.id);
+      body += buf;
+      for (int b = 0; b < 8; ++b) {
+        std::snprintf(buf, sizeof buf, "%02X", fr.data[static_cast<size_t>(b)]);
+        body += buf;
+      }
+      body += "\n";
+    }
+  }
+  const std::string path = temp_file(body);
+  CandumpBackend b(CandumpOptions{path, 1.0, false, 2.0}, EpochAssembler(nodes(true), 6, 10'000'000), 6);
+  Sample s;
+  for (int k = 0; k < 2; ++k) REQUIRE(next_bounded(b, s, 2.0).result == NextResult::kSample);
+  const BoundedNext jump = next_bounded(b, s, 3.0);
+  REQUIRE(jump.result == NextResult::kSample);
+  CHECK(jump.seconds < 1.0);
+  CHECK(s.t == Approx(1e6 + 100.02));
+  CHECK((s.status & kSampleGapSkipped) != 0);
+  CHECK(backend_counter(b, "skipped_gaps") == 1);
+  ::unlink(path.c_str());
 }
