@@ -176,10 +176,14 @@ socket:
   path: /run/gfimu/gfimu.sock
   mode: "0660"         # octal, quoted
   group: ""            # group owning the socket; "" = gfimud's own group
-  max_clients: 128     # 1..4096; further connections get an ERROR and are closed
+  max_clients: 128     # 1..4096; further connections get an ERROR and are closed. One
+                       # user holds at most 3/4 of them; a connection that sends no request
+                       # within 10 s is closed. gfimud raises its soft RLIMIT_NOFILE to
+                       # 2 * max_clients + 64 (refusing to start if the hard limit is lower).
 
 # realtime: scheduling of the estimation thread (gfimud only). Without the privilege
-# (CAP_SYS_NICE, CAP_IPC_LOCK or rlimits) gfimud logs one warning and runs normally.
+# (RLIMIT_RTPRIO and RLIMIT_MEMLOCK, as the systemd unit sets them, or CAP_SYS_NICE and
+# CAP_IPC_LOCK) gfimud logs one warning and runs normally.
 realtime:
   priority: 0          # SCHED_FIFO priority 1..99; 0 = normal scheduling
   cpu: -1              # pin the sample path (backend, estimation and socket threads) to

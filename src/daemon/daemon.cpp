@@ -175,7 +175,7 @@ class Daemon {
 
   std::string sensor_list(std::uint64_t mask) const {
     std::string out;
-    for (std::size_t i = 0; i < names_.size() && i < 64; ++i) {
+    for (std::size_t i = 0; i < names_.size() && i < static_cast<std::size_t>(kMaxSensors); ++i) {
       if (!((mask >> i) & 1u)) continue;
       if (!out.empty()) out += ',';
       out += names_[i];
@@ -342,13 +342,13 @@ class Daemon {
            ",\"stale_published\":" + std::to_string(h.stale_published) +
            ",\"nonfinite_suppressed\":" + std::to_string(h.nonfinite_suppressed);
     out += ",\"faulty_sensors\":[";
-    for (std::size_t i = 0, k = 0; i < names_.size() && i < 64; ++i) {
+    for (std::size_t i = 0, k = 0; i < names_.size() && i < static_cast<std::size_t>(kMaxSensors); ++i) {
       if (!((h.faulty_mask >> i) & 1u)) continue;
       if (k++) out += ',';
       append_json_string(out, names_[i], tm);
     }
     out += "],\"excluded_sensors\":[";
-    for (std::size_t i = 0, k = 0; i < names_.size() && i < 64; ++i) {
+    for (std::size_t i = 0, k = 0; i < names_.size() && i < static_cast<std::size_t>(kMaxSensors); ++i) {
       if (!((h.excluded_mask >> i) & 1u)) continue;
       if (k++) out += ',';
       append_json_string(out, names_[i], tm);
@@ -384,6 +384,8 @@ class Daemon {
     append_kv(out, "clients", static_cast<std::uint64_t>(ss.clients));
     out += ",\"client_stats\":{\"total\":" + std::to_string(ss.clients_total) +
            ",\"rejected\":" + std::to_string(ss.clients_rejected) +
+           ",\"idle_closed\":" + std::to_string(ss.clients_idle_closed) +
+           ",\"accept_backoffs\":" + std::to_string(ss.accept_backoffs) +
            ",\"overflowed\":" + std::to_string(ss.clients_overflowed) +
            ",\"messages_dropped\":" + std::to_string(ss.messages_dropped) +
            ",\"bad_requests\":" + std::to_string(ss.bad_requests) +

@@ -38,6 +38,15 @@ namespace {
 // The estimation thread wakes at least this often without samples, so the watchdog sees
 // a live loop and stop requests are honoured.
 constexpr long kIdleWakeNs = 100'000'000;
+// A fan-out to the shared-memory watchers that costs the notifier more CPU than this (16
+// watchers: a few tens of us) moves it from SCHED_FIFO back to normal scheduling.
+constexpr std::int64_t kShmFanoutRealtimeNs = 500'000;
+
+std::int64_t thread_cpu_ns() noexcept {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
 
 // The engine's fixed-lag smoother after a step: the smoothed state of the sample lag back,
 // if there is one (and it is finite), with that sample's backend counter.
@@ -93,13 +102,26 @@ std::string Pipeline::start() {
     sp.sched_priority = rt.priority;
     if (const int e = pthread_setschedparam(estimation_.native_handle(), SCHED_FIFO, &sp); e != 0) {
       warn += "SCHED_FIFO priority " + std::to_string(rt.priority) + ": " + std::strerror(e) + "; ";
+    } else {
+      // The shared-memory notifier at the lowest real-time priority: no normal thread (a
+      // build on the same CPU) delays the watchers' wake-ups, and a real-time watcher
+      // still preempts it as soon as its own eventfd is written. It drops back to normal
+      // scheduling itself should a fan-out ever be slow (shm_notify_loop).
+      sched_param np{};
+      np.sched_priority = 1;
+      if (const int en = pthread_setschedparam(shm_notifier_.native_handle(), SCHED_FIFO, &np); en != 0) {
+        warn += std::string("SCHED_FIFO priority 1 (shared-memory notifier): ") + std::strerror(en) + "; ";
+      } else {
+        shm_notifier_rt_.store(true, std::memory_order_relaxed);
+      }
     }
   }
   if (rt.cpu >= 0) {
-    // The whole sample path on one CPU: backend, estimation and the calling (socket)
-    // thread. Each hand-off is then a local wake-up; one to another CPU costs an
-    // inter-processor interrupt and that CPU's exit from idle, which dominated the
-    // estimation thread's CPU time and the latency (docs/performance.md, "CPU placement").
+    // The whole sample path on one CPU: backend, estimation, the shared-memory notifier
+    // and the calling (socket) thread. Each hand-off is then a local wake-up; one to
+    // another CPU costs an inter-processor interrupt and that CPU's exit from idle, which
+    // dominated the estimation thread's CPU time and the latency (docs/performance.md,
+    // "CPU placement").
     cpu_set_t set;
     CPU_ZERO(&set);
     CPU_SET(static_cast<unsigned>(rt.cpu), &set);
@@ -199,7 +221,21 @@ void Pipeline::shm_notify_loop(std::stop_token stop) {
     seen = now;
     // Publishes that came while this thread was busy are covered by one write: a watcher
     // reads every state from the ring, not one per wake-up.
+    if (!shm_notifier_rt_.load(std::memory_order_relaxed)) {
+      shm_wakeups_.notify_all(/*yield=*/true);
+      continue;
+    }
+    // Its own CPU time, not the wall clock: the watchers it wakes preempt it (by design).
+    const std::int64_t t0 = thread_cpu_ns();
     shm_wakeups_.notify_all();
+    if (thread_cpu_ns() - t0 > kShmFanoutRealtimeNs) {
+      // A client can make its eventfd's write slow (by registering it in many epoll
+      // instances). At a real-time priority that would starve the normal threads on this
+      // CPU, the backend's and the socket's among them: back to normal scheduling for good.
+      sched_param sp{};
+      pthread_setschedparam(pthread_self(), SCHED_OTHER, &sp);
+      shm_notifier_rt_.store(false, std::memory_order_relaxed);
+    }
   }
 }
 

@@ -51,9 +51,11 @@ class Pipeline {
   Pipeline(const Pipeline&) = delete;
   Pipeline& operator=(const Pipeline&) = delete;
 
-  // Starts both threads. Returns an empty string, or the one warning to log when the
-  // real-time settings could not all be applied (the threads then run normally).
-  // realtime.cpu pins both threads and the calling thread (the socket thread).
+  // Starts the backend, estimation and shared-memory notifier threads. Returns an empty
+  // string, or the one warning to log when the real-time settings could not all be applied
+  // (the threads then run normally). realtime.cpu pins the three and the calling thread
+  // (the socket thread); realtime.priority makes the estimation thread SCHED_FIFO at that
+  // priority and the notifier SCHED_FIFO 1.
   std::string start();
   void stop();
 
@@ -116,6 +118,7 @@ class Pipeline {
   std::atomic<std::uint32_t> consumer_waiting_{0};
   alignas(kCacheLine) std::atomic<std::uint32_t> shm_publishes_{0};  // the notifier's futex word
   std::atomic<std::uint32_t> shm_notifier_waiting_{0};
+  std::atomic<bool> shm_notifier_rt_{false};  // the notifier runs SCHED_FIFO (start())
   std::atomic<std::uint64_t> delivered_{0}, dropped_{0}, heartbeat_{0};
   std::atomic<std::int64_t> last_rx_ns_{0};
   std::atomic<int> backend_state_{static_cast<int>(BackendState::kStarting)};

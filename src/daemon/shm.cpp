@@ -149,18 +149,13 @@ void ShmWakeups::remove(int fd) noexcept {
   count_.fetch_sub(1, std::memory_order_acq_rel);
 }
 
-void ShmWakeups::notify_all() noexcept {
+void ShmWakeups::notify_all(bool yield) noexcept {
   const std::uint64_t one = 1;
   std::lock_guard lock(m_);
   for (std::size_t i = 0; i < fds_.size(); ++i) {
     // EAGAIN: that watcher's counter is full (it wrote it so itself); it alone misses this.
     const ssize_t n = ::write(fds_[i].get(), &one, sizeof one);
-    // A watcher woken on this CPU runs now rather than after the whole fan-out: the fair
-    // scheduler lets the waker run on after a wake-up, and with every watcher and this
-    // thread on one CPU (realtime.cpu) the first watcher's latency would include every
-    // other watcher's write (20 us more at the p50 with 16). After the last write this
-    // thread sleeps anyway.
-    if (n > 0 && i + 1 < fds_.size()) ::sched_yield();
+    if (yield && n > 0 && i + 1 < fds_.size()) ::sched_yield();
   }
 }
 

@@ -125,7 +125,12 @@ class ShmWakeups {
   int add();
   // Stops writing fd and closes it (notify_all never writes a closed or reused number).
   void remove(int fd) noexcept;
-  void notify_all() noexcept;
+  // yield: sched_yield() after each write but the last, so that a watcher woken on this
+  // CPU runs at once. The fair scheduler lets the waker run on after a wake-up, and with
+  // the watchers and the notifier on one CPU (realtime.cpu) the first watcher would wait
+  // for every other watcher's write (about 20 us more at the p50 with 16). A real-time
+  // notifier needs none: a real-time watcher preempts it, a normal one waits anyway.
+  void notify_all(bool yield = false) noexcept;
   // Whether any watcher is registered, for the publishing thread after each publish. A
   // read-modify-write, like add()'s increment: if it reads 0, add() reads from it, and
   // whoever add() then hands the eventfd to sees every state published before (so a
