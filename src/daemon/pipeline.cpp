@@ -15,7 +15,6 @@
 
 namespace gfimu::daemon {
 
-
 std::int64_t monotonic_ns() noexcept {
   timespec ts{};
   clock_gettime(CLOCK_MONOTONIC, &ts);

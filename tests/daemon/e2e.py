@@ -332,17 +332,8 @@ def test_shm_watch():
     d = Daemon(cfg, sock)
     c = Conn(sock)
     check(c.buf == b"", "unexpected bytes after VERSION")
-    c.send({"class": "SHM"})
-    c.s.settimeout(5.0)
-    fds = array.array("i")
-    data, anc, _, _ = c.s.recvmsg(4096, socket.CMSG_LEN(4 * fds.itemsize))
-    for level, kind, payload in anc:
-        if level == socket.SOL_SOCKET and kind == socket.SCM_RIGHTS:
-            fds.frombytes(payload[: len(payload) - len(payload) % fds.itemsize])
-    reply = parse(data.decode().split("\n")[0])
-    check(reply["class"] == "SHM" and reply["layout"] == 1 and reply["slots"] == 4096, "SHM reply %r" % reply)
-    check(len(fds) == 2, "SHM carried %d fds, not 2" % len(fds))
-    memfd, evfd = fds[0], fds[1]
+    reply, memfd, evfd = shm_request(c)
+    check(reply["layout"] == 1 and reply["slots"] == 4096, "SHM reply %r" % reply)
     check(os.readlink("/proc/self/fd/%d" % memfd).startswith("/memfd:gfimu-states"),
           "first fd is %r" % os.readlink("/proc/self/fd/%d" % memfd))
     check(os.readlink("/proc/self/fd/%d" % evfd) == "anon_inode:[eventfd]",
