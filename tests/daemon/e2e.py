@@ -1600,6 +1600,7 @@ def test_empty_line_flood():
     cpu0 = thread_cpu_s(pid, pid)
     w.states(250)  # about 1 s of the watcher alone: the socket thread's usual cost
     quiet = thread_cpu_s(pid, pid) - cpu0
+    refused0 = d.status()["client_stats"]["rate_limited"]
     cpu0 = thread_cpu_s(pid, pid)
     t.start()
     seqs, lat = [], []
@@ -1618,9 +1619,15 @@ def test_empty_line_flood():
     st = d.status()
     cs = st["client_stats"]
     check(sent[0] < 8 << 20, "a newline flood of %d bytes in 3 s was taken in (the rate is 200 lines/s)" % sent[0])
-    check(cs["rate_limited"] > 0, "empty lines not charged: %r" % cs)
-    check(cpu < 3 * 2 * quiet + 0.3, "the socket thread spent %.2f s of CPU in 3 s of a newline flood, %.2f s in 1 s "
-          "without" % (cpu, quiet))
+    # The lines the daemon read and refused: at most one 8 KiB chunk each time a token is
+    # back (the 100 ms tick), about 250 000 in 3 s; a daemon that reads the flood as fast
+    # as it comes takes in 100 MB.
+    refused = cs["rate_limited"] - refused0
+    check(0 < refused < 2 << 20, "%d lines of a 3 s newline flood read and refused: %r" % (refused, cs))
+    # CPU time is sampled by the scheduler tick and, on a loaded virtual machine, charged
+    # stolen time too: the bound leaves room for that and still fails a spinning thread.
+    check(cpu < 3 * 3 * quiet + 0.75, "the socket thread spent %.2f s of CPU in 3 s of a newline flood, %.2f s in "
+          "1 s without" % (cpu, quiet))
     check(len(seqs) > 500 and seqs == list(range(seqs[0], seqs[0] + len(seqs))),
           "watcher during a newline flood: %d states, gaps %r" % (len(seqs), [b for a, b in zip(seqs, seqs[1:]) if b != a + 1][:5]))
     check(cs["overflowed"] == 0 and st["dropped"] == 0, "watcher dropped or samples lost: %r, %r" % (cs, st["dropped"]))
@@ -1628,8 +1635,9 @@ def test_empty_line_flood():
     w.close()
     rc, _ = d.stop()
     check(rc == 0, "exit %r" % rc)
-    print("ok: empty lines charged; the flood got %d bytes in in 3 s, socket thread %.2f s CPU; watcher %d states "
-          "in order, latency median %.1f ms, max %.1f ms" % (sent[0], cpu, len(seqs), lat[len(lat) // 2] * 1e3, lat[-1] * 1e3))
+    print("ok: empty lines charged; the flood got %d bytes in in 3 s, %d lines refused, socket thread %.2f s CPU; "
+          "watcher %d states in order, latency median %.1f ms, max %.1f ms"
+          % (sent[0], refused, cpu, len(seqs), lat[len(lat) // 2] * 1e3, lat[-1] * 1e3))
 
 
 def sanitized():
