@@ -1719,9 +1719,11 @@ def test_output_bound():
     st = d.status()
     cs = st["client_stats"]
     check(cs["overflowed"] == 0, "client_stats %r" % cs)
-    check(min(held) > 150 * 1024, "the clients' queues did not fill: %r" % held)
     per_client = (peak - base) / n
+    # Under a sanitizer its allocator holds freed memory back and the slowed test may not
+    # fill the queues in time: the path is exercised, the memory bound measured elsewhere.
     if not sanitized():
+        check(min(held) > 150 * 1024, "the clients' queues did not fill: %r" % held)
         check(per_client < 320, "%.0f KiB of daemon memory per client holding %d..%d KiB of output (limit 256 KiB)"
               % (per_client, min(held) // 1024, max(held) // 1024))
     for c in clients:
@@ -2279,8 +2281,11 @@ def test_output_folder_fsync():
     os.mkdir(outdir)
     prefix = os.path.join(outdir, "sim")
     trace = os.path.join(WORK, "trace.txt")
+    # LeakSanitizer cannot run under ptrace: the ASan tier's leak check is off for this run only.
+    env = dict(os.environ)
+    env["ASAN_OPTIONS"] = (env.get("ASAN_OPTIONS", "") + ":detect_leaks=0").lstrip(":")
     r = run(["strace", "-f", "-qq", "-o", trace, "-e", "trace=open,openat,rename,renameat,renameat2,fsync,fdatasync,close",
-             tool("gfimu-sim"), "--config", ARGS.plan, "--out", prefix, "--motion", "table", "--seconds", "1"])
+             tool("gfimu-sim"), "--config", ARGS.plan, "--out", prefix, "--motion", "table", "--seconds", "1"], env=env)
     check(r.returncode == 0, "gfimu-sim under strace: %s" % r.stderr)
     with open(trace) as f:
         calls = [l.split(None, 1)[1] for l in f.read().splitlines() if " " in l]
