@@ -318,12 +318,16 @@ class FakeDaemon {
 // Runs a ShmWatcher in a child process against `d` (a watcher stuck in a spin cannot be
 // stopped from inside its own process) and returns what ended its next(): the message of
 // the ClientError, "state", "timeout", or "still running" if it was killed after
-// `deadline_ms`. `after_attach` runs in the parent once the child's watcher has attached.
+// `deadline_ms`. `after_attach` runs in the parent once the child's watcher has attached;
+// the child starts to read only when it calls its argument, go(), so what the parent
+// publishes before is not read while it is being written (on a slow machine, under a
+// sanitizer, the watcher would otherwise keep pace with the writer).
 template <typename F>
 std::string watch_in_child(FakeDaemon& d, int deadline_ms, F after_attach) {
-  int ready[2], result[2];
+  int ready[2], result[2], go[2];
   REQUIRE(::pipe2(ready, O_CLOEXEC) == 0);
   REQUIRE(::pipe2(result, O_CLOEXEC) == 0);
+  REQUIRE(::pipe2(go, O_CLOEXEC) == 0);
   const pid_t pid = ::fork();
   REQUIRE(pid >= 0);
   if (pid == 0) {
@@ -332,6 +336,7 @@ std::string watch_in_child(FakeDaemon& d, int deadline_ms, F after_attach) {
       ShmWatcher w(d.path(), 2000);
       char c = 'r';
       [[maybe_unused]] ssize_t r = ::write(ready[1], &c, 1);
+      r = ::read(go[0], &c, 1);
       PublishedState p;
       // A state first if the test published one, then the one that stays mid-write.
       while (w.next(p, 5000)) {
@@ -345,10 +350,12 @@ std::string watch_in_child(FakeDaemon& d, int deadline_ms, F after_attach) {
   }
   ::close(ready[1]);
   ::close(result[1]);
+  ::close(go[0]);
   d.serve_shm();
   char c = 0;
   REQUIRE(::read(ready[0], &c, 1) == 1);
-  after_attach();
+  after_attach([&] { REQUIRE(::write(go[1], "g", 1) == 1); });
+  ::close(go[1]);
   pollfd pfd{result[0], POLLIN, 0};
   std::string out;
   if (::poll(&pfd, 1, deadline_ms) == 1) {
@@ -374,11 +381,12 @@ TEST_CASE("a ShmWatcher reports a daemon stuck in the middle of a write instead 
   // capacity - 1) and dies overwriting state 10's slot with the next: the watcher, a whole
   // ring behind, finds state 10's slot mid-write for good. The connection stays open (a
   // hung daemon), so only the watcher's own bound can end the wait.
-  const std::string what = watch_in_child(d, 8000, [&] {
+  const std::string what = watch_in_child(d, 8000, [&](auto go) {
     const std::uint64_t end = 10 + StateRing::capacity();
     for (std::uint64_t i = 10; i < end; ++i) d.shm().ring().publish(state(i));
     die_while_publishing(d.shm(), end);
     d.wake();
+    go();
   });
   CHECK_THAT(what, Catch::Contains("stuck in the middle of a write") && Catch::Contains("state 10)"));
   CHECK(ms_since(t0) >= ShmWatcher::kShmStuckMs);
@@ -388,11 +396,12 @@ TEST_CASE("a ShmWatcher reports a daemon stuck in the middle of a write instead 
 TEST_CASE("a ShmWatcher sees a daemon that died in the middle of a write go", "[daemon][shm]") {
   FakeDaemon d;
   const auto t0 = std::chrono::steady_clock::now();
-  const std::string what = watch_in_child(d, 8000, [&] {
+  const std::string what = watch_in_child(d, 8000, [&](auto go) {
     const std::uint64_t end = StateRing::capacity();
     for (std::uint64_t i = 0; i < end; ++i) d.shm().ring().publish(state(i));
     die_while_publishing(d.shm(), end);
     d.wake();
+    go();
     // The watcher has met the stuck slot by now; then the process is gone: its end of the
     // connection closes. (Closed at once, a watcher could see the EOF before the ring.)
     std::this_thread::sleep_for(std::chrono::milliseconds(300));
