@@ -644,24 +644,7 @@ void Server::send_shm(Client& c) {
     }
   }
   format_shm(scratch_, kShmLayout, shm_.shm->size(), StateRing::capacity());
-  // unix(7), SCM_RIGHTS: the memfd and the connection's eventfd, in that order.
-  const int fds[2] = {shm_.shm->fd(), c.shm_wakeup->fd()};
-  alignas(cmsghdr) char control[CMSG_SPACE(sizeof fds)] = {};
-  iovec iov{scratch_.data(), scratch_.size()};
-  msghdr msg{};
-  msg.msg_iov = &iov;
-  msg.msg_iovlen = 1;
-  msg.msg_control = control;
-  msg.msg_controllen = sizeof control;
-  cmsghdr* cm = CMSG_FIRSTHDR(&msg);
-  cm->cmsg_level = SOL_SOCKET;
-  cm->cmsg_type = SCM_RIGHTS;
-  cm->cmsg_len = CMSG_LEN(sizeof fds);
-  std::memcpy(CMSG_DATA(cm), fds, sizeof fds);
-  ssize_t n;
-  do {
-    n = ::sendmsg(fd, &msg, MSG_NOSIGNAL | MSG_DONTWAIT);
-  } while (n < 0 && errno == EINTR);
+  const ssize_t n = send_shm_reply(fd, scratch_, shm_.shm->fd(), c.shm_wakeup->fd());
   if (n < 0) {
     if (errno == EAGAIN || errno == EWOULDBLOCK) {  // the client's receive buffer is full
       scratch_.clear();

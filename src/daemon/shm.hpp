@@ -30,12 +30,15 @@
 #include "daemon/published.hpp"
 #include "daemon/seqlock.hpp"
 
+#include <sys/types.h>
+
 #include <atomic>
 #include <cstddef>
 #include <cstdint>
 #include <mutex>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace gfimu::daemon {
@@ -158,5 +161,10 @@ class ShmWakeup {
   ShmWakeups& w_;
   int fd_;
 };
+
+// Sends one SHM reply line on a Unix stream socket with the ring's memfd and the
+// watcher's eventfd attached (unix(7), SCM_RIGHTS), in that order, without blocking.
+// Returns what sendmsg(2) returns (EINTR retried): the bytes of `line` sent, or -1 and errno.
+ssize_t send_shm_reply(int sock, std::string_view line, int memfd, int eventfd) noexcept;
 
 }  // namespace gfimu::daemon

@@ -179,6 +179,12 @@ class Daemon:
         c.close()
         return s
 
+    def wait_recording(self, done, what, deadline, pause=0.05):
+        """Polls STATUS until done(its "recording" object) holds; fails with `what` at deadline."""
+        while not done(self.status()["recording"]):
+            check(time.monotonic() < deadline, "%s: %r" % (what, self.status()["recording"]))
+            time.sleep(pause)
+
     def stop(self, sig=signal.SIGTERM):
         t0 = time.monotonic()
         self.p.send_signal(sig)
@@ -855,9 +861,7 @@ def test_recording_full_disk():
     cfg, sock = write_config("f", log, speed=2.0, extra="recording:\n  path: /dev/full\n")
     d = Daemon(cfg, sock)
     deadline = time.monotonic() + 5
-    while d.status()["recording"]["state"] != "disk_full":
-        check(time.monotonic() < deadline, "no recording error: %r" % d.status()["recording"])
-        time.sleep(0.05)
+    d.wait_recording(lambda r: r["state"] == "disk_full", "no recording error", deadline)
     st1 = d.status()
     check("No space left" in st1["recording"]["error"], "recording error %r" % st1["recording"])
     time.sleep(0.5)
@@ -2043,9 +2047,7 @@ def test_recording_resumes_after_full_disk():
                                  extra="recording:\n  path: %s\n  max_bytes: 100000000\n  max_files: 1\n" % rec)
         d = Daemon(cfg, sock)
         deadline = time.monotonic() + 10
-        while d.status()["recording"]["samples"] < 200:
-            check(time.monotonic() < deadline, "not recording: %r" % d.status()["recording"])
-            time.sleep(0.05)
+        d.wait_recording(lambda r: r["samples"] >= 200, "not recording", deadline)
         # Fill the file system: the recorder's next write runs out of space, mid-row.
         filler = os.path.join(mnt, "filler")
         fd = os.open(filler, os.O_WRONLY | os.O_CREAT, 0o600)
@@ -2057,9 +2059,7 @@ def test_recording_resumes_after_full_disk():
         finally:
             os.close(fd)
         deadline = time.monotonic() + 10
-        while d.status()["recording"]["state"] != "disk_full":
-            check(time.monotonic() < deadline, "no disk_full state: %r" % d.status()["recording"])
-            time.sleep(0.02)
+        d.wait_recording(lambda r: r["state"] == "disk_full", "no disk_full state", deadline, pause=0.02)
         st1 = d.status()["recording"]
         check("No space left" in st1["error"] and st1["disk_full_events"] >= 1, "disk_full status %r" % st1)
         time.sleep(2.0)  # samples keep coming: each is counted as not recorded, one try a second
@@ -2073,13 +2073,9 @@ def test_recording_resumes_after_full_disk():
         # Space again: the recording resumes within a retry interval.
         os.unlink(filler)
         deadline = time.monotonic() + 5
-        while d.status()["recording"]["state"] != "recording":
-            check(time.monotonic() < deadline, "recording did not resume: %r" % d.status()["recording"])
-            time.sleep(0.05)
+        d.wait_recording(lambda r: r["state"] == "recording", "recording did not resume", deadline)
         at_resume = d.status()["recording"]["samples"]
-        while d.status()["recording"]["samples"] < at_resume + 500:
-            check(time.monotonic() < deadline + 5, "no rows after the resume: %r" % d.status()["recording"])
-            time.sleep(0.05)
+        d.wait_recording(lambda r: r["samples"] >= at_resume + 500, "no rows after the resume", deadline + 5)
         st3 = d.status()
         rs3 = st3["recording"]
         rc, _ = d.stop()

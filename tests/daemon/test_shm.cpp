@@ -288,20 +288,8 @@ class FakeDaemon {
     REQUIRE(in.find("\"SHM\"") != std::string::npos);
     std::string reply;
     gfimu::daemon::format_shm(reply, gfimu::daemon::kShmLayout, shm_.size(), StateRing::capacity());
-    const int fds[2] = {shm_.fd(), event_.get()};
-    alignas(cmsghdr) char control[CMSG_SPACE(sizeof fds)] = {};
-    iovec iov{reply.data(), reply.size()};
-    msghdr msg{};
-    msg.msg_iov = &iov;
-    msg.msg_iovlen = 1;
-    msg.msg_control = control;
-    msg.msg_controllen = sizeof control;
-    cmsghdr* cm = CMSG_FIRSTHDR(&msg);
-    cm->cmsg_level = SOL_SOCKET;
-    cm->cmsg_type = SCM_RIGHTS;
-    cm->cmsg_len = CMSG_LEN(sizeof fds);
-    std::memcpy(CMSG_DATA(cm), fds, sizeof fds);
-    REQUIRE(::sendmsg(conn_.get(), &msg, MSG_NOSIGNAL) == static_cast<ssize_t>(reply.size()));
+    REQUIRE(gfimu::daemon::send_shm_reply(conn_.get(), reply, shm_.fd(), event_.get()) ==
+            static_cast<ssize_t>(reply.size()));
   }
   void wake() {
     const std::uint64_t one = 1;
