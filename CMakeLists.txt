@@ -4,9 +4,17 @@ project(gfimu VERSION 0.1.0 LANGUAGES CXX)
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
+# compile_commands.json in the build folder, for clang-tidy (ctest lint.tidy).
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
+
+# No fused multiply-add contraction on any target, whatever the compiler's default for the
+# architecture (GCC and Clang contract by default where
+# the target has FMA, as every aarch64 has): results then depend only
+# on the code, not on the build machine, and the tests' tolerances hold on every target.
+add_compile_options(-ffp-contract=off)
 
 include(GNUInstallDirs)
 include(CTest)
@@ -20,6 +28,10 @@ find_package(PkgConfig REQUIRED)
 # Warnings for our own targets only.
 add_library(gfimu_warnings INTERFACE)
 target_compile_options(gfimu_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion $<$<CXX_COMPILER_ID:GNU>:-Wno-restrict>)
+option(GFIMU_WERROR "Make the warnings of our own targets errors (CI: the werror preset, scripts/test.sh)" OFF)
+if(GFIMU_WERROR)
+  target_compile_options(gfimu_warnings INTERFACE -Werror)
+endif()
 
 add_subdirectory(src)
 add_subdirectory(hal)

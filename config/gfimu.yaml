@@ -189,7 +189,7 @@ realtime:
   cpu: -1              # pin the sample path (backend, estimation and socket threads) to
                        # this CPU; -1 = any. One CPU for all three keeps each hand-off a
                        # local wake-up: on the 2-vCPU test machine the estimation thread
-                       # went from 2.3 to 0.9 % of a core (docs/performance.md)
+                       # takes 0.9 % of a core instead of 2.3 (docs/performance.md)
   mlockall: false      # lock all memory (no page faults on the real-time path)
 
 # smoothing: a fixed-lag smoothed state (Rauch-Tung-Striebel, src/estimation/smoother.hpp)

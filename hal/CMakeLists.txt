@@ -1,11 +1,17 @@
-# Sample backends (see ../shared/DESIGN.md): one interface (backend.hpp, sample.hpp, the
-# bus Device in device.hpp), one folder per implementation: replay, spidev, i2cdev, gpio
-# (libgpiod data-ready), chips (ADXL355 driver), chip (SPI/I2C epoch assembly), can
-# (SocketCAN), candump (log replay through the CAN decoder).
+# Sample backends: one interface (backend.hpp, sample.hpp, the bus Device in device.hpp)
+# and the configuration they are built from (config.hpp), one folder per implementation:
+# spidev, i2cdev, gpio (libgpiod data-ready), chips (ADXL355 driver), chip (SPI/I2C epoch
+# assembly), can (SocketCAN), candump (log replay through the CAN decoder). hal depends
+# on base alone; the replay of the core log format and the factory that builds a backend
+# from the config are the daemon's (src/daemon/).
 pkg_check_modules(GPIODCXX REQUIRED IMPORTED_TARGET libgpiodcxx>=1.6)
 
+# Included as "hal/...", like the src/ modules are included by folder. io parses into
+# hal/config.hpp without linking hal.
+add_library(gfimu_hal_config INTERFACE)
+target_include_directories(gfimu_hal_config INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/..)
+
 add_library(gfimu_hal
-  replay/replay_backend.cpp
   spidev/spi_device.cpp
   i2cdev/i2c_device.cpp
   gpio/data_ready.cpp
@@ -15,9 +21,5 @@ add_library(gfimu_hal
   can/epoch_assembler.cpp
   can/can_socket.cpp
   can/can_backend.cpp
-  candump/candump.cpp
-  factory.cpp)
-# Included as "hal/...", like the src/ modules are included by folder.
-target_include_directories(gfimu_hal PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/..)
-# replay reads the core log format (io/log_csv.hpp); the factory reads the Config.
-target_link_libraries(gfimu_hal PUBLIC gfimu_io PRIVATE PkgConfig::GPIODCXX spdlog::spdlog gfimu_warnings)
+  candump/candump.cpp)
+target_link_libraries(gfimu_hal PUBLIC gfimu_hal_config gfimu_base PRIVATE PkgConfig::GPIODCXX spdlog::spdlog gfimu_warnings)

@@ -8,12 +8,12 @@
 #include "hal/sample.hpp"
 
 #include <cstddef>
+#include <cstdint>
 #include <stdexcept>
 #include <stop_token>
 #include <string>
 #include <utility>
 #include <vector>
-#include <cstdint>
 
 namespace hal {
 

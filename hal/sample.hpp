@@ -4,7 +4,7 @@
 // Threading: a value type, no sharing. Errors: none.
 #pragma once
 
-#include "model/limits.hpp"
+#include "base/limits.hpp"
 
 #include <array>
 #include <cstdint>
@@ -17,19 +17,19 @@ inline constexpr int kMaxChannels = gfimu::kMaxSensors;
 
 // Bits of Sample::status.
 enum SampleStatus : std::uint32_t {
-  kSampleLooped = 1u << 0,    // first sample after a replay backend started its file again
-  kSampleOverrun = 1u << 1,   // the backend missed its schedule before this sample
-  kSampleBadValue = 1u << 2,  // a channel was not finite (the estimator flags it invalid)
+  kSampleLooped = 1u << 0,       // first sample after a replay backend started its file again
+  kSampleOverrun = 1u << 1,      // the backend missed its schedule before this sample
+  kSampleBadValue = 1u << 2,     // a channel was not finite (the estimator flags it invalid)
   kSampleNoDataReady = 1u << 3,  // polled by timer: the data-ready line has been silent for backend.timeout
   kSampleGapSkipped = 1u << 4,   // a replayed log jumped forward further than the replay waits: not waited out
 };
 
 struct Sample {
-  double t = 0.0;              // the sensor's own time (s): kernel event time, or the log's t
-  std::uint64_t seq = 0;       // backend sample counter, from 0
-  std::int64_t rx_ns = 0;      // CLOCK_MONOTONIC when the sample arrived (latency measurement)
-  int n = 0;                   // channels used in y, in model order
-  std::uint32_t status = 0;    // SampleStatus bits
+  double t = 0.0;            // the sensor's own time (s): kernel event time, or the log's t
+  std::uint64_t seq = 0;     // backend sample counter, from 0
+  std::int64_t rx_ns = 0;    // CLOCK_MONOTONIC when the sample arrived (latency measurement)
+  int n = 0;                 // channels used in y, in model order
+  std::uint32_t status = 0;  // SampleStatus bits
   std::array<double, kMaxChannels> y{};
 };
 static_assert(std::is_trivially_copyable_v<Sample>);

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# The performance benchmarks of issue 7, in one table each:
-#   1. gfimu-bench (Google Benchmark): BM_UkfStep against BM_UkfStepBaseline (the
-#      straightforward UKF) in the same run, BM_UkfStepN for N = 12/15/24/48, BM_Calibrate,
-#      BM_LogParse; medians of REPS repetitions.
+# The performance benchmarks, one table each, and the targets they are held to:
+#   1. gfimu-bench (Google Benchmark): BM_UkfStep and BM_UkfStepGfimu against
+#      BM_UkfStepBaseline (the straightforward UKF) in the same run, BM_UkfStepN for
+#      N = 12/15/24/48, BM_Calibrate, BM_LogParse; medians of REPS repetitions.
 #   2. gfimu-replay as a whole process over a 10-minute 1 kHz 12-sensor log, against
 #      cat (reading the file) and dd (writing a file of the output's size with fsync), and
 #      with its output on tmpfs (no disk).
@@ -10,11 +10,18 @@
 #      of handing one STATE to 1, 4, 16 socket watchers on one thread), then
 #      gfimud at 1 kHz replay (speed 1.0, real time) with W full-rate C++ watchers
 #      (gfimu-latency): sample -> client latency p50/p99 from the STATE's rx_mono,
-#      estimation-thread CPU (/proc/PID/task/TID of "gfimu-estimate"), RSS. Once with
-#      socket watchers (WATCH) and once with shared-memory watchers (SHM);
+#      estimation-thread CPU (/proc/PID/task/TID of "gfimu-estimate"), RSS, and the
+#      daemon's STATUS counters (samples dropped, states skipped, clients overflowed).
+#      Once with socket watchers (WATCH) and once with shared-memory watchers (SHM);
 #      BENCH_WATCH="socket" or "shm" picks one. The shm watchers share the client
 #      thread's one wake-up; BENCH_SHM_WAKE=2 gives each its own (gfimu-latency --shm 2).
+# The last table holds each figure against its target (docs/performance.md):
+#   BM_UkfStepBaseline / BM_UkfStep >= 4x, BM_UkfStepBaseline / BM_UkfStepGfimu >= 3x,
+#   BM_Calibrate <= 5 ms; socket watchers' p99 <= 2x BM_SocketFanout/W of the same run
+#   (the system calls alone; W = 1, 4 or 16), shared-memory watchers' p99 <= 100 us.
+#   Exit status 0 whatever the verdicts: wall-clock figures on a shared machine are noisy.
 #   usage: scripts/bench.sh [BUILD_DIR] [SECONDS] [WATCHERS] [REPS]
+#          (defaults: build-perf 10 16 5; BUILD_DIR is a Release build of everything)
 #   BENCH_PARTS="ukf replay daemon" selects the parts. BENCH_RT=P runs gfimud with
 #   realtime.priority P (SCHED_FIFO estimation thread); BENCH_CLIENT_RT=P runs the
 #   client under chrt -f P. BENCH_CPUS lists the daemon placements to measure, each a
@@ -35,42 +42,76 @@ W=$(mktemp -d)
 DPID=
 trap '[ -n "$DPID" ] && kill $DPID 2>/dev/null; wait 2>/dev/null; rm -rf "$W"' EXIT
 has() { [[ " $PARTS " == *" $1 "* ]]; }
+# A built program by name, wherever its CMake folder puts it under BUILD (the newest, should
+# an older build have left a copy elsewhere).
+bin() {
+  local f
+  f=$(find "$BUILD" -name "$1" -type f -perm -u+x -printf '%T@ %p\n' | sort -nr | head -1 | cut -d' ' -f2-)
+  [ -n "$f" ] || { echo "bench.sh: $1 not found under $BUILD (build it first)" >&2; exit 1; }
+  echo "$f"
+}
+# The verdicts, printed as the last table: one "| target | measured | PASS/FAIL |" row each.
+export BENCH_TARGETS="$W/targets"
+: > "$BENCH_TARGETS"
+verdict() {  # LABEL MEASURED OK(0 or 1)
+  echo "| $1 | $2 | $([ "$3" = 1 ] && echo PASS || echo FAIL) |" >> "$BENCH_TARGETS"
+}
+
+# The programs each part runs (an assignment, so that set -e stops on a missing one).
+if has ukf || has daemon; then BENCH=$(bin gfimu-bench); fi
+if has replay || has daemon; then SIM=$(bin gfimu-sim); fi
+if has replay; then REPLAY=$(bin gfimu-replay); fi
+if has daemon; then GFIMUD=$(bin gfimud) GFIMUCTL=$(bin gfimuctl) LATENCY=$(bin gfimu-latency); fi
 
 echo "machine: $(nproc) CPUs, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), load $(cut -d' ' -f1-3 /proc/loadavg)"
 
 # The medians of REPS repetitions of the gfimu-bench benchmarks matching $1, printed by
-# the Python code $2, which finds them in `rows` (name -> Google Benchmark's JSON record).
+# the Python code $2, which finds them in `rows` (name -> Google Benchmark's JSON record),
+# has us(row) for a row's median in microseconds, goal(label, measured, ok) for a row of
+# the targets table, and the further arguments of bench_table in sys.argv[1:].
 bench_table() {
-  "$BUILD/tests/bench/gfimu-bench" --benchmark_filter="$1" \
+  "$BENCH" --benchmark_filter="$1" \
     --benchmark_repetitions="$REPS" --benchmark_report_aggregates_only=true --benchmark_format=json 2>/dev/null |
-    python3 -c 'import json, sys
-rows = {b["run_name"]: b for b in json.load(sys.stdin)["benchmarks"] if b.get("aggregate_name") == "median"}
-'"$2"
+    python3 -c 'import json, os, sys
+runs = json.load(sys.stdin)["benchmarks"]
+# With REPS 1 Google Benchmark reports the one run and no aggregates.
+rows = {b["run_name"]: b for b in runs if b.get("aggregate_name", "median") == "median"}
+def us(r):
+    return r["real_time"] * {"ns": 1e-3, "us": 1.0, "ms": 1e3, "s": 1e6}[r["time_unit"]]
+def goal(label, measured, ok):
+    with open(os.environ["BENCH_TARGETS"], "a") as f:
+        f.write("| %s | %s | %s |\n" % (label, measured, "PASS" if ok else "FAIL"))
+'"$2" "${@:3}"
 }
 
 if has ukf; then
   echo
   echo "## gfimu-bench (median of $REPS repetitions)"
   bench_table 'BM_UkfStep|BM_Calibrate|BM_LogParse' '
-base = rows["BM_UkfStepBaseline"]["real_time"]
+base = us(rows["BM_UkfStepBaseline"])
 print("| benchmark | median | vs straightforward UKF |")
 print("|---|---|---|")
 for name, r in rows.items():
     t, u = r["real_time"], r["time_unit"]
-    ratio = "%.2fx faster" % (base / t) if name.startswith("BM_UkfStep") and name != "BM_UkfStepBaseline" else ""
+    ratio = "%.2fx faster" % (base / us(r)) if name.startswith("BM_UkfStep") and name != "BM_UkfStepBaseline" else ""
     extra = " (%.2f M rows/s)" % (r["items_per_second"] / 1e6) if "items_per_second" in r else ""
     print("| %s | %.3g %s%s | %s |" % (name, t, u, extra, ratio))
+for name, need in (("BM_UkfStep", 4.0), ("BM_UkfStepGfimu", 3.0)):
+    x = base / us(rows[name])
+    goal("BM_UkfStepBaseline / %s >= %gx" % (name, need), "%.2fx" % x, x >= need)
+ms = us(rows["BM_Calibrate"]) / 1e3
+goal("BM_Calibrate <= 5 ms", "%.2f ms" % ms, ms <= 5.0)
 '
 fi
 
 if has replay; then
   echo
   echo "## gfimu-replay, 10 min at 1 kHz, 12 sensors (median of $REPS runs)"
-  "$BUILD/src/gfimu-sim" --config "$ROOT/config/paper-unit.yaml" --out "$W/ten" --motion table \
+  "$SIM" --config "$ROOT/config/paper-unit.yaml" --out "$W/ten" --motion table \
     --seconds 600 --rate 1000 >/dev/null 2>&1
-  python3 - "$BUILD" "$ROOT" "$W" "$REPS" <<'PY'
+  python3 - "$REPLAY" "$ROOT" "$W" "$REPS" <<'PY'
 import os, re, statistics, subprocess, sys, time
-build, root, w, reps = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
+replay_bin, root, w, reps = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
 log = w + "/ten.csv"
 def wall(cmd):
     t0 = time.monotonic(); r = subprocess.run(cmd, capture_output=True, text=True, check=True)
@@ -84,7 +125,7 @@ def replay(config, out):
         # freeing of its blocks (about 0.1 s here) to the rename, which is not the replay's work.
         if os.path.exists(out):
             os.remove(out)
-        runs.append(wall([build + "/src/gfimu-replay", "--config", config, "--input", log, "--output", out]))
+        runs.append(wall([replay_bin, "--config", config, "--input", log, "--output", out]))
     cpu = [re.search(r"CPU ([\d.]+) s parse \+ format, ([\d.]+) s estimation", r[1]).groups() for r in runs]
     return (statistics.median(r[0] for r in runs), statistics.median(float(c[0]) for c in cpu),
             statistics.median(float(c[1]) for c in cpu))
@@ -130,15 +171,18 @@ if has daemon; then
 print("| step | median | per watcher |")
 print("|---|---|---|")
 for name, r in rows.items():
-    t = r["real_time"] * {"ns": 1e-3, "us": 1.0, "ms": 1e3}[r["time_unit"]]
+    t = us(r)
     if name == "BM_FormatState":
         print("| format one STATE line (%d bytes) | %.2f us | |" % (r["bytes"], t))
     else:
         w = int(name.split("/")[1])
         print("| %d x send(), epoll_wait(), %d x recv() | %.1f us | %.2f us |" % (w, w, t, t / w))
-'
-  echo
-  "$BUILD/src/gfimu-sim" --config "$ROOT/config/paper-unit.yaml" --out "$W/b" --motion table \
+# The floor for the watcher count of the gfimud runs below, for their socket target.
+floor = rows.get("BM_SocketFanout/" + sys.argv[1])
+with open(sys.argv[2], "w") as f:
+    f.write("%.1f\n" % us(floor) if floor else "")
+' "$WATCHERS" "$W/floor"
+  "$SIM" --config "$ROOT/config/paper-unit.yaml" --out "$W/b" --motion table \
     --seconds $((SECS + 10)) --rate 1000 >/dev/null 2>&1
   for place in ${BENCH_CPUS:-any $(($(nproc) - 1))}; do
   for mode in ${BENCH_WATCH:-socket shm}; do
@@ -150,7 +194,7 @@ for name, r in rows.items():
     printf '  priority: %d\n' "${BENCH_RT:-0}" >> "$W/b.yaml"
     [ "$place" = any ] || printf '  cpu: %d\n' "$place" >> "$W/b.yaml"
     rm -f "$W/b.sock"
-    "$BUILD/src/daemon/gfimud" --config "$W/b.yaml" & DPID=$!
+    "$GFIMUD" --config "$W/b.yaml" & DPID=$!
     for _ in $(seq 100); do [ -S "$W/b.sock" ] && break; sleep 0.05; done
     CLIENT=()
     # The client runs where the sample path runs (a wake-up across CPUs costs 40-60 us in a
@@ -160,9 +204,35 @@ for name, r in rows.items():
     if [ "$ccpu" != any ]; then CLIENT+=(taskset -c "$ccpu"); fi
     if [ "${BENCH_CLIENT_RT:-0}" -gt 0 ]; then CLIENT+=(chrt -f "$BENCH_CLIENT_RT"); fi
     echo "realtime.priority ${BENCH_RT:-0} (estimation thread)${CLIENT:+, client under ${CLIENT[*]}}"
-    "${CLIENT[@]}" "$BUILD/tests/bench/gfimu-latency" --socket "$W/b.sock" --pid "$DPID" --watchers "$WATCHERS" \
-      --seconds "$SECS" --shm "$([ "$mode" = shm ] && echo "${BENCH_SHM_WAKE:-1}" || echo 0)"
+    "${CLIENT[@]}" "$LATENCY" --socket "$W/b.sock" --pid "$DPID" --watchers "$WATCHERS" \
+      --seconds "$SECS" --shm "$([ "$mode" = shm ] && echo "${BENCH_SHM_WAKE:-1}" || echo 0)" | tee "$W/latency"
+    "$GFIMUCTL" --socket "$W/b.sock" status | python3 -c 'import json, sys
+m = json.load(sys.stdin); c = m["client_stats"]
+print("| samples dropped / states skipped / clients overflowed (STATUS) | %d / %d / %d |"
+      % (m["dropped"], c["states_skipped"], c["overflowed"]))'
     kill -TERM $DPID; wait $DPID || true; DPID=
+    p99=$(awk -F'|' '/latency sample -> client p99/ { print $3 + 0 }' "$W/latency")
+    where="$WATCHERS watchers, realtime.cpu ${place/any/-1}"
+    if [ "$mode" = shm ]; then
+      verdict "shared-memory watchers' p99 <= 100 us ($where)" "$p99 us" \
+        "$(awk -v p="$p99" 'BEGIN { print (p <= 100) }')"
+    elif [ -s "$W/floor" ]; then
+      floor=$(cat "$W/floor")
+      verdict "socket watchers' p99 <= 2x BM_SocketFanout/$WATCHERS of this run ($where)" \
+        "$p99 us / $floor us = $(awk -v p="$p99" -v f="$floor" 'BEGIN { printf "%.2f", p / f }')x" \
+        "$(awk -v p="$p99" -v f="$floor" 'BEGIN { print (p <= 2 * f) }')"
+    else
+      verdict "socket watchers' p99 against BM_SocketFanout/$WATCHERS ($where)" \
+        "$p99 us; no floor for $WATCHERS watchers (BM_SocketFanout has 1, 4, 16)" 0
+    fi
   done
   done
+fi
+
+if [ -s "$BENCH_TARGETS" ]; then
+  echo
+  echo "## Targets"
+  echo "| target | measured | verdict |"
+  echo "|---|---|---|"
+  cat "$BENCH_TARGETS"
 fi

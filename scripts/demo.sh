@@ -7,9 +7,9 @@
 #     then a clean stop (SIGTERM).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-./scripts/setup-deps.sh
+./scripts/setup-deps.sh demo
 cmake -S . -B build -DCMAKE_BUILD_TYPE=Release > /dev/null
-cmake --build build -j2 > /dev/null
+cmake --build build -j2 --target gfimu-replay gfimud gfimuctl > /dev/null
 BIN=build/src
 CFG=tests/data/sample-unit.yaml
 LOG=tests/data/sample-table.csv

@@ -1,34 +1,68 @@
 #!/usr/bin/env bash
-# Installs the Debian (bookworm) packages gfimu builds, tests and demos with.
-# Does nothing when every package is already installed.
+# Installs the Debian (bookworm) packages that the named jobs need; does nothing when
+# every one of them is already installed.
+#   usage: scripts/setup-deps.sh [JOB ...]        (default: all)
+#   demo    build gfimu (tools, gfimud, the test programs) and run scripts/demo.sh
+#   test    what scripts/test.sh runs: demo + daemon + kernel + lint + fuzz
+#   daemon  demo + the programs the gfimud end-to-end and systemd unit tests start
+#   kernel  demo + the kernel test tier (tests/kernel, scripts/dev/kernel-tier.sh)
+#   lint    demo + clang-format and clang-tidy (ctest lint.format, lint.tidy)
+#   fuzz    demo + clang with libFuzzer and its sanitizer runtimes (scripts/dev/fuzz.sh)
+#   bench   demo (scripts/bench.sh needs nothing more)
+#   study   demo + numpy, PyYAML and matplotlib (scripts/dev/accuracy-report.sh, the studies)
+#   all     every job
 set -euo pipefail
 
-PKGS=(
-  build-essential cmake pkg-config
+# CMake configures the tests too (Catch2, Google Benchmark, Python for the end-to-end
+# tests); demo.sh prints with column (bsdextrautils).
+DEMO_PKGS=(
+  build-essential cmake pkg-config python3 bsdextrautils
   libeigen3-dev libyaml-cpp-dev libspdlog-dev catch2 libbenchmark-dev
   libgpiod-dev libsystemd-dev
-  clang libclang-rt-14-dev passwd util-linux systemd strace
-  python3 python3-numpy python3-yaml python3-matplotlib
 )
-
-# The kernel test tier (tests/kernel): QEMU, a busybox initramfs, the stock tools it
-# carries, and headers + sources to build gpio-sim and the emulated SPI controller.
-# linux-headers-amd64 pulls the headers of the kernel behind linux-image-amd64,
-# which tests/kernel/run-guest.sh fetches with apt-get download (not installed).
+# useradd/groupadd (passwd), setpriv (util-linux), systemd-socket-activate and
+# systemd-analyze (systemd), strace: tests/daemon/e2e.py, tests/systemd/check_unit.sh.
+DAEMON_PKGS=(passwd util-linux systemd strace)
+# QEMU, a busybox initramfs, the stock tools it carries, and headers + sources to build
+# gpio-sim and the emulated SPI controller. linux-headers-amd64 pulls the headers of the
+# kernel behind linux-image-amd64, which tests/kernel/run-guest.sh fetches with
+# apt-get download (not installed).
 KERNEL_PKGS=(
   qemu-system-x86 busybox-static cpio kmod xz-utils
   linux-headers-amd64 linux-source-6.1
   gpiod i2c-tools can-utils iproute2
 )
+LINT_PKGS=(clang-format clang-tidy)
+FUZZ_PKGS=(clang libclang-rt-14-dev)
+STUDY_PKGS=(python3-numpy python3-yaml python3-matplotlib)
 
-missing=()
-for p in "${PKGS[@]}" "${KERNEL_PKGS[@]}"; do
-  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
+jobs=("$@")
+[ ${#jobs[@]} -gt 0 ] || jobs=(all)
+want=("${DEMO_PKGS[@]}")
+for job in "${jobs[@]}"; do
+  case "$job" in
+    demo | bench) ;;
+    daemon) want+=("${DAEMON_PKGS[@]}") ;;
+    kernel) want+=("${KERNEL_PKGS[@]}") ;;
+    lint) want+=("${LINT_PKGS[@]}") ;;
+    fuzz) want+=("${FUZZ_PKGS[@]}") ;;
+    study) want+=("${STUDY_PKGS[@]}") ;;
+    test) want+=("${DAEMON_PKGS[@]}" "${KERNEL_PKGS[@]}" "${LINT_PKGS[@]}" "${FUZZ_PKGS[@]}") ;;
+    all) want+=("${DAEMON_PKGS[@]}" "${KERNEL_PKGS[@]}" "${LINT_PKGS[@]}" "${FUZZ_PKGS[@]}" "${STUDY_PKGS[@]}") ;;
+    *)
+      echo "setup-deps: unknown job '$job' (demo, test, daemon, kernel, lint, fuzz, bench, study, all)" >&2
+      exit 2
+      ;;
+  esac
 done
 
-if [ ${#missing[@]} -eq 0 ]; then
-  exit 0
-fi
+missing=()
+for p in "${want[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
+done
+[ ${#missing[@]} -eq 0 ] && exit 0
+# One package named by several jobs is asked for once.
+mapfile -t missing < <(printf '%s\n' "${missing[@]}" | sort -u)
 
 echo "setup-deps: installing ${missing[*]}"
 SUDO=

@@ -28,8 +28,8 @@ RefRun reference_run(const std::vector<Sensor>& real, const std::string& motion,
   r.Y = Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(y.data(), n, N);
   r.Z.resize(n, kZDim);
   for (Eigen::Index k = 0; k < n; ++k) {
-    r.Z.row(k) = z_of(tr.a[static_cast<size_t>(k)], tr.w[static_cast<size_t>(k)], tr.dw[static_cast<size_t>(k)])
-                     .transpose();
+    r.Z.row(k) =
+        z_of(tr.a[static_cast<size_t>(k)], tr.w[static_cast<size_t>(k)], tr.dw[static_cast<size_t>(k)]).transpose();
   }
   return r;
 }
@@ -55,8 +55,8 @@ TEST_CASE("calibration recovers a perturbed unit: A, offsets, positions and axes
     const auto& r = real[static_cast<size_t>(i)];
     INFO("sensor " << i);
     REQUIRE(s.offset == Approx(offset[static_cast<size_t>(i)]).margin(0.01));
-    REQUIRE((s.position - r.position).norm() < 0.2e-3);                              // 0.2 mm
-    REQUIRE(std::acos(std::min(1.0, s.axis.dot(r.axis))) < 0.1 * deg);               // 0.1 deg
+    REQUIRE((s.position - r.position).norm() < 0.2e-3);                 // 0.2 mm
+    REQUIRE(std::acos(std::min(1.0, s.axis.dot(r.axis))) < 0.1 * deg);  // 0.1 deg
     REQUIRE(s.scale == Approx(1.0).margin(2e-3));
     REQUIRE(s.residual_rms == Approx(0.05).epsilon(0.05));  // the noise floor
     // The plan differs from the real unit, and the report says by how much.

@@ -142,10 +142,13 @@ TEST_CASE("with N = 12 a stuck sensor is flagged but cannot be excluded", "[heal
   auto est = make_estimator(model, FilterConfig{});
   std::uint32_t flags = 0;
   double v = 0;
-  run_w_rms(*est, r, 0, [&](std::size_t k, std::vector<double>& y) {
-    if (k == 100) v = y[2];
-    if (k >= 100) y[2] = v;
-  }, &flags);
+  run_w_rms(
+      *est, r, 0,
+      [&](std::size_t k, std::vector<double>& y) {
+        if (k == 100) v = y[2];
+        if (k >= 100) y[2] = v;
+      },
+      &flags);
   REQUIRE((flags & kFlagSensorFault) != 0);
   REQUIRE(est->health().faulty_mask == (1u << 2));
   REQUIRE(est->health().excluded_mask == 0);
@@ -200,7 +203,8 @@ TEST_CASE("a stuck sensor that moves again is trusted again and re-included", "[
   REQUIRE(est->health().sensor_recoveries == 1);
 }
 
-TEST_CASE("NaN, Inf and out-of-range readings are refused and counted; the state stays the last valid one", "[health]") {
+TEST_CASE("NaN, Inf and out-of-range readings are refused and counted; the state stays the last valid one",
+          "[health]") {
   const auto unit = unit_with(0);
   const Model model(unit);
   const Run r = simulate(unit, "table", 2.0, 7);
@@ -211,7 +215,7 @@ TEST_CASE("NaN, Inf and out-of-range readings are refused and counted; the state
     std::copy_n(&r.y[k * 12], 12, y.begin());
     if (k == 100) y[1] = NAN;
     if (k == 150) y[2] = INFINITY;
-    if (k == 200) y[3] = 2e4;   // beyond max_abs (1e4 m/s^2): a corrupted word, not motion
+    if (k == 200) y[3] = 2e4;  // beyond max_abs (1e4 m/s^2): a corrupted word, not motion
     if (k == 250) y[4] = -1e300;
     const State s = est->step(r.tr.t[k], y);
     REQUIRE(s.x.allFinite());
@@ -227,7 +231,8 @@ TEST_CASE("NaN, Inf and out-of-range readings are refused and counted; the state
   REQUIRE(est->health().out_of_range == 2);
 }
 
-TEST_CASE("a filter driven inconsistent is found by the NIS test and re-initialised from eq. 3", "[health][divergence]") {
+TEST_CASE("a filter driven inconsistent is found by the NIS test and re-initialised from eq. 3",
+          "[health][divergence]") {
   // A unit at rest, then w jumps to 12 rad/s about z with no dw in between: impossible
   // under eq. 4, so the filter's innovations stay far outside their covariance.
   const auto unit = unit_with(0);
@@ -235,7 +240,7 @@ TEST_CASE("a filter driven inconsistent is found by the NIS test and re-initiali
   std::mt19937_64 rng(9);
   std::normal_distribution<double> noise(0.0, 0.05);
   FilterConfig fc = paper_defaults();  // gfimu's adaptive noise is tested below
-  fc.q_dw = 0.01;  // a filter that trusts eq. 4 strongly adapts slowly
+  fc.q_dw = 0.01;                      // a filter that trusts eq. 4 strongly adapts slowly
   fc.q_a = 0.01;
   // Mean |w error| over samples 400..700, i.e. from 0.6 s to 1.8 s after the jump.
   const auto feed = [&](Estimator& est, std::uint32_t& flags) {
@@ -304,8 +309,8 @@ TEST_CASE("the health block of the config sets the checks; a bad value names its
                std::to_string(x.axis.x()) + ", " + std::to_string(x.axis.y()) + ", " + std::to_string(x.axis.z()) +
                "], noise_std: 0.05}\n";
   }
-  const Config cfg = parse_config(sensors + "health:\n  full_scale: 78.4\n  stuck_samples: 0\n  nis_window: 200\n",
-                                  "h.yaml");
+  const Config cfg =
+      parse_config(sensors + "health:\n  full_scale: 78.4\n  stuck_samples: 0\n  nis_window: 200\n", "h.yaml");
   REQUIRE(cfg.health.full_scale == 78.4);
   REQUIRE(cfg.health.stuck_samples == 0);
   REQUIRE(cfg.health.nis_window == 200);

@@ -12,16 +12,16 @@
 
 #include <algorithm>
 #include <charconv>
+#include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <filesystem>
+#include <fstream>
 #include <random>
 #include <regex>
 #include <sstream>
-#include <cmath>
-#include <filesystem>
-#include <fstream>
 #include <thread>
-#include <chrono>
 
 using namespace gfimu;
 namespace fs = std::filesystem;
@@ -107,8 +107,11 @@ TEST_CASE("log CSV numbers read back bit for bit as std::from_chars reads them",
       case 2: std::snprintf(buf, sizeof buf, "%.22f", v / 1e6); return std::string(buf);  // over 19 digits
       case 3: return " " + std::to_string(static_cast<long long>(rng() % 100000)) + "\t";
       case 4: std::snprintf(buf, sizeof buf, "%.17g", v); return std::string(buf);
-      case 6: std::snprintf(buf, sizeof buf, "%.*f", 13 + static_cast<int>(rng() % 5), v / 1e4); return std::string(buf);
-      default: std::snprintf(buf, sizeof buf, "%.9f", static_cast<double>(rng() % 9007199254740993ULL) / 1e9);
+      case 6:
+        std::snprintf(buf, sizeof buf, "%.*f", 13 + static_cast<int>(rng() % 5), v / 1e4);
+        return std::string(buf);
+      default:
+        std::snprintf(buf, sizeof buf, "%.9f", static_cast<double>(rng() % 9007199254740993ULL) / 1e9);
         return std::string(buf);  // mantissas around 2^53
     }
   };
@@ -158,9 +161,9 @@ TEST_CASE("log CSV: a last line without a newline ends at the end of the file", 
   // The last line at 17 offsets (a first field of growing length), so that some of them
   // end where a stale digit follows.
   for (int k = 0; k < 17; ++k) {
-    const std::string path = d.write("last" + std::to_string(k) + ".csv",
-                                     text + "2.5" + std::string(static_cast<size_t>(k), '0') +
-                                         ",0.25,1.5,1.5,1.5,1.5,1.5,1.5,1.5,1.5,1.5,1.5,3.75");
+    const std::string path =
+        d.write("last" + std::to_string(k) + ".csv", text + "2.5" + std::string(static_cast<size_t>(k), '0') +
+                                                         ",0.25,1.5,1.5,1.5,1.5,1.5,1.5,1.5,1.5,1.5,1.5,3.75");
     LogReader reader(path, names12());
     LogRow row, last;
     while (reader.next(row)) last = row;
@@ -243,8 +246,8 @@ TEST_CASE("estimate CSV: contract columns read back exactly, the others to 10 si
   std::mt19937_64 rng(7);
   std::uniform_real_distribution<double> mant(-1.0, 1.0);
   std::uniform_int_distribution<int> ex(-16, 18);
-  std::vector<double> special = {0.0, -0.0, 1.0, -1.0, 9.9999999995, 0.99999999995, 9.99999999949,
-                                 1e-13, -1e-13, 9.99e-14, 1e16, -1e16, 123456789012345.0, 5e-324, 1.7e308};
+  std::vector<double> special = {0.0,    -0.0,     1.0,  -1.0,  9.9999999995,      0.99999999995, 9.99999999949, 1e-13,
+                                 -1e-13, 9.99e-14, 1e16, -1e16, 123456789012345.0, 5e-324,        1.7e308};
   // Either side of each power of ten and of each power of two in range: put_sd takes the
   // decimal exponent from the binary one's octave (log_csv.cpp, kSdOctaves).
   for (int k = -13; k <= 15; ++k) {
@@ -258,7 +261,10 @@ TEST_CASE("estimate CSV: contract columns read back exactly, the others to 10 si
   std::vector<State> rows;
   for (int r = 0; r < 400; ++r) {
     State s;
-    auto next = [&](int k) { return k < static_cast<int>(special.size()) ? special[static_cast<size_t>(k)] : mant(rng) * std::pow(10.0, ex(rng)); };
+    auto next = [&](int k) {
+      return k < static_cast<int>(special.size()) ? special[static_cast<size_t>(k)]
+                                                  : mant(rng) * std::pow(10.0, ex(rng));
+    };
     int k = r * 32 % 211;  // cycles through the special values, then random ones
     s.t = 0.001 * r + mant(rng) * 1e-7;
     for (int i = 0; i < 9; ++i) s.x(i) = next(k++);
@@ -322,8 +328,9 @@ TEST_CASE("config: minimal keys, normalised axes and the calibration block", "[i
   REQUIRE(c.sensors.size() == 12);
   REQUIRE_FALSE(c.calibration);
   REQUIRE(c.filter.q_dw == FilterConfig{}.q_dw);
-  const Config c2 = parse_config(
-      "sensors:\n" + sensors_text().substr(9) + "filter:\n  alpha: 0.3\n  process_noise: {dw: 7}\n", "unit.yaml");
+  const Config c2 =
+      parse_config("sensors:\n" + sensors_text().substr(9) + "filter:\n  alpha: 0.3\n  process_noise: {dw: 7}\n",
+                   "unit.yaml");
   REQUIRE(c2.filter.alpha == 0.3);
   REQUIRE(c2.filter.q_dw == 7.0);
   std::string skew = sensors_text();
@@ -399,7 +406,8 @@ TEST_CASE("config: smoothing.lag is seconds, 0 or absent is off; bad values and 
                Catch::Contains("key 'smoothing.lag'") && Catch::Contains("not a finite number"));
   REQUIRE_THAT(error_of([&] { lag("smoothing:\n  lags: 0.1\n"); }),
                Catch::Contains("key 'smoothing.lags'") && Catch::Contains("unknown key (allowed: lag)"));
-  REQUIRE_THAT(error_of([&] { lag("smoothing: 0.1\n"); }), Catch::Contains("key 'smoothing'") && Catch::Contains("mapping"));
+  REQUIRE_THAT(error_of([&] { lag("smoothing: 0.1\n"); }),
+               Catch::Contains("key 'smoothing'") && Catch::Contains("mapping"));
 }
 
 TEST_CASE("config errors name the file, the line and the key", "[io][config]") {
@@ -425,7 +433,9 @@ TEST_CASE("config errors name the file, the line and the key", "[io][config]") {
     REQUIRE_THAT(error_of([] { parse_config(sensors_text(11), "u.yaml"); }), Catch::Contains("at least 12"));
   }
   SECTION("a calibration block of the wrong shape") {
-    REQUIRE_THAT(error_of([] { parse_config(sensors_text() + "calibration:\n  A: [[1, 2]]\n  offset: [0]\n", "u.yaml"); }),
+    REQUIRE_THAT(error_of([] {
+                   parse_config(sensors_text() + "calibration:\n  A: [[1, 2]]\n  offset: [0]\n", "u.yaml");
+                 }),
                  Catch::Contains("key 'calibration.A'") && Catch::Contains("one row per sensor"));
   }
   SECTION("a degenerate placement names the file") {
@@ -443,7 +453,9 @@ TEST_CASE("config errors name the file, the line and the key", "[io][config]") {
     REQUIRE(parse_config(sensors_text() + "filter:\n  kappa: -10\n", "u.yaml").filter.kappa == -10.0);
     REQUIRE_THAT(error_of([] { parse_config(sensors_text() + "filter:\n  kappa: -12\n", "u.yaml"); }),
                  Catch::Contains("key 'filter.kappa'") && Catch::Contains("alpha^2 (12 + kappa) must be > 0"));
-    REQUIRE_THAT(error_of([] { parse_config(sensors_text() + "filter:\n  linear_accel: false\n  kappa: -10\n", "u.yaml"); }),
+    REQUIRE_THAT(error_of([] {
+                   parse_config(sensors_text() + "filter:\n  linear_accel: false\n  kappa: -10\n", "u.yaml");
+                 }),
                  Catch::Contains("key 'filter.kappa'") && Catch::Contains("alpha^2 (9 + kappa) must be > 0"));
   }
 }
@@ -459,21 +471,23 @@ std::string with_noise(std::string t, int k, const std::string& v) {
 // A CAN config over sensors_text(): one node that carries all 12 sensors, with `key: value`
 // set in the node (e.g. "id: 0100") or in a signal (e.g. "start: 4294967296").
 std::string can_text(const std::string& node_key, const std::string& signal_key) {
-  std::string t = sensors_text() + "backend:\n  type: candump\n  file: x.log\n  nodes:\n    - " + node_key +
-                  "\n      signals:\n";
+  std::string t =
+      sensors_text() + "backend:\n  type: candump\n  file: x.log\n  nodes:\n    - " + node_key + "\n      signals:\n";
   for (int i = 1; i <= 12; ++i) {
     t += "        - {sensor: S" + std::to_string(i) + ", start: " + (i == 1 ? signal_key : std::to_string(0)) + "}\n";
   }
   return t;
 }
 
-TEST_CASE("config: what the filter needs is checked at load, naming the file, the key and the sensors", "[io][config]") {
+TEST_CASE("config: what the filter needs is checked at load, naming the file, the key and the sensors",
+          "[io][config]") {
   SECTION("one sensor whose noise hides what only it observes") {
     // Sensor 5 of 12 is the only one to see its direction of z: with noise_std 1e3 m/s^2
     // against 1e-3 for the others (each within the key's range) the whitened A has a
     // condition number of about 4e7.
     std::string t = sensors_text();
-    for (std::size_t p = 0; (p = t.find("noise_std: 0.05", p)) != std::string::npos;) t.replace(p, 15, "noise_std: 0.001");
+    for (std::size_t p = 0; (p = t.find("noise_std: 0.05", p)) != std::string::npos;)
+      t.replace(p, 15, "noise_std: 0.001");
     t = with_noise(t, 4, "1000");
     const std::string e = error_of([&] { build_model(parse_config(t, "noisy.yaml")); });
     REQUIRE_THAT(e, Catch::Contains("noisy.yaml") && Catch::Contains("key 'sensors'") && Catch::Contains("'S5'") &&
@@ -504,8 +518,8 @@ TEST_CASE("config: integers are decimal or 0x hex, in range, never wrapped, roun
     REQUIRE(parse_config(can_text("id: 0x100", "8"), "i.yaml").backend.can_nodes[0].signals[0].start == 8);
   }
   SECTION("a leading zero is refused, not read as octal") {
-    REQUIRE_THAT(err(can_text("id: 0100", "0")), Catch::Contains("key 'backend.nodes[0].id'") &&
-                                                      Catch::Contains("leading zero"));
+    REQUIRE_THAT(err(can_text("id: 0100", "0")),
+                 Catch::Contains("key 'backend.nodes[0].id'") && Catch::Contains("leading zero"));
     REQUIRE(parse_config(can_text("id: 100", "0"), "i.yaml").backend.can_nodes[0].id == 100u);
     REQUIRE(parse_config(can_text("id: 0x100", "0"), "i.yaml").backend.can_nodes[0].id == 0x100u);
   }
@@ -541,7 +555,8 @@ TEST_CASE("config: a unit over the sensor limit is refused before its sensors ar
   SECTION("a file over the size limit is refused unparsed") {
     TempDir d;
     const std::string p = d.write("huge.yaml", sensors_text() + "# " + std::string(kMaxConfigBytes, 'x') + "\n");
-    REQUIRE_THAT(error_of([&] { load_config(p); }), Catch::Contains("huge.yaml") && Catch::Contains("at most 262144 bytes"));
+    REQUIRE_THAT(error_of([&] { load_config(p); }),
+                 Catch::Contains("huge.yaml") && Catch::Contains("at most 262144 bytes"));
   }
 }
 
@@ -615,7 +630,8 @@ TEST_CASE("atomic output: a large file is made durable in the background while i
     for (size_t at = 0; at < expect.size(); at += 4093) f.write(std::string_view(expect).substr(at, 4093));
   };
   const auto wait_for_sync = [](const AtomicFile& f) {
-    for (int i = 0; i < 2000 && f.background_syncs() == 0; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    for (int i = 0; i < 2000 && f.background_syncs() == 0; ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
     return f.background_syncs();
   };
   SECTION("a small file has no background thread") {

@@ -1,6 +1,6 @@
 // Orientation: quaternion integration of w with gravity-aided tilt correction.
-#include "estimation/orientation.hpp"
 #include "estimation/estimator.hpp"
+#include "estimation/orientation.hpp"
 #include "sim/sim.hpp"
 #include "units.hpp"
 
@@ -88,40 +88,4 @@ TEST_CASE("the estimator's orientation holds roll and pitch from its own w", "[o
   // The stated bound: table motion hardly rests, so the tilt follows the integrated
   // estimated w (about 1 deg/s RMS error) with few gravity corrections.
   REQUIRE(worst < 15.0 / 57.3);
-}
-
-TEST_CASE("annotation off in step() and done by the caller's StateAnnotator gives the same states", "[orientation]") {
-  // gfimu-replay annotates on its formatting thread: sign confidence, low-rate flag,
-  // orientation. Gaps, a time fault and invalid samples test the dt and validity it uses.
-  const auto unit = gfimu::test::paper_unit();
-  const Model model(unit);
-  const FilterConfig cfg;
-  auto inline_est = make_estimator(model, cfg);
-  auto bare = make_estimator(model, cfg);
-  bare->set_annotation(false);
-  StateAnnotator annotator(cfg);
-  const auto tr = sim::make_motion("hand", 20.0, 250.0, 5);
-  std::mt19937_64 rng(6);
-  auto y = sim::measure(unit, tr, std::vector<double>(12, 0.0), rng);
-  std::vector<double> t = tr.t;
-  for (size_t k = 1000; k < 1010; ++k) y[k * 12 + 3] = std::nan("");  // invalid samples
-  t[2000] = t[1999];                                                   // a time fault
-  for (size_t k = 3000; k < t.size(); ++k) t[k] += 1.0;                // a gap: re-initialised
-  int low_rate = 0, invalid = 0;
-  for (size_t k = 0; k < t.size(); ++k) {
-    const std::span<const double> yk(&y[k * 12], 12);
-    const State a = inline_est->step(t[k], yk);
-    State b = bare->step(t[k], yk);
-    REQUIRE(b.q == Eigen::Vector4d(1, 0, 0, 0));  // left as a State starts it
-    annotator.annotate(b);
-    REQUIRE(a.flags == b.flags);
-    REQUIRE(a.sign_conf == b.sign_conf);
-    REQUIRE(a.q == b.q);
-    REQUIRE(a.yaw_std == b.yaw_std);
-    REQUIRE(a.x == b.x);
-    low_rate += (a.flags & kFlagLowRate) != 0;
-    invalid += (a.flags & kFlagInvalid) != 0;
-  }
-  CHECK(low_rate > 0);
-  CHECK(invalid == 10);
 }

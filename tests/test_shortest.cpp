@@ -13,7 +13,7 @@
 #include <random>
 #include <string>
 
-#include "io/shortest.hpp"
+#include "base/shortest.hpp"
 
 namespace {
 
@@ -49,11 +49,32 @@ TEST_CASE("write_shortest writes what std::to_chars writes", "[io][shortest]") {
   Compare cmp;
   SECTION("special values and the edges of the fast path") {
     constexpr double kInf = std::numeric_limits<double>::infinity();
-    for (double v : {0.0, -0.0, kInf, -kInf, std::numeric_limits<double>::quiet_NaN(),
-                     std::numeric_limits<double>::denorm_min(), std::numeric_limits<double>::min(),
-                     std::numeric_limits<double>::max(), std::numeric_limits<double>::epsilon(), 9007199254740992.0,
-                     9007199254740991.0, 9007199254740993.0, 4503599627370495.5, 1.0, 0.1, 0.3, 2.0 / 3.0, 1e15,
-                     1e16, 1e17, 1e-5, 1e-4, 123456.0, 1e22, 5e-324, 2.2250738585072009e-308}) {
+    for (double v : {0.0,
+                     -0.0,
+                     kInf,
+                     -kInf,
+                     std::numeric_limits<double>::quiet_NaN(),
+                     std::numeric_limits<double>::denorm_min(),
+                     std::numeric_limits<double>::min(),
+                     std::numeric_limits<double>::max(),
+                     std::numeric_limits<double>::epsilon(),
+                     9007199254740992.0,
+                     9007199254740991.0,
+                     9007199254740993.0,
+                     4503599627370495.5,
+                     1.0,
+                     0.1,
+                     0.3,
+                     2.0 / 3.0,
+                     1e15,
+                     1e16,
+                     1e17,
+                     1e-5,
+                     1e-4,
+                     123456.0,
+                     1e22,
+                     5e-324,
+                     2.2250738585072009e-308}) {
       cmp(v);
       cmp(-v);
     }

@@ -60,12 +60,12 @@ TEST_CASE("the sign confidence matches the observed frequency of a right sign", 
   SECTION("rotation table, the paper's filter") {
     const Calibration c = sign_calibration("table", 250.0, paper_defaults());
     const auto& [p_sum, right, n] = c;
-  for (int b = 0; b < kBins; ++b) {
-    INFO("bin " << b << ": " << n[b] << " samples, mean p " << p_sum[b] / n[b] << ", observed " << right[b] / n[b]);
-    REQUIRE(n[b] > 200);
-    // Observed: calibrated within 5 % from p = 0.7 up; near a zero crossing (p < 0.7) the
-    // Gaussian posterior is overconfident (0.65 reported, 0.57 observed), see docs/filter.md.
-    if (b >= 2) REQUIRE(right[b] / n[b] == Approx(p_sum[b] / n[b]).margin(0.05));
-  }
+    for (int b = 0; b < kBins; ++b) {
+      INFO("bin " << b << ": " << n[b] << " samples, mean p " << p_sum[b] / n[b] << ", observed " << right[b] / n[b]);
+      REQUIRE(n[b] > 200);
+      // Observed: calibrated within 5 % from p = 0.7 up; near a zero crossing (p < 0.7) the
+      // Gaussian posterior is overconfident (0.65 reported, 0.57 observed), see docs/filter.md.
+      if (b >= 2) REQUIRE(right[b] / n[b] == Approx(p_sum[b] / n[b]).margin(0.05));
+    }
   }
 }

@@ -139,9 +139,9 @@ TEST_CASE("the fixed-lag smoother equals the full RTS smoother run up to the cur
   const Run run = simulate(unit, "hand", 2.4, 250.0, 5);
   const size_t N = unit.size();
   // Both state sizes: 12 (linear_accel, the default) and 9, whose records are padded.
-  for (const auto& [lin, L] : {std::pair{true, 1}, std::pair{true, 2}, std::pair{true, 3}, std::pair{true, 4},
-                               std::pair{true, 7}, std::pair{true, 20}, std::pair{true, 33}, std::pair{false, 3},
-                               std::pair{false, 20}}) {
+  for (const auto& [lin, L] :
+       {std::pair{true, 1}, std::pair{true, 2}, std::pair{true, 3}, std::pair{true, 4}, std::pair{true, 7},
+        std::pair{true, 20}, std::pair{true, 33}, std::pair{false, 3}, std::pair{false, 20}}) {
     FilterConfig cfg;
     cfg.linear_accel = lin;
     auto est = make_estimator(model, cfg);
@@ -177,8 +177,8 @@ TEST_CASE("the fixed-lag smoother equals the full RTS smoother run up to the cur
       worst_sd = std::max(worst_sd, rel_diff(out->std, ref.std));
       ++compared;
     }
-    INFO("linear_accel " << lin << ", L = " << L << ": " << compared << " compared, " << none << " without output; worst relative difference x "
-                << worst_x << ", sd " << worst_sd);
+    INFO("linear_accel " << lin << ", L = " << L << ": " << compared << " compared, " << none
+                         << " without output; worst relative difference x " << worst_x << ", sd " << worst_sd);
     REQUIRE(last_start >= 450);
     REQUIRE(none >= 3 * L);  // the first sample, the time fault and the gap
     REQUIRE(compared > 400);

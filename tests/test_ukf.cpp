@@ -172,13 +172,11 @@ void compare_with_textbook(const std::vector<Sensor>& unit, double alpha, double
   cfg.lin_std = 1.5;
   cfg.lin_burst = 0.0;  // a constant v_lin, as the textbook's Q (the burst term: next test)
   Ukf<N, D> ukf(model, cfg);
-  TextbookUkf ref{model.A(), model.offset(), model.noise_var(), alpha, beta, kappa, cfg.q_a, cfg.q_dw, cfg.q_w,
-                  {}, {}, D, cfg.lin_tau, cfg.lin_std};
+  TextbookUkf ref{model.A(), model.offset(), model.noise_var(), alpha, beta, kappa, cfg.q_a, cfg.q_dw, cfg.q_w, {}, {},
+                  D,         cfg.lin_tau,    cfg.lin_std};
   const Run run = simulate(unit, "table", 4.0, 3);
   const auto Nn = static_cast<Eigen::Index>(unit.size());
-  auto y_at = [&](size_t k) {
-    return Eigen::Map<const Eigen::VectorXd>(&run.y[k * unit.size()], Nn);
-  };
+  auto y_at = [&](size_t k) { return Eigen::Map<const Eigen::VectorXd>(&run.y[k * unit.size()], Nn); };
   typename Ukf<N, D>::YVec y0 = y_at(0);
   ukf.init(y0);
   ref.x = ukf.x();
@@ -278,7 +276,8 @@ TEST_CASE("the predict of each process model is F P F^T + Q", "[ukf]") {
     if (rotating) {
       const Vec3 w = x.segment<3>(kFW), a = x.segment<3>(kFA);
       REQUIRE((F.block<3, 3>(kFA, kFW) * Vec3(1, 2, 3) - 0.01 * a.cross(Vec3(1, 2, 3))).norm() < 1e-12);
-      REQUIRE((F.block<3, 3>(kFA, kFA) * Vec3(1, 2, 3) - (Vec3(1, 2, 3) + 0.01 * Vec3(1, 2, 3).cross(w))).norm() < 1e-12);
+      REQUIRE((F.block<3, 3>(kFA, kFA) * Vec3(1, 2, 3) - (Vec3(1, 2, 3) + 0.01 * Vec3(1, 2, 3).cross(w))).norm() <
+              1e-12);
     }
     const XMat expect = F * P * F.transpose();
     REQUIRE((ukf.P() - expect).cwiseAbs().maxCoeff() < 1e-12 * P.cwiseAbs().maxCoeff());
@@ -293,7 +292,7 @@ TEST_CASE("the process noise Q of each integration of w", "[ukf]") {
   Spin spin{model, Vec3(3.0, 1.0, 0.5), Vec3(2.0, -1.5, 1.0)};
   using I = FilterConfig::Integration;
   for (const auto& [integration, c, g] : {std::tuple{I::kEuler, 1.0, 1.0}, std::tuple{I::kTrapezoid, 0.25, 0.5},
-                                         std::tuple{I::kWhiteJerk, 1.0 / 3.0, 0.5}}) {
+                                          std::tuple{I::kWhiteJerk, 1.0 / 3.0, 0.5}}) {
     FilterConfig cfg = paper_defaults();
     cfg.integration = integration;
     cfg.q_dw = 30.0;
@@ -360,24 +359,7 @@ TEST_CASE("the linear-acceleration state: its predict is F P F^T + Q with the Ja
     expect(kFA + i, kFL + i) = expect(kFL + i, kFA + i) = ql;
   }
   REQUIRE((Q - expect).cwiseAbs().maxCoeff() < 1e-12 * P.cwiseAbs().maxCoeff());
-  // Only the lower triangle is formed and mirrored: P stays exactly symmetric.
-  REQUIRE(ukf.P() == ukf.P().transpose());
-
-  // phi is cached while dT stays within 1e-9 of the last dT (a logged dT varies in its last
-  // bits): a dT off by 1e-12 relative reuses it, a different dT recomputes it.
-  const auto lin_after = [&](double step) {
-    const Vec3 before = ukf.x().segment<3>(kFL);
-    ukf.predict(step);
-    return std::pair(before, Vec3(ukf.x().segment<3>(kFL)));
-  };
-  const auto [l1, l1p] = lin_after(dt * (1.0 + 1e-12));  // a hit: phi of dt
-  REQUIRE((l1p - phi * l1).norm() <= 1e-15 * l1.norm());
-  const double dt2 = 0.002, phi2 = std::exp(-dt2 / cfg.lin_tau);
-  const auto [l2, l2p] = lin_after(dt2);  // a miss
-  REQUIRE((l2p - phi2 * l2).norm() <= 1e-15 * l2.norm());
-  REQUIRE(std::abs(phi2 - phi) > 0.05);
-  const auto [l3, l3p] = lin_after(dt);  // and back
-  REQUIRE((l3p - phi * l3).norm() <= 1e-15 * l3.norm());
+  // P stays exactly symmetric.
   REQUIRE(ukf.P() == ukf.P().transpose());
 }
 
@@ -387,7 +369,7 @@ TEST_CASE("the linear-acceleration state keeps a translation of the body from re
   const auto unit = paper_unit();
   const Model model(unit);
   double sq[2] = {0, 0};
-  long n = 0;
+  int n = 0;
   for (const std::uint64_t seed : {21, 22}) {
     const Run run = simulate(unit, "hand-translate", 30.0, seed);
     for (const bool lin : {false, true}) {
@@ -463,7 +445,7 @@ TEST_CASE("the estimator never emits NaN or Inf and recovers from bad input", "[
     std::copy_n(&run.y[k * 12], 12, y.begin());
     double t = run.tr.t[k];
     if (k == 100) y[3] = NAN;
-    if (k == 200) y[5] = 1e300;  // absurd but finite
+    if (k == 200) y[5] = 1e300;         // absurd but finite
     if (k == 300) t = run.tr.t[k - 2];  // time going backwards
     if (k == 400) t += 0.0;
     const State s = est->step(t, y);
@@ -579,48 +561,4 @@ TEST_CASE("a steady step performs no heap allocation", "[ukf][alloc]") {
     delete p;
     REQUIRE(g_allocs.load() - before >= 2);
   }
-}
-
-namespace {
-// Two filters over the same readings, one with the update's AVX kernels and one with the
-// generic ones: every step's x, P and NIS must be equal bit for bit.
-template <int D>
-void compare_kernels(const FilterConfig& cfg) {
-  const auto unit = paper_unit();
-  const Model model(unit);
-  Spin spin{model, Vec3(3.0, 1.0, 0.5), Vec3(2.0, -1.5, 1.0)};
-  Ukf<12, D> vec(model, cfg), gen(model, cfg);
-  const auto y0 = spin.reading();
-  vec.init(y0);
-  gen.init(y0);
-  for (int k = 0; k < 3000; ++k) {
-    // A rate reversal, a translation and a jitter of dT: every branch of the step moves.
-    spin.w = Vec3(3.0 * std::cos(0.004 * k), 1.0 - 0.001 * k, 0.5);
-    spin.a = Vec3(0.3 + (k % 500 < 50 ? 2.0 : 0.0), -0.2, 9.81);
-    const double dt = 0.004 * (1.0 + 1e-7 * (k % 7));
-    const auto y = spin.reading();
-    REQUIRE(set_vector_kernels(true) == cpu_has_avx());
-    vec.predict(dt);
-    vec.update(y);
-    REQUIRE_FALSE(set_vector_kernels(false));
-    gen.predict(dt);
-    gen.update(y);
-    REQUIRE(vec.x() == gen.x());
-    REQUIRE(vec.P() == gen.P());
-    REQUIRE(vec.nis() == gen.nis());
-  }
-  REQUIRE(vec.counters().resets == 0);
-  set_vector_kernels(true);
-}
-}  // namespace
-
-TEST_CASE("the update's AVX kernels give the generic kernels' results bit for bit", "[ukf][simd]") {
-  if (!cpu_has_avx()) WARN("this CPU has no AVX: both filters ran the generic kernels");
-  SECTION("9 states, the paper's model (Eigen's 12-term summation tree)") { compare_kernels<kXDim>(paper_defaults()); }
-  SECTION("9 states, gfimu's model without linear_accel") {
-    FilterConfig cfg;
-    cfg.linear_accel = false;
-    compare_kernels<kXDim>(cfg);
-  }
-  SECTION("12 states, the default") { compare_kernels<kFMaxDim>(FilterConfig{}); }
 }

@@ -102,9 +102,9 @@ void CanBackend::link_lost(const std::system_error& e) {
   // One line per outage (rate-limited against a flapping link); the errors of the re-opened
   // sockets while it lasts are debug lines.
   if (first && link_log_.allow(now)) {
-    spdlog::error("{}: CAN interface {} ({}); re-opening with back-off from {} ms to {} s until frames arrive{}", ifname_,
-                  err == ENETDOWN ? "down" : "gone", e.what(), kCanReopenFirstNs / 1'000'000, kCanReopenMaxNs / 1'000'000'000,
-                  limit_note(link_log_, "link losses"));
+    spdlog::error("{}: CAN interface {} ({}); re-opening with back-off from {} ms to {} s until frames arrive{}",
+                  ifname_, err == ENETDOWN ? "down" : "gone", e.what(), kCanReopenFirstNs / 1'000'000,
+                  kCanReopenMaxNs / 1'000'000'000, limit_note(link_log_, "link losses"));
   } else if (!first) {
     spdlog::debug("{}: still no link ({}); next re-open in {} ms", ifname_, e.what(), link_backoff_ns_ / 1'000'000);
   }
@@ -141,7 +141,8 @@ NextResult CanBackend::next(Sample& out, std::stop_token stop) {
       int wait_ms = 50;
       if (sync_) {
         send_sync();
-        wait_ms = static_cast<int>(std::clamp<std::int64_t>((next_sync_ns_ - clock_ns(CLOCK_MONOTONIC)) / 1'000'000, 0, 50));
+        wait_ms =
+            static_cast<int>(std::clamp<std::int64_t>((next_sync_ns_ - clock_ns(CLOCK_MONOTONIC)) / 1'000'000, 0, 50));
       }
       if (!sock_->receive(f, t_ns, wait_ms)) {
         asm_.expire(clock_ns(CLOCK_REALTIME));
@@ -185,9 +186,9 @@ NextResult CanBackend::next(Sample& out, std::stop_token stop) {
 }
 
 std::vector<std::pair<std::string, std::uint64_t>> CanBackend::counters() const {
-  return {{"epochs", epochs_.load()},          {"dropped_epochs", dropped_.load()},
-          {"missing_nodes", missing_.load()},  {"error_frames", error_frames_.load()},
-          {"bus_off", bus_off_.load()},        {"sync_sent", sync_sent_.load()},
+  return {{"epochs", epochs_.load()},           {"dropped_epochs", dropped_.load()},
+          {"missing_nodes", missing_.load()},   {"error_frames", error_frames_.load()},
+          {"bus_off", bus_off_.load()},         {"sync_sent", sync_sent_.load()},
           {"send_errors", send_errors_.load()}, {"sync_backoffs", sync_backoffs_.load()},
           {"link_errors", link_errors_.load()}, {"reopens", reopens_.load()}};
 }
@@ -202,8 +203,8 @@ std::string CanBackend::degraded() const {
 void CanBackend::back_off_sync() {
   if (!sync_) return;
   const auto period = static_cast<std::int64_t>(1e9 / sync_->rate_hz);
-  sync_backoff_ns_ = std::clamp<std::int64_t>(sync_backoff_ns_ == 0 ? 10 * period : 2 * sync_backoff_ns_, 1'000'000,
-                                              2'000'000'000);
+  sync_backoff_ns_ =
+      std::clamp<std::int64_t>(sync_backoff_ns_ == 0 ? 10 * period : 2 * sync_backoff_ns_, 1'000'000, 2'000'000'000);
   sync_backoffs_.fetch_add(1, std::memory_order_relaxed);
 }
 

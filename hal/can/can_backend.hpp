@@ -73,13 +73,13 @@ class CanBackend final : public Backend {
   std::int64_t next_reopen_ns_ = 0;
   bool link_lost_ = false;
   std::int64_t link_lost_ns_ = 0;
-  LogLimiter error_log_{5, 10'000'000'000};   // error frames: 5 lines, then one per 10 s
+  LogLimiter error_log_{5, 10'000'000'000};  // error frames: 5 lines, then one per 10 s
   LogLimiter bus_off_log_{3, 10'000'000'000};
-  LogLimiter link_log_{5, 10'000'000'000};   // link losses: 5 lines, then one per 10 s
+  LogLimiter link_log_{5, 10'000'000'000};  // link losses: 5 lines, then one per 10 s
   std::uint64_t seq_ = 0;
   std::atomic<int> link_errno_{0};  // the errno of the lost link, 0 while it is up
-  std::atomic<std::uint64_t> epochs_{0}, dropped_{0}, missing_{0}, error_frames_{0}, bus_off_{0}, sync_sent_{0}, sync_backoffs_{0},
-      send_errors_{0}, link_errors_{0}, reopens_{0};
+  std::atomic<std::uint64_t> epochs_{0}, dropped_{0}, missing_{0}, error_frames_{0}, bus_off_{0}, sync_sent_{0},
+      sync_backoffs_{0}, send_errors_{0}, link_errors_{0}, reopens_{0};
 };
 
 }  // namespace hal

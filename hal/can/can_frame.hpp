@@ -14,10 +14,10 @@
 namespace hal {
 
 struct CanFrame {
-  std::uint32_t id = 0;   // 11- or 29-bit identifier (no flag bits)
+  std::uint32_t id = 0;  // 11- or 29-bit identifier (no flag bits)
   bool extended = false;
   bool rtr = false;
-  bool error = false;     // an error frame (CAN_ERR_FLAG); id holds the CAN_ERR_* class bits
+  bool error = false;  // an error frame (CAN_ERR_FLAG); id holds the CAN_ERR_* class bits
   std::uint8_t dlc = 0;
   std::array<std::uint8_t, 8> data{};
 };

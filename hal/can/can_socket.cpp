@@ -17,6 +17,8 @@
 
 namespace hal {
 
+using gfimu::throw_errno;
+
 CanSocket::CanSocket(const std::string& ifname, const std::vector<CanFilterId>& ids) : name_(ifname) {
   fd_.reset(::socket(PF_CAN, SOCK_RAW | SOCK_CLOEXEC, CAN_RAW));
   if (!fd_) throw_errno(name_ + ": socket(PF_CAN, SOCK_RAW, CAN_RAW)");
@@ -32,9 +34,8 @@ CanSocket::CanSocket(const std::string& ifname, const std::vector<CanFilterId>& 
     f.can_mask = (i.extended ? CAN_EFF_MASK : CAN_SFF_MASK) | CAN_EFF_FLAG | CAN_RTR_FLAG;
     filters.push_back(f);
   }
-  if (!filters.empty() &&
-      ::setsockopt(fd_.get(), SOL_CAN_RAW, CAN_RAW_FILTER, filters.data(),
-                   static_cast<socklen_t>(filters.size() * sizeof(can_filter))) < 0) {
+  if (!filters.empty() && ::setsockopt(fd_.get(), SOL_CAN_RAW, CAN_RAW_FILTER, filters.data(),
+                                       static_cast<socklen_t>(filters.size() * sizeof(can_filter))) < 0) {
     throw_errno(name_ + ": CAN_RAW_FILTER");
   }
   const can_err_mask_t err_mask = CAN_ERR_MASK;  // every error class, bus-off included
@@ -51,7 +52,7 @@ CanSocket::CanSocket(const std::string& ifname, const std::vector<CanFilterId>& 
   if (::bind(fd_.get(), reinterpret_cast<sockaddr*>(&addr), sizeof addr) < 0) throw_errno(name_ + ": bind");
 }
 
-CanSocket::CanSocket(Fd fd, std::string name) : name_(std::move(name)), fd_(std::move(fd)) {}
+CanSocket::CanSocket(gfimu::Fd fd, std::string name) : name_(std::move(name)), fd_(std::move(fd)) {}
 
 bool CanSocket::receive(CanFrame& f, std::int64_t& t_ns, int timeout_ms) {
   pollfd p{fd_.get(), POLLIN, 0};

@@ -10,8 +10,8 @@
 // tells an interface that went down or away); receive() returns false on timeout.
 #pragma once
 
+#include "base/fd.hpp"
 #include "hal/can/can_frame.hpp"
-#include "hal/fd.hpp"
 
 #include <cstdint>
 #include <string>
@@ -27,7 +27,7 @@ struct CanFilterId {
 class CanSocket {
  public:
   CanSocket(const std::string& ifname, const std::vector<CanFilterId>& ids);
-  CanSocket(Fd fd, std::string name);  // an already connected fd (tests)
+  CanSocket(gfimu::Fd fd, std::string name);  // an already connected fd (tests)
   virtual ~CanSocket() = default;
   CanSocket(const CanSocket&) = delete;
   CanSocket& operator=(const CanSocket&) = delete;
@@ -40,7 +40,7 @@ class CanSocket {
 
  private:
   std::string name_;
-  Fd fd_;
+  gfimu::Fd fd_;
   bool timestamps_ = false;
 };
 

@@ -19,7 +19,7 @@
 namespace hal {
 
 struct CanChannel {
-  int channel = 0;    // sensor index in model order
+  int channel = 0;  // sensor index in model order
   double sign = 1.0;
   CanSignal signal;
 };
@@ -32,9 +32,9 @@ struct CanNode {
 };
 
 struct Epoch {
-  std::int64_t t_ns = 0;          // receive time of the epoch's first frame
-  std::uint64_t counter = 0;      // the SYNC counter, when counters are used
-  std::vector<double> y;          // one per channel
+  std::int64_t t_ns = 0;      // receive time of the epoch's first frame
+  std::uint64_t counter = 0;  // the SYNC counter, when counters are used
+  std::vector<double> y;      // one per channel
 };
 
 class EpochAssembler {

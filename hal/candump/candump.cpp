@@ -61,7 +61,7 @@ CandumpRecord parse_candump_line(std::string_view s, const std::string& where, s
   if (id.size() == 8) {
     f.error = (v & kErrFlag) != 0;
     f.extended = !f.error;
-    f.id = v & (f.error ? 0x1FFFFFFFu : 0x1FFFFFFFu);
+    f.id = v & 0x1FFFFFFFu;  // CAN_EFF_MASK, which is also CAN_ERR_MASK
   } else {
     if (v > 0x7FF) fail(where, ln, "standard id above 0x7FF");
     f.id = v;
@@ -195,8 +195,8 @@ NextResult CandumpBackend::next(Sample& out, std::stop_token stop) {
 }
 
 std::vector<std::pair<std::string, std::uint64_t>> CandumpBackend::counters() const {
-  return {{"dropped_epochs", dropped_.load()}, {"missing_nodes", missing_.load()},
-          {"unknown_frames", unknown_.load()}, {"error_frames", error_frames_.load()},
+  return {{"dropped_epochs", dropped_.load()},    {"missing_nodes", missing_.load()},
+          {"unknown_frames", unknown_.load()},    {"error_frames", error_frames_.load()},
           {"skipped_gaps", skipped_gaps_.load()}, {"backward_steps", backward_steps_.load()}};
 }
 

@@ -71,9 +71,9 @@ class CandumpBackend final : public Backend {
   bool have_first_ = false;
   double t0_ = 0, t_offset_ = 0, t_last_ = 0, t_first_ = 0;
   std::int64_t wall0_ns_ = 0;
-  double t_prev_ = 0;                 // t of the previous epoch delivered
-  std::uint64_t pass_epochs_ = 0;     // epochs delivered in this pass of the file
-  std::uint64_t pass_frames_ = 0;     // frames (data and error) parsed in this pass
+  double t_prev_ = 0;              // t of the previous epoch delivered
+  std::uint64_t pass_epochs_ = 0;  // epochs delivered in this pass of the file
+  std::uint64_t pass_frames_ = 0;  // frames (data and error) parsed in this pass
   std::atomic<std::uint64_t> dropped_{0}, missing_{0}, unknown_{0}, error_frames_{0}, skipped_gaps_{0},
       backward_steps_{0};
   LogLimiter gap_log_{3, 10'000'000'000};

@@ -23,7 +23,8 @@ std::string left_out_note(LogLimiter& l) {
 }
 }  // namespace
 
-ChipBackend::ChipBackend(std::vector<ChipNode> nodes, ChipBackendOptions opt) : nodes_(std::move(nodes)), opt_(std::move(opt)) {
+ChipBackend::ChipBackend(std::vector<ChipNode> nodes, ChipBackendOptions opt)
+    : nodes_(std::move(nodes)), opt_(std::move(opt)) {
   if (nodes_.empty()) throw BackendError(opt_.type + ": no nodes configured");
   for (auto& n : nodes_) n.chip->configure();
 }
@@ -92,9 +93,10 @@ bool ChipBackend::wait_trigger(std::int64_t& t_ns, std::uint32_t& status, const 
       polling_flag_.store(true, std::memory_order_relaxed);
       counters_.drdy_timeouts.fetch_add(1, std::memory_order_relaxed);
       if (drdy_log_.allow(mono_ns())) {
-        spdlog::warn("{}: data-ready line {} silent for {} s; re-checking the chips and polling at {} Hz until its edges "
-                     "return{}",
-                     name(), opt_.data_ready->name(), opt_.drdy_timeout_s, opt_.rate_hz, left_out_note(drdy_log_));
+        spdlog::warn(
+            "{}: data-ready line {} silent for {} s; re-checking the chips and polling at {} Hz until its edges "
+            "return{}",
+            name(), opt_.data_ready->name(), opt_.drdy_timeout_s, opt_.rate_hz, left_out_note(drdy_log_));
       }
       next_check_ns_ = 0;
       next_due_ns_ = mono_ns() + static_cast<std::int64_t>(1e9 / opt_.rate_hz);
@@ -190,7 +192,8 @@ NextResult ChipBackend::next(Sample& out, std::stop_token stop) {
       continue;
     }
     if (fail_run_ > 0) {
-      if (fail_run_ >= kBackoffAfter) spdlog::info("{}: bus reads succeed again after {} failed epochs", name(), fail_run_);
+      if (fail_run_ >= kBackoffAfter)
+        spdlog::info("{}: bus reads succeed again after {} failed epochs", name(), fail_run_);
       counters_.recoveries.fetch_add(1, std::memory_order_relaxed);
       fail_run_ = 0;
       backoff_ns_ = 0;

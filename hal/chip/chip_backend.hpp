@@ -40,9 +40,9 @@ struct ChipNode {
 };
 
 struct ChipBackendOptions {
-  std::string type;             // "spi" or "i2c", for name()
-  double rate_hz = 1000;        // sample rate without a data-ready line (and while it is silent)
-  double recheck_s = 1.0;       // configuration re-check interval
+  std::string type;                           // "spi" or "i2c", for name()
+  double rate_hz = 1000;                      // sample rate without a data-ready line (and while it is silent)
+  double recheck_s = 1.0;                     // configuration re-check interval
   std::unique_ptr<DataReadyLine> data_ready;  // optional
   double drdy_timeout_s = 0.5;  // a data-ready line silent this long falls back to the timer (backend.timeout)
   std::size_t channels = 0;
@@ -50,13 +50,13 @@ struct ChipBackendOptions {
 
 struct BackendCounters {
   std::atomic<std::uint64_t> epochs{0};
-  std::atomic<std::uint64_t> dropped{0};          // epochs lost to a failed chip read
-  std::atomic<std::uint64_t> reconfigured{0};     // chips found reset and reconfigured
-  std::atomic<std::uint64_t> missed_edges{0};     // data-ready edges (or timer ticks) missed while busy
-  std::atomic<std::uint64_t> bus_errors{0};       // failed transfers (EIO, NACK, SPI error)
-  std::atomic<std::uint64_t> backoffs{0};         // pauses after consecutive failed epochs
-  std::atomic<std::uint64_t> recoveries{0};       // good epochs after a run of failures
-  std::atomic<std::uint64_t> drdy_timeouts{0};    // data-ready line silent for drdy_timeout: timer fallback
+  std::atomic<std::uint64_t> dropped{0};        // epochs lost to a failed chip read
+  std::atomic<std::uint64_t> reconfigured{0};   // chips found reset and reconfigured
+  std::atomic<std::uint64_t> missed_edges{0};   // data-ready edges (or timer ticks) missed while busy
+  std::atomic<std::uint64_t> bus_errors{0};     // failed transfers (EIO, NACK, SPI error)
+  std::atomic<std::uint64_t> backoffs{0};       // pauses after consecutive failed epochs
+  std::atomic<std::uint64_t> recoveries{0};     // good epochs after a run of failures
+  std::atomic<std::uint64_t> drdy_timeouts{0};  // data-ready line silent for drdy_timeout: timer fallback
 };
 
 // After kBackoffAfter consecutive failed epochs the backend pauses before the next read,
@@ -90,12 +90,12 @@ class ChipBackend final : public Backend {
   std::uint64_t seq_ = 0;
   std::int64_t next_due_ns_ = 0;
   std::int64_t next_check_ns_ = 0;
-  int fail_run_ = 0;              // consecutive failed epochs
-  std::int64_t backoff_ns_ = 0;   // current pause, 0 while reads succeed
-  std::uint64_t timer_missed_ = 0;   // timer ticks skipped (missed_edges = these + the line's)
-  std::int64_t last_edge_ns_ = 0;    // when the last data-ready edge was taken (monotonic)
-  bool polling_ = false;             // the data-ready line is silent: polling by timer
-  std::atomic<bool> polling_flag_{false};  // polling_, for degraded() on other threads
+  int fail_run_ = 0;                         // consecutive failed epochs
+  std::int64_t backoff_ns_ = 0;              // current pause, 0 while reads succeed
+  std::uint64_t timer_missed_ = 0;           // timer ticks skipped (missed_edges = these + the line's)
+  std::int64_t last_edge_ns_ = 0;            // when the last data-ready edge was taken (monotonic)
+  bool polling_ = false;                     // the data-ready line is silent: polling by timer
+  std::atomic<bool> polling_flag_{false};    // polling_, for degraded() on other threads
   LogLimiter check_log_{3, 10'000'000'000};  // failed ID checks: 3 lines, then one per 10 s
   LogLimiter drdy_log_{4, 10'000'000'000};   // a flapping data-ready line: its transitions
 };

@@ -36,12 +36,12 @@ Adxl355::Adxl355(std::unique_ptr<Device> dev, const Adxl355Config& cfg) : dev_(s
   odr_code_ = std::clamp(odr_code_, 0, 10);
   // Configuration table, written at start and re-checked while running (PX4 style).
   table_ = {
-      {Reg::kFilter, static_cast<std::uint8_t>(odr_code_)},  // no high-pass, ODR_LPF
+      {Reg::kFilter, static_cast<std::uint8_t>(odr_code_)},    // no high-pass, ODR_LPF
       {Reg::kRange, static_cast<std::uint8_t>(0x80 | range)},  // I2C high speed, INT active high
       {Reg::kFifoSamples, 0x60},                               // reset value
       {Reg::kIntMap, 0x00},
-      {Reg::kSync, 0x00},                                      // internal clock, DRDY output
-      {Reg::kPowerCtl, kPowerTempOff},                          // measurement mode, temperature off
+      {Reg::kSync, 0x00},               // internal clock, DRDY output
+      {Reg::kPowerCtl, kPowerTempOff},  // measurement mode, temperature off
   };
 }
 

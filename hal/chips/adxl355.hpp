@@ -17,9 +17,9 @@
 namespace hal {
 
 struct Adxl355Config {
-  int range_g = 2;        // 2, 4 or 8
-  double odr_hz = 1000;   // rounded to the nearest 4000 / 2^k
-  bool fifo = false;      // read samples through FIFO_DATA instead of XDATA
+  int range_g = 2;       // 2, 4 or 8
+  double odr_hz = 1000;  // rounded to the nearest 4000 / 2^k
+  bool fifo = false;     // read samples through FIFO_DATA instead of XDATA
 };
 
 class Adxl355 {

@@ -6,26 +6,26 @@
 namespace hal::adxl355 {
 
 enum class Reg : std::uint8_t {
-  kDevIdAd = 0x00,     // 0xAD
-  kDevIdMst = 0x01,    // 0x1D
-  kPartId = 0x02,      // 0xED
+  kDevIdAd = 0x00,   // 0xAD
+  kDevIdMst = 0x01,  // 0x1D
+  kPartId = 0x02,    // 0xED
   kRevId = 0x03,
   kStatus = 0x04,
   kFifoEntries = 0x05,
   kTemp2 = 0x06,
   kTemp1 = 0x07,
-  kXData3 = 0x08,      // XDATA3..ZDATA1: 0x08-0x10, 20-bit two's complement, left-justified
+  kXData3 = 0x08,  // XDATA3..ZDATA1: 0x08-0x10, 20-bit two's complement, left-justified
   kFifoData = 0x11,
   kOffsetXH = 0x1E,
   kActEnable = 0x24,
-  kFilter = 0x28,      // HPF_CORNER[6:4], ODR_LPF[3:0]
+  kFilter = 0x28,  // HPF_CORNER[6:4], ODR_LPF[3:0]
   kFifoSamples = 0x29,
   kIntMap = 0x2A,
   kSync = 0x2B,
-  kRange = 0x2C,       // I2C_HS[7], INT_POL[6], RANGE[1:0]
-  kPowerCtl = 0x2D,    // DRDY_OFF[2], TEMP_OFF[1], STANDBY[0]
+  kRange = 0x2C,     // I2C_HS[7], INT_POL[6], RANGE[1:0]
+  kPowerCtl = 0x2D,  // DRDY_OFF[2], TEMP_OFF[1], STANDBY[0]
   kSelfTest = 0x2E,
-  kReset = 0x2F,       // write 0x52 for a software reset
+  kReset = 0x2F,  // write 0x52 for a software reset
 };
 
 inline constexpr std::uint8_t kDevIdAdValue = 0xAD;

@@ -11,6 +11,8 @@
 
 namespace hal {
 
+using gfimu::throw_errno;
+
 namespace {
 std::string hex(unsigned v) {
   char b[8];
@@ -28,8 +30,7 @@ int smbus_access(int fd, char rw, std::uint8_t cmd, int size, i2c_smbus_data* da
 }
 }  // namespace
 
-I2cDevice::I2cDevice(const std::string& bus, std::uint16_t address)
-    : name_(bus + "@" + hex(address)), addr_(address) {
+I2cDevice::I2cDevice(const std::string& bus, std::uint16_t address) : name_(bus + "@" + hex(address)), addr_(address) {
   fd_.reset(::open(bus.c_str(), O_RDWR | O_CLOEXEC));
   if (!fd_) throw_errno(bus + ": cannot open i2c-dev");
   unsigned long funcs = 0;

@@ -5,8 +5,8 @@
 // failing that, to SMBus byte reads.
 #pragma once
 
+#include "base/fd.hpp"
 #include "hal/device.hpp"
-#include "hal/fd.hpp"
 
 #include <cstdint>
 #include <string>
@@ -27,7 +27,7 @@ class I2cDevice final : public Device {
  private:
   std::string name_;
   std::uint16_t addr_;
-  Fd fd_;
+  gfimu::Fd fd_;
   bool plain_i2c_ = false;
   bool smbus_block_ = false;
 };

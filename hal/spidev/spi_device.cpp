@@ -10,6 +10,8 @@
 
 namespace hal {
 
+using gfimu::throw_errno;
+
 SpiDevice::SpiDevice(std::string path, SpiOptions opt) : path_(std::move(path)), opt_(opt) {
   fd_.reset(::open(path_.c_str(), O_RDWR | O_CLOEXEC));
   if (!fd_) throw_errno(path_ + ": cannot open spidev");

@@ -4,8 +4,8 @@
 // protocol"): the command byte is reg << 1 | R/W, with R/W = 1 for a read.
 #pragma once
 
+#include "base/fd.hpp"
 #include "hal/device.hpp"
-#include "hal/fd.hpp"
 
 #include <cstdint>
 #include <string>
@@ -14,10 +14,10 @@
 namespace hal {
 
 struct SpiOptions {
-  std::uint8_t mode = 0;          // SPI_MODE_0..3 (ADXL355: mode 0)
+  std::uint8_t mode = 0;  // SPI_MODE_0..3 (ADXL355: mode 0)
   std::uint32_t speed_hz = 1000000;
   std::uint8_t bits = 8;
-  std::uint8_t reg_shift = 1;     // command byte = reg << reg_shift | (read ? read_flag : 0)
+  std::uint8_t reg_shift = 1;  // command byte = reg << reg_shift | (read ? read_flag : 0)
   std::uint8_t read_flag = 0x01;
 };
 
@@ -37,7 +37,7 @@ class SpiDevice final : public Device {
 
   std::string path_;
   SpiOptions opt_;
-  Fd fd_;
+  gfimu::Fd fd_;
   std::vector<std::uint8_t> tx_, rx_;  // reused buffers: no allocation per read
 };
 

@@ -1,8 +1,11 @@
 # The daemon pipeline (queue, estimation thread, state board, recorder), the socket
-# server and protocol, and the gfimud / gfimuctl executables (thin mains).
+# server and protocol, the backend factory (config -> hal backend, and the replay of the
+# core log format), and the gfimud / gfimuctl executables (thin mains).
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 
 add_library(gfimu_daemon
+  backend_factory.cpp
+  replay_backend.cpp
   protocol.cpp
   engine.cpp
   reload.cpp

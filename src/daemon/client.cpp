@@ -13,10 +13,11 @@
 #include <cstring>
 #include <ctime>
 #include <iterator>
+#include <utility>
 
 namespace gfimu::daemon {
 
-Client::Client(const std::string& socket_path) : path_(socket_path) {
+Client::Client(std::string socket_path) : path_(std::move(socket_path)) {
   sockaddr_un addr{};
   addr.sun_family = AF_UNIX;
   if (path_.size() >= sizeof addr.sun_path) throw ClientError("socket path '" + path_ + "' is too long");
@@ -26,8 +27,8 @@ Client::Client(const std::string& socket_path) : path_(socket_path) {
   if (::connect(fd_.get(), reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0) {
     const int e = errno;
     std::string hint = (e == ENOENT || e == ECONNREFUSED) ? " (is gfimud running?)"
-                       : e == EACCES                     ? " (is this user in the socket's group?)"
-                                                         : "";
+                       : e == EACCES                      ? " (is this user in the socket's group?)"
+                                                          : "";
     throw ClientError("cannot connect to " + path_ + ": " + std::strerror(e) + hint);
   }
 }
@@ -146,8 +147,8 @@ std::string_view raw_member(std::string_view line, std::string_view key) {
 }  // namespace
 
 namespace {
-constexpr const char* kStateKeys[] = {"t", "seq", "a", "w", "dw", "a_std", "w_std", "dw_std", "flag_bits",
-                                      "sign_conf", "q", "rpy", "yaw_std", "nis"};
+constexpr const char* kStateKeys[] = {"t",      "seq",       "a",         "w", "dw",  "a_std",   "w_std",
+                                      "dw_std", "flag_bits", "sign_conf", "q", "rpy", "yaw_std", "nis"};
 constexpr const char* kSmoothedKeys[] = {"seq", "t", "a", "w", "dw", "a_std", "w_std", "dw_std"};
 // The smoothed columns: s_seq, then s_ before each of the estimate's t..sd_dwz.
 const std::size_t kSmoothedFields =
@@ -156,10 +157,10 @@ const std::size_t kSmoothedFields =
 // The "smoothed" object of a STATE line ("" when it is null or absent). It is the last
 // member, so everything from its opening brace on belongs to it.
 std::string_view smoothed_member(std::string_view line) {
-  constexpr std::string_view pat = "\"smoothed\":";
-  const auto p = line.find(pat);
-  if (p == std::string_view::npos || p + pat.size() >= line.size() || line[p + pat.size()] != '{') return {};
-  return line.substr(p + pat.size());
+  constexpr std::string_view kMember = "\"smoothed\":";
+  const auto p = line.find(kMember);
+  if (p == std::string_view::npos || p + kMember.size() >= line.size() || line[p + kMember.size()] != '{') return {};
+  return line.substr(p + kMember.size());
 }
 
 bool append_members(std::string_view obj, const char* const* keys, std::size_t n, std::string& row) {
@@ -284,8 +285,8 @@ ShmWatcher::Take ShmWatcher::take(PublishedState& out) {
         if (busy_since_ns_ == 0) busy_since_ns_ = now;
         if (now - busy_since_ns_ > std::int64_t{kShmStuckMs} * 1'000'000) {
           throw ClientError("the state ring from " + client_.path() + " has been stuck in the middle of a write for " +
-                            std::to_string((now - busy_since_ns_) / 1'000'000) +
-                            " ms (state " + std::to_string(next_) + "): gfimud died or hung while publishing");
+                            std::to_string((now - busy_since_ns_) / 1'000'000) + " ms (state " + std::to_string(next_) +
+                            "): gfimud died or hung while publishing");
         }
         return Take::kBusy;
       }

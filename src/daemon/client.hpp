@@ -4,7 +4,7 @@
 // user ("cannot connect to PATH: ... (is gfimud running?)").
 #pragma once
 
-#include "daemon/fd.hpp"
+#include "base/fd.hpp"
 #include "daemon/protocol.hpp"
 #include "daemon/published.hpp"
 #include "daemon/shm.hpp"
@@ -27,7 +27,7 @@ class ClientError : public std::runtime_error {
 
 class Client {
  public:
-  explicit Client(const std::string& socket_path);
+  explicit Client(std::string socket_path);
   void send_line(std::string_view line);
   // The next line without its newline; nullopt on timeout (timeout_ms < 0: wait forever).
   // Throws ClientError when the daemon closes the connection.

@@ -1,12 +1,12 @@
 #include "daemon/daemon.hpp"
 
+#include "daemon/backend_factory.hpp"
 #include "daemon/engine.hpp"
 #include "daemon/pipeline.hpp"
 #include "daemon/protocol.hpp"
 #include "daemon/recorder.hpp"
 #include "daemon/reload.hpp"
 #include "daemon/server.hpp"
-#include "hal/factory.hpp"
 #include "io/config.hpp"
 
 #include <signal.h>
@@ -48,31 +48,10 @@ void setup_logging(const std::string& level) {
 
 namespace {
 
-void append_kv(std::string& out, const char* key, std::uint64_t v) {
-  out += ",\"";
-  out += key;
-  out += "\":";
-  out += std::to_string(v);
-}
-
-void append_kv(std::string& out, const char* key, std::string_view v, std::size_t max_bytes = SIZE_MAX) {
-  out += ",\"";
-  out += key;
-  out += "\":";
-  append_json_string(out, v, max_bytes);
-}
-
 std::string join(const std::vector<std::string>& v) {
   std::string out;
   for (const auto& s : v) out += (out.empty() ? "" : ", ") + s;
   return out;
-}
-
-void append_kd(std::string& out, const char* key, double v) {
-  out += ",\"";
-  out += key;
-  out += "\":";
-  append_json_number(out, v);
 }
 
 class Daemon {
@@ -89,10 +68,11 @@ class Daemon {
                  engine->hash);
     names_ = sensor_names(cfg_);
     if (::geteuid() == 0) {
-      spdlog::warn("running as root: gfimud needs no privileges beyond its devices and socket; run it as an "
-                   "unprivileged user (the systemd unit uses User=gfimu)");
+      spdlog::warn(
+          "running as root: gfimud needs no privileges beyond its devices and socket; run it as an "
+          "unprivileged user (the systemd unit uses User=gfimu)");
     }
-    auto backend = hal::make_backend(cfg_);
+    auto backend = make_backend(cfg_);
     spdlog::info("backend: {} {} (speed {}, loop {})", backend->name(), backend->source(), cfg_.backend.speed,
                  cfg_.backend.loop);
 
@@ -119,16 +99,16 @@ class Daemon {
     pipeline_ = std::make_unique<Pipeline>(std::move(backend), std::move(engine), po, recorder_.get());
 
     Server::Hooks hooks;
-    hooks.status = [this](std::string& out) { format_status(out); };
-    hooks.config = [this](std::string& out) { format_config(out); };
+    hooks.status = [this](std::string& out) { format_status(out, status_report()); };
+    hooks.config = [this](std::string& out) { format_config(out, *pipeline_->active(), cfg_.backend); };
     hooks.reload = [this] { reload(); };
     hooks.tick = [this] { tick(); };
     hooks.want_states = [this](bool on) { pipeline_->want_socket_states(on); };
     ShmExport shm;
     shm.shm = &pipeline_->shm();
     shm.wakeups = &pipeline_->shm_wakeups();
-    server_ = std::make_unique<Server>(*listener_, cfg_.socket.max_clients, pipeline_->states(),
-                                       pipeline_->notify_fd(), std::move(hooks), release(), std::move(shm));
+    server_ = std::make_unique<Server>(*listener_, cfg_.socket.max_clients, pipeline_->states(), pipeline_->notify_fd(),
+                                       std::move(hooks), release(), std::move(shm));
     std::uint64_t wd_usec = 0;
     if (sd_watchdog_enabled(0, &wd_usec) > 0) watchdog_ns_ = static_cast<std::int64_t>(wd_usec) * 1000;
 
@@ -152,8 +132,8 @@ class Daemon {
   }
 
   // Turns counter increments of the estimator into events (and log lines).
-  void health_events(const HealthSnapshot& h) {
-    const HealthSnapshot& o = last_health_;
+  void health_events(const EstimatorHealth& h) {
+    const EstimatorHealth& o = last_health_;
     auto count = [&](std::uint64_t now, std::uint64_t before, const char* what) {
       if (now > before) event(std::string(what) + " (" + std::to_string(now - before) + ")");
     };
@@ -166,26 +146,16 @@ class Daemon {
       count(h.divergences, o.divergences, "diverged: NIS test failed, filter re-initialised");
     }
     if (h.faulty_mask != o.faulty_mask || h.excluded_mask != o.excluded_mask) {
-      const std::string now = sensor_list(h.faulty_mask);
-      spdlog::warn("sensor health: faulty [{}], excluded [{}]", now, sensor_list(h.excluded_mask));
-      event("sensors faulty: [" + now + "], excluded: [" + sensor_list(h.excluded_mask) + "]");
+      const std::string now = sensor_list(names_, h.faulty_mask);
+      spdlog::warn("sensor health: faulty [{}], excluded [{}]", now, sensor_list(names_, h.excluded_mask));
+      event("sensors faulty: [" + now + "], excluded: [" + sensor_list(names_, h.excluded_mask) + "]");
     }
     last_health_ = h;
   }
 
-  std::string sensor_list(std::uint64_t mask) const {
-    std::string out;
-    for (std::size_t i = 0; i < names_.size() && i < static_cast<std::size_t>(kMaxSensors); ++i) {
-      if (!((mask >> i) & 1u)) continue;
-      if (!out.empty()) out += ',';
-      out += names_[i];
-    }
-    return out;
-  }
-
   void tick() {
     pipeline_->reap();
-    const HealthSnapshot h = pipeline_->health();
+    const EstimatorHealth h = pipeline_->health().filter;
     const BackendState bs = pipeline_->backend_state();
     health_events(h);
     if (!ready_ && h.samples > 0) {
@@ -197,7 +167,8 @@ class Daemon {
       if (bs == BackendState::kEnded) spdlog::info("backend ended (end of {})", pipeline_->backend().source());
       if (bs == BackendState::kError) spdlog::error("backend failed: {}", pipeline_->backend_error());
       if (bs == BackendState::kStalled) spdlog::warn("backend stalled: no sample for {} s", cfg_.backend.timeout);
-      if (bs == BackendState::kRunning && last_backend_state_ == BackendState::kStalled) spdlog::info("backend resumed");
+      if (bs == BackendState::kRunning && last_backend_state_ == BackendState::kStalled)
+        spdlog::info("backend resumed");
       event(std::string("backend ") + backend_state_name(bs));
       const std::string st = std::string("STATUS=backend ") + backend_state_name(bs);
       sd_notify(0, st.c_str());
@@ -219,8 +190,10 @@ class Daemon {
       if (rs.disk_full_events > recording_suspensions_seen_) {
         recording_suspensions_seen_ = rs.disk_full_events;
         recording_suspended_ = true;
-        spdlog::warn("recording suspended: {}; rows are dropped and counted, and written again once there is space "
-                     "(estimation continues)", rs.error.empty() ? "disk full" : rs.error);
+        spdlog::warn(
+            "recording suspended: {}; rows are dropped and counted, and written again once there is space "
+            "(estimation continues)",
+            rs.error.empty() ? "disk full" : rs.error);
         event("recording suspended: " + (rs.error.empty() ? std::string("disk full") : rs.error));
       }
       if (recording_suspended_ && rs.state == RecorderStatus::State::kRecording) {
@@ -275,207 +248,39 @@ class Daemon {
     sd_notify(0, "READY=1");
   }
 
-  // STATUS, always valid JSON and at most kMaxStatusBytes: every text it echoes from an
-  // input (error messages quoting a log or a config, paths, names) is escaped and cut at
-  // kMaxEchoBytes; should the whole still be too long, it goes again without the events
-  // and with texts cut shorter, and as a last resort as its counters alone.
-  void format_status(std::string& out) const {
-    const std::size_t start = out.size();
-    format_status(out, kMaxEchoBytes, true);
-    if (out.size() - start <= kMaxStatusBytes) return;
-    out.resize(start);
-    format_status(out, 32, false);
-    if (out.size() - start <= kMaxStatusBytes) return;
-    out.resize(start);
-    const HealthSnapshot h = pipeline_->health();
-    out += "{\"class\":\"STATUS\"";
-    append_kv(out, "release", release());
-    append_kv(out, "samples", h.samples);
-    append_kv(out, "dropped", pipeline_->dropped());
-    append_kv(out, "backend_state", backend_state_name(pipeline_->backend_state()));
-    out += ",\"shortened\":true";
-    out += ready_ ? ",\"ready\":true}\n" : ",\"ready\":false}\n";
-  }
-
-  // tm: the bound of each echoed text; with_events: the events list (else only its count).
-  void format_status(std::string& out, std::size_t tm, bool with_events) const {
-    const HealthSnapshot h = pipeline_->health();
-    const Engine* e = pipeline_->active();
-    const ServerStats& ss = server_->stats();
-    out += "{\"class\":\"STATUS\"";
-    append_kv(out, "release", release());
-    append_kd(out, "uptime", static_cast<double>(monotonic_ns() - start_ns_) * 1e-9);
-    append_kv(out, "samples", h.samples);
-    append_kv(out, "dropped", pipeline_->dropped());
-    append_kv(out, "backend", pipeline_->backend().name(), tm);
+  StatusReport status_report() const {
+    StatusReport r;
+    r.release = release();
+    r.uptime = static_cast<double>(monotonic_ns() - start_ns_) * 1e-9;
+    r.ready = ready_;
+    r.health = pipeline_->health();
+    r.dropped = pipeline_->dropped();
+    const hal::Backend& b = pipeline_->backend();
     const BackendState bs = pipeline_->backend_state();
-    append_kv(out, "backend_state", backend_state_name(bs));
-    // degraded: states are not live (backend stalled or failed) or a sensor is faulty.
-    std::string why;
-    if (bs == BackendState::kStalled || bs == BackendState::kError) why += std::string("backend ") + backend_state_name(bs);
-    if (h.faulty_mask) why += (why.empty() ? "" : "; ") + std::string("faulty sensors ") + sensor_list(h.faulty_mask);
-    // A backend in a fallback mode (data-ready line silent, CAN link lost) says why.
-    if (const std::string r = pipeline_->backend().degraded(); !r.empty()) why += (why.empty() ? "" : "; ") + r;
-    append_kv(out, "health", !ready_ ? "starting" : why.empty() ? "ok" : "degraded", tm);
-    if (!why.empty()) append_kv(out, "health_reason", why, tm);
-    append_kv(out, "backend_source", pipeline_->backend().source(), tm);
-    append_kv(out, "backend_delivered", pipeline_->delivered());
-    if (const std::string err = pipeline_->backend_error(); !err.empty()) append_kv(out, "backend_error", err, tm);
-    // Backend counters: dropped epochs, reconfigured chips, CAN error frames and bus-off ...
-    out += ",\"backend_counters\":{";
-    bool first = true;
-    for (const auto& [name, value] : pipeline_->backend().counters()) {
-      if (!first) out += ',';
-      first = false;
-      append_json_string(out, name);
-      out += ':' + std::to_string(value);
+    r.backend = b.name();
+    r.backend_state = backend_state_name(bs);
+    r.backend_source = b.source();
+    r.backend_down = bs == BackendState::kStalled || bs == BackendState::kError;
+    r.backend_degraded = b.degraded();
+    r.backend_error = pipeline_->backend_error();
+    r.backend_delivered = pipeline_->delivered();
+    r.backend_counters = b.counters();
+    r.sensors = names_;
+    r.events = events_;
+    r.events_total = events_total_;
+    if (const Engine* e = pipeline_->active()) {
+      r.calibration_file = e->file;
+      r.calibration_hash = e->hash;
+      r.from_calibration = e->model.from_calibration();
+      r.generation = e->generation;
     }
-    out += '}';
-    out += ",\"filter\":{\"resets\":" + std::to_string(h.resets) +
-           ",\"cholesky_recoveries\":" + std::to_string(h.cholesky_recoveries) +
-           ",\"time_faults\":" + std::to_string(h.time_faults) + ",\"gaps\":" + std::to_string(h.gaps) +
-           ",\"invalid_samples\":" + std::to_string(h.invalid_samples) +
-           ",\"out_of_range\":" + std::to_string(h.out_of_range) +
-           ",\"divergences\":" + std::to_string(h.divergences) +
-           ",\"sensor_faults\":" + std::to_string(h.sensor_faults) +
-           ",\"sensor_recoveries\":" + std::to_string(h.sensor_recoveries) +
-           ",\"stale_published\":" + std::to_string(h.stale_published) +
-           ",\"nonfinite_suppressed\":" + std::to_string(h.nonfinite_suppressed);
-    out += ",\"faulty_sensors\":[";
-    for (std::size_t i = 0, k = 0; i < names_.size() && i < static_cast<std::size_t>(kMaxSensors); ++i) {
-      if (!((h.faulty_mask >> i) & 1u)) continue;
-      if (k++) out += ',';
-      append_json_string(out, names_[i], tm);
-    }
-    out += "],\"excluded_sensors\":[";
-    for (std::size_t i = 0, k = 0; i < names_.size() && i < static_cast<std::size_t>(kMaxSensors); ++i) {
-      if (!((h.excluded_mask >> i) & 1u)) continue;
-      if (k++) out += ',';
-      append_json_string(out, names_[i], tm);
-    }
-    out += "]}";
-    append_kv(out, "events_total", events_total_);
-    out += ",\"events\":[";
-    for (std::size_t i = 0; with_events && i < events_.size(); ++i) {
-      out += i ? ",{\"uptime\":" : "{\"uptime\":";
-      append_json_number(out, events_[i].uptime);
-      append_kv(out, "event", events_[i].what, tm);
-      out += '}';
-    }
-    out += ']';
-    out += ",\"calibration\":{\"file\":";
-    append_json_string(out, e ? e->file : "", tm);
-    append_kv(out, "hash", e ? e->hash : "", tm);
-    append_kv(out, "source", e && e->model.from_calibration() ? "calibration" : "geometry", tm);
-    append_kv(out, "generation", e ? e->generation : 0);
-    append_kv(out, "reloads", reloads_);
-    append_kv(out, "reload_errors", reload_errors_);
-    if (!last_reload_error_.empty()) append_kv(out, "last_reload_error", last_reload_error_, tm);
-    // What the last applied reload changed in the file but could not apply (a restart does).
-    out += ",\"not_applied\":[";
-    for (std::size_t i = 0; i < not_applied_.size() && i < kMaxNotApplied; ++i) {
-      if (i) out += ',';
-      append_json_string(out, not_applied_[i], tm);
-    }
-    if (not_applied_.size() > kMaxNotApplied) {
-      out += ",\"... " + std::to_string(not_applied_.size() - kMaxNotApplied) + " more\"";
-    }
-    out += "]}";
-    append_kv(out, "clients", static_cast<std::uint64_t>(ss.clients));
-    out += ",\"client_stats\":{\"total\":" + std::to_string(ss.clients_total) +
-           ",\"rejected\":" + std::to_string(ss.clients_rejected) +
-           ",\"idle_closed\":" + std::to_string(ss.clients_idle_closed) +
-           ",\"accept_backoffs\":" + std::to_string(ss.accept_backoffs) +
-           ",\"overflowed\":" + std::to_string(ss.clients_overflowed) +
-           ",\"messages_dropped\":" + std::to_string(ss.messages_dropped) +
-           ",\"bad_requests\":" + std::to_string(ss.bad_requests) +
-           ",\"oversized_requests\":" + std::to_string(ss.oversized_requests) +
-           ",\"states_skipped\":" + std::to_string(ss.states_skipped) +
-           ",\"rate_limited\":" + std::to_string(ss.rate_limited) +
-           ",\"shm_handed\":" + std::to_string(ss.shm_handed) + "}";
-    out += ",\"recording\":{\"state\":";
-    if (!recorder_) {
-      out += "\"off\"}";
-    } else {
-      const RecorderStatus rs = recorder_->status();
-      out += rs.state == RecorderStatus::State::kRecording ? "\"recording\"" :
-             rs.state == RecorderStatus::State::kDiskFull  ? "\"disk_full\"" :
-             rs.state == RecorderStatus::State::kError     ? "\"error\"" :
-                                                            "\"stopped\"";
-      append_kv(out, "path", rs.path, tm);
-      append_kv(out, "samples", rs.samples);
-      append_kv(out, "bytes", rs.bytes);
-      append_kv(out, "rotations", rs.rotations);
-      append_kv(out, "dropped", rs.dropped);
-      append_kv(out, "disk_full_dropped", rs.disk_full_dropped);
-      append_kv(out, "disk_full_events", rs.disk_full_events);
-      if (!rs.error.empty()) append_kv(out, "error", rs.error, tm);
-      out += "}";
-    }
-    out += ready_ ? ",\"ready\":true}\n" : ",\"ready\":false}\n";
-  }
-
-  void format_config(std::string& out) const {
-    const Engine* e = pipeline_->active();
-    const Model& m = e->model;
-    out += "{\"class\":\"CONFIG\"";
-    append_kv(out, "file", e->file);
-    append_kv(out, "n", static_cast<std::uint64_t>(m.size()));
-    out += ",\"sensors\":[";
-    for (std::size_t i = 0; i < m.sensors().size(); ++i) {
-      const Sensor& s = m.sensors()[i];
-      if (i) out.push_back(',');
-      out += "{\"name\":";
-      append_json_string(out, s.name);
-      out += ",\"position\":[";
-      for (int k = 0; k < 3; ++k) {
-        if (k) out.push_back(',');
-        append_json_number(out, s.position(k));
-      }
-      out += "],\"axis\":[";
-      for (int k = 0; k < 3; ++k) {
-        if (k) out.push_back(',');
-        append_json_number(out, s.axis(k));
-      }
-      out += "]";
-      append_kd(out, "noise_std", s.noise_std);
-      append_kd(out, "offset", m.offset()(static_cast<Eigen::Index>(i)));
-      out += "}";
-    }
-    out += "],\"calibration\":{";
-    out += "\"source\":";
-    append_json_string(out, m.from_calibration() ? "calibration" : "geometry");
-    append_kv(out, "hash", e->hash);
-    append_kd(out, "condition_number", m.condition_number());
-    append_kv(out, "generation", e->generation);
-    out += ",\"A\":[";
-    for (Eigen::Index i = 0; i < m.A().rows(); ++i) {
-      if (i) out.push_back(',');
-      out.push_back('[');
-      for (Eigen::Index j = 0; j < m.A().cols(); ++j) {
-        if (j) out.push_back(',');
-        append_json_number(out, m.A()(i, j));
-      }
-      out.push_back(']');
-    }
-    out += "]}";
-    const FilterConfig& f = e->filter;
-    out += ",\"filter\":{\"alpha\":";
-    append_json_number(out, f.alpha);
-    append_kd(out, "beta", f.beta);
-    append_kd(out, "kappa", f.kappa);
-    append_kd(out, "q_a_B", f.q_a);
-    append_kd(out, "q_w", f.q_w);
-    append_kd(out, "q_dw", f.q_dw);
-    append_kd(out, "max_gap", f.max_gap);
-    append_kd(out, "settle_time", f.settle_time);
-    out += "},\"smoothing\":{\"lag\":";
-    append_json_number(out, e->smoothing_lag);
-    out += "},\"backend\":{\"type\":";
-    append_json_string(out, cfg_.backend.type);
-    append_kv(out, "file", cfg_.backend.file);
-    append_kd(out, "speed", cfg_.backend.speed);
-    out += cfg_.backend.loop ? ",\"loop\":true}}\n" : ",\"loop\":false}}\n";
+    r.reloads = reloads_;
+    r.reload_errors = reload_errors_;
+    r.last_reload_error = last_reload_error_;
+    r.not_applied = not_applied_;
+    r.clients = server_->stats();
+    if (recorder_) r.recording = recorder_->status();
+    return r;
   }
 
   DaemonOptions opt_;
@@ -497,17 +302,12 @@ class Daemon {
   std::uint64_t reloads_ = 0, reload_errors_ = 0;
   std::string last_reload_error_;
   std::vector<std::string> not_applied_;  // keys the last applied reload left as they were
-  static constexpr std::size_t kMaxNotApplied = 64;  // listed in STATUS; the log has them all
   std::uint64_t recording_suspensions_seen_ = 0;
   bool recording_suspended_ = false;
-  struct Event {
-    double uptime;
-    std::string what;
-  };
   static constexpr std::size_t kMaxEvents = 32;
-  std::deque<Event> events_;
+  std::deque<StatusEvent> events_;
   std::uint64_t events_total_ = 0;
-  HealthSnapshot last_health_;
+  EstimatorHealth last_health_;
 };
 
 }  // namespace

@@ -33,7 +33,8 @@ std::unique_ptr<Engine> make_engine(const Config& cfg, std::uint64_t generation)
   }
   if (cfg.smoothing.lag > 0.0) {
     e->smoothing_lag = cfg.smoothing.lag;
-    e->smoother = std::make_unique<FixedLagSmoother>(cfg.smoothing.lag, FixedLagSmoother::max_lag_for(cfg.smoothing.lag));
+    e->smoother =
+        std::make_unique<FixedLagSmoother>(cfg.smoothing.lag, FixedLagSmoother::max_lag_for(cfg.smoothing.lag));
     e->est->set_recording(true);
     e->backend_seq.resize(static_cast<std::size_t>(e->smoother->max_lag()) + 1);
   }

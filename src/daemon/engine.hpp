@@ -26,9 +26,9 @@ struct Engine {
   double smoothing_lag = 0.0;
   std::unique_ptr<FixedLagSmoother> smoother;
   std::vector<std::uint64_t> backend_seq;  // by estimator sample count mod max_lag + 1
-  std::string file;                // config file the calibration came from
-  std::string hash;                // calibration_hash(model)
-  std::uint64_t generation = 0;    // 1 for the first engine, +1 per successful reload
+  std::string file;                        // config file the calibration came from
+  std::string hash;                        // calibration_hash(model)
+  std::uint64_t generation = 0;            // 1 for the first engine, +1 per successful reload
 };
 
 // FNV-1a 64 over the IEEE-754 bytes of [A a_o], row by row (A's 12 entries then the

@@ -66,10 +66,7 @@ void publish_smoothed(Engine& e, std::uint64_t est_seq, std::uint64_t backend_se
 
 Pipeline::Pipeline(std::unique_ptr<hal::Backend> backend, std::unique_ptr<Engine> engine, PipelineOptions opt,
                    Recorder* recorder)
-    : backend_(std::move(backend)),
-      opt_(opt),
-      recorder_(recorder),
-      queue_(opt.queue_capacity) {
+    : backend_(std::move(backend)), opt_(opt), recorder_(recorder), queue_(opt.queue_capacity) {
   const int fd = ::eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
   if (fd < 0) throw_errno("eventfd");
   notify_.reset(fd);
@@ -211,8 +208,8 @@ void Pipeline::shm_notify_loop(std::stop_token stop) {
     shm_notifier_waiting_.store(1, std::memory_order_seq_cst);
     if (shm_publishes_.load(std::memory_order_seq_cst) == seen && !stop.stop_requested()) {
       // No timeout: stop() requests the stop and then wakes this unconditionally.
-      syscall(SYS_futex, reinterpret_cast<std::uint32_t*>(&shm_publishes_), FUTEX_WAIT_PRIVATE, seen, nullptr,
-              nullptr, 0);
+      syscall(SYS_futex, reinterpret_cast<std::uint32_t*>(&shm_publishes_), FUTEX_WAIT_PRIVATE, seen, nullptr, nullptr,
+              0);
     }
     shm_notifier_waiting_.store(0, std::memory_order_relaxed);
     const std::uint32_t now = shm_publishes_.load(std::memory_order_acquire);
@@ -291,7 +288,7 @@ void Pipeline::estimation_loop(std::stop_token stop) {
   PublishedState p;
   HealthSnapshot h;
   std::uint64_t index = 0;
-  EstimatorHealth base;
+  EstimatorHealth retired;  // the counters of the calibrations replaced so far
   bool stale = false;
   const auto stall_ns = static_cast<std::int64_t>(opt_.stall_timeout * 1e9);
   while (!stop.stop_requested()) {
@@ -301,16 +298,7 @@ void Pipeline::estimation_loop(std::stop_token stop) {
     if (pending_.load(std::memory_order_relaxed) && !retired_.load(std::memory_order_acquire)) {
       if (Engine* next = pending_.exchange(nullptr, std::memory_order_acq_rel)) {
         // Health counters stay cumulative across calibrations.
-        const EstimatorHealth& old = current_->est->health();
-        base.resets += old.resets;
-        base.cholesky_recoveries += old.cholesky_recoveries;
-        base.time_faults += old.time_faults;
-        base.gaps += old.gaps;
-        base.invalid_samples += old.invalid_samples;
-        base.out_of_range += old.out_of_range;
-        base.divergences += old.divergences;
-        base.sensor_faults += old.sensor_faults;
-        base.sensor_recoveries += old.sensor_recoveries;
+        retired += current_->est->health();
         // active_ moves first: once the control thread sees (and frees) the retired
         // engine, active() can no longer return it.
         Engine* old_engine = current_;
@@ -325,8 +313,7 @@ void Pipeline::estimation_loop(std::stop_token stop) {
       // A silent backend: republish the last state once, flagged invalid and stale.
       const int bs = backend_state_.load(std::memory_order_acquire);
       if (index > 0 && !stale && state_is_finite(p) && bs != static_cast<int>(BackendState::kEnded) &&
-          bs != static_cast<int>(BackendState::kStopped) && queue_.empty() &&
-          monotonic_ns() - p.rx_ns > stall_ns) {
+          bs != static_cast<int>(BackendState::kStopped) && queue_.empty() && monotonic_ns() - p.rx_ns > stall_ns) {
         stale = true;
         p.index = index++;
         p.flags |= kFlagInvalid | kFlagStale | kFlagDegraded;
@@ -349,7 +336,8 @@ void Pipeline::estimation_loop(std::stop_token stop) {
       p.sd[static_cast<std::size_t>(i)] = st.std(i);
     }
     p.flags = st.flags;
-    if ((st.flags & (kFlagRepaired | kFlagTimeFault | kFlagSensorFault | kFlagDiverged)) || (s.status & (hal::kSampleOverrun | hal::kSampleLooped | hal::kSampleNoDataReady | hal::kSampleGapSkipped))) {
+    if ((st.flags & (kFlagRepaired | kFlagTimeFault | kFlagSensorFault | kFlagDiverged)) ||
+        (s.status & (hal::kSampleOverrun | hal::kSampleLooped | hal::kSampleNoDataReady | hal::kSampleGapSkipped))) {
       p.flags |= kFlagDegraded;
     }
     p.nis = st.nis;
@@ -363,7 +351,6 @@ void Pipeline::estimation_loop(std::stop_token stop) {
     p.smoothed.valid = false;
     if (p.smoothing) publish_smoothed(*current_, st.seq, s.seq, p.smoothed);
     p.pub_ns = monotonic_ns();
-    const EstimatorHealth& eh = current_->est->health();
     // Never publish a non-finite state (the estimator promises finiteness; this is the
     // belt to its braces): count it instead.
     const bool ok = state_is_finite(p);
@@ -373,18 +360,8 @@ void Pipeline::estimation_loop(std::stop_token stop) {
     } else {
       ++nonfinite_;
     }
-    h.samples += 1;
-    h.resets = base.resets + eh.resets;
-    h.cholesky_recoveries = base.cholesky_recoveries + eh.cholesky_recoveries;
-    h.time_faults = base.time_faults + eh.time_faults;
-    h.gaps = base.gaps + eh.gaps;
-    h.invalid_samples = base.invalid_samples + eh.invalid_samples;
-    h.out_of_range = base.out_of_range + eh.out_of_range;
-    h.divergences = base.divergences + eh.divergences;
-    h.sensor_faults = base.sensor_faults + eh.sensor_faults;
-    h.sensor_recoveries = base.sensor_recoveries + eh.sensor_recoveries;
-    h.faulty_mask = eh.faulty_mask;
-    h.excluded_mask = eh.excluded_mask;
+    h.filter = retired;
+    h.filter += current_->est->health();
     h.nonfinite_suppressed = nonfinite_;
     h.engine_generation = current_->generation;
     health_.store(h);

@@ -17,8 +17,8 @@
 // backend faults while running are reported by backend_state()/backend_error().
 #pragma once
 
+#include "base/fd.hpp"
 #include "daemon/engine.hpp"
-#include "daemon/fd.hpp"
 #include "daemon/published.hpp"
 #include "daemon/recorder.hpp"
 #include "daemon/seqlock.hpp"
@@ -122,8 +122,8 @@ class Pipeline {
   std::atomic<std::uint64_t> delivered_{0}, dropped_{0}, heartbeat_{0};
   std::atomic<std::int64_t> last_rx_ns_{0};
   std::atomic<int> backend_state_{static_cast<int>(BackendState::kStarting)};
-  std::string backend_error_;  // written once before backend_state_ = kError (release)
-  std::uint64_t nonfinite_ = 0;   // estimation thread only
+  std::string backend_error_;    // written once before backend_state_ = kError (release)
+  std::uint64_t nonfinite_ = 0;  // estimation thread only
 
   std::jthread estimation_;
   std::jthread backend_thread_;

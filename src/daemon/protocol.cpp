@@ -1,8 +1,9 @@
 #include "daemon/protocol.hpp"
 
+#include "base/shortest.hpp"
+#include "daemon/engine.hpp"
 #include "estimation/estimator.hpp"
 #include "estimation/orientation.hpp"
-#include "io/log_csv.hpp"
 
 #include <algorithm>
 #include <charconv>
@@ -32,7 +33,7 @@ class FlatJson {
   template <typename F>
   std::string parse(F&& on_member) {
     ws();
-    if (!eat('{')) return "expected a JSON object such as {\"class\":\"POLL\"}";
+    if (!eat('{')) return R"(expected a JSON object such as {"class":"POLL"})";
     ws();
     if (eat('}')) return end();
     for (;;) {
@@ -58,7 +59,8 @@ class FlatJson {
     return pos_ == in_.size() ? std::string() : "trailing characters after the object";
   }
   void ws() {
-    while (pos_ < in_.size() && (in_[pos_] == ' ' || in_[pos_] == '\t' || in_[pos_] == '\r' || in_[pos_] == '\n')) ++pos_;
+    while (pos_ < in_.size() && (in_[pos_] == ' ' || in_[pos_] == '\t' || in_[pos_] == '\r' || in_[pos_] == '\n'))
+      ++pos_;
   }
   bool eat(char c) {
     if (pos_ < in_.size() && in_[pos_] == c) {
@@ -109,9 +111,7 @@ class FlatJson {
           out.push_back(static_cast<char>(code));
           break;
         }
-        default:
-          err_ = "bad escape in a string";
-          return false;
+        default: err_ = "bad escape in a string"; return false;
       }
     }
     err_ = "unterminated string";
@@ -142,7 +142,7 @@ class FlatJson {
       v.type = Value::Type::kNull;
       return true;
     }
-    // JSON numbers: from_chars accepts a superset minus the leading '+', which JSON
+    // JSON numbers: from_chars accepts a superset minus a leading '+', which JSON
     // forbids as well.
     const char* b = in_.data() + pos_;
     const char* e = in_.data() + in_.size();
@@ -189,7 +189,7 @@ Request parse_request(std::string_view line) {
     using K = Request::Kind;
     const bool watch = *cls == "WATCH";
     if ((enable || rate) && !watch) {
-      err = "\"enable\" and \"rate\" apply to WATCH only";
+      err = R"("enable" and "rate" apply to WATCH only)";
     } else if (*cls == "POLL") {
       req.kind = K::kPoll;
     } else if (watch) {
@@ -287,122 +287,316 @@ void append_json_string(std::string& out, std::string_view s, std::size_t max_by
   out.push_back('"');
 }
 
-void format_version(std::string& out, std::string_view release) {
-  out += "{\"class\":\"VERSION\",\"release\":";
-  append_json_string(out, release);
-  out += ",\"proto_major\":" + std::to_string(kProtoMajor) + ",\"proto_minor\":" + std::to_string(kProtoMinor) + "}\n";
-}
-
-void format_error(std::string& out, std::string_view message) {
-  out += "{\"class\":\"ERROR\",\"message\":";
-  append_json_string(out, message);
-  out += "}\n";
-}
-
-void format_watch_ack(std::string& out, bool enable, double rate) {
-  out += enable ? "{\"class\":\"WATCH\",\"enable\":true,\"rate\":" : "{\"class\":\"WATCH\",\"enable\":false,\"rate\":";
-  append_json_number(out, rate);
-  out += "}\n";
-}
-
-void format_shm(std::string& out, std::uint32_t layout, std::size_t bytes, std::size_t slots) {
-  out += "{\"class\":\"SHM\",\"layout\":" + std::to_string(layout) + ",\"bytes\":" + std::to_string(bytes) +
-         ",\"slots\":" + std::to_string(slots) + "}\n";
-}
-
 namespace {
-void append_vec3(std::string& out, const char* key, const std::array<double, 9>& v, int at) {
-  out += ",\"";
-  out += key;
-  out += "\":[";
-  for (int i = 0; i < 3; ++i) {
-    if (i) out.push_back(',');
-    append_json_number(out, v[static_cast<std::size_t>(at + i)]);
+
+// Writes one JSON value member by member: the separators, keys and nesting are here, every
+// number goes through append_json_number (null when not finite) and every text through
+// append_json_string (escaped, bounded). Keys given as const char* are the protocol's own
+// names and written as they are.
+class JsonWriter {
+ public:
+  explicit JsonWriter(std::string& out) : out_(out) {}
+
+  JsonWriter& object(const char* key = nullptr) { return open(key, '{'); }
+  JsonWriter& array(const char* key = nullptr) { return open(key, '['); }
+  JsonWriter& end_object() { return close('}'); }
+  JsonWriter& end_array() { return close(']'); }
+  // The end of a reply: one object, one line.
+  void end_line() {
+    close('}');
+    out_ += '\n';
   }
-  out.push_back(']');
-}
+
+  JsonWriter& number(const char* key, double v) {
+    member(key);
+    append_json_number(out_, v);
+    return *this;
+  }
+  JsonWriter& numbers(const char* key, const double* v, int n) {
+    array(key);
+    for (int i = 0; i < n; ++i) number(nullptr, v[i]);
+    return end_array();
+  }
+  JsonWriter& count(const char* key, std::uint64_t v) {
+    member(key);
+    char buf[24];
+    out_.append(buf, std::to_chars(buf, buf + sizeof buf, v).ptr);
+    return *this;
+  }
+  // A member whose name is data (a backend counter's): escaped like any text.
+  JsonWriter& count(std::string_view name, std::uint64_t v) {
+    member(nullptr);
+    append_json_string(out_, name);
+    out_ += ':';
+    first_ = true;  // the value follows its key without a separator
+    return count(nullptr, v);
+  }
+  JsonWriter& text(const char* key, std::string_view v, std::size_t max_bytes = SIZE_MAX) {
+    member(key);
+    append_json_string(out_, v, max_bytes);
+    return *this;
+  }
+  JsonWriter& boolean(const char* key, bool v) {
+    member(key);
+    out_ += v ? "true" : "false";
+    return *this;
+  }
+  JsonWriter& null(const char* key) {
+    member(key);
+    out_ += "null";
+    return *this;
+  }
+
+ private:
+  void member(const char* key) {
+    if (!first_) out_ += ',';
+    first_ = false;
+    if (key) {
+      out_ += '"';
+      out_ += key;
+      out_ += "\":";
+    }
+  }
+  JsonWriter& open(const char* key, char c) {
+    member(key);
+    out_ += c;
+    first_ = true;
+    return *this;
+  }
+  JsonWriter& close(char c) {
+    out_ += c;
+    first_ = false;
+    return *this;
+  }
+
+  std::string& out_;
+  bool first_ = true;  // no member yet in the innermost object or array
+};
 
 // "a", "w", "dw" and their "_std" members of a state in the published order [a, w, dw].
-void append_state_vectors(std::string& out, const std::array<double, 9>& x, const std::array<double, 9>& sd) {
-  append_vec3(out, "a", x, 0);
-  append_vec3(out, "w", x, 3);
-  append_vec3(out, "dw", x, 6);
-  append_vec3(out, "a_std", sd, 0);
-  append_vec3(out, "w_std", sd, 3);
-  append_vec3(out, "dw_std", sd, 6);
+void state_vectors(JsonWriter& w, const std::array<double, 9>& x, const std::array<double, 9>& sd) {
+  w.numbers("a", x.data(), 3).numbers("w", x.data() + 3, 3).numbers("dw", x.data() + 6, 3);
+  w.numbers("a_std", sd.data(), 3).numbers("w_std", sd.data() + 3, 3).numbers("dw_std", sd.data() + 6, 3);
 }
-}  // namespace
 
-void append_flag_names(std::string& out, std::uint32_t flags) {
+// Names of the set bits of flags ("initialising", "reset", "repaired", "time_fault", ...).
+void flag_names(JsonWriter& w, std::uint32_t flags) {
   static constexpr struct {
     std::uint32_t bit;
     const char* name;
-  } kNames[] = {{kFlagInitialising, "initialising"}, {kFlagReset, "reset"},     {kFlagRepaired, "repaired"},
-                {kFlagTimeFault, "time_fault"},     {kFlagInvalid, "invalid"}, {kFlagSensorFault, "sensor_fault"},
-                {kFlagDiverged, "diverged"},        {kFlagLowRate, "low_rate"},  {kFlagDegraded, "degraded"},
-                {kFlagStale, "stale"}};
-  out.push_back('[');
-  bool first = true;
+  } kNames[] = {{kFlagInitialising, "initialising"}, {kFlagReset, "reset"},
+                {kFlagRepaired, "repaired"},         {kFlagTimeFault, "time_fault"},
+                {kFlagInvalid, "invalid"},           {kFlagSensorFault, "sensor_fault"},
+                {kFlagDiverged, "diverged"},         {kFlagLowRate, "low_rate"},
+                {kFlagDegraded, "degraded"},         {kFlagStale, "stale"}};
+  w.array("flags");
   for (const auto& n : kNames) {
-    if (!(flags & n.bit)) continue;
-    if (!first) out.push_back(',');
-    first = false;
-    out.push_back('"');
-    out += n.name;
-    out.push_back('"');
+    if (flags & n.bit) w.text(nullptr, n.name);
   }
-  out.push_back(']');
+  w.end_array();
+}
+
+// The names of the sensors whose bit is set in mask, as a JSON array (each bounded to tm).
+void sensor_names(JsonWriter& w, const char* key, const std::vector<std::string>& names, std::uint64_t mask,
+                  std::size_t tm) {
+  w.array(key);
+  for (std::size_t i = 0; i < names.size() && i < 64; ++i) {
+    if ((mask >> i) & 1u) w.text(nullptr, names[i], tm);
+  }
+  w.end_array();
+}
+
+const char* recording_state_name(RecorderStatus::State s) {
+  switch (s) {
+    case RecorderStatus::State::kRecording: return "recording";
+    case RecorderStatus::State::kDiskFull: return "disk_full";
+    case RecorderStatus::State::kError: return "error";
+    case RecorderStatus::State::kStopped: break;
+  }
+  return "stopped";
+}
+
+// tm: the bound of each echoed text; with_events: the events list (else only its count).
+void status_body(std::string& out, const StatusReport& r, std::size_t tm, bool with_events) {
+  const EstimatorHealth& h = r.health.filter;
+  JsonWriter w(out);
+  w.object().text("class", "STATUS").text("release", r.release).number("uptime", r.uptime);
+  w.count("samples", h.samples).count("dropped", r.dropped);
+  w.text("backend", r.backend, tm).text("backend_state", r.backend_state);
+  // degraded: states are not live (backend stalled or failed), a sensor is faulty, or the
+  // backend runs in a fallback mode (data-ready line silent, CAN link lost) and says why.
+  std::string why;
+  if (r.backend_down) why += "backend " + r.backend_state;
+  if (h.faulty_mask)
+    why += (why.empty() ? "" : "; ") + std::string("faulty sensors ") + sensor_list(r.sensors, h.faulty_mask);
+  if (!r.backend_degraded.empty()) why += (why.empty() ? "" : "; ") + r.backend_degraded;
+  w.text("health", !r.ready ? "starting" : why.empty() ? "ok" : "degraded", tm);
+  if (!why.empty()) w.text("health_reason", why, tm);
+  w.text("backend_source", r.backend_source, tm).count("backend_delivered", r.backend_delivered);
+  if (!r.backend_error.empty()) w.text("backend_error", r.backend_error, tm);
+  // Backend counters: dropped epochs, reconfigured chips, CAN error frames and bus-off ...
+  w.object("backend_counters");
+  for (const auto& [name, value] : r.backend_counters) w.count(std::string_view(name), value);
+  w.end_object();
+
+  w.object("filter").count("resets", h.resets).count("cholesky_recoveries", h.cholesky_recoveries);
+  w.count("time_faults", h.time_faults).count("gaps", h.gaps).count("invalid_samples", h.invalid_samples);
+  w.count("out_of_range", h.out_of_range).count("divergences", h.divergences);
+  w.count("sensor_faults", h.sensor_faults).count("sensor_recoveries", h.sensor_recoveries);
+  w.count("stale_published", r.health.stale_published).count("nonfinite_suppressed", r.health.nonfinite_suppressed);
+  sensor_names(w, "faulty_sensors", r.sensors, h.faulty_mask, tm);
+  sensor_names(w, "excluded_sensors", r.sensors, h.excluded_mask, tm);
+  w.end_object();
+
+  w.count("events_total", r.events_total).array("events");
+  for (std::size_t i = 0; with_events && i < r.events.size(); ++i) {
+    w.object().number("uptime", r.events[i].uptime).text("event", r.events[i].what, tm).end_object();
+  }
+  w.end_array();
+
+  w.object("calibration").text("file", r.calibration_file, tm).text("hash", r.calibration_hash, tm);
+  w.text("source", r.from_calibration ? "calibration" : "geometry", tm).count("generation", r.generation);
+  w.count("reloads", r.reloads).count("reload_errors", r.reload_errors);
+  if (!r.last_reload_error.empty()) w.text("last_reload_error", r.last_reload_error, tm);
+  // What the last applied reload changed in the file but could not apply (a restart does).
+  w.array("not_applied");
+  for (std::size_t i = 0; i < r.not_applied.size() && i < kMaxNotApplied; ++i) w.text(nullptr, r.not_applied[i], tm);
+  if (r.not_applied.size() > kMaxNotApplied) {
+    w.text(nullptr, "... " + std::to_string(r.not_applied.size() - kMaxNotApplied) + " more");
+  }
+  w.end_array().end_object();
+
+  const ServerStats& c = r.clients;
+  w.count("clients", c.clients);
+  w.object("client_stats").count("total", c.clients_total).count("rejected", c.clients_rejected);
+  w.count("idle_closed", c.clients_idle_closed).count("accept_backoffs", c.accept_backoffs);
+  w.count("overflowed", c.clients_overflowed).count("messages_dropped", c.messages_dropped);
+  w.count("bad_requests", c.bad_requests).count("oversized_requests", c.oversized_requests);
+  w.count("states_skipped", c.states_skipped).count("rate_limited", c.rate_limited).count("shm_handed", c.shm_handed);
+  w.end_object();
+
+  w.object("recording");
+  if (!r.recording) {
+    w.text("state", "off");
+  } else {
+    const RecorderStatus& rs = *r.recording;
+    w.text("state", recording_state_name(rs.state)).text("path", rs.path, tm);
+    w.count("samples", rs.samples).count("bytes", rs.bytes).count("rotations", rs.rotations);
+    w.count("dropped", rs.dropped).count("disk_full_dropped", rs.disk_full_dropped);
+    w.count("disk_full_events", rs.disk_full_events);
+    if (!rs.error.empty()) w.text("error", rs.error, tm);
+  }
+  w.end_object();
+  w.boolean("ready", r.ready).end_line();
+}
+
+}  // namespace
+
+void format_version(std::string& out, std::string_view release) {
+  JsonWriter(out)
+      .object()
+      .text("class", "VERSION")
+      .text("release", release)
+      .count("proto_major", kProtoMajor)
+      .count("proto_minor", kProtoMinor)
+      .end_line();
+}
+
+void format_error(std::string& out, std::string_view message) {
+  JsonWriter(out).object().text("class", "ERROR").text("message", message).end_line();
+}
+
+void format_watch_ack(std::string& out, bool enable, double rate) {
+  JsonWriter(out).object().text("class", "WATCH").boolean("enable", enable).number("rate", rate).end_line();
+}
+
+void format_shm(std::string& out, std::uint32_t layout, std::size_t bytes, std::size_t slots) {
+  JsonWriter(out)
+      .object()
+      .text("class", "SHM")
+      .count("layout", layout)
+      .count("bytes", bytes)
+      .count("slots", slots)
+      .end_line();
 }
 
 void format_state(std::string& out, const PublishedState& s) {
-  out += "{\"class\":\"STATE\",\"seq\":";
-  out += std::to_string(s.seq);
-  out += ",\"t\":";
-  append_json_number(out, s.t);
-  append_state_vectors(out, s.x, s.sd);
-  out += ",\"flags\":";
-  append_flag_names(out, s.flags);
-  out += ",\"flag_bits\":";
-  out += std::to_string(s.flags);
-  out += ",\"nis\":";
-  append_json_number(out, s.nis);
-  const auto array = [&out](const char* key, const double* v, int n) {
-    out += ",\"";
-    out += key;
-    out += "\":[";
-    for (int i = 0; i < n; ++i) {
-      if (i) out.push_back(',');
-      append_json_number(out, v[i]);
-    }
-    out.push_back(']');
-  };
-  array("sign_conf", s.sign_conf.data(), 3);
-  array("q", s.q.data(), 4);
+  JsonWriter w(out);
+  w.object().text("class", "STATE").count("seq", s.seq).number("t", s.t);
+  state_vectors(w, s.x, s.sd);
+  flag_names(w, s.flags);
+  w.count("flag_bits", s.flags).number("nis", s.nis);
+  w.numbers("sign_conf", s.sign_conf.data(), 3).numbers("q", s.q.data(), 4);
   // Roll, pitch, yaw from q here, on the socket thread (or a shared-memory reader's).
   const Vec3 rpy = rpy_from_q(Eigen::Vector4d(s.q[0], s.q[1], s.q[2], s.q[3]));
-  array("rpy", rpy.data(), 3);
-  out += ",\"yaw_std\":";
-  append_json_number(out, s.yaw_std);
+  w.numbers("rpy", rpy.data(), 3).number("yaw_std", s.yaw_std);
   // Monotonic times (s) of arrival and publication, for latency measurement on the host.
-  out += ",\"rx_mono\":";
-  append_json_number(out, static_cast<double>(s.rx_ns) * 1e-9);
-  out += ",\"pub_mono\":";
-  append_json_number(out, static_cast<double>(s.pub_ns) * 1e-9);
+  w.number("rx_mono", static_cast<double>(s.rx_ns) * 1e-9).number("pub_mono", static_cast<double>(s.pub_ns) * 1e-9);
   // Last, so that the top-level members come first for simple readers (gfimuctl --csv).
   if (s.smoothing) {
     const PublishedSmoothed& m = s.smoothed;
     if (!m.valid) {
-      out += ",\"smoothed\":null";
+      w.null("smoothed");
     } else {
-      out += ",\"smoothed\":{\"seq\":";
-      out += std::to_string(m.seq);
-      out += ",\"t\":";
-      append_json_number(out, m.t);
-      append_state_vectors(out, m.x, m.sd);
-      out.push_back('}');
+      w.object("smoothed").count("seq", m.seq).number("t", m.t);
+      state_vectors(w, m.x, m.sd);
+      w.end_object();
     }
   }
-  out += "}\n";
+  w.end_line();
+}
+
+std::string sensor_list(const std::vector<std::string>& names, std::uint64_t mask) {
+  std::string out;
+  for (std::size_t i = 0; i < names.size() && i < 64; ++i) {
+    if (!((mask >> i) & 1u)) continue;
+    if (!out.empty()) out += ',';
+    out += names[i];
+  }
+  return out;
+}
+
+void format_status(std::string& out, const StatusReport& r) {
+  const std::size_t start = out.size();
+  status_body(out, r, kMaxEchoBytes, true);
+  if (out.size() - start <= kMaxStatusBytes) return;
+  out.resize(start);
+  status_body(out, r, 32, false);
+  if (out.size() - start <= kMaxStatusBytes) return;
+  out.resize(start);
+  JsonWriter w(out);
+  w.object().text("class", "STATUS").text("release", r.release).count("samples", r.health.filter.samples);
+  w.count("dropped", r.dropped).text("backend_state", r.backend_state).boolean("shortened", true);
+  w.boolean("ready", r.ready).end_line();
+}
+
+void format_config(std::string& out, const Engine& e, const hal::BackendConfig& backend) {
+  const Model& m = e.model;
+  JsonWriter w(out);
+  w.object().text("class", "CONFIG").text("file", e.file).count("n", static_cast<std::uint64_t>(m.size()));
+  w.array("sensors");
+  for (std::size_t i = 0; i < m.sensors().size(); ++i) {
+    const Sensor& s = m.sensors()[i];
+    w.object().text("name", s.name).numbers("position", s.position.data(), 3).numbers("axis", s.axis.data(), 3);
+    w.number("noise_std", s.noise_std).number("offset", m.offset()(static_cast<Eigen::Index>(i))).end_object();
+  }
+  w.end_array();
+  w.object("calibration").text("source", m.from_calibration() ? "calibration" : "geometry").text("hash", e.hash);
+  w.number("condition_number", m.condition_number()).count("generation", e.generation).array("A");
+  for (Eigen::Index i = 0; i < m.A().rows(); ++i) {
+    w.array();
+    for (Eigen::Index j = 0; j < m.A().cols(); ++j) w.number(nullptr, m.A()(i, j));
+    w.end_array();
+  }
+  w.end_array().end_object();
+  const FilterConfig& f = e.filter;
+  w.object("filter").number("alpha", f.alpha).number("beta", f.beta).number("kappa", f.kappa);
+  w.number("q_a_B", f.q_a).number("q_w", f.q_w).number("q_dw", f.q_dw);
+  w.number("max_gap", f.max_gap).number("settle_time", f.settle_time).end_object();
+  w.object("smoothing").number("lag", e.smoothing_lag).end_object();
+  w.object("backend").text("type", backend.type).text("file", backend.file).number("speed", backend.speed);
+  w.boolean("loop", backend.loop).end_object();
+  w.end_line();
 }
 
 bool state_is_finite(const PublishedState& s) {

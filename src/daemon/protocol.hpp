@@ -1,18 +1,25 @@
 // The client protocol (docs/protocol.md): newline-delimited JSON, one object per line,
-// every object with a "class". This file parses requests and formats replies; it knows
-// nothing about sockets.
+// every object with a "class". This file parses requests and formats every reply from
+// plain inputs (STATUS from a StatusReport the daemon gathers); it knows nothing about
+// sockets.
 // Threading: pure functions, reentrant. Errors: parse_request() never throws (a bad
 // request is a Request with kind kInvalid and a message); formatters append to a
 // caller-owned string and never emit NaN or Inf (non-finite numbers become null).
 #pragma once
 
 #include "daemon/published.hpp"
+#include "daemon/recorder.hpp"
+#include "hal/config.hpp"
 
 #include <climits>
 #include <cstddef>
 #include <cstdint>
+#include <deque>
+#include <optional>
 #include <string>
 #include <string_view>
+#include <utility>
+#include <vector>
 
 namespace gfimu::daemon {
 
@@ -57,9 +64,69 @@ void format_watch_ack(std::string& out, bool enable, double rate);
 // eventfd attached (SCM_RIGHTS), in that order.
 void format_shm(std::string& out, std::uint32_t layout, std::size_t bytes, std::size_t slots);
 void format_state(std::string& out, const PublishedState& s);
-// Names of the set bits of flags ("initialising", "reset", "repaired", "time_fault",
-// "invalid", "degraded"), as a JSON array.
-void append_flag_names(std::string& out, std::uint32_t flags);
+
+// The socket server's counters (STATUS client_stats).
+struct ServerStats {
+  std::size_t clients = 0;                // connected now
+  std::uint64_t clients_total = 0;        // accepted since start
+  std::uint64_t clients_rejected = 0;     // refused: max_clients or the per-user share reached
+  std::uint64_t clients_idle_closed = 0;  // closed: no request within kFirstRequestTimeoutNs
+  std::uint64_t accept_backoffs = 0;      // accept4 out of fds or memory: listening paused
+  std::uint64_t clients_overflowed = 0;   // disconnected because they did not read
+  std::uint64_t messages_dropped = 0;     // messages lost to full client buffers
+  std::uint64_t bad_requests = 0;         // answered with ERROR
+  std::uint64_t oversized_requests = 0;   // over kMaxRequestBytes: ERROR and disconnect
+  std::uint64_t states_skipped = 0;       // states the socket thread fell too far behind for
+  std::uint64_t rate_limited = 0;         // requests refused: over the per-client rate
+  std::uint64_t shm_handed = 0;           // SHM replies sent (shared-memory watchers attached)
+};
+
+struct StatusEvent {
+  double uptime = 0.0;  // s since the daemon started
+  std::string what;
+};
+
+// What STATUS reports, gathered by the daemon on its control thread.
+struct StatusReport {
+  std::string release;
+  double uptime = 0.0;  // s since start
+  bool ready = false;   // the backend has delivered a sample
+  HealthSnapshot health;
+  std::uint64_t dropped = 0;  // samples lost to a full queue
+  std::string backend, backend_state, backend_source;
+  bool backend_down = false;     // stalled or failed: the states are not live
+  std::string backend_degraded;  // hal::Backend::degraded(): why it runs in a fallback mode
+  std::string backend_error;     // after a failure
+  std::uint64_t backend_delivered = 0;
+  std::vector<std::pair<std::string, std::uint64_t>> backend_counters;  // hal::Backend::counters()
+  std::vector<std::string> sensors;  // names in model order, for the faulty and excluded lists
+  std::deque<StatusEvent> events;    // the recent ones, oldest first
+  std::uint64_t events_total = 0;
+  // The active calibration (an empty file and hash before there is one).
+  std::string calibration_file, calibration_hash;
+  bool from_calibration = false;  // a calibration block, else the geometry
+  std::uint64_t generation = 0;
+  std::uint64_t reloads = 0, reload_errors = 0;
+  std::string last_reload_error;
+  std::vector<std::string> not_applied;  // keys the last applied reload changed but left as they were
+  ServerStats clients;
+  std::optional<RecorderStatus> recording;  // none: recording off
+};
+// At most this many not_applied keys are listed (then "... N more"); the log has them all.
+inline constexpr std::size_t kMaxNotApplied = 64;
+
+// STATUS, always valid JSON and at most kMaxStatusBytes: every text it echoes from an
+// input (error messages quoting a log or a config, paths, names) is escaped and cut at
+// kMaxEchoBytes; should the whole still be too long, it goes again without the events
+// and with texts cut shorter, and as a last resort as its counters alone.
+void format_status(std::string& out, const StatusReport& r);
+
+// The names of the set bits of mask, comma-separated ("S1,S7").
+std::string sensor_list(const std::vector<std::string>& names, std::uint64_t mask);
+
+struct Engine;
+// CONFIG: the active engine's sensors, calibration and filter tuning, and the backend.
+void format_config(std::string& out, const Engine& e, const hal::BackendConfig& backend);
 bool state_is_finite(const PublishedState& s);
 
 // Which watch bucket a timestamp falls in for a given rate: a watcher at `rate` Hz gets

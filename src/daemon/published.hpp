@@ -2,6 +2,8 @@
 // seqlock.hpp). Threading: value types. Errors: none.
 #pragma once
 
+#include "estimation/sensor_health.hpp"
+
 #include <array>
 #include <cstdint>
 
@@ -17,7 +19,7 @@ inline constexpr std::uint32_t kFlagStale = 1u << 9;
 
 // The fixed-lag smoothed state of an earlier sample (smoothing.lag), in STATE "smoothed".
 struct PublishedSmoothed {
-  bool valid = false;  // false: none for this sample (the first lag samples of a segment)
+  bool valid = false;     // false: none for this sample (the first lag samples of a segment)
   std::uint64_t seq = 0;  // the smoothed sample's backend counter
   double t = 0.0;
   std::array<double, 9> x{};
@@ -25,14 +27,14 @@ struct PublishedSmoothed {
 };
 
 struct PublishedState {
-  std::uint64_t index = 0;  // position in the published stream (SeqRing index)
-  std::uint64_t seq = 0;    // the sample's backend counter
-  double t = 0.0;           // the sample's own timestamp (s)
+  std::uint64_t index = 0;     // position in the published stream (SeqRing index)
+  std::uint64_t seq = 0;       // the sample's backend counter
+  double t = 0.0;              // the sample's own timestamp (s)
   std::array<double, 9> x{};   // a_B, w, dw
   std::array<double, 9> sd{};  // their standard deviations
   std::uint32_t flags = 0;     // StateFlag bits | kFlagDegraded
   double nis = 0.0;
-  std::array<double, 3> sign_conf{};  // P(sign of w_i is right), State::sign_conf
+  std::array<double, 3> sign_conf{};    // P(sign of w_i is right), State::sign_conf
   std::array<double, 4> q{1, 0, 0, 0};  // orientation quaternion [w x y z], State::q; STATE's rpy from it
   double yaw_std = 0.0;
   std::int64_t rx_ns = 0;   // CLOCK_MONOTONIC when the backend delivered the sample
@@ -43,18 +45,7 @@ struct PublishedState {
 
 // Filter health plus pipeline counters, republished after every sample.
 struct HealthSnapshot {
-  std::uint64_t samples = 0;  // processed by the estimator since start
-  std::uint64_t resets = 0;
-  std::uint64_t cholesky_recoveries = 0;
-  std::uint64_t time_faults = 0;
-  std::uint64_t gaps = 0;
-  std::uint64_t invalid_samples = 0;
-  std::uint64_t out_of_range = 0;
-  std::uint64_t divergences = 0;
-  std::uint64_t sensor_faults = 0;
-  std::uint64_t sensor_recoveries = 0;
-  std::uint64_t faulty_mask = 0;    // of the active engine, now
-  std::uint64_t excluded_mask = 0;  // of the active engine, now
+  EstimatorHealth filter;                  // summed over the calibrations since start; masks: the active one's
   std::uint64_t stale_published = 0;       // stale states published (backend silent)
   std::uint64_t nonfinite_suppressed = 0;  // states not published because not finite
   std::uint64_t engine_generation = 0;     // which calibration produced the last state

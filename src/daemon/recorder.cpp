@@ -35,7 +35,7 @@ Recorder::Recorder(RecorderOptions opt) : opt_(std::move(opt)), queue_(opt_.queu
   header_lines_ = static_cast<std::uint64_t>(std::count(header_.begin(), header_.end(), '\n'));
   buf_.reserve(kFlushBytes + 4096);
   reset_buffer();
-  struct stat st{};
+  struct stat st {};
   // An existing recording is rotated out, never appended to with a second header. lstat:
   // a symbolic link at PATH is neither rotated nor followed (open_file refuses it).
   if (::lstat(opt_.path.c_str(), &st) == 0 && S_ISREG(st.st_mode) && st.st_size > 0) rotate();

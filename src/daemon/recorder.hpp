@@ -12,7 +12,7 @@
 // estimator.
 #pragma once
 
-#include "daemon/fd.hpp"
+#include "base/fd.hpp"
 #include "daemon/spsc_queue.hpp"
 #include "hal/sample.hpp"
 
@@ -39,13 +39,13 @@ struct RecorderOptions {
 struct RecorderStatus {
   enum class State { kRecording, kDiskFull, kError, kStopped } state = State::kStopped;
   std::string path;
-  std::uint64_t samples = 0;   // rows written (whole rows in the files)
-  std::uint64_t bytes = 0;     // bytes written, all files
+  std::uint64_t samples = 0;  // rows written (whole rows in the files)
+  std::uint64_t bytes = 0;    // bytes written, all files
   std::uint64_t rotations = 0;
-  std::uint64_t dropped = 0;   // samples not recorded because the queue was full
+  std::uint64_t dropped = 0;            // samples not recorded because the queue was full
   std::uint64_t disk_full_dropped = 0;  // samples not recorded because the disk was full
   std::uint64_t disk_full_events = 0;   // times the recording was suspended by a full disk
-  std::string error;           // with kError, and with kDiskFull (the ENOSPC text)
+  std::string error;                    // with kError, and with kDiskFull (the ENOSPC text)
 };
 
 class Recorder {
@@ -74,9 +74,9 @@ class Recorder {
   RecorderOptions opt_;
   SpscQueue<hal::Sample> queue_;
   Fd fd_;
-  std::string header_;     // provenance comment and column line, at the start of each file
+  std::string header_;  // provenance comment and column line, at the start of each file
   std::uint64_t header_lines_ = 0;
-  std::string buf_;        // whole rows not yet written (after header_ while the file is empty)
+  std::string buf_;  // whole rows not yet written (after header_ while the file is empty)
   std::uint64_t buf_rows_ = 0;
   std::uint64_t file_bytes_ = 0;  // whole rows (and the header) in the current file
   Clock::time_point retry_at_{};

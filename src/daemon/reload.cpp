@@ -13,11 +13,12 @@ class Diff {
     if (!(a == b)) keys.push_back(key);
   }
   // A chip axis or a CAN signal's sensor: "-S3" is the sensor and the sign.
-  void target(const std::string& key, const std::optional<ChannelTarget>& a, const std::optional<ChannelTarget>& b) {
+  void target(const std::string& key, const std::optional<hal::ChannelTarget>& a,
+              const std::optional<hal::ChannelTarget>& b) {
     const bool same = a.has_value() == b.has_value() && (!a || (a->sensor == b->sensor && a->sign == b->sign));
     if (!same) keys.push_back(key);
   }
-  void signal(const std::string& key, const CanSignalConfig& a, const CanSignalConfig& b) {
+  void signal(const std::string& key, const hal::CanSignalConfig& a, const hal::CanSignalConfig& b) {
     target(key + ".sensor", a.target, b.target);
     cmp(key + ".start", a.start, b.start);
     cmp(key + ".length", a.length, b.length);
@@ -29,7 +30,7 @@ class Diff {
   std::vector<std::string> keys;
 };
 
-void backend(Diff& d, const BackendConfig& a, const BackendConfig& b) {
+void backend(Diff& d, const hal::BackendConfig& a, const hal::BackendConfig& b) {
   if (a.type != b.type) {
     d.keys.emplace_back("backend.type");
     return;
@@ -59,14 +60,14 @@ void backend(Diff& d, const BackendConfig& a, const BackendConfig& b) {
   static const char* const kAxis[3] = {"x", "y", "z"};
   for (std::size_t i = 0; i < a.chips.size(); ++i) {
     const std::string key = "backend.nodes[" + std::to_string(i) + "]";
-    const ChipNodeConfig &x = a.chips[i], &y = b.chips[i];
+    const hal::ChipNodeConfig &x = a.chips[i], &y = b.chips[i];
     d.cmp(key + ".device", x.device, y.device);
     d.cmp(key + ".address", x.address, y.address);
     for (std::size_t k = 0; k < 3; ++k) d.target(key + ".axes." + kAxis[k], x.axes[k], y.axes[k]);
   }
   for (std::size_t i = 0; i < a.can_nodes.size(); ++i) {
     const std::string key = "backend.nodes[" + std::to_string(i) + "]";
-    const CanNodeConfig &x = a.can_nodes[i], &y = b.can_nodes[i];
+    const hal::CanNodeConfig &x = a.can_nodes[i], &y = b.can_nodes[i];
     d.cmp(key + ".id", x.id, y.id);
     d.cmp(key + ".extended", x.extended, y.extended);
     if (x.signals.size() != y.signals.size()) {

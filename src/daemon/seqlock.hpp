@@ -28,7 +28,10 @@ class SeqLock {
   static constexpr std::size_t kWords = (sizeof(T) + 7) / 8;
 
  public:
-  SeqLock() { store(T{}); seq_.store(0, std::memory_order_relaxed); }
+  SeqLock() {
+    store(T{});
+    seq_.store(0, std::memory_order_relaxed);
+  }
 
   void store(const T& v) noexcept {
     std::array<std::uint64_t, kWords> w{};

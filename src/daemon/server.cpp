@@ -70,7 +70,7 @@ sockaddr_un unix_address(const std::string& path) {
 // Removes the socket file at `path` when nothing listens there (a crashed daemon's), and
 // throws when something does or may: only ECONNREFUSED proves a socket file stale.
 void remove_stale_socket(const std::string& path, const sockaddr_un& addr) {
-  struct stat st{};
+  struct stat st {};
   if (::lstat(path.c_str(), &st) != 0) return;
   if (!S_ISSOCK(st.st_mode)) throw std::runtime_error("socket.path '" + path + "': exists and is not a socket");
   const int err = probe_listener(addr);
@@ -84,9 +84,7 @@ void remove_stale_socket(const std::string& path, const sockaddr_un& addr) {
 }
 }  // namespace
 
-int max_clients_per_user(int max_clients) {
-  return std::max(1, max_clients - std::max(1, max_clients / 4));
-}
+int max_clients_per_user(int max_clients) { return std::max(1, max_clients - std::max(1, max_clients / 4)); }
 
 long fds_needed(int max_clients) { return 2L * max_clients + kReservedFds; }
 
@@ -100,13 +98,12 @@ long raise_fd_limit(int max_clients) {
     return lim.rlim_cur == RLIM_INFINITY ? LONG_MAX : static_cast<long>(lim.rlim_cur);
   }
   if (lim.rlim_max != RLIM_INFINITY && lim.rlim_max < need) {
-    throw std::runtime_error(
-        "socket.max_clients = " + std::to_string(max_clients) + " needs " + std::to_string(need) +
-        " file descriptors (2 per client and " + std::to_string(kReservedFds) + "), but RLIMIT_NOFILE is " +
-        std::to_string(lim.rlim_cur) + " (soft) / " + std::to_string(lim.rlim_max) +
-        " (hard): lower socket.max_clients to at most " +
-        std::to_string(std::max<long>(0, (static_cast<long>(lim.rlim_max) - kReservedFds) / 2)) +
-        " or raise the hard limit (LimitNOFILE= in the unit, ulimit -Hn)");
+    throw std::runtime_error("socket.max_clients = " + std::to_string(max_clients) + " needs " + std::to_string(need) +
+                             " file descriptors (2 per client and " + std::to_string(kReservedFds) +
+                             "), but RLIMIT_NOFILE is " + std::to_string(lim.rlim_cur) + " (soft) / " +
+                             std::to_string(lim.rlim_max) + " (hard): lower socket.max_clients to at most " +
+                             std::to_string(std::max<long>(0, (static_cast<long>(lim.rlim_max) - kReservedFds) / 2)) +
+                             " or raise the hard limit (LimitNOFILE= in the unit, ulimit -Hn)");
   }
   const rlimit want{need, lim.rlim_max};
   if (::prlimit(0, RLIMIT_NOFILE, &want, nullptr) != 0) {
@@ -231,7 +228,8 @@ Listener::Listener(const SocketConfig& cfg) : path_(cfg.path) {
   const int bind_errno = errno;
   ::umask(old);
   if (rc != 0) throw_errno("socket.path '" + path_ + "': bind " + tmp, bind_errno);
-  if (::chmod(tmp.c_str(), static_cast<mode_t>(cfg.mode)) != 0) throw_errno("socket.path '" + path_ + "': chmod " + tmp);
+  if (::chmod(tmp.c_str(), static_cast<mode_t>(cfg.mode)) != 0)
+    throw_errno("socket.path '" + path_ + "': chmod " + tmp);
   if (!cfg.group.empty()) {
     const group* g = ::getgrnam(cfg.group.c_str());
     if (!g) throw std::runtime_error("socket.group '" + cfg.group + "': no such group");
@@ -257,13 +255,13 @@ Listener::Listener(const SocketConfig& cfg) : path_(cfg.path) {
   }
   tmp_file.armed = false;
   created_ = true;
-  struct stat st{};
+  struct stat st {};
   if (::lstat(path_.c_str(), &st) == 0) ino_ = st.st_ino;
 }
 
 Listener::~Listener() {
   if (!created_) return;  // systemd owns an activated socket's file
-  struct stat st{};
+  struct stat st {};
   if (::lstat(path_.c_str(), &st) == 0 && S_ISSOCK(st.st_mode) && st.st_ino == ino_) ::unlink(path_.c_str());
 }
 
@@ -272,18 +270,18 @@ struct Server::Client {
   Fd fd;
   std::string in;
   OutputBuffer out{kClientBufferBytes, kClientKeepBytes};
-  unsigned uid = 0;             // SO_PEERCRED, for the per-user share of max_clients
+  unsigned uid = 0;  // SO_PEERCRED, for the per-user share of max_clients
   std::int64_t connected_ns = 0;
-  bool requested = false;       // has sent a request line (kFirstRequestTimeoutNs)
-  bool read_paused = false;     // over the request rate: not read until a token is back
+  bool requested = false;    // has sent a request line (kFirstRequestTimeoutNs)
+  bool read_paused = false;  // over the request rate: not read until a token is back
   bool watching = false;
   WatchDecimator decimator;
   bool pending_poll = false;
-  bool draining = false;      // ERROR sent; discarding input until EOF or the deadline
+  bool draining = false;  // ERROR sent; discarding input until EOF or the deadline
   bool write_shut = false;
   std::int64_t drain_deadline = 0;
-  bool want_out = false;      // EPOLLOUT registered
-  bool want_in = true;        // EPOLLIN | EPOLLRDHUP registered
+  bool want_out = false;          // EPOLLOUT registered
+  bool want_in = true;            // EPOLLIN | EPOLLRDHUP registered
   double tokens = kRequestBurst;  // request rate limit
   std::int64_t tokens_ns = 0;
   std::unique_ptr<ShmWakeup> shm_wakeup;  // its own shared-memory eventfd, after an SHM
@@ -472,10 +470,11 @@ void Server::pause_accept(int err) {
     accept_warned_ns_ = now;
     rlimit lim{};
     ::prlimit(0, RLIMIT_NOFILE, nullptr, &lim);
-    spdlog::warn("socket: accept: {}; not accepting connections for {} ms at a time ({} clients, socket.max_clients "
-                 "{}, RLIMIT_NOFILE {}); warning again in a minute at most",
-                 std::strerror(err), kAcceptBackoffNs / 1'000'000, clients_.size(), max_clients_,
-                 static_cast<unsigned long long>(lim.rlim_cur));
+    spdlog::warn(
+        "socket: accept: {}; not accepting connections for {} ms at a time ({} clients, socket.max_clients "
+        "{}, RLIMIT_NOFILE {}); warning again in a minute at most",
+        std::strerror(err), kAcceptBackoffNs / 1'000'000, clients_.size(), max_clients_,
+        static_cast<unsigned long long>(lim.rlim_cur));
   }
 }
 
@@ -585,9 +584,7 @@ void Server::handle_line(Client& c, std::string_view line, std::int64_t now) {
       ++stats_.bad_requests;
       format_error(scratch_, req.error);
       break;
-    case K::kVersion:
-      format_version(scratch_, release_);
-      break;
+    case K::kVersion: format_version(scratch_, release_); break;
     case K::kPoll: {
       PublishedState p;
       if (ring_.latest(p)) {
@@ -609,9 +606,7 @@ void Server::handle_line(Client& c, std::string_view line, std::int64_t now) {
     case K::kConfig:
       if (hooks_.config) hooks_.config(scratch_);
       break;
-    case K::kShm:
-      send_shm(c);
-      return;
+    case K::kShm: send_shm(c); return;
   }
   const int fd = c.fd.get();
   if (enqueue(c, scratch_) && clients_.count(fd)) flush(c);

@@ -12,7 +12,8 @@
 // socket path; run() handles per-client failures by disconnecting that client.
 #pragma once
 
-#include "daemon/fd.hpp"
+#include "base/fd.hpp"
+#include "daemon/protocol.hpp"
 #include "daemon/shm.hpp"
 #include "io/config.hpp"
 
@@ -113,21 +114,6 @@ class Listener {
   unsigned long long ino_ = 0;  // our socket file, so we never unlink someone else's
 };
 
-struct ServerStats {
-  std::size_t clients = 0;              // connected now
-  std::uint64_t clients_total = 0;      // accepted since start
-  std::uint64_t clients_rejected = 0;   // refused: max_clients or the per-user share reached
-  std::uint64_t clients_idle_closed = 0; // closed: no request within kFirstRequestTimeoutNs
-  std::uint64_t accept_backoffs = 0;    // accept4 out of fds or memory: listening paused
-  std::uint64_t clients_overflowed = 0; // disconnected because they did not read
-  std::uint64_t messages_dropped = 0;   // messages lost to full client buffers
-  std::uint64_t bad_requests = 0;       // answered with ERROR
-  std::uint64_t oversized_requests = 0; // over kMaxRequestBytes: ERROR and disconnect
-  std::uint64_t states_skipped = 0;     // states the socket thread fell too far behind for
-  std::uint64_t rate_limited = 0;       // requests refused: over the per-client rate
-  std::uint64_t shm_handed = 0;         // SHM replies sent (shared-memory watchers attached)
-};
-
 // What an SHM reply hands out (Pipeline::shm() and shm_wakeups()); shm == nullptr: no SHM.
 // Each connection that asks gets an eventfd of its own from `wakeups`, kept until it closes.
 struct ShmExport {
@@ -164,7 +150,7 @@ class Server {
   void handle_line(Client& c, std::string_view line, std::int64_t now);
   void dispatch_states();
   void send_shm(Client& c);
-  bool enqueue(Client& c, std::string_view msg);  // false: client dropped
+  bool enqueue(Client& c, std::string_view msg);   // false: client dropped
   void send_now(Client& c, std::string_view msg);  // nothing queued: send, queue the rest
   void flush(Client& c);
   void start_drain(Client& c);
@@ -180,9 +166,9 @@ class Server {
   int max_clients_;
   int max_per_user_;
   std::unordered_map<unsigned, int> per_user_;  // connections by SO_PEERCRED uid
-  bool accept_paused_ = false;                   // listening fd out of the epoll set
+  bool accept_paused_ = false;                  // listening fd out of the epoll set
   std::int64_t accept_resume_ns_ = 0;
-  std::int64_t accept_warned_ns_ = 0;            // last EMFILE warning (at most one a minute)
+  std::int64_t accept_warned_ns_ = 0;  // last EMFILE warning (at most one a minute)
   const StateRing& ring_;
   int notify_fd_;
   Hooks hooks_;
@@ -191,7 +177,7 @@ class Server {
   Fd epoll_, signal_fd_, timer_fd_;
   std::unordered_map<int, std::unique_ptr<Client>> clients_;
   std::uint64_t next_index_ = 0;  // next ring index to dispatch
-  bool wanted_ = true;             // some client watches or waits for a POLL (want_states)
+  bool wanted_ = true;            // some client watches or waits for a POLL (want_states)
   ServerStats stats_;
   std::string scratch_;
   std::string rate_error_;  // the ERROR for a request over the rate, formatted once

@@ -3,11 +3,11 @@
 #include "daemon/spsc_queue.hpp"
 
 #include <fcntl.h>
+#include <sched.h>
 #include <sys/eventfd.h>
 #include <sys/mman.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
-#include <sched.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -78,7 +78,8 @@ std::string shm_header_mismatch(const ShmHeader& h, std::size_t size) {
   if (h.slots != StateRing::capacity()) return differs("ring of", h.slots, StateRing::capacity());
   if (h.ring_bytes != sizeof(StateRing)) return differs("ring bytes", h.ring_bytes, sizeof(StateRing));
   if (h.ring_offset != kRingOffset) return differs("ring offset", h.ring_offset, kRingOffset);
-  if (size < kShmBytes) return "size " + std::to_string(size) + " bytes, smaller than the ring's " + std::to_string(kShmBytes);
+  if (size < kShmBytes)
+    return "size " + std::to_string(size) + " bytes, smaller than the ring's " + std::to_string(kShmBytes);
   return {};
 }
 
@@ -88,9 +89,9 @@ std::string shm_seals_missing(int seals) {
   // F_SEAL_WRITE forbids every write, the daemon's too: stronger than F_SEAL_FUTURE_WRITE.
   if (seals & F_SEAL_WRITE) seals |= F_SEAL_FUTURE_WRITE;
   std::string missing;
-  for (const auto& [bit, name] : {std::pair{F_SEAL_SHRINK, "F_SEAL_SHRINK"}, std::pair{F_SEAL_GROW, "F_SEAL_GROW"},
-                                  std::pair{F_SEAL_FUTURE_WRITE, "F_SEAL_FUTURE_WRITE"},
-                                  std::pair{F_SEAL_SEAL, "F_SEAL_SEAL"}}) {
+  for (const auto& [bit, name] :
+       {std::pair{F_SEAL_SHRINK, "F_SEAL_SHRINK"}, std::pair{F_SEAL_GROW, "F_SEAL_GROW"},
+        std::pair{F_SEAL_FUTURE_WRITE, "F_SEAL_FUTURE_WRITE"}, std::pair{F_SEAL_SEAL, "F_SEAL_SEAL"}}) {
     if (seals & bit) continue;
     missing += missing.empty() ? "" : ", ";
     missing += name;
@@ -109,7 +110,7 @@ ShmView::ShmView(int fd, const std::string& what) {
     throw ShmError(what + ": not a sealed memfd (F_GET_SEALS: " + std::strerror(errno) + ")");
   }
   if (const std::string why = shm_seals_missing(seals); !why.empty()) throw ShmError(what + ": " + why);
-  struct stat st{};
+  struct stat st {};
   if (::fstat(fd, &st) != 0) throw ShmError(what + ": fstat: " + std::strerror(errno));
   if (st.st_size < static_cast<off_t>(sizeof(ShmHeader))) {
     throw ShmError(what + ": " + std::to_string(st.st_size) + " bytes, too small for a gfimu state ring");

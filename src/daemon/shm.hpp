@@ -26,7 +26,7 @@
 // with the reason, from ShmView's.
 #pragma once
 
-#include "daemon/fd.hpp"
+#include "base/fd.hpp"
 #include "daemon/published.hpp"
 #include "daemon/seqlock.hpp"
 
@@ -50,13 +50,13 @@ using StateRing = SeqRing<PublishedState, 4096>;
 // build before it trusts the ring behind it (the layout is this build's C++ types, so a
 // client must come from the same gfimu release as the daemon).
 struct ShmHeader {
-  char magic[8];              // "GFIMUSHM"
-  std::uint32_t layout;       // kShmLayout
-  std::uint32_t header_bytes; // sizeof(ShmHeader)
-  std::uint64_t ring_offset;  // where the StateRing starts
-  std::uint64_t ring_bytes;   // sizeof(StateRing)
-  std::uint32_t slots;        // StateRing::capacity()
-  std::uint32_t state_bytes;  // sizeof(PublishedState)
+  char magic[8];               // "GFIMUSHM"
+  std::uint32_t layout;        // kShmLayout
+  std::uint32_t header_bytes;  // sizeof(ShmHeader)
+  std::uint64_t ring_offset;   // where the StateRing starts
+  std::uint64_t ring_bytes;    // sizeof(StateRing)
+  std::uint32_t slots;         // StateRing::capacity()
+  std::uint32_t state_bytes;   // sizeof(PublishedState)
 };
 inline constexpr std::uint32_t kShmLayout = 1;
 

@@ -131,26 +131,15 @@ bool reduce_normal(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, const Eig
   return true;
 }
 
-// By Householder QR of M in place (blocked, no pivoting: the 13 columns are few and the
-// pivoting QR costs 6x more at n = 30k). Q^T is the block reflector I - V T^T V^T (V: the
-// unit-lower Householder vectors, T: their triangular factor), and only its top 13 rows are
-// needed: C = Y_top - V_top T^T (V^T Y), one matrix product over the n rows, V^T Y, where
-// applying Q^T whole would take two (and Eigen's HouseholderSequence applies the 13
-// reflectors one by one: it blocks from 48).
+// By Householder QR of M in place (no pivoting: the 13 columns are few, and the pivoting QR
+// costs several times more at n = 30k): C is the top 13 rows of Q^T Y.
 void reduce_qr(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, const Eigen::RowVectorXd& yy, Reduced& r) {
-  const Eigen::Index n = Z.rows();
   Eigen::MatrixXd M = scaled_reference(Z, r.scale);
   const Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> qr(M);
-  const auto& VR = qr.matrixQR();
-  r.R = VR.topRows(kCols).triangularView<Eigen::Upper>();
-  const auto V_top = VR.topRows(kCols).triangularView<Eigen::UnitLower>();
-  Eigen::Matrix<double, kCols, kCols, Eigen::RowMajor> T;
-  Eigen::internal::make_block_householder_triangular_factor(T, VR, qr.hCoeffs());
-  Eigen::Matrix<double, kCols, Eigen::Dynamic> VtY = V_top.transpose() * Y.topRows(kCols);
-  VtY.noalias() += VR.bottomRows(n - kCols).transpose() * Y.bottomRows(n - kCols);
-  const Eigen::Matrix<double, kCols, Eigen::Dynamic> TtVtY = T.triangularView<Eigen::Upper>().transpose() * VtY;
-  r.C = Y.topRows(kCols);
-  r.C.noalias() -= V_top * TtVtY;
+  r.R = qr.matrixQR().topRows(kCols).triangularView<Eigen::Upper>();
+  Eigen::MatrixXd QtY = Y;
+  QtY.applyOnTheLeft(qr.householderQ().adjoint());
+  r.C = QtY.topRows(kCols);
   r.residual_ss = residual_ss(yy, r.C);
 }
 

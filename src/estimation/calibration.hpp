@@ -30,11 +30,11 @@ struct RecoveredSensor {
 };
 
 struct CalibrationResult {
-  Eigen::MatrixXd A;        // N x 12
-  Eigen::VectorXd offset;   // N
+  Eigen::MatrixXd A;       // N x 12
+  Eigen::VectorXd offset;  // N
   Eigen::VectorXd residual_rms;
   std::vector<RecoveredSensor> sensors;
-  double condition = 0.0;   // of the column-scaled reference matrix [Z 1]
+  double condition = 0.0;  // of the column-scaled reference matrix [Z 1]
 };
 
 // Y: n x N measurements; Z: n x 12 reference z (eq. 2) for the same samples; plan: the

@@ -1,11 +1,42 @@
 #include "estimation/estimator.hpp"
 
+#include "estimation/orientation.hpp"
+
 #include <array>
 #include <cmath>
 
 namespace gfimu {
 
 namespace {
+
+// What follows from each state alone, in sample order: the sign confidence, the low-rate
+// flag and the orientation integrated from w (orientation.hpp).
+class StateAnnotator {
+ public:
+  explicit StateAnnotator(const FilterConfig& cfg)
+      : sign_std_scale_(cfg.sign_std_scale), observability_rate_(cfg.observability_rate) {}
+  void annotate(State& s) {
+    s.sign_conf = sign_confidence(s.x, s.std, sign_std_scale_);
+    if (s.x.segment<3>(kXW).norm() < observability_rate_) s.flags |= kFlagLowRate;
+    // Orientation: levelled on the first valid sample, then integrated over each predicted
+    // one (heading kept across filter re-initialisations).
+    const bool finite = (s.flags & kFlagInvalid) == 0;
+    if (finite && !started_) {
+      orient_.reset(s.x.segment<3>(kXA));
+      started_ = true;
+    } else if (finite && s.dt > 0.0) {
+      orient_.update(s.dt, s.x.segment<3>(kXW), s.std.segment<3>(kXW), s.x.segment<3>(kXA));
+    }
+    const Eigen::Quaterniond& q = orient_.q();
+    s.q = Eigen::Vector4d(q.w(), q.x(), q.y(), q.z());
+    s.yaw_std = orient_.yaw_std();
+  }
+
+ private:
+  double sign_std_scale_, observability_rate_;
+  Orientation orient_;
+  bool started_ = false;
+};
 
 template <int N, int D>
 class UkfEstimator final : public Estimator {
@@ -104,19 +135,17 @@ class UkfEstimator final : public Estimator {
     s.std = published_state(out.P().diagonal()).cwiseMax(0.0).cwiseSqrt();
     s.nis = out.nis();
     s.dt = step_dt;
-    if (annotate_) annotator_.annotate(s);
+    annotator_.annotate(s);
     return s;
   }
 
   const EstimatorHealth& health() const override { return health_; }
   int size() const override { return ukf_.size(); }
-  XMat covariance() const override { return published_cov(ukf_.P()); }
   void set_recording(bool on) override {
     recording_ = on;
     last_hyp_ = ~std::uint64_t{0};  // the next record starts a segment
   }
   const StepRecord& record() const override { return rec_; }
-  void set_annotation(bool on) override { annotate_ = on; }
 
  private:
   // (Re)initialise from eq. 3 with two hypotheses, w and -w, which the quadratic terms
@@ -186,17 +215,15 @@ class UkfEstimator final : public Estimator {
       rec_.x_pred = rec_.x_filt;
       rec_.P_pred = rec_.P_filt;
       rec_.F.setIdentity();
-    } else if (!predicted || !same) {
-      rec_.segment_start = true;  // a (re)start, a time fault or a switch of hypothesis
-    } else if (hyp == pred_hyp_main_) {
+    } else if (predicted && same && hyp == pred_hyp_main_) {
       rec_.segment_start = false;
-    } else if (hyp == pred_hyp_alt_) {
+    } else if (predicted && same && hyp == pred_hyp_alt_) {
       rec_.segment_start = false;
       rec_.x_pred = alt_x_pred_;
       rec_.P_pred = alt_P_pred_;
       rec_.F = alt_F_;
     } else {
-      rec_.segment_start = true;
+      rec_.segment_start = true;  // a (re)start, a time fault or a switch of hypothesis
     }
   }
 
@@ -213,14 +240,16 @@ class UkfEstimator final : public Estimator {
       if (!factor_exclusion()) --excluded_k_;  // the others cannot resolve z without it
     }
     factor_exclusion();
-    for (int k = 0; k < excluded_k_; ++k) health_.excluded_mask |= std::uint64_t{1} << excluded_[static_cast<std::size_t>(k)];
+    for (int k = 0; k < excluded_k_; ++k)
+      health_.excluded_mask |= std::uint64_t{1} << excluded_[static_cast<std::size_t>(k)];
   }
   // LU of (I - H_SS), padded to kMaxExcluded with the identity. False if singular.
   bool factor_exclusion() {
     ExMat m = ExMat::Identity();
     for (int a = 0; a < excluded_k_; ++a)
       for (int b = 0; b < excluded_k_; ++b)
-        m(a, b) = (a == b ? 1.0 : 0.0) - hat_(excluded_[static_cast<std::size_t>(a)], excluded_[static_cast<std::size_t>(b)]);
+        m(a, b) =
+            (a == b ? 1.0 : 0.0) - hat_(excluded_[static_cast<std::size_t>(a)], excluded_[static_cast<std::size_t>(b)]);
     lu_.compute(m);
     return lu_.rank() == kMaxExcluded && lu_.rcond() > 1e-9;
   }
@@ -246,7 +275,6 @@ class UkfEstimator final : public Estimator {
   Filter ukf_;
   Filter alt_;
   StateAnnotator annotator_;
-  bool annotate_ = true;
   bool resolving_ = false;
   double nis_main_ = 0.0, nis_alt_ = 0.0;
   double main_bias_ = 0.0;  // summed-NIS head start of the main hypothesis (keep_sign)
@@ -283,23 +311,6 @@ Vec3 sign_confidence(const XVec& x, const XVec& sd, double std_scale) {
     p(i) = s > 0.0 ? 0.5 * std::erfc(-m / (s * std::sqrt(2.0))) : 1.0;
   }
   return p;
-}
-
-void StateAnnotator::annotate(State& s) {
-  s.sign_conf = sign_confidence(s.x, s.std, sign_std_scale_);
-  if (s.x.segment<3>(kXW).norm() < observability_rate_) s.flags |= kFlagLowRate;
-  // Orientation: levelled on the first valid sample, then integrated over each predicted
-  // one (heading kept across filter re-initialisations).
-  const bool finite = (s.flags & kFlagInvalid) == 0;
-  if (finite && !started_) {
-    orient_.reset(s.x.segment<3>(kXA));
-    started_ = true;
-  } else if (finite && s.dt > 0.0) {
-    orient_.update(s.dt, s.x.segment<3>(kXW), s.std.segment<3>(kXW), s.x.segment<3>(kXA));
-  }
-  const Eigen::Quaterniond& q = orient_.q();
-  s.q = Eigen::Vector4d(q.w(), q.x(), q.y(), q.z());
-  s.yaw_std = orient_.yaw_std();
 }
 
 std::unique_ptr<Estimator> make_estimator(const Model& model, const FilterConfig& cfg, const HealthConfig& health) {

@@ -8,7 +8,6 @@
 #pragma once
 
 #include "estimation/filter_config.hpp"
-#include "estimation/orientation.hpp"
 #include "estimation/sensor_health.hpp"
 #include "estimation/smoother.hpp"
 #include "estimation/ukf.hpp"
@@ -33,21 +32,6 @@ enum StateFlag : std::uint32_t {
                                 // carry little information, w comes mostly from integrating dw
 };
 
-struct EstimatorHealth {
-  std::uint64_t samples = 0;
-  std::uint64_t resets = 0;
-  std::uint64_t cholesky_recoveries = 0;
-  std::uint64_t time_faults = 0;
-  std::uint64_t gaps = 0;
-  std::uint64_t invalid_samples = 0;  // refused: not finite, wrong size or out of range
-  std::uint64_t out_of_range = 0;     // of those, a reading beyond HealthConfig::max_abs
-  std::uint64_t divergences = 0;      // re-initialisations by the NIS test
-  std::uint64_t sensor_faults = 0;    // sensors found stuck or clipping (events)
-  std::uint64_t sensor_recoveries = 0;
-  std::uint64_t faulty_mask = 0;      // bit i: sensor i is faulty now
-  std::uint64_t excluded_mask = 0;    // bit i: sensor i is excluded from the update now
-};
-
 struct State {
   double t = 0.0;
   std::uint64_t seq = 0;
@@ -69,22 +53,6 @@ struct State {
 // sd is 0. x and sd in the published order [a, w, dw].
 Vec3 sign_confidence(const XVec& x, const XVec& sd, double std_scale);
 
-// What follows from each state alone, in sample order: the sign confidence, the low-rate
-// flag and the orientation integrated from w (orientation.hpp). Estimator::step() runs one
-// on its own output unless set_annotation(false); the consumer may then run its own on
-// another thread, to move that work off the estimation thread.
-class StateAnnotator {
- public:
-  explicit StateAnnotator(const FilterConfig& cfg)
-      : sign_std_scale_(cfg.sign_std_scale), observability_rate_(cfg.observability_rate) {}
-  void annotate(State& s);
-
- private:
-  double sign_std_scale_, observability_rate_;
-  Orientation orient_;
-  bool started_ = false;
-};
-
 class Estimator {
  public:
   virtual ~Estimator() = default;
@@ -92,15 +60,10 @@ class Estimator {
   virtual State step(double t, std::span<const double> y) = 0;
   virtual const EstimatorHealth& health() const = 0;
   virtual int size() const = 0;
-  // Full covariance of the last state in the published order [a, w, dw].
-  virtual XMat covariance() const = 0;
   // The smoother's input (smoother.hpp): while recording is on (off by default), each
   // step fills record() with the published filter's prediction, update and F.
   virtual void set_recording(bool on) = 0;
   virtual const StepRecord& record() const = 0;
-  // Off: step() leaves sign_conf, kFlagLowRate, q and yaw_std as a State starts them, for
-  // the caller's StateAnnotator (on by default).
-  virtual void set_annotation(bool on) = 0;
 };
 
 std::unique_ptr<Estimator> make_estimator(const Model& model, const FilterConfig& cfg,

@@ -17,9 +17,9 @@ struct FilterConfig {
   // q^2 * dt whatever the sample rate: v_aB ~ N(0, q_a^2 dt), v_dw ~ N(0, q_dw^2 dt).
   // gfimu's defaults come from the grid search of docs/filter.md over hand-held-like and
   // rotation-table logs; paper_defaults() has the paper model's (table-tuned) values.
-  double q_a = 0.2;     // (m/s^2)/sqrt(s): how fast a_B (g_B under linear_accel) may change
+  double q_a = 0.2;      // (m/s^2)/sqrt(s): how fast a_B (g_B under linear_accel) may change
   double q_dw = 1200.0;  // (rad/s^2)/sqrt(s): how fast dw may change
-  double q_w = 0.0;    // (rad/s)/sqrt(s): extra random walk on w beyond eq. 4 (0 = paper)
+  double q_w = 0.0;      // (rad/s)/sqrt(s): extra random walk on w beyond eq. 4 (0 = paper)
   // Initial standard deviations around the direct solution (eq. 3).
   double init_std_a = 0.5;   // m/s^2
   double init_std_w = 1.0;   // rad/s

@@ -14,7 +14,7 @@
 // and never allocates (fixed-size storage for kMaxSensors sensors).
 #pragma once
 
-#include "model/limits.hpp"
+#include "base/limits.hpp"
 
 #include <array>
 #include <cstdint>
@@ -32,6 +32,39 @@ struct HealthConfig {
   int recover_samples = 250;  // consecutive clean samples before a faulty sensor is trusted
   int nis_window = 100;       // samples in the divergence test (0: off)
   double nis_limit = 120.0;   // windowed mean NIS above this is divergence (10x its mean)
+};
+
+// The estimator's counters (events since it started) and the sensors' state now.
+struct EstimatorHealth {
+  std::uint64_t samples = 0;
+  std::uint64_t resets = 0;
+  std::uint64_t cholesky_recoveries = 0;
+  std::uint64_t time_faults = 0;
+  std::uint64_t gaps = 0;
+  std::uint64_t invalid_samples = 0;  // refused: not finite, wrong size or out of range
+  std::uint64_t out_of_range = 0;     // of those, a reading beyond HealthConfig::max_abs
+  std::uint64_t divergences = 0;      // re-initialisations by the NIS test
+  std::uint64_t sensor_faults = 0;    // sensors found stuck or clipping (events)
+  std::uint64_t sensor_recoveries = 0;
+  std::uint64_t faulty_mask = 0;    // bit i: sensor i is faulty now
+  std::uint64_t excluded_mask = 0;  // bit i: sensor i is excluded from the update now
+  // The counters of a later estimator added (the daemon's stay cumulative across
+  // calibrations); the masks become the later one's, since they say what is now.
+  EstimatorHealth& operator+=(const EstimatorHealth& later) {
+    samples += later.samples;
+    resets += later.resets;
+    cholesky_recoveries += later.cholesky_recoveries;
+    time_faults += later.time_faults;
+    gaps += later.gaps;
+    invalid_samples += later.invalid_samples;
+    out_of_range += later.out_of_range;
+    divergences += later.divergences;
+    sensor_faults += later.sensor_faults;
+    sensor_recoveries += later.sensor_recoveries;
+    faulty_mask = later.faulty_mask;
+    excluded_mask = later.excluded_mask;
+    return *this;
+  }
 };
 
 enum class SensorFault : std::uint8_t { kNone, kStuck, kClipping };

@@ -62,7 +62,7 @@ struct StepRecord {
   SMat P_pred = SMat::Identity();
   SVec x_filt = SVec::Zero();  // after update: what the State published
   SMat P_filt = SMat::Identity();
-  SMat F = SMat::Identity();   // transition of this step's predict (x_pred ~ F x_filt,prev)
+  SMat F = SMat::Identity();  // transition of this step's predict (x_pred ~ F x_filt,prev)
 };
 
 // A smoothed state in the published order [a_B, w, dw], as State::x and State::std.

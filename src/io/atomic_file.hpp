@@ -11,9 +11,9 @@
 // kSyncStepBytes more have gone to write(2), a background thread (started at the first
 // step, so small files never have one) calls fdatasync(2), and sleeps in it while the
 // device writes. commit()'s fsync then has only the last step left. On a disk with a
-// write cache (a virtual disk backed by the host's page cache, an SSD) the flush of the
-// whole file at the end was most of the fsync's 0.14 s for a 313 MB replay output
-// (docs/performance.md, "Session 10").
+// write cache (a virtual disk backed by the host's page cache, an SSD) a flush of the
+// whole file at the end would hold a 313 MB replay output's fsync for about 0.14 s
+// (docs/performance.md, "Offline replay").
 #pragma once
 
 #include <memory>
@@ -51,7 +51,7 @@ class AtomicFile {
   int fd_ = -1;
   size_t cap_;
   std::string buf_;
-  long long written_ = 0;  // bytes handed to write(2) so far
+  long long written_ = 0;         // bytes handed to write(2) so far
   long long sync_requested_ = 0;  // written_ when the background sync was last asked for
   std::unique_ptr<Syncer> syncer_;
   bool committed_ = false;

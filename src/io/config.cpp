@@ -5,8 +5,8 @@
 #include <algorithm>
 #include <cctype>
 #include <cerrno>
-#include <cstdlib>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <set>
@@ -51,7 +51,8 @@ class Ctx {
   double num(const YAML::Node& n, const std::string& key) const {
     if (!n.IsScalar()) fail(n, key, "must be a number");
     double v = 0;
-    if (!YAML::convert<double>::decode(n, v) || !std::isfinite(v)) fail(n, key, "'" + n.Scalar() + "' is not a finite number");
+    if (!YAML::convert<double>::decode(n, v) || !std::isfinite(v))
+      fail(n, key, "'" + n.Scalar() + "' is not a finite number");
     return v;
   }
   double positive(const YAML::Node& n, const std::string& key) const {
@@ -73,8 +74,11 @@ class Ctx {
     std::size_t i = (!v.empty() && (v[0] == '-' || v[0] == '+')) ? 1 : 0;
     const bool hex = v.size() > i + 2 && v[i] == '0' && (v[i + 1] == 'x' || v[i + 1] == 'X');
     const std::string digits = v.substr(hex ? i + 2 : i);
-    const auto is_digit = [hex](char ch) { return hex ? std::isxdigit(static_cast<unsigned char>(ch)) != 0 : (ch >= '0' && ch <= '9'); };
-    if (digits.empty() || !std::all_of(digits.begin(), digits.end(), is_digit)) fail(n, key, "'" + v + "' is not " + range);
+    const auto is_digit = [hex](char ch) {
+      return hex ? std::isxdigit(static_cast<unsigned char>(ch)) != 0 : (ch >= '0' && ch <= '9');
+    };
+    if (digits.empty() || !std::all_of(digits.begin(), digits.end(), is_digit))
+      fail(n, key, "'" + v + "' is not " + range);
     if (!hex && digits.size() > 1 && digits[0] == '0') {
       fail(n, key, "'" + v + "' has a leading zero (octal is not read here): write it in decimal or as 0x...");
     }
@@ -105,7 +109,8 @@ class Ctx {
   std::string path(const YAML::Node& n, const std::string& key) const {
     std::string p = str(n, key);
     if (p.empty()) fail(n, key, "must not be empty");
-    if (p.find('\0') != std::string::npos || p.find('\n') != std::string::npos) fail(n, key, "invalid character in path");
+    if (p.find('\0') != std::string::npos || p.find('\n') != std::string::npos)
+      fail(n, key, "invalid character in path");
     return p;
   }
   const std::string& file() const { return file_; }
@@ -119,7 +124,8 @@ void parse_sensors(const Ctx& c, const YAML::Node& n, Config& cfg) {
   if (!n.IsSequence()) c.fail(n, "sensors", "must be a list");
   // Refused before any sensor is read: each one costs the checks below and a row of A.
   if (n.size() > static_cast<std::size_t>(kMaxSensors)) {
-    c.fail(n, "sensors", std::to_string(n.size()) + " sensors: at most " + std::to_string(kMaxSensors) + " are supported");
+    c.fail(n, "sensors",
+           std::to_string(n.size()) + " sensors: at most " + std::to_string(kMaxSensors) + " are supported");
   }
   std::set<std::string> names;
   for (size_t i = 0; i < n.size(); ++i) {
@@ -134,7 +140,8 @@ void parse_sensors(const Ctx& c, const YAML::Node& n, Config& cfg) {
     if (sensor.name.empty() || sensor.name == "t" || sensor.name.find(',') != std::string::npos) {
       c.fail(s["name"], where + ".name", "must be non-empty, not 't' and without commas");
     }
-    if (!names.insert(sensor.name).second) c.fail(s["name"], where + ".name", "duplicate sensor name '" + sensor.name + "'");
+    if (!names.insert(sensor.name).second)
+      c.fail(s["name"], where + ".name", "duplicate sensor name '" + sensor.name + "'");
     sensor.position = c.vec3(s["position"], where + ".position");
     const Vec3 ax = c.vec3(s["axis"], where + ".axis");
     if (!(ax.norm() > 1e-9)) c.fail(s["axis"], where + ".axis", "must not be the zero vector");
@@ -193,10 +200,12 @@ YAML::Node parse_switch(const Ctx& c, const YAML::Node& node, const std::string&
 }
 
 void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
-  c.check_keys(n, "filter", {"model", "alpha", "beta", "kappa", "process_noise", "initial_std", "max_gap", "settle_time",
-                             "rotating_a", "linear_accel", "integration", "keep_sign", "adaptive",
-                             "observability_rate", "sign_std_scale"});
-  if (n["observability_rate"]) f.observability_rate = c.non_negative(n["observability_rate"], "filter.observability_rate");
+  c.check_keys(n, "filter",
+               {"model", "alpha", "beta", "kappa", "process_noise", "initial_std", "max_gap", "settle_time",
+                "rotating_a", "linear_accel", "integration", "keep_sign", "adaptive", "observability_rate",
+                "sign_std_scale"});
+  if (n["observability_rate"])
+    f.observability_rate = c.non_negative(n["observability_rate"], "filter.observability_rate");
   if (n["model"]) {
     const std::string m = c.str(n["model"], "filter.model");
     if (m == "paper") {
@@ -210,7 +219,8 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
   if (n["sign_std_scale"]) f.sign_std_scale = c.positive(n["sign_std_scale"], "filter.sign_std_scale");
   if (n["rotating_a"]) f.rotating_a = c.boolean(n["rotating_a"], "filter.rotating_a");
   if (n["linear_accel"]) {
-    const YAML::Node la = parse_switch(c, n["linear_accel"], "filter.linear_accel", {"tau", "std", "burst"}, f.linear_accel);
+    const YAML::Node la =
+        parse_switch(c, n["linear_accel"], "filter.linear_accel", {"tau", "std", "burst"}, f.linear_accel);
     if (la["tau"]) f.lin_tau = c.positive(la["tau"], "filter.linear_accel.tau");
     if (la["std"]) f.lin_std = c.positive(la["std"], "filter.linear_accel.std");
     if (la["burst"]) f.lin_burst = c.non_negative(la["burst"], "filter.linear_accel.burst");
@@ -246,8 +256,9 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
   if (n["kappa"]) f.kappa = c.num(n["kappa"], "filter.kappa");
   const int dim = filter_states(f.linear_accel);
   if (!sigma_spread_positive(f, dim)) {
-    c.fail(n, "filter.kappa", "alpha^2 (" + std::to_string(dim) + " + kappa) must be > 0 (" + std::to_string(dim) +
-                                  (f.linear_accel ? " states with filter.linear_accel)" : " states)"));
+    c.fail(n, "filter.kappa",
+           "alpha^2 (" + std::to_string(dim) + " + kappa) must be > 0 (" + std::to_string(dim) +
+               (f.linear_accel ? " states with filter.linear_accel)" : " states)"));
   }
   if (const auto& q = n["process_noise"]) {
     c.check_keys(q, "filter.process_noise", {"a_B", "w", "dw"});
@@ -266,9 +277,9 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
 }
 
 // "S3" or "-S3": a sensor name with an optional sign.
-ChannelTarget parse_target(const Ctx& c, const YAML::Node& n, const std::string& key, const Config& cfg) {
+hal::ChannelTarget parse_target(const Ctx& c, const YAML::Node& n, const std::string& key, const Config& cfg) {
   std::string v = c.str(n, key);
-  ChannelTarget t;
+  hal::ChannelTarget t;
   if (!v.empty() && (v[0] == '-' || v[0] == '+')) {
     t.sign = v[0] == '-' ? -1.0 : 1.0;
     v = v.substr(1);
@@ -281,10 +292,12 @@ ChannelTarget parse_target(const Ctx& c, const YAML::Node& n, const std::string&
   return t;
 }
 
-CanSignalConfig parse_signal(const Ctx& c, const YAML::Node& n, const std::string& key, const Config& cfg, bool counter) {
-  c.check_keys(n, key, counter ? std::set<std::string>{"start", "length", "byte_order"}
-                               : std::set<std::string>{"sensor", "start", "length", "byte_order", "signed", "scale", "offset"});
-  CanSignalConfig s;
+hal::CanSignalConfig parse_signal(const Ctx& c, const YAML::Node& n, const std::string& key, const Config& cfg,
+                                  bool counter) {
+  c.check_keys(n, key,
+               counter ? std::set<std::string>{"start", "length", "byte_order"}
+                       : std::set<std::string>{"sensor", "start", "length", "byte_order", "signed", "scale", "offset"});
+  hal::CanSignalConfig s;
   if (!counter) {
     if (!n["sensor"]) c.fail(n, key + ".sensor", "missing");
     s.target = parse_target(c, n["sensor"], key + ".sensor", cfg);
@@ -298,7 +311,8 @@ CanSignalConfig parse_signal(const Ctx& c, const YAML::Node& n, const std::strin
   }
   if (n["byte_order"]) {
     const std::string bo = c.str(n["byte_order"], key + ".byte_order");
-    if (bo != "little_endian" && bo != "big_endian") c.fail(n["byte_order"], key + ".byte_order", "must be little_endian or big_endian");
+    if (bo != "little_endian" && bo != "big_endian")
+      c.fail(n["byte_order"], key + ".byte_order", "must be little_endian or big_endian");
     s.little_endian = bo == "little_endian";
   }
   if (n["signed"]) s.is_signed = c.boolean(n["signed"], key + ".signed");
@@ -308,22 +322,25 @@ CanSignalConfig parse_signal(const Ctx& c, const YAML::Node& n, const std::strin
   return s;
 }
 
-void check_coverage(const Ctx& c, const YAML::Node& n, const Config& cfg, const std::vector<const ChannelTarget*>& targets) {
+void check_coverage(const Ctx& c, const YAML::Node& n, const Config& cfg,
+                    const std::vector<const hal::ChannelTarget*>& targets) {
   std::vector<int> seen(cfg.sensors.size(), 0);
   for (const auto* t : targets) {
     if (++seen[static_cast<size_t>(t->index)] > 1) c.fail(n, "backend", "sensor '" + t->sensor + "' is mapped twice");
   }
   for (size_t i = 0; i < seen.size(); ++i) {
-    if (!seen[i]) c.fail(n, "backend", "sensor '" + cfg.sensors[i].name + "' is not mapped to any chip axis or CAN signal");
+    if (!seen[i])
+      c.fail(n, "backend", "sensor '" + cfg.sensors[i].name + "' is not mapped to any chip axis or CAN signal");
   }
 }
 
 void parse_backend(const Ctx& c, const YAML::Node& n, Config& cfg) {
-  BackendConfig& b = cfg.backend;
+  hal::BackendConfig& b = cfg.backend;
   if (!n.IsMap()) c.fail(n, "backend", "must be a mapping");
   if (n["type"]) b.type = c.str(n["type"], "backend.type");
   static const std::set<std::string> kTypes{"replay", "spi", "i2c", "can", "candump"};
-  if (!kTypes.count(b.type)) c.fail(n["type"], "backend.type", "'" + b.type + "' is not a backend (replay, spi, i2c, can, candump)");
+  if (!kTypes.count(b.type))
+    c.fail(n["type"], "backend.type", "'" + b.type + "' is not a backend (replay, spi, i2c, can, candump)");
   std::set<std::string> keys{"type", "timeout"};
   if (b.type == "replay" || b.type == "candump") keys.insert({"file", "speed", "loop"});
   if (b.type == "spi" || b.type == "i2c") keys.insert({"rate", "range_g", "fifo", "recheck", "data_ready", "nodes"});
@@ -333,16 +350,18 @@ void parse_backend(const Ctx& c, const YAML::Node& n, Config& cfg) {
   c.check_keys(n, "backend", keys);
   if (n["timeout"]) b.timeout = c.positive(n["timeout"], "backend.timeout");
   if (n["file"]) b.file = c.path(n["file"], "backend.file");
-  if ((b.type == "replay" || b.type == "candump") && b.file.empty()) c.fail(n, "backend.file", "missing (the log to replay)");
+  if ((b.type == "replay" || b.type == "candump") && b.file.empty())
+    c.fail(n, "backend.file", "missing (the log to replay)");
   if (n["speed"]) b.speed = c.non_negative(n["speed"], "backend.speed");
   if (n["loop"]) b.loop = c.boolean(n["loop"], "backend.loop");
   if (n["rate"]) b.rate = c.positive(n["rate"], "backend.rate");
   if (n["epoch_timeout"]) b.epoch_timeout = c.positive(n["epoch_timeout"], "backend.epoch_timeout");
-  std::vector<const ChannelTarget*> targets;
+  std::vector<const hal::ChannelTarget*> targets;
   if (b.type == "spi" || b.type == "i2c") {
     if (n["range_g"]) {
       b.range_g = c.integer_as<int>(n["range_g"], "backend.range_g", 2, 8);
-      if (b.range_g != 2 && b.range_g != 4 && b.range_g != 8) c.fail(n["range_g"], "backend.range_g", "must be 2, 4 or 8");
+      if (b.range_g != 2 && b.range_g != 4 && b.range_g != 8)
+        c.fail(n["range_g"], "backend.range_g", "must be 2, 4 or 8");
     }
     if (b.rate > 4000) c.fail(n["rate"], "backend.rate", "the ADXL355 runs at most at 4000 Hz");
     if (n["fifo"]) b.fifo = c.boolean(n["fifo"], "backend.fifo");
@@ -356,7 +375,8 @@ void parse_backend(const Ctx& c, const YAML::Node& n, Config& cfg) {
     if (const auto& sp = n["spi"]) {
       c.check_keys(sp, "backend.spi", {"mode", "speed_hz", "bits"});
       if (sp["mode"]) b.spi_mode = c.integer_as<std::uint8_t>(sp["mode"], "backend.spi.mode", 0, 3);
-      if (sp["speed_hz"]) b.spi_speed_hz = c.integer_as<std::uint32_t>(sp["speed_hz"], "backend.spi.speed_hz", 1, 100000000);
+      if (sp["speed_hz"])
+        b.spi_speed_hz = c.integer_as<std::uint32_t>(sp["speed_hz"], "backend.spi.speed_hz", 1, 100000000);
       if (sp["bits"]) b.spi_bits = c.integer_as<std::uint8_t>(sp["bits"], "backend.spi.bits", 0, 32);
     }
     const auto& nodes = n["nodes"];
@@ -364,9 +384,10 @@ void parse_backend(const Ctx& c, const YAML::Node& n, Config& cfg) {
     for (size_t i = 0; i < nodes.size(); ++i) {
       const auto& nd = nodes[i];
       const std::string key = "backend.nodes[" + std::to_string(i) + "]";
-      c.check_keys(nd, key, b.type == "i2c" ? std::set<std::string>{"device", "address", "axes"}
-                                            : std::set<std::string>{"device", "axes"});
-      ChipNodeConfig chip;
+      c.check_keys(nd, key,
+                   b.type == "i2c" ? std::set<std::string>{"device", "address", "axes"}
+                                   : std::set<std::string>{"device", "axes"});
+      hal::ChipNodeConfig chip;
       if (!nd["device"]) c.fail(nd, key + ".device", "missing");
       chip.device = c.path(nd["device"], key + ".device");
       if (nd["address"]) chip.address = c.integer_as<unsigned>(nd["address"], key + ".address", 0, 0x7F);
@@ -375,7 +396,8 @@ void parse_backend(const Ctx& c, const YAML::Node& n, Config& cfg) {
       c.check_keys(ax, key + ".axes", {"x", "y", "z"});
       const char* names[3] = {"x", "y", "z"};
       for (int a = 0; a < 3; ++a) {
-        if (ax[names[a]]) chip.axes[static_cast<size_t>(a)] = parse_target(c, ax[names[a]], key + ".axes." + names[a], cfg);
+        if (ax[names[a]])
+          chip.axes[static_cast<size_t>(a)] = parse_target(c, ax[names[a]], key + ".axes." + names[a], cfg);
       }
       b.chips.push_back(std::move(chip));
     }
@@ -399,7 +421,7 @@ void parse_backend(const Ctx& c, const YAML::Node& n, Config& cfg) {
       const auto& nd = nodes[i];
       const std::string key = "backend.nodes[" + std::to_string(i) + "]";
       c.check_keys(nd, key, {"id", "extended", "signals", "counter"});
-      CanNodeConfig node;
+      hal::CanNodeConfig node;
       if (!nd["id"]) c.fail(nd, key + ".id", "missing");
       if (nd["extended"]) node.extended = c.boolean(nd["extended"], key + ".extended");
       node.id = c.integer_as<std::uint32_t>(nd["id"], key + ".id", 0, node.extended ? 0x1FFFFFFF : 0x7FF);
@@ -438,7 +460,8 @@ void parse_socket(const Ctx& c, const YAML::Node& n, SocketConfig& s) {
     } catch (const std::exception&) {
       used = 0;
     }
-    if (used != m.size() || m.empty() || v > 0777) c.fail(n["mode"], "socket.mode", "'" + m + "' is not an octal mode such as \"0660\"");
+    if (used != m.size() || m.empty() || v > 0777)
+      c.fail(n["mode"], "socket.mode", "'" + m + "' is not an octal mode such as \"0660\"");
     s.mode = static_cast<unsigned>(v);
   }
   if (n["group"]) s.group = c.str(n["group"], "socket.group");
@@ -459,8 +482,9 @@ void parse_realtime(const Ctx& c, const YAML::Node& n, RealtimeConfig& r) {
 }
 
 void parse_health(const Ctx& c, const YAML::Node& n, HealthConfig& h) {
-  c.check_keys(n, "health", {"max_abs", "full_scale", "clip_samples", "stuck_samples", "recover_samples", "nis_window",
-                             "nis_limit"});
+  c.check_keys(n, "health",
+               {"max_abs", "full_scale", "clip_samples", "stuck_samples", "recover_samples", "nis_window",
+                "nis_limit"});
   const auto count = [&](const char* k, long lo, long hi, int& out) {
     if (!n[k]) return;
     const std::string key = std::string("health.") + k;
@@ -514,8 +538,9 @@ Config parse_config(const std::string& text, const std::string& name) {
   cfg.path = name;
   if (!root.IsDefined() || root.IsNull()) throw ConfigError(name + ": empty config (need at least 'sensors:')");
   try {
-    c.check_keys(root, "", {"sensors", "calibration", "filter", "backend", "socket", "realtime", "recording", "log_level",
-                          "health", "smoothing"});
+    c.check_keys(root, "",
+                 {"sensors", "calibration", "filter", "backend", "socket", "realtime", "recording", "log_level",
+                  "health", "smoothing"});
     parse_sensors(c, root["sensors"], cfg);
     if (root["calibration"]) parse_calibration(c, root["calibration"], cfg);
     if (root["filter"]) parse_filter(c, root["filter"], cfg.filter);
@@ -527,8 +552,9 @@ Config parse_config(const std::string& text, const std::string& name) {
     if (root["smoothing"]) parse_smoothing(c, root["smoothing"], cfg.smoothing);
     if (root["log_level"]) {
       cfg.log_level = c.str(root["log_level"], "log_level");
-      static const std::set<std::string> levels{"trace", "debug", "info", "warn", "error", "critical", "off"};
-      if (!levels.count(cfg.log_level)) c.fail(root["log_level"], "log_level", "must be one of trace, debug, info, warn, error, critical, off");
+      static const std::set<std::string> kLevels{"trace", "debug", "info", "warn", "error", "critical", "off"};
+      if (!kLevels.count(cfg.log_level))
+        c.fail(root["log_level"], "log_level", "must be one of trace, debug, info, warn, error, critical, off");
     }
   } catch (const YAML::Exception& e) {
     std::ostringstream m;
@@ -536,7 +562,8 @@ Config parse_config(const std::string& text, const std::string& name) {
     throw ConfigError(m.str());
   }
   if (cfg.sensors.size() < static_cast<size_t>(kZDim)) {
-    throw ConfigError(name + ": key 'sensors': at least 12 sensors are needed, got " + std::to_string(cfg.sensors.size()));
+    throw ConfigError(name + ": key 'sensors': at least 12 sensors are needed, got " +
+                      std::to_string(cfg.sensors.size()));
   }
   return cfg;
 }

@@ -5,11 +5,11 @@
 
 #include "estimation/filter_config.hpp"
 #include "estimation/sensor_health.hpp"
+#include "hal/config.hpp"
 #include "model/model.hpp"
 
 #include <Eigen/Dense>
 
-#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <optional>
@@ -29,63 +29,6 @@ struct CalibrationBlock {
   Eigen::VectorXd offset;  // N
 };
 
-// Where one chip axis (or CAN signal) goes: a sensor of `sensors:` with a sign.
-struct ChannelTarget {
-  std::string sensor;
-  int index = -1;     // position of the sensor in `sensors:`
-  double sign = 1.0;  // written "-S3" in the config
-};
-
-// One ADXL355 on SPI (device: /dev/spidevB.C) or I2C (device: /dev/i2c-N, address).
-struct ChipNodeConfig {
-  std::string device;
-  unsigned address = 0x1D;  // I2C only
-  std::array<std::optional<ChannelTarget>, 3> axes;  // chip x, y, z
-};
-
-// A signal of a CAN node's frame, DBC-style (see hal/can/can_frame.hpp).
-struct CanSignalConfig {
-  std::optional<ChannelTarget> target;  // absent for the counter
-  int start = 0;
-  int length = 16;
-  bool little_endian = true;
-  bool is_signed = true;
-  double scale = 1.0;
-  double offset = 0.0;
-};
-
-struct CanNodeConfig {
-  std::uint32_t id = 0;
-  bool extended = false;
-  std::vector<CanSignalConfig> signals;
-  std::optional<CanSignalConfig> counter;
-};
-
-struct BackendConfig {
-  std::string type = "replay";  // replay | spi | i2c | can | candump
-  std::string file;             // replay, candump: the log to replay
-  double speed = 1.0;           // replay, candump: 1 = real time, k = k times faster, 0 = as fast as possible
-  bool loop = false;            // replay, candump: start again at the end of the file
-  double timeout = 0.5;         // s without a sample before the backend counts as stalled
-  // spi, i2c: ADXL355 chips.
-  double rate = 1000.0;         // Hz: chip ODR, and the poll rate without a data-ready line
-  int range_g = 2;
-  bool fifo = false;
-  double recheck = 1.0;         // s between configuration re-checks
-  std::string drdy_chip;        // data-ready line: gpiochip (empty: timer at `rate`)
-  unsigned drdy_line = 0;
-  std::uint8_t spi_mode = 0;
-  std::uint32_t spi_speed_hz = 5000000;
-  std::uint8_t spi_bits = 8;
-  std::vector<ChipNodeConfig> chips;
-  // can, candump: CAN nodes.
-  std::string interface = "can0";
-  bool sync = false;            // send a SYNC frame at `rate`
-  std::uint32_t sync_id = 0x80;
-  double epoch_timeout = 0.02;  // s an epoch may stay incomplete
-  std::vector<CanNodeConfig> can_nodes;
-};
-
 struct SocketConfig {
   std::string path = "/run/gfimu/gfimu.sock";
   unsigned mode = 0660;
@@ -94,15 +37,15 @@ struct SocketConfig {
 };
 
 struct RealtimeConfig {
-  int priority = 0;   // SCHED_FIFO priority of the estimation thread; 0 = normal scheduling
-  int cpu = -1;       // CPU of the backend, estimation and socket threads; -1 = any
+  int priority = 0;  // SCHED_FIFO priority of the estimation thread; 0 = normal scheduling
+  int cpu = -1;      // CPU of the backend, estimation and socket threads; -1 = any
   bool mlockall = false;
 };
 
 struct RecordingConfig {
-  std::string path;                         // empty: no recording
-  std::uint64_t max_bytes = 64ull << 20;    // rotate after this size
-  int max_files = 8;                        // keep this many rotated files
+  std::string path;                       // empty: no recording
+  std::uint64_t max_bytes = 64ull << 20;  // rotate after this size
+  int max_files = 8;                      // keep this many rotated files
 };
 
 // The daemon's fixed-lag smoothed state (estimation/smoother.hpp), published beside the
@@ -116,8 +59,8 @@ struct Config {
   std::vector<Sensor> sensors;
   std::optional<CalibrationBlock> calibration;
   FilterConfig filter;
-  HealthConfig health;  // sensor checks and the divergence test (health:)
-  BackendConfig backend;
+  HealthConfig health;         // sensor checks and the divergence test (health:)
+  hal::BackendConfig backend;  // hal/config.hpp
   SocketConfig socket;
   RealtimeConfig realtime;
   RecordingConfig recording;

@@ -59,7 +59,7 @@ std::uint64_t digits_value(const char* q, int n) {
   const __m128i zero = _mm_setzero_si128();
   const __m128i ten = _mm_setr_epi16(10, 1, 10, 1, 10, 1, 10, 1);
   const __m128i pairs = _mm_packs_epi32(_mm_madd_epi16(_mm_unpacklo_epi8(x, zero), ten),
-                                        _mm_madd_epi16(_mm_unpackhi_epi8(x, zero), ten));  // <= 99
+                                        _mm_madd_epi16(_mm_unpackhi_epi8(x, zero), ten));       // <= 99
   const __m128i quads = _mm_madd_epi16(pairs, _mm_setr_epi16(100, 1, 100, 1, 100, 1, 100, 1));  // <= 9999
   const __m128i eights = _mm_madd_epi16(_mm_packs_epi32(quads, quads), _mm_setr_epi16(10000, 1, 10000, 1, 0, 0, 0, 0));
   const auto both = static_cast<std::uint64_t>(_mm_cvtsi128_si64(eights));
@@ -210,9 +210,7 @@ LogReader::~LogReader() {
   if (fd_ >= 0) ::close(fd_);
 }
 
-void LogReader::fail(const std::string& why) const {
-  throw LogError(path_ + ":" + std::to_string(line_) + ": " + why);
-}
+void LogReader::fail(const std::string& why) const { throw LogError(path_ + ":" + std::to_string(line_) + ": " + why); }
 
 void LogReader::fail_column(size_t col, const std::string& why) const {
   const std::string name = col < header_.size() ? quoted(header_[col]) : std::to_string(col + 1);
@@ -243,7 +241,7 @@ bool LogReader::next_line(std::string_view& line) {
     const char* b = data() + begin_;
     const void* nl = std::memchr(b, '\n', end_ - begin_);
     if (nl) {
-      const size_t len = static_cast<size_t>(static_cast<const char*>(nl) - b);
+      const auto len = static_cast<size_t>(static_cast<const char*>(nl) - b);
       line = std::string_view(b, len);
       begin_ += len + 1;
       ++line_;
@@ -441,13 +439,14 @@ constexpr auto kSdExponents = [] {
 // stay on the fast path.
 char* put_sd(char* p, double v) {
   constexpr long long kLo = 1000000000LL, kHi = 10000000000LL;  // 10^(digits-1), 10^digits
-  if (v == 0.0) {  // both zeros, as to_chars writes them
+  if (v == 0.0) {                                               // both zeros, as to_chars writes them
     if (std::signbit(v)) *p++ = '-';
     std::memcpy(p, "0.000000000e+00", 15);
     return p + 15;
   }
   const double mag = std::fabs(v);
-  if (!(mag >= 1e-13 && mag < 1e16)) return std::to_chars(p, p + 32, v, std::chars_format::scientific, kSdDigits - 1).ptr;
+  if (!(mag >= 1e-13 && mag < 1e16))
+    return std::to_chars(p, p + 32, v, std::chars_format::scientific, kSdDigits - 1).ptr;
   *p = '-';  // quaternion, angles, ... : the sign without a branch (half of them are negative)
   p += v < 0.0 ? 1 : 0;
   v = mag;

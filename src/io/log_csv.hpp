@@ -1,4 +1,4 @@
-// Log CSV format (the core issue's contract):
+// Log CSV format (the contract of every tool that reads a log):
 //   '#' comment lines, then a header "t,<sensor names>[,ref_ax..ref_dwz][,anything]",
 //   then one row per sample. Columns are matched by name, in any order; extra columns
 //   are ignored. SI units: s, m/s^2, rad/s, rad/s^2.
@@ -7,9 +7,9 @@
 // Threading: one reader per thread.
 #pragma once
 
+#include "base/shortest.hpp"
 #include "estimation/estimator.hpp"
 #include "io/atomic_file.hpp"
-#include "io/shortest.hpp"
 
 #include <Eigen/Dense>
 
@@ -28,12 +28,12 @@ class LogError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-inline const std::array<const char*, 9> kRefColumns = {"ref_ax",  "ref_ay",  "ref_az",  "ref_wx", "ref_wy",
-                                                        "ref_wz", "ref_dwx", "ref_dwy", "ref_dwz"};
+inline const std::array<const char*, 9> kRefColumns = {"ref_ax", "ref_ay",  "ref_az",  "ref_wx", "ref_wy",
+                                                       "ref_wz", "ref_dwx", "ref_dwy", "ref_dwz"};
 
 struct LogRow {
   double t = 0.0;
-  std::vector<double> y;       // one per requested sensor, in the requested order
+  std::vector<double> y;        // one per requested sensor, in the requested order
   std::array<double, 9> ref{};  // [a, w, dw] reference, if the log has it
   std::uint64_t line = 0;
 };
@@ -86,15 +86,6 @@ struct LogData {
 };
 LogData read_log(const std::string& path, const std::vector<std::string>& names, bool require_ref);
 
-// Text of a double: the shortest that reads back exactly (precision 0), or with the given
-// number of significant digits.
-inline void append_number(std::string& out, double v, int precision = 0) {
-  char tmp[40];
-  char* end = precision > 0 ? std::to_chars(tmp, tmp + sizeof tmp, v, std::chars_format::general, precision).ptr
-                            : write_shortest(tmp, v);
-  out.append(tmp, end);
-}
-
 // Writes a log CSV (the format above) atomically.
 class LogWriter {
  public:
@@ -124,7 +115,7 @@ inline constexpr std::string_view kEstimateStateColumns = kEstimateColumns.subst
 // (one std per state, 10 significant digits), flags.
 // One estimate CSV row of s, newline included, at line (kEstimateRowMax characters of
 // room); returns its end. Worst case: 32 fields of at most 32 characters each plus
-// separators (ASan found 512 overflowing once the orientation columns came in).
+// separators.
 inline constexpr size_t kEstimateRowMax = 1024;
 char* format_estimate(char* line, const State& s);
 

@@ -4,12 +4,13 @@
 #include <cmath>
 #include <cstddef>
 #include <sstream>
+#include <utility>
 
 namespace gfimu {
 
 const char* z_entry_name(int i) {
-  static const char* const kNames[kZDim] = {"a_x",   "a_y",   "a_z",   "dw_x",  "dw_y",  "dw_z",
-                                            "wx^2",  "wy^2",  "wz^2",  "wx*wy", "wx*wz", "wy*wz"};
+  static const char* const kNames[kZDim] = {"a_x",  "a_y",  "a_z",  "dw_x",  "dw_y",  "dw_z",
+                                            "wx^2", "wy^2", "wz^2", "wx*wy", "wx*wz", "wy*wz"};
   return (i >= 0 && i < kZDim) ? kNames[i] : "?";
 }
 
@@ -73,8 +74,8 @@ std::string z_names(const Eigen::VectorXd& v) {
 // The sensors that observe the lost direction v of z (|A_i v| well above the rest) but
 // whose noise is so much larger than the median that whitening removes them: the cause
 // when the unwhitened A is well conditioned. Empty when the geometry itself is at fault.
-std::string noisy_observers(const std::vector<Sensor>& sensors, const Eigen::MatrixXd& A,
-                            const Eigen::VectorXd& var, const Eigen::VectorXd& v) {
+std::string noisy_observers(const std::vector<Sensor>& sensors, const Eigen::MatrixXd& A, const Eigen::VectorXd& var,
+                            const Eigen::VectorXd& v) {
   const Eigen::VectorXd seen = (A * v).cwiseAbs();
   const double most = seen.maxCoeff();
   std::vector<double> sorted(var.data(), var.data() + var.size());
@@ -95,7 +96,7 @@ std::string noisy_observers(const std::vector<Sensor>& sensors, const Eigen::Mat
 
 }  // namespace
 
-Model::Model(const std::vector<Sensor>& sensors) : sensors_(sensors) {
+Model::Model(std::vector<Sensor> sensors) : sensors_(std::move(sensors)) {
   const auto n = static_cast<Eigen::Index>(sensors_.size());
   A_.resize(n, kZDim);
   for (Eigen::Index i = 0; i < n; ++i) {
@@ -106,8 +107,8 @@ Model::Model(const std::vector<Sensor>& sensors) : sensors_(sensors) {
   validate_and_factor();
 }
 
-Model::Model(const std::vector<Sensor>& sensors, const Eigen::MatrixXd& A, const Eigen::VectorXd& offset)
-    : sensors_(sensors), A_(A), offset_(offset), from_calibration_(true) {
+Model::Model(std::vector<Sensor> sensors, Eigen::MatrixXd A, Eigen::VectorXd offset)
+    : sensors_(std::move(sensors)), A_(std::move(A)), offset_(std::move(offset)), from_calibration_(true) {
   if (A_.rows() != static_cast<Eigen::Index>(sensors_.size()) || A_.cols() != kZDim) {
     throw ModelError("calibration A must have one row of 12 per sensor (" + std::to_string(sensors_.size()) +
                      " sensors), got " + std::to_string(A_.rows()) + "x" + std::to_string(A_.cols()));
@@ -147,8 +148,8 @@ void Model::validate_and_factor() {
     const Eigen::VectorXd lost = svd.matrixV().col(kZDim - 1);
     const std::string noisy = noisy_observers(sensors_, A_, noise_var_, lost);
     if (!noisy.empty()) {
-      msg << "the noise-whitened A (" << n << "x12) is too ill-conditioned for the filter (condition number "
-          << cond_ << ", at most " << kMaxCondition << "): the combination of z" << z_names(lost)
+      msg << "the noise-whitened A (" << n << "x12) is too ill-conditioned for the filter (condition number " << cond_
+          << ", at most " << kMaxCondition << "): the combination of z" << z_names(lost)
           << " is seen only by sensors whose noise_std hides it: " << noisy;
     } else {
       msg << "degenerate sensor placement: the noise-whitened A (" << n
@@ -160,6 +161,8 @@ void Model::validate_and_factor() {
   // eq. 3; for N > 12 the weighted least-squares solution (A^T R^-1 A)^-1 A^T R^-1.
   Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(Aw);
   pinv_ = qr.solve(Eigen::MatrixXd(winv.asDiagonal()));
+  direct_cov_ = pinv_ * noise_var_.asDiagonal() * pinv_.transpose();
+  direct_cov_ = (0.5 * (direct_cov_ + direct_cov_.transpose())).eval();
 }
 
 ZVec Model::direct(const Eigen::Ref<const Eigen::VectorXd>& y) const { return pinv_ * (y - offset_); }

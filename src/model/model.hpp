@@ -6,7 +6,7 @@
 // construction. Objects are immutable once built and safe to share between threads.
 #pragma once
 
-#include "model/limits.hpp"
+#include "base/limits.hpp"
 
 #include <Eigen/Dense>
 
@@ -18,13 +18,14 @@ namespace gfimu {
 
 // Index constants into z (eq. 2): z = [a_B, dw, wx^2, wy^2, wz^2, wx*wy, wx*wz, wy*wz].
 inline constexpr int kZDim = 12;
-inline constexpr int kZA = 0;     // a_B, 3 entries
-inline constexpr int kZDw = 3;    // angular acceleration, 3 entries
-inline constexpr int kZSq = 6;    // wx^2, wy^2, wz^2
-inline constexpr int kZCross = 9; // wx*wy, wx*wz, wy*wz
+inline constexpr int kZA = 0;      // a_B, 3 entries
+inline constexpr int kZDw = 3;     // angular acceleration, 3 entries
+inline constexpr int kZSq = 6;     // wx^2, wy^2, wz^2
+inline constexpr int kZCross = 9;  // wx*wy, wx*wz, wy*wz
 
 using Vec3 = Eigen::Vector3d;
 using ZVec = Eigen::Matrix<double, kZDim, 1>;
+using ZMat = Eigen::Matrix<double, kZDim, kZDim>;
 
 // Human-readable names of the 12 entries of z, for messages and reports.
 const char* z_entry_name(int i);
@@ -51,14 +52,14 @@ Eigen::Matrix<double, 1, kZDim> a_row(const Vec3& r, const Vec3& s);
 // z(a_B, w, dw) of eq. 2.
 inline ZVec z_of(const Vec3& a, const Vec3& w, const Vec3& dw) {
   ZVec z;
-  z << a, dw, w.x() * w.x(), w.y() * w.y(), w.z() * w.z(), w.x() * w.y(), w.x() * w.z(),
-      w.y() * w.z();
+  z << a, dw, w.x() * w.x(), w.y() * w.y(), w.z() * w.z(), w.x() * w.y(), w.x() * w.z(), w.y() * w.z();
   return z;
 }
 
 // A validated measurement model y = A z + a_o + n (eq. 2 plus the observation noise of
 // section 3). A has full column rank; the direct solution of eq. 3 is precomputed as a
-// left pseudo-inverse (weighted by the sensor noise when N > 12).
+// left pseudo-inverse (weighted by the sensor noise when N > 12), with the covariance of
+// the z it gives. The UKF's update uses both (ukf.hpp): this is the one place they are formed.
 class Model {
  public:
   // Largest condition number of the noise-whitened A accepted: the information matrix
@@ -66,9 +67,9 @@ class Model {
   static constexpr double kMaxCondition = 1e6;
 
   // A from geometry (eq. 1), zero offsets. Throws ModelError on a degenerate placement.
-  explicit Model(const std::vector<Sensor>& sensors);
+  explicit Model(std::vector<Sensor> sensors);
   // An explicit [A a_o] (calibration block) for the given sensors (names and noise).
-  Model(const std::vector<Sensor>& sensors, const Eigen::MatrixXd& A, const Eigen::VectorXd& offset);
+  Model(std::vector<Sensor> sensors, Eigen::MatrixXd A, Eigen::VectorXd offset);
 
   int size() const { return static_cast<int>(A_.rows()); }
   const std::vector<Sensor>& sensors() const { return sensors_; }
@@ -83,6 +84,8 @@ class Model {
   ZVec direct(const Eigen::Ref<const Eigen::VectorXd>& y) const;
   // The 12xN matrix of eq. 3 (A^-1, or (A^T R^-1 A)^-1 A^T R^-1).
   const Eigen::Matrix<double, kZDim, Eigen::Dynamic>& pinv() const { return pinv_; }
+  // The covariance of direct()'s z from the sensor noise R: A^+ R A^+^T = (A^T R^-1 A)^-1.
+  const ZMat& direct_cov() const { return direct_cov_; }
 
   // Predicted measurement y = A z + a_o.
   Eigen::VectorXd predict(const ZVec& z) const { return A_ * z + offset_; }
@@ -95,6 +98,7 @@ class Model {
   Eigen::VectorXd offset_;
   Eigen::VectorXd noise_var_;
   Eigen::Matrix<double, kZDim, Eigen::Dynamic> pinv_;
+  ZMat direct_cov_ = ZMat::Zero();
   double cond_ = 0.0;
   bool from_calibration_ = false;
 };

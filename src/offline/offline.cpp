@@ -77,7 +77,7 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
   LogReader reader(input, sensor_names(cfg));
   EstimateWriter writer(output);
   auto est = make_estimator(model, cfg.filter);
-  const size_t N = static_cast<size_t>(model.size());
+  const auto N = static_cast<size_t>(model.size());
   const double warmup = opt.warmup;
   ReplayStats st;
   st.has_ref = reader.has_ref();
@@ -90,7 +90,7 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
     if (opt.lag > 0.0) sm.fixed.emplace(opt.lag, FixedLagSmoother::max_lag_for(opt.lag));
   }
   // The sign confidence and the orientation are worked out in step(), on the estimation
-  // thread: that evens out the two threads' work (docs/performance.md, "Session 9").
+  // thread: that evens out the two threads' work (docs/performance.md, "Offline replay").
 
   Pipeline pl;
   for (auto& b : pl.slots) {
@@ -158,7 +158,8 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
         while (b.rows < kBatchRows && reader.next(row)) {
           b.t[b.rows] = row.t;
           std::copy(row.y.begin(), row.y.end(), b.y.begin() + static_cast<std::ptrdiff_t>(b.rows * N));
-          if (st.has_ref) std::copy(row.ref.begin(), row.ref.end(), b.ref.begin() + static_cast<std::ptrdiff_t>(b.rows * 9));
+          if (st.has_ref)
+            std::copy(row.ref.begin(), row.ref.end(), b.ref.begin() + static_cast<std::ptrdiff_t>(b.rows * 9));
           ++b.rows;
         }
         eof = b.rows < kBatchRows;
@@ -186,7 +187,7 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
     // flags, orientation and nis stay the filter's.
     if (!sm.fixed) {
       const std::vector<SmoothedState> s = sm.rts.smooth();
-      for (size_t k = 0; k < s.size(); ++k) sm.set(s[k]);
+      for (const SmoothedState& x : s) sm.set(x);
     }
     std::array<double, 9> sq_s{};
     std::uint64_t scored = 0;
@@ -233,8 +234,9 @@ std::string calibration_report(const Config& cfg, const CalibrationResult& res) 
   char buf[256];
   std::snprintf(buf, sizeof buf, "calibration: condition number of [Z 1] %.3g\n", res.condition);
   out += buf;
-  out += "sensor   resid m/s^2  offset m/s^2  scale     axis (unit)                 position mm              "
-         "  d_pos mm  d_axis deg\n";
+  out +=
+      "sensor   resid m/s^2  offset m/s^2  scale     axis (unit)                 position mm              "
+      "  d_pos mm  d_axis deg\n";
   for (size_t i = 0; i < res.sensors.size(); ++i) {
     const auto& s = res.sensors[i];
     std::snprintf(buf, sizeof buf,

@@ -17,8 +17,8 @@ struct ReplayStats {
   std::uint64_t samples = 0;
   EstimatorHealth health;
   bool has_ref = false;
-  std::uint64_t scored = 0;     // samples compared with the reference (after warm-up)
-  std::array<double, 9> rms{};  // RMS error of [a, w, dw] against ref_* columns (of EST)
+  std::uint64_t scored = 0;            // samples compared with the reference (after warm-up)
+  std::array<double, 9> rms{};         // RMS error of [a, w, dw] against ref_* columns (of EST)
   std::array<double, 9> rms_filter{};  // the same for the zero-lag filter (= rms unless smoothing)
   std::uint64_t smoothed = 0;          // rows of EST that carry a smoothed state
   // CPU seconds of the two replay threads: parse + format (the caller's) and estimation.

@@ -94,9 +94,7 @@ std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, doubl
   }
   if (motion == "table") {
     auto s = std::make_unique<Sines>();
-    for (int i = 0; i < 3; ++i) {
-      s->terms[i] = {{(60 + 190 * u(rng)) * kDeg, 0.1 + 0.5 * u(rng), 2 * kPi * u(rng)}};
-    }
+    for (auto& axis : s->terms) axis = {{(60 + 190 * u(rng)) * kDeg, 0.1 + 0.5 * u(rng), 2 * kPi * u(rng)}};
     return s;
   }
   if (motion == "calibration") {
@@ -116,15 +114,14 @@ std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, doubl
     // for a filter that reads the turning of gravity.
     const bool translate = motion == "hand-translate";
     auto h = std::make_unique<Hand>();
-    for (int i = 0; i < 3; ++i) {
+    for (auto& axis : h->tremor.terms) {
       for (int k = 0; k < 3; ++k) {  // 4-12 Hz, about 1 deg/s RMS per axis in all
-        h->tremor.terms[i].push_back({(0.4 + 0.6 * u(rng)) * kDeg, 4.0 + 8.0 * u(rng), 2 * kPi * u(rng)});
+        axis.push_back({(0.4 + 0.6 * u(rng)) * kDeg, 4.0 + 8.0 * u(rng), 2 * kPi * u(rng)});
       }
     }
-    for (int i = 0; i < 3; ++i) {
+    for (auto& axis : h->sway.terms) {
       for (int k = 0; k < 3; ++k) {  // 0.2-2 Hz, about 0.15 m/s^2 RMS per axis
-        h->sway.terms[i].push_back({(0.05 + 0.1 * u(rng)) * (translate ? 5.0 : 1.0), 0.2 + 1.8 * u(rng),
-                                    2 * kPi * u(rng)});
+        axis.push_back({(0.05 + 0.1 * u(rng)) * (translate ? 5.0 : 1.0), 0.2 + 1.8 * u(rng), 2 * kPi * u(rng)});
       }
     }
     h->linear_scale = linear_scale;

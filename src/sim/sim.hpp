@@ -18,9 +18,9 @@ inline constexpr double kGravity = 9.80665;  // m/s^2
 
 struct Trajectory {
   std::vector<double> t;
-  std::vector<Vec3> a;   // specific force at the body origin, body frame (m/s^2)
-  std::vector<Vec3> w;   // rad/s, body frame
-  std::vector<Vec3> dw;  // rad/s^2, body frame
+  std::vector<Vec3> a;                // specific force at the body origin, body frame (m/s^2)
+  std::vector<Vec3> w;                // rad/s, body frame
+  std::vector<Vec3> dw;               // rad/s^2, body frame
   std::vector<Eigen::Quaterniond> q;  // orientation body -> world (world z up)
 };
 

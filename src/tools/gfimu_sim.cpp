@@ -106,9 +106,8 @@ int main(int argc, char** argv) {
 
     Eigen::VectorXd off = Eigen::Map<const Eigen::VectorXd>(offset.data(), static_cast<Eigen::Index>(offset.size()));
     const std::string head = "# written by gfimu-sim (" + std::string(prov + 11) + ")\n";
-    write_file_atomically(out + ".true.yaml",
-                          head + "# the real unit: true positions, axes, A and offsets\n" + sensors_yaml(unit) +
-                              calibration_yaml(Model(unit).A(), off));
+    write_file_atomically(out + ".true.yaml", head + "# the real unit: true positions, axes, A and offsets\n" +
+                                                  sensors_yaml(unit) + calibration_yaml(Model(unit).A(), off));
     write_file_atomically(out + ".offsetadj.yaml", head + "# construction plan with adjusted offsets\n" +
                                                        sensors_yaml(plan) + calibration_yaml(Model(plan).A(), off));
     std::fprintf(stderr, "gfimu-sim: wrote %s.csv (%zu samples, %zu sensors) and its truth and configs\n", out.c_str(),

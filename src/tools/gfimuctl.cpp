@@ -5,10 +5,10 @@
 
 #include <cmath>
 #include <cstdint>
-#include <memory>
-#include <optional>
 #include <cstdio>
 #include <cstring>
+#include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 

@@ -1,4 +1,4 @@
-// The straightforward UKF that gfimu-bench compares BM_UkfStep with (issue 7): the same
+// The straightforward UKF that gfimu-bench compares BM_UkfStep with: the same
 // model (eq. 4 process, eq. 2 observation) with fixed-size Eigen matrices and nothing of
 // its structure exploited. Every predict and every update draws 2n+1 = 19 sigma points from
 // chol((n + lambda) P) (Merwe scaled weights), pushes them through f and through h into

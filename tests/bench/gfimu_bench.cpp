@@ -5,9 +5,6 @@
 //   BM_UkfStepGfimu     the same step with gfimu's default model (trapezoid, rotating a_B, adaptive noise,
 //                       the 12-state linear_accel filter Ukf<12, 12>)
 //   BM_UkfStepGfimu9    the same without linear_accel (9 states, Ukf<12>)
-//   BM_UkfStepGeneric, BM_UkfStepGfimuGeneric
-//                       BM_UkfStep and BM_UkfStepGfimu with the update's AVX kernels off
-//                       (set_vector_kernels(false): the generic SSE2 code, same results)
 //   BM_UkfStepN         one Estimator step (default model) for N = 12, 15, 24, 48
 //   BM_FixedLag         one FixedLagSmoother::push (smoother.hpp) at lag 5, 20, 100, 400
 //                       (the records are the Estimator's, taken beforehand)
@@ -17,23 +14,23 @@
 //   BM_FormatEstimate   format_estimate(), the text of one estimate CSV row (the 10 exact
 //                       columns, 21 of 10 digits, roll/pitch/yaw), as EstimateWriter writes it
 //   BM_WriteShortest, BM_ToChars
-//                       the shortest round-trip text of one double (io/shortest.hpp)
+//                       the shortest round-trip text of one double (base/shortest.hpp)
 //                       against std::to_chars, on state-like values (1e-6 .. 1e3, either sign)
 //   BM_FormatState      the daemon's STATE line (daemon/protocol.hpp), once per sample
 //   BM_SocketFanout     W = 1, 4, 16 Unix stream socket pairs, one thread: one send() of a
 //                       STATE line to each, one epoll_wait(), one recv() from each. The
 //                       system calls of delivering one state to W socket watchers, with no
 //                       wake-up and no scheduling: the floor under the daemon's socket
-//                       latency (docs/performance.md, "Session 10")
+//                       latency (scripts/bench.sh reports the daemon's p99 against it)
 #include "baseline_ukf.hpp"
+#include "daemon/protocol.hpp"
+#include "daemon/published.hpp"
 #include "estimation/calibration.hpp"
 #include "estimation/estimator.hpp"
 #include "estimation/ukf.hpp"
 #include "io/config.hpp"
 #include "io/config_writer.hpp"
 #include "io/log_csv.hpp"
-#include "daemon/protocol.hpp"
-#include "daemon/published.hpp"
 #include "offline/offline.hpp"
 #include "sim/sim.hpp"
 
@@ -106,19 +103,6 @@ void BM_UkfStepGfimu9(benchmark::State& state) {
   ukf_step(state, cfg);
 }
 BENCHMARK(BM_UkfStepGfimu9);
-
-// The generic kernels, for comparison in the same run (ukf.hpp, set_vector_kernels).
-template <int D>
-void generic_step(benchmark::State& state, const FilterConfig& cfg) {
-  const bool was = vector_kernels();
-  set_vector_kernels(false);
-  ukf_step<D>(state, cfg);
-  set_vector_kernels(was);
-}
-void BM_UkfStepGeneric(benchmark::State& state) { generic_step<kXDim>(state, paper_defaults()); }
-BENCHMARK(BM_UkfStepGeneric);
-void BM_UkfStepGfimuGeneric(benchmark::State& state) { generic_step<kFMaxDim>(state, FilterConfig{}); }
-BENCHMARK(BM_UkfStepGfimuGeneric);
 
 void BM_UkfStepBaseline(benchmark::State& state) {
   const auto unit = unit_with_nodes(4);

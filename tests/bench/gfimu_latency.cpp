@@ -19,16 +19,16 @@
 #include <sys/un.h>
 #include <unistd.h>
 
+#include <dirent.h>
 #include <algorithm>
+#include <cerrno>
 #include <charconv>
 #include <cmath>
-#include <cerrno>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <ctime>
-#include <dirent.h>
 #include <fstream>
 #include <limits>
 #include <map>
@@ -305,7 +305,8 @@ int main(int argc, char** argv) {
         if (!field(line, "\"rx_mono\":", rx) || !field(line, "\"pub_mono\":", pub) || !field(line, "\"seq\":", seq)) {
           continue;
         }
-        if (measuring) record(w, static_cast<std::uint64_t>(seq), static_cast<double>(w.arrived_ns) * 1e-9 - rx, pub - rx);
+        if (measuring)
+          record(w, static_cast<std::uint64_t>(seq), static_cast<double>(w.arrived_ns) * 1e-9 - rx, pub - rx);
       }
       w.buf.erase(0, pos);
     }
@@ -314,7 +315,9 @@ int main(int argc, char** argv) {
   const double wall = static_cast<double>(mono_ns() - w0) * 1e-9;
   rusage ru1{};
   ::getrusage(RUSAGE_SELF, &ru1);
-  const auto tv = [](const timeval& t) { return static_cast<double>(t.tv_sec) + static_cast<double>(t.tv_usec) * 1e-6; };
+  const auto tv = [](const timeval& t) {
+    return static_cast<double>(t.tv_sec) + static_cast<double>(t.tv_usec) * 1e-6;
+  };
   const double client_cpu = tv(ru1.ru_utime) + tv(ru1.ru_stime) - tv(ru0.ru_utime) - tv(ru0.ru_stime);
   const auto drop_unset = [](std::vector<double>& v) {
     v.erase(std::remove_if(v.begin(), v.end(), [](double x) { return !std::isfinite(x); }), v.end());
@@ -351,11 +354,11 @@ int main(int argc, char** argv) {
   std::printf("| sample -> published in the daemon p50 / p99 | %.1f / %.1f us |\n", i50, i99);
   if (est_run0 >= 0.0 && est_run1 >= 0.0) {
     const double run = est_run1 - est_run0;
-    std::printf("| estimation thread CPU (schedstat, exact) | %.2f %% of one core (%.1f us/sample) |\n", 100.0 * run / wall,
-                samples ? run / static_cast<double>(samples) * 1e6 : 0.0);
+    std::printf("| estimation thread CPU (schedstat, exact) | %.2f %% of one core (%.1f us/sample) |\n",
+                100.0 * run / wall, samples ? run / static_cast<double>(samples) * 1e6 : 0.0);
   }
-  std::printf("| estimation thread CPU (stat, tick-sampled) | %.2f %% of one core (%.1f us/sample) |\n", 100.0 * est_cpu / wall,
-              samples ? est_cpu / static_cast<double>(samples) * 1e6 : 0.0);
+  std::printf("| estimation thread CPU (stat, tick-sampled) | %.2f %% of one core (%.1f us/sample) |\n",
+              100.0 * est_cpu / wall, samples ? est_cpu / static_cast<double>(samples) * 1e6 : 0.0);
   std::printf("| daemon CPU, all threads | %.1f %% of one core (%.1f us/sample) |\n", 100.0 * proc_cpu / wall,
               samples ? proc_cpu / static_cast<double>(samples) * 1e6 : 0.0);
   std::printf("| daemon RSS | %.1f MiB |\n", rss_mib(pid));

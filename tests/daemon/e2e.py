@@ -2272,7 +2272,7 @@ def test_sighup_not_applied():
 def test_output_folder_fsync():
     """An output file is durable once written: after renaming it into place, the tool
     fsyncs its folder (AtomicFile::commit), so a power cut cannot bring the old file back."""
-    check(shutil.which("strace") is not None, "strace not found (scripts/setup-deps.sh installs it)")
+    check(shutil.which("strace") is not None, "strace not found (scripts/setup-deps.sh daemon installs it)")
     outdir = os.path.join(WORK, "out")
     os.mkdir(outdir)
     prefix = os.path.join(outdir, "sim")

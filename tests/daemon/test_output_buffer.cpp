@@ -56,7 +56,7 @@ TEST_CASE("an output buffer never allocates more than its limit and keeps the by
 TEST_CASE("an emptied output buffer over its keep size is released", "[server]") {
   OutputBuffer b(256 * 1024, 16 * 1024);
   REQUIRE(b.append(std::string(100 * 1024, 'x')));
-  CHECK(b.capacity() == 100 * 1024);  // what the first message needs
+  CHECK(b.capacity() == 100 * 1024);                      // what the first message needs
   REQUIRE_FALSE(b.append(std::string(157 * 1024, 'y')));  // 100 + 157 KiB: over the limit
   CHECK(b.size() == 100 * 1024);
   b.consume(100 * 1024);

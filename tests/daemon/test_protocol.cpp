@@ -1,6 +1,8 @@
 #include "daemon/client.hpp"
+#include "daemon/engine.hpp"
 #include "daemon/protocol.hpp"
 #include "estimation/estimator.hpp"
+#include "io/config.hpp"
 
 #include <catch2/catch.hpp>
 
@@ -118,9 +120,9 @@ TEST_CASE("echoed text is always valid UTF-8 JSON, escaped and bounded", "[daemo
   }
   SECTION("each byte that is not UTF-8 becomes U+FFFD") {
     CHECK(json_string("x\xff\xfey") == "\"x\\ufffd\\ufffdy\"");
-    CHECK(json_string("\xc3") == "\"\\ufffd\"");                  // a sequence cut short
-    CHECK(json_string("\xc0\xaf") == "\"\\ufffd\\ufffd\"");        // overlong '/'
-    CHECK(json_string("\xed\xa0\x80") == "\"\\ufffd\\ufffd\\ufffd\"");  // a UTF-16 surrogate
+    CHECK(json_string("\xc3") == "\"\\ufffd\"");                                   // a sequence cut short
+    CHECK(json_string("\xc0\xaf") == "\"\\ufffd\\ufffd\"");                        // overlong '/'
+    CHECK(json_string("\xed\xa0\x80") == "\"\\ufffd\\ufffd\\ufffd\"");             // a UTF-16 surrogate
     CHECK(json_string("\xf4\x90\x80\x80") == "\"\\ufffd\\ufffd\\ufffd\\ufffd\"");  // above U+10FFFF
   }
   SECTION("a long value is cut at a character boundary and ends in an ellipsis") {
@@ -203,7 +205,7 @@ TEST_CASE("a STATE line carries seq, t, a, w, dw, their stds and named flags", "
                                      "\"a_std\":[0,0,0],\"w_std\":[0,0,0],\"dw_std\":[0,0,0.25]}}\n"));
     std::string row;
     REQUIRE(state_csv_row(with, row));
-    CHECK_THAT(row, Catch::StartsWith("0.1,42,0.5,1.5,2.5,"));  // the zero-lag state, not the smoothed one
+    CHECK_THAT(row, Catch::StartsWith("0.1,42,0.5,1.5,2.5,"));               // the zero-lag state, not the smoothed one
     CHECK_THAT(row, Catch::EndsWith(",257,0,0,0,1,0,0,0,0,-0,0,0,3.25\n"));  // no smoothed columns unasked
     CHECK(state_has_smoothed(with));
     CHECK(state_has_smoothed(none));
@@ -259,4 +261,65 @@ TEST_CASE("watch decimation follows the samples' own clock", "[daemon][protocol]
   CHECK(slow.pass(7.9));
   CHECK_FALSE(slow.pass(7.95));
   CHECK(slow.pass(8.0));
+}
+
+TEST_CASE("STATUS is formatted from a plain report, shortened when its echoes are huge", "[daemon][protocol]") {
+  StatusReport r;
+  r.release = "1.2.3";
+  r.ready = true;
+  r.health.filter.samples = 7;
+  r.health.filter.faulty_mask = 0b101;
+  r.backend = "replay";
+  r.backend_state = "stalled";
+  r.backend_down = true;
+  r.backend_counters = {{"skipped_gaps", 2}};
+  r.sensors = {"S1", "S2", "S3"};
+  r.events = {{1.5, "backend stalled"}};
+  r.events_total = 1;
+  r.not_applied = {"socket.path"};
+  std::string out;
+  format_status(out, r);
+  CHECK_THAT(out, Catch::StartsWith("{\"class\":\"STATUS\",\"release\":\"1.2.3\",\"uptime\":0,\"samples\":7,"));
+  CHECK_THAT(out,
+             Catch::Contains("\"health\":\"degraded\",\"health_reason\":\"backend stalled; faulty sensors S1,S3\""));
+  CHECK_THAT(out, Catch::Contains("\"backend_counters\":{\"skipped_gaps\":2}"));
+  CHECK_THAT(out, Catch::Contains("\"faulty_sensors\":[\"S1\",\"S3\"],\"excluded_sensors\":[]}"));
+  CHECK_THAT(out, Catch::Contains("\"events\":[{\"uptime\":1.5,\"event\":\"backend stalled\"}]"));
+  CHECK_THAT(out, Catch::Contains("\"not_applied\":[\"socket.path\"]}"));
+  CHECK_THAT(out, Catch::EndsWith("\"recording\":{\"state\":\"off\"},\"ready\":true}\n"));
+  CHECK(out.find('\n') == out.size() - 1);
+
+  // Texts too long even when cut to kMaxEchoBytes each: the counters alone.
+  r.not_applied.assign(kMaxNotApplied, std::string(kMaxEchoBytes, 'k'));
+  r.events.assign(32, StatusEvent{0.0, std::string(kMaxEchoBytes, 'e')});
+  r.backend_counters.assign(2000, {std::string(40, 'c'), 1});
+  out.clear();
+  format_status(out, r);
+  CHECK(out ==
+        "{\"class\":\"STATUS\",\"release\":\"1.2.3\",\"samples\":7,\"dropped\":0,\"backend_state\":\"stalled\","
+        "\"shortened\":true,\"ready\":true}\n");
+}
+
+TEST_CASE("CONFIG lists the active engine's sensors, calibration, filter and backend", "[daemon][protocol]") {
+  std::string yaml = "sensors:\n";
+  const char* pos[4] = {"[0.05, 0, 0]", "[-0.025, 0.0433, 0]", "[-0.025, -0.0433, 0]", "[0, 0, 0.05]"};
+  const char* axis[3] = {"[1, 0, 0]", "[0, 1, 0]", "[0, 0, 1]"};
+  for (int i = 0; i < 12; ++i) {
+    yaml += "  - {name: S" + std::to_string(i + 1) + ", position: " + pos[i / 3] + ", axis: " + axis[i % 3] +
+            ", noise_std: 0.05}\n";
+  }
+  yaml += "backend: {type: replay, file: run.csv, speed: 2}\n";
+  const gfimu::Config cfg = gfimu::parse_config(yaml, "unit.yaml");
+  const auto engine = make_engine(cfg, 3);
+  std::string out;
+  format_config(out, *engine, cfg.backend);
+  CHECK_THAT(out,
+             Catch::StartsWith("{\"class\":\"CONFIG\",\"file\":\"unit.yaml\",\"n\":12,\"sensors\":[{\"name\":\"S1\","
+                               "\"position\":[0.05,0,0],\"axis\":[1,0,0],\"noise_std\":0.05,\"offset\":0},"));
+  CHECK_THAT(out, Catch::Contains("],\"calibration\":{\"source\":\"geometry\",\"hash\":\"" + engine->hash + "\""));
+  CHECK_THAT(out, Catch::Contains("\"generation\":3,\"A\":[["));
+  CHECK_THAT(out, Catch::Contains("\"smoothing\":{\"lag\":0}"));
+  CHECK_THAT(out,
+             Catch::EndsWith(",\"backend\":{\"type\":\"replay\",\"file\":\"run.csv\",\"speed\":2,\"loop\":false}}\n"));
+  CHECK(out.find('\n') == out.size() - 1);
 }

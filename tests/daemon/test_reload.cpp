@@ -74,8 +74,8 @@ TEST_CASE("reload: the calibration side applies, everything else that changed is
   }
   SECTION("take_reloaded takes the calibration side and keeps the rest as it runs") {
     Config running = parse_config(base, "a.yaml");
-    const Config next = parse_config(replaced(base, "x: S4,", "x: -S4,") + "filter: {alpha: 0.5}\nlog_level: debug\n",
-                                     "a.yaml");
+    const Config next =
+        parse_config(replaced(base, "x: S4,", "x: -S4,") + "filter: {alpha: 0.5}\nlog_level: debug\n", "a.yaml");
     take_reloaded(running, next);
     CHECK(running.filter.alpha == 0.5);
     CHECK(running.log_level == "info");

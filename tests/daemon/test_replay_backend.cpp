@@ -1,5 +1,5 @@
 #include "../hal/bounded_next.hpp"
-#include "hal/replay/replay_backend.hpp"
+#include "daemon/replay_backend.hpp"
 
 #include <catch2/catch.hpp>
 
@@ -8,6 +8,9 @@
 #include <cstdio>
 #include <fstream>
 #include <string>
+
+using gfimu::daemon::ReplayBackend;
+using gfimu::daemon::ReplayOptions;
 
 namespace {
 // A small log in the core format, columns deliberately not in model order.
@@ -28,8 +31,8 @@ class TempLog {
   std::string path_;
 };
 
-hal::ReplayOptions options(const TempLog& log, bool loop) {
-  hal::ReplayOptions o;
+ReplayOptions options(const TempLog& log, bool loop) {
+  ReplayOptions o;
   o.file = log.path();
   o.channels = {"S1", "S2"};
   o.speed = 0.0;
@@ -40,7 +43,7 @@ hal::ReplayOptions options(const TempLog& log, bool loop) {
 
 TEST_CASE("replay delivers every row in order, channels by name, then ends", "[daemon][replay]") {
   TempLog log("t,S2,S1\n0,2,1\n0.01,4,3\n0.02,6,5\n");
-  hal::ReplayBackend b(options(log, false));
+  ReplayBackend b(options(log, false));
   CHECK(b.name() == "replay");
   CHECK(b.channels() == 2);
   CHECK_FALSE(b.paced());
@@ -61,7 +64,7 @@ TEST_CASE("replay delivers every row in order, channels by name, then ends", "[d
 
 TEST_CASE("looping replay keeps time increasing and flags the restart", "[daemon][replay]") {
   TempLog log("t,S1,S2\n10,1,1\n10.5,2,2\n11,3,3\n");
-  hal::ReplayBackend b(options(log, true));
+  ReplayBackend b(options(log, true));
   hal::Sample s;
   std::stop_source stop;
   double last = -1;
@@ -79,9 +82,9 @@ TEST_CASE("looping replay keeps time increasing and flags the restart", "[daemon
 
 TEST_CASE("replay honours a stop request and reports bad rows with file and line", "[daemon][replay]") {
   TempLog log("t,S1,S2\n0,1,1\n0.01,x,1\n");
-  hal::ReplayOptions o = options(log, false);
+  ReplayOptions o = options(log, false);
   o.speed = 1.0;
-  hal::ReplayBackend b(o);
+  ReplayBackend b(o);
   CHECK(b.paced());
   hal::Sample s;
   std::stop_source stop;
@@ -102,14 +105,14 @@ TEST_CASE("replay honours a stop request and reports bad rows with file and line
 }
 
 TEST_CASE("a missing log or column is a construction error naming it", "[daemon][replay]") {
-  hal::ReplayOptions o;
+  ReplayOptions o;
   o.file = "/nonexistent/gfimu.csv";
   o.channels = {"S1"};
-  CHECK_THROWS_WITH(hal::ReplayBackend(o), Catch::Contains("/nonexistent/gfimu.csv"));
+  CHECK_THROWS_WITH(ReplayBackend(o), Catch::Contains("/nonexistent/gfimu.csv"));
   TempLog log("t,S1\n0,1\n");
   o.file = log.path();
   o.channels = {"S1", "S9"};
-  CHECK_THROWS_WITH(hal::ReplayBackend(o), Catch::Contains("S9"));
+  CHECK_THROWS_WITH(ReplayBackend(o), Catch::Contains("S9"));
 }
 
 // ---- hardware faults: time jumps in a log ----
@@ -117,9 +120,9 @@ TEST_CASE("a missing log or column is a construction error naming it", "[daemon]
 TEST_CASE("a forward jump of 1e6 s in a paced log is skipped, flagged and counted, not slept through",
           "[daemon][replay][fault]") {
   TempLog log("t,S1,S2\n0,1,1\n0.01,2,2\n1000000.01,3,3\n1000000.02,4,4\n");
-  hal::ReplayOptions o = options(log, false);
+  ReplayOptions o = options(log, false);
   o.speed = 1.0;
-  hal::ReplayBackend b(o);
+  ReplayBackend b(o);
   hal::Sample s;
   for (int k = 0; k < 2; ++k) REQUIRE(next_bounded(b, s, 2.0).result == hal::NextResult::kSample);
   const BoundedNext jump = next_bounded(b, s, 3.0);
@@ -141,10 +144,10 @@ TEST_CASE("a forward jump of 1e6 s in a paced log is skipped, flagged and counte
 
 TEST_CASE("a gap shorter than max_wait is replayed in real time, as a silent sensor", "[daemon][replay][fault]") {
   TempLog log("t,S1,S2\n0,1,1\n0.3,2,2\n");
-  hal::ReplayOptions o = options(log, false);
+  ReplayOptions o = options(log, false);
   o.speed = 1.0;
   o.max_wait_s = 1.0;
-  hal::ReplayBackend b(o);
+  ReplayBackend b(o);
   hal::Sample s;
   REQUIRE(next_bounded(b, s, 2.0).result == hal::NextResult::kSample);
   const BoundedNext r = next_bounded(b, s, 2.0);
@@ -157,9 +160,9 @@ TEST_CASE("a gap shorter than max_wait is replayed in real time, as a silent sen
 TEST_CASE("a step back in a paced log restarts pacing from it instead of racing through the rest",
           "[daemon][replay][fault]") {
   TempLog log("t,S1,S2\n100,1,1\n100.01,2,2\n0,3,3\n0.2,4,4\n");
-  hal::ReplayOptions o = options(log, false);
+  ReplayOptions o = options(log, false);
   o.speed = 1.0;
-  hal::ReplayBackend b(o);
+  ReplayBackend b(o);
   hal::Sample s;
   for (int k = 0; k < 3; ++k) REQUIRE(next_bounded(b, s, 2.0).result == hal::NextResult::kSample);
   CHECK(s.t == 0.0);  // delivered with its own t: the estimator flags the time fault

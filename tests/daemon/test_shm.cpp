@@ -29,8 +29,8 @@
 #include <type_traits>
 #include <vector>
 
+using gfimu::Fd;
 using gfimu::daemon::ClientError;
-using gfimu::daemon::Fd;
 using gfimu::daemon::PublishedState;
 using gfimu::daemon::SeqLock;
 using gfimu::daemon::ShmError;
@@ -175,7 +175,8 @@ TEST_CASE("a header that is not this build's ring is refused with the field that
   CHECK_THAT(gfimu::daemon::shm_header_mismatch(bad, shm.size()), Catch::Contains("bad magic"));
   bad = h;
   bad.layout = 99;
-  CHECK_THAT(gfimu::daemon::shm_header_mismatch(bad, shm.size()), Catch::Contains("layout 99 where this client expects 1"));
+  CHECK_THAT(gfimu::daemon::shm_header_mismatch(bad, shm.size()),
+             Catch::Contains("layout 99 where this client expects 1"));
   bad = h;
   bad.state_bytes += 8;
   CHECK_THAT(gfimu::daemon::shm_header_mismatch(bad, shm.size()), Catch::Contains("state of"));
@@ -203,9 +204,9 @@ TEST_CASE("ShmView refuses a ring without the daemon's seals, before mapping it"
   const int all = gfimu::daemon::shm_required_seals();
   // Every bit missing in turn: the message names it. Without SHRINK/GROW the file could
   // be shrunk under the mapping (SIGBUS); without a write seal anybody could write it.
-  for (const auto& [seal, name] : {std::pair{F_SEAL_SHRINK, "F_SEAL_SHRINK"}, std::pair{F_SEAL_GROW, "F_SEAL_GROW"},
-                                   std::pair{F_SEAL_FUTURE_WRITE, "F_SEAL_FUTURE_WRITE"},
-                                   std::pair{F_SEAL_SEAL, "F_SEAL_SEAL"}}) {
+  for (const auto& [seal, name] :
+       {std::pair{F_SEAL_SHRINK, "F_SEAL_SHRINK"}, std::pair{F_SEAL_GROW, "F_SEAL_GROW"},
+        std::pair{F_SEAL_FUTURE_WRITE, "F_SEAL_FUTURE_WRITE"}, std::pair{F_SEAL_SEAL, "F_SEAL_SEAL"}}) {
     INFO(name);
     const int fd = sealed_memfd(shm.size(), all & ~seal, bytes);
     CHECK_THROWS_WITH(ShmView(fd, "shared memory from /x.sock"),
@@ -213,7 +214,8 @@ TEST_CASE("ShmView refuses a ring without the daemon's seals, before mapping it"
     ::close(fd);
   }
   const int bare = sealed_memfd(shm.size(), 0, bytes);
-  CHECK_THROWS_WITH(ShmView(bare, "b"), Catch::Contains("F_SEAL_SHRINK, F_SEAL_GROW, F_SEAL_FUTURE_WRITE, F_SEAL_SEAL"));
+  CHECK_THROWS_WITH(ShmView(bare, "b"),
+                    Catch::Contains("F_SEAL_SHRINK, F_SEAL_GROW, F_SEAL_FUTURE_WRITE, F_SEAL_SEAL"));
   ::close(bare);
   // Not a memfd at all (no seals to read).
   int p[2];
@@ -400,8 +402,7 @@ TEST_CASE("a ShmWatcher sees a daemon that died in the middle of a write go", "[
   CHECK(ms_since(t0) < 6000);
 }
 
-TEST_CASE("each shared-memory watcher's eventfd is its own: one written full silences nobody else",
-          "[daemon][shm]") {
+TEST_CASE("each shared-memory watcher's eventfd is its own: one written full silences nobody else", "[daemon][shm]") {
   ShmWakeups w;
   CHECK_FALSE(w.any());
   auto a = std::make_unique<ShmWakeup>(w);

@@ -1,5 +1,5 @@
 # Fuzz targets (libFuzzer entry points, one per parser at a trust boundary). With
-# -DGFIMU_FUZZ=ON (clang, scripts/fuzz.sh) they link libFuzzer; otherwise each is linked
+# -DGFIMU_FUZZ=ON (clang, scripts/dev/fuzz.sh) they link libFuzzer; otherwise each is linked
 # with replay_main.cpp and ctest replays its corpus (seeds plus every crash found, kept
 # as regression inputs) under whatever build this is: default, asan or tsan.
 option(GFIMU_FUZZ "Build the libFuzzer targets (needs clang)" OFF)
@@ -21,7 +21,7 @@ foreach(t log_csv config protocol candump can_frame calibration)
     add_test(NAME fuzz.replay.${t} COMMAND fuzz-${t} ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${t})
     set_tests_properties(fuzz.replay.${t} PROPERTIES LABELS fuzz)
   endif()
-  target_link_libraries(fuzz-${t} PRIVATE ${fuzz_lib_${t}})
+  target_link_libraries(fuzz-${t} PRIVATE ${fuzz_lib_${t}} gfimu_warnings)
   target_include_directories(fuzz-${t} PRIVATE ${CMAKE_SOURCE_DIR}/src ${CMAKE_CURRENT_SOURCE_DIR})
   add_dependencies(gfimu-fuzz fuzz-${t})
 endforeach()

@@ -24,7 +24,7 @@ class Adxl355Emulator final : public hal::Device {
     std::array<std::uint8_t, 0x30> regs{};
     std::vector<std::array<double, 3>> samples;
     size_t next = 0;
-    int fail_reads = 0;        // the next n register reads fail with EIO
+    int fail_reads = 0;                    // the next n register reads fail with EIO
     std::optional<std::uint8_t> floating;  // unplugged: every read gives this byte
     std::uint64_t reads = 0;
     std::uint64_t writes = 0;

@@ -3,11 +3,11 @@
 // i2c-stub, libgpiod line events on gpio-sim, SocketCAN on vcan. Device facts come from
 // the GFIMU_KT_* environment the guest exports; a missing one is a failure, not a skip.
 // The hardware-fault checks ([drdy], [canlink]) build the backends as gfimud does, through
-// hal::make_backend() on the config/ examples, and take the device away under them.
+// the daemon's make_backend() on the config/ examples, and take the device away under them.
 #include "bounded_next.hpp"
+#include "daemon/backend_factory.hpp"
 #include "hal/can/can_socket.hpp"
 #include "hal/chips/adxl355.hpp"
-#include "hal/factory.hpp"
 #include "hal/gpio/data_ready.hpp"
 #include "hal/i2cdev/i2c_device.hpp"
 #include "hal/spidev/spi_device.hpp"
@@ -76,7 +76,8 @@ TEST_CASE("spidev: the ADXL355 behind each chip select probes, configures and st
     REQUIRE(mod20(raw(b[0]) - raw(a[0])) == 7);
     REQUIRE(mod20(raw(a[1]) - raw(b[1])) == 7);
     REQUIRE(mod20(raw(b[2]) - raw(a[2])) == 7);
-    for (int i = 0; i < 3; ++i) REQUIRE(std::abs(a[static_cast<size_t>(i)] / lsb - static_cast<double>(raw(a[static_cast<size_t>(i)]))) < 1e-6);
+    for (int i = 0; i < 3; ++i)
+      REQUIRE(std::abs(a[static_cast<size_t>(i)] / lsb - static_cast<double>(raw(a[static_cast<size_t>(i)]))) < 1e-6);
   }
   SECTION("a wrong register protocol fails the probe with the device named") {
     SpiOptions wrong;
@@ -198,7 +199,7 @@ TEST_CASE("gpio-sim: a data-ready line that stops is detected within backend.tim
   replace(text, "rate: 1000 ", "rate: 250 ");
   replace(text, "  type: spi\n", "  type: spi\n  timeout: 0.3\n");
   const gfimu::Config cfg = gfimu::parse_config(text, "spi-4x-adxl355.yaml (kernel tier)");
-  auto backend = make_backend(cfg);
+  auto backend = gfimu::daemon::make_backend(cfg);
   std::atomic<bool> toggling{true};
   std::jthread edges([&](std::stop_token st) {
     while (!st.stop_requested()) {
@@ -260,7 +261,7 @@ TEST_CASE("vcan: an interface set down or deleted under the CAN backend is re-op
   replace(text, "interface: can0", "interface: " + ifname);
   replace(text, "  sync: {id: 0x080}\n", "");
   const gfimu::Config cfg = gfimu::parse_config(text, "can-4-nodes.yaml (kernel tier)");
-  auto backend = make_backend(cfg);
+  auto backend = gfimu::daemon::make_backend(cfg);
   // The four nodes: one frame each per epoch, counter in byte 6; their own socket is
   // re-opened too when the interface goes away under it.
   std::jthread nodes([&](std::stop_token st) {

@@ -49,9 +49,9 @@ TEST_CASE("configure writes the register table; a chip that reset is found and r
   cfg.odr_hz = 1000;
   auto chip = Adxl355::probe(std::move(emu), cfg);
   chip->configure();
-  REQUIRE(st->regs[0x2C] == 0x82);            // RANGE: +/-4 g
-  REQUIRE((st->regs[0x28] & 0x0F) == 2);       // ODR 4000 / 2^2 = 1000 Hz
-  REQUIRE((st->regs[0x2D] & 0x01) == 0);       // measurement mode
+  REQUIRE(st->regs[0x2C] == 0x82);        // RANGE: +/-4 g
+  REQUIRE((st->regs[0x28] & 0x0F) == 2);  // ODR 4000 / 2^2 = 1000 Hz
+  REQUIRE((st->regs[0x2D] & 0x01) == 0);  // measurement mode
   REQUIRE(chip->odr_hz() == 1000.0);
   REQUIRE(chip->scale() == Approx(7.8e-6 * 9.80665));
   REQUIRE_FALSE(chip->verify_and_repair());
@@ -77,7 +77,8 @@ TEST_CASE("read_sample returns m/s^2 within one LSB, through XDATA or the FIFO",
     for (const auto& want : st->samples) {
       std::array<double, 3> v{};
       REQUIRE(chip->read_sample(v));
-      for (int a = 0; a < 3; ++a) REQUIRE(v[static_cast<size_t>(a)] == Approx(want[static_cast<size_t>(a)]).margin(chip->scale()));
+      for (int a = 0; a < 3; ++a)
+        REQUIRE(v[static_cast<size_t>(a)] == Approx(want[static_cast<size_t>(a)]).margin(chip->scale()));
     }
     st->fail_reads = 1;
     std::array<double, 3> v{};
@@ -90,7 +91,7 @@ struct Rig {
   std::vector<std::shared_ptr<Adxl355Emulator::State>> states;
   std::unique_ptr<ChipBackend> backend;
   DataReadyLine* line = nullptr;  // the backend's data-ready line, when the test gave one
-  std::vector<double> y;  // the simulator's readings, samples x 12
+  std::vector<double> y;          // the simulator's readings, samples x 12
   size_t n = 0;
 };
 
@@ -223,7 +224,7 @@ TEST_CASE("an unplugged chip (bus reads 0x00 or 0xFF) fails the ID/STATUS re-che
   Rig rig = make_rig(2000.0, 0.02);  // re-check every 20 ms
   Sample s;
   REQUIRE(next_bounded(*rig.backend, s, 2.0).result == NextResult::kSample);
-  rig.states[2]->floating = idle;  // chip 2 unplugged: MISO floats, no bus error
+  rig.states[2]->floating = idle;                              // chip 2 unplugged: MISO floats, no bus error
   std::this_thread::sleep_for(std::chrono::milliseconds(30));  // the next epoch is re-checked
   // While it is unplugged, no epoch is delivered: none carries its idle-level data.
   const BoundedNext gone = next_bounded(*rig.backend, s, 0.5);
@@ -298,7 +299,7 @@ TEST_CASE("a data-ready line that goes silent: counted, chips re-checked, polled
   CHECK((s.status & kSampleNoDataReady) != 0);
   CHECK(backend_counter(*rig.backend, "drdy_timeouts") == 1);
   CHECK(backend_counter(*rig.backend, "reconfigured") == 1);  // the re-check found chip 1 reset
-  CHECK((rig.states[1]->regs[0x2D] & 0x01) == 0);               // and put it back to measuring
+  CHECK((rig.states[1]->regs[0x2D] & 0x01) == 0);             // and put it back to measuring
   CHECK_THAT(rig.backend->degraded(), Catch::Contains("gpiochip9 line 3") && Catch::Contains("polling"));
   const std::size_t k = rig.states[0]->next - 1;
   for (size_t i = 0; i < 12; ++i) REQUIRE(s.y[i] == Approx(rig.y[k * 12 + i]).margin(4e-5));

@@ -66,7 +66,8 @@ std::vector<CanNode> nodes(bool counter) {
     CanNode n;
     n.id = 0x181 + k;
     for (int c = 0; c < 2; ++c) {
-      n.channels.push_back({static_cast<int>(2 * k) + c, c == 1 ? -1.0 : 1.0, CanSignal{16 * c, 16, true, true, 0.001, 0}});
+      n.channels.push_back({static_cast<int>(2 * k) + c, c == 1 ? -1.0 : 1.0,
+                            CanSignal{16 * c, 16, true, true, 0.001, 0}});
     }
     if (counter) n.counter = CanSignal{48, 8, true, false, 1, 0};
     out.push_back(n);
@@ -140,11 +141,13 @@ TEST_CASE("epoch assembly without counters: a node heard twice closes an incompl
   REQUIRE(a.dropped() == 1);
   REQUIRE(a.feed(frame(0x182, 2, 2), 30) == nullptr);
   REQUIRE(a.feed(frame(0x183, 2, 2), 40) != nullptr);
-  REQUIRE_THROWS(EpochAssembler([] {
-    auto n = nodes(true);
-    n[1].counter.reset();
-    return n;
-  }(), 6, 1));
+  REQUIRE_THROWS(EpochAssembler(
+      [] {
+        auto n = nodes(true);
+        n[1].counter.reset();
+        return n;
+      }(),
+      6, 1));
 }
 
 TEST_CASE("candump lines parse, and malformed lines name the file and line", "[hal][candump]") {
@@ -162,18 +165,19 @@ TEST_CASE("candump lines parse, and malformed lines name the file and line", "[h
   REQUIRE(x.frame.dlc == 0);
   REQUIRE(parse_candump_line("(1.0) can0 20000040#0000000000000000", "x.log", 3).frame.error);
   REQUIRE(parse_candump_line("(1.0) can0 123#R", "x.log", 4).frame.rtr);
-  for (const auto& [line, why] : std::vector<std::pair<std::string, std::string>>{
-           {"1436509052.249713 can0 123#00", "expected '(timestamp)"},
-           {"(14365x) can0 123#00", "bad timestamp"},
-           {"(1.0) can0 123DEAD", "missing '#'"},
-           {"(1.0) can0 1234#00", "3 or 8 hex digits"},
-           {"(1.0) can0 12G#00", "not hexadecimal"},
-           {"(1.0) can0 123#ABC", "odd number"},
-           {"(1.0) can0 123#000000000000000000", "more than 8"},
-           {"(1.0) can0 123##1DEAD", "CAN FD"},
-           {"(1.0) can0", "missing 'id#data'"}}) {
+  for (const auto& [line, why] :
+       std::vector<std::pair<std::string, std::string>>{{"1436509052.249713 can0 123#00", "expected '(timestamp)"},
+                                                        {"(14365x) can0 123#00", "bad timestamp"},
+                                                        {"(1.0) can0 123DEAD", "missing '#'"},
+                                                        {"(1.0) can0 1234#00", "3 or 8 hex digits"},
+                                                        {"(1.0) can0 12G#00", "not hexadecimal"},
+                                                        {"(1.0) can0 123#ABC", "odd number"},
+                                                        {"(1.0) can0 123#000000000000000000", "more than 8"},
+                                                        {"(1.0) can0 123##1DEAD", "CAN FD"},
+                                                        {"(1.0) can0", "missing 'id#data'"}}) {
     INFO(line);
-    REQUIRE_THROWS_WITH(parse_candump_line(line, "bad.log", 17), Catch::StartsWith("bad.log:17: ") && Catch::Contains(why));
+    REQUIRE_THROWS_WITH(parse_candump_line(line, "bad.log", 17),
+                        Catch::StartsWith("bad.log:17: ") && Catch::Contains(why));
   }
 }
 
@@ -217,7 +221,7 @@ TEST_CASE("the candump backend replays a log through the epoch assembler", "[hal
 TEST_CASE("the SocketCAN backend sends SYNC and assembles the nodes' answers (socketpair)", "[hal][can]") {
   int sv[2];
   REQUIRE(::socketpair(AF_UNIX, SOCK_SEQPACKET, 0, sv) == 0);
-  auto sock = std::make_unique<CanSocket>(Fd(sv[0]), "pair0");
+  auto sock = std::make_unique<CanSocket>(gfimu::Fd(sv[0]), "pair0");
   CanBackend backend(std::move(sock), EpochAssembler(nodes(true), 6, 50'000'000), 6, CanSyncOptions{0x80, false, 200});
   // The node side: answers each SYNC with the three nodes' frames carrying its counter.
   std::jthread nodes_thread([fd = sv[1]](std::stop_token st) {
@@ -354,8 +358,8 @@ TEST_CASE("an error-frame storm is counted in full but logged at a bounded rate"
   ::setsockopt(sv[0], SOL_SOCKET, SO_RCVBUF, &buf, sizeof buf);
   ::setsockopt(sv[1], SOL_SOCKET, SO_SNDBUF, &buf, sizeof buf);
   LogCapture log;
-  CanBackend backend(std::make_unique<CanSocket>(Fd(sv[0]), "pair0"), EpochAssembler(nodes(true), 6, 50'000'000), 6,
-                     std::nullopt);
+  CanBackend backend(std::make_unique<CanSocket>(gfimu::Fd(sv[0]), "pair0"), EpochAssembler(nodes(true), 6, 50'000'000),
+                     6, std::nullopt);
   std::stop_source stop;
   Sample s;
   constexpr int kStorm = 2000;
@@ -398,7 +402,7 @@ struct FakeLink {
 class FakeCanSocket final : public CanSocket {
  public:
   explicit FakeCanSocket(std::shared_ptr<FakeLink> link)
-      : CanSocket(Fd(), "fakecan0"), link_(std::move(link)), generation_(link_->generation), was_up_(link_->up) {
+      : CanSocket(gfimu::Fd(), "fakecan0"), link_(std::move(link)), generation_(link_->generation), was_up_(link_->up) {
     if (!was_up_) pending_ = ENETDOWN;  // bound to a down interface: reported at once
     ++link_->opened;
   }
@@ -422,8 +426,9 @@ class FakeCanSocket final : public CanSocket {
           f.id = cf.can_id & CAN_SFF_MASK;
           f.dlc = cf.can_dlc;
           std::memcpy(f.data.data(), cf.data, 8);
-          t_ns = std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
-                     .count();
+          t_ns =
+              std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
+                  .count();
           return true;
         }
       }

@@ -38,8 +38,9 @@ TEST_CASE("config/gfimu.yaml, the annotated example, loads and states the built-
   const FilterConfig f, &g = c.filter;
   REQUIRE((g.integration == f.integration && g.rotating_a == f.rotating_a && g.adaptive == f.adaptive &&
            g.keep_sign == f.keep_sign && g.sign_margin == f.sign_margin));
-  REQUIRE((g.linear_accel == f.linear_accel && g.lin_tau == f.lin_tau && g.lin_std == f.lin_std && g.lin_burst == f.lin_burst &&
-           g.sign_std_scale == f.sign_std_scale && g.observability_rate == f.observability_rate));
+  REQUIRE((g.linear_accel == f.linear_accel && g.lin_tau == f.lin_tau && g.lin_std == f.lin_std &&
+           g.lin_burst == f.lin_burst && g.sign_std_scale == f.sign_std_scale &&
+           g.observability_rate == f.observability_rate));
   REQUIRE((g.alpha == f.alpha && g.beta == f.beta && g.kappa == f.kappa));
   REQUIRE((g.q_a == f.q_a && g.q_w == f.q_w && g.q_dw == f.q_dw));
   REQUIRE((g.init_std_a == f.init_std_a && g.init_std_w == f.init_std_w && g.init_std_dw == f.init_std_dw));

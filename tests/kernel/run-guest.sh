@@ -58,13 +58,13 @@ missing=()
 for t in "${need_tools[@]}"; do
   command -v "$t" >/dev/null 2>&1 || missing+=("$t")
 done
-[ ${#missing[@]} -eq 0 ] || die "missing tools: ${missing[*]} (run scripts/setup-deps.sh)"
+[ ${#missing[@]} -eq 0 ] || die "missing tools: ${missing[*]} (run scripts/setup-deps.sh kernel)"
 BUSYBOX=$(command -v busybox)
 if ldd "$BUSYBOX" >/dev/null 2>&1; then
-  die "$BUSYBOX is dynamically linked; install busybox-static (scripts/setup-deps.sh)"
+  die "$BUSYBOX is dynamically linked; install busybox-static (scripts/setup-deps.sh kernel)"
 fi
 LINUX_SRC_TAR=/usr/src/linux-source-6.1.tar.xz
-[ -f "$LINUX_SRC_TAR" ] || die "$LINUX_SRC_TAR missing; install linux-source-6.1 (scripts/setup-deps.sh)"
+[ -f "$LINUX_SRC_TAR" ] || die "$LINUX_SRC_TAR missing; install linux-source-6.1 (scripts/setup-deps.sh kernel)"
 
 # ---------------------------------------------------------------- kernel
 # The version behind linux-image-amd64 (apt index); fall back to the cached deb.
@@ -79,7 +79,7 @@ else
 fi
 case $KVER in 6.1.*-amd64) ;; *) die "unexpected kernel version '$KVER' (want Debian bookworm's 6.1.*-amd64)";; esac
 KHEADERS=/usr/src/linux-headers-$KVER
-[ -f "$KHEADERS/Makefile" ] || die "$KHEADERS missing; install linux-headers-$KVER (scripts/setup-deps.sh installs linux-headers-amd64)"
+[ -f "$KHEADERS/Makefile" ] || die "$KHEADERS missing; install linux-headers-$KVER (scripts/setup-deps.sh kernel installs linux-headers-amd64)"
 
 deb=$(ls "$CACHE"/linux-image-"$KVER"_*.deb 2>/dev/null | tail -n1 || true)
 if [ -z "$deb" ]; then

@@ -8,7 +8,7 @@ set -euo pipefail
 src=${1:?source dir}
 unit=$src/systemd/gfimud.service
 fail() { echo "check_unit: FAIL: $*"; exit 1; }
-command -v systemd-analyze >/dev/null || fail "systemd-analyze not found (Debian package systemd; scripts/setup-deps.sh)"
+command -v systemd-analyze >/dev/null || fail "systemd-analyze not found (Debian package systemd; scripts/setup-deps.sh daemon)"
 
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT

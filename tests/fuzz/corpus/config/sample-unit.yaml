@@ -1,5 +1,5 @@
 # Sample unit for the demo and tests: config/paper-unit.yaml calibrated by gfimu-calibrate
-# from a simulated 2 min calibration run (scripts/make-sample.sh).
+# from a simulated 2 min calibration run (scripts/dev/make-sample.sh).
 sensors:
   - name: S1
     position: [0.050000, 0.000000, 0.000000]

@@ -3,10 +3,10 @@
 # estimated SAMPLES samples with WATCHERS clients watching; reports the daemon's RSS at the
 # start and at the end, the samples the estimator dropped and the clients dropped for not
 # reading. Exit status 1 if the RSS grew by more than 1 MiB or anything was dropped.
-#   usage: scripts/soak.sh [BUILD] [SAMPLES] [WATCHERS] [WATCH_RATE_HZ]
+#   usage: scripts/dev/soak.sh [BUILD] [SAMPLES] [WATCHERS] [WATCH_RATE_HZ]
 #          (defaults: build 10000000 32 10; the rate decimates on the log's clock)
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 BUILD=${1:-build}
 SAMPLES=${2:-10000000}
 WATCHERS=${3:-32}

@@ -1,11 +1,11 @@
 // Shortest round-trip digits by Schubfach: R. Giulietti, "The Schubfach way to render
 // doubles" (2020), as in its reference implementation for Java. v = c 2^q is scaled once by a
-// 126-bit overestimate g of 10^-k (shortest_table.inc, scripts/gen-shortest-table.py), with
+// 126-bit overestimate g of 10^-k (shortest_table.inc, scripts/dev/gen-shortest-table.py), with
 // k = floor(log10 2^q), so that the rounding interval R_v of v, 2^q wide, is between 1 and
 // 10 units of 10^k wide: it holds at most one multiple of 10^(k+1) (the shorter
 // candidate) and at least one of s 10^k, (s + 1) 10^k, of which the closer
 // to v wins (ties to the even one, as Ryu and std::to_chars choose).
-#include "io/shortest.hpp"
+#include "base/shortest.hpp"
 
 #include <charconv>
 #include <cstdint>
@@ -15,14 +15,14 @@ namespace gfimu {
 namespace {
 
 using u64 = std::uint64_t;
-__extension__ typedef unsigned __int128 u128;  // GCC and Clang on 64-bit targets
+__extension__ using u128 = unsigned __int128;  // GCC and Clang on 64-bit targets
 
 struct G {
   u64 g1, g0;
 };
 constexpr int kTableMin = 1;  // the table holds 10^e for e = 1 .. 325 (k = -e)
 constexpr G kG[] = {
-#include "io/shortest_table.inc"
+#include "base/shortest_table.inc"
 };
 constexpr int kTableMax = kTableMin + static_cast<int>(sizeof kG / sizeof kG[0]) - 1;
 static_assert(kTableMax == 325);

@@ -8,26 +8,14 @@ Columns: (i) construction plan with offset adjustment, (ii) after calibration fr
 separate 2 min calibration run, (iii) true parameters. Test motion: the 3D rotation table
 (three random sinusoids, 60-250 deg/s), several runs pooled, scored after a 2 s warm-up.
 """
-import argparse, json, os, subprocess, sys
+import argparse, json, os, sys
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import motion_study as ms  # noqa: E402
+from gfimu_study import DEG, load, run  # noqa: E402
+
 KEYS = ['ax', 'ay', 'az', 'wx', 'wy', 'wz', 'dwx', 'dwy', 'dwz']
-DEG = 180 / np.pi
-
-
-def run(cmd):
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    if r.returncode != 0:
-        sys.exit('accuracy-report: %s failed:\n%s' % (' '.join(cmd), r.stderr))
-    return r.stdout
-
-
-def load(path):
-    with open(path) as f:
-        lines = [l for l in f if l.strip() and not l.startswith('#')]
-    hdr = lines[0].strip().split(',')
-    M = np.loadtxt(lines[1:], delimiter=',', ndmin=2)
-    return {h: M[:, i] for i, h in enumerate(hdr)}
 
 
 def errors(est, truth, warmup=2.0):
@@ -127,10 +115,9 @@ def main():
 def realistic(a):
     """Beyond the paper: the paper's UKF at its best single constant tuning (grid search
     over the whole set) against gfimu's default filter, zero-lag and RTS-smoothed, on the
-    realistic-motion set of scripts/motion_study.py (hand-held-like motion on irregular
+    realistic-motion set of scripts/dev/motion_study.py (hand-held-like motion on irregular
     units, and the rotation table). Returns the checks."""
     import types
-    import motion_study as ms
     s = types.SimpleNamespace(bin=a.bin, plan=a.plan, out=os.path.join(a.out, 'realistic'), units=3, seconds=60.0,
                               seed=5, linear=1.0, motions=ms.MOTIONS)
     os.makedirs(s.out, exist_ok=True)
@@ -149,7 +136,7 @@ def realistic(a):
     tp, tg, ts, tl = ms.total(paper), ms.total(gfimu), ms.total(smooth), ms.total(lag)
 
     print()
-    print('Realistic motion (scripts/motion_study.py set: %d irregular units x %s at 286 Hz; '
+    print('Realistic motion (scripts/dev/motion_study.py set: %d irregular units x %s at 286 Hz; '
           'paper unit on the table at 250 Hz; %.0f s each)' % (s.units, s.motions, s.seconds))
     print('baseline: paper UKF at its best single constant tuning over the set: process_noise dw %g, a_B %g'
           % (best[1], best[2]))

@@ -1,5 +1,6 @@
 // Replay backend: a log CSV (the core format, io/log_csv.hpp) delivered as if it came
-// from a sensor, paced by the log's own timestamps.
+// from a sensor, paced by the log's own timestamps. It lives with the daemon, not in
+// hal/, because it reads io's log format and hal depends on nothing above it.
 //   speed 1: real time; speed k: k times faster; speed 0: as fast as the consumer takes.
 //   loop: at the end of the file start again; t keeps increasing (each pass adds the
 //   file's duration plus one median sample period) so the estimator sees no time fault.
@@ -27,7 +28,7 @@ class LogReader;
 struct LogRow;
 }  // namespace gfimu
 
-namespace hal {
+namespace gfimu::daemon {
 
 struct ReplayOptions {
   std::string file;
@@ -37,7 +38,7 @@ struct ReplayOptions {
   double max_wait_s = 10.0;  // the longest wall-clock wait between two rows (speed > 0)
 };
 
-class ReplayBackend final : public Backend {
+class ReplayBackend final : public hal::Backend {
  public:
   explicit ReplayBackend(ReplayOptions opt);
   ~ReplayBackend() override;
@@ -46,7 +47,7 @@ class ReplayBackend final : public Backend {
   std::string source() const override { return opt_.file; }
   std::size_t channels() const override { return opt_.channels.size(); }
   bool paced() const override { return opt_.speed > 0.0; }
-  NextResult next(Sample& out, std::stop_token stop) override;
+  hal::NextResult next(hal::Sample& out, std::stop_token stop) override;
   std::vector<std::pair<std::string, std::uint64_t>> counters() const override;
 
  private:
@@ -55,20 +56,20 @@ class ReplayBackend final : public Backend {
   static bool sleep_until(std::int64_t due_ns, const std::stop_token& stop);
 
   ReplayOptions opt_;
-  std::unique_ptr<gfimu::LogReader> reader_;
-  std::unique_ptr<gfimu::LogRow> row_;
+  std::unique_ptr<LogReader> reader_;
+  std::unique_ptr<LogRow> row_;
   std::uint64_t seq_ = 0;
   bool started_ = false;
   bool looped_ = false;
-  double t_first_ = 0.0;   // the file's first t
-  double t_last_ = 0.0;    // the last t read in this pass
-  double t_offset_ = 0.0;  // added to t after each loop
-  double period_ = 0.0;    // median-ish sample period (first intervals) for the loop gap
+  double t_first_ = 0.0;       // the file's first t
+  double t_last_ = 0.0;        // the last t read in this pass
+  double t_offset_ = 0.0;      // added to t after each loop
+  double period_ = 0.0;        // median-ish sample period (first intervals) for the loop gap
   std::int64_t wall0_ns_ = 0;  // monotonic time of the sample pacing is anchored on
   double t0_ = 0.0;            // (offset) t of that sample
   double t_prev_ = 0.0;        // (offset) t of the previous delivered sample
   std::atomic<std::uint64_t> skipped_gaps_{0}, backward_steps_{0};
-  LogLimiter gap_log_{3, 10'000'000'000};
+  hal::LogLimiter gap_log_{3, 10'000'000'000};
 };
 
-}  // namespace hal
+}  // namespace gfimu::daemon

@@ -5,8 +5,10 @@
 // ten such numbers a row; docs/performance.md, "Offline replay".
 #pragma once
 
+#include <charconv>
 #include <cstdint>
 #include <cstring>
+#include <string>
 
 #if defined(__SSE2__)
 #include <emmintrin.h>
@@ -19,6 +21,15 @@ namespace gfimu {
 // Schubfach digits (shortest.cpp); zeros, subnormals, larger values, infinities and NaNs
 // go to std::to_chars itself.
 char* write_shortest(char* p, double v);
+
+// Text of a double appended to out: the shortest that reads back exactly (precision 0), or
+// with the given number of significant digits.
+inline void append_number(std::string& out, double v, int precision = 0) {
+  char tmp[40];
+  char* end = precision > 0 ? std::to_chars(tmp, tmp + sizeof tmp, v, std::chars_format::general, precision).ptr
+                            : write_shortest(tmp, v);
+  out.append(tmp, end);
+}
 
 // "00" to "99": the two digits of each number below 100, for writers that emit two digits
 // a store (this one and the estimate CSV's 10-digit columns).
@@ -62,9 +73,10 @@ inline void put8_digits(char* q, std::uint32_t x) {
   __m128i v = _mm_cvtsi32_si128(static_cast<int>((h | l << 16) << 2));  // 4h, 4l in lanes 0, 1
   v = _mm_unpacklo_epi16(v, v);
   v = _mm_unpacklo_epi32(v, v);  // lanes 0-3 4h, 4-7 4l
-  constexpr short kTop = static_cast<short>(0x8000);
-  const __m128i quot = _mm_mulhi_epu16(_mm_mulhi_epu16(v, _mm_setr_epi16(8389, 5243, 3277, kTop, 8389, 5243, 3277, kTop)),
-                                       _mm_setr_epi16(1 << 7, 1 << 11, kTop, kTop, 1 << 7, 1 << 11, kTop, kTop));
+  constexpr auto kTop = static_cast<short>(0x8000);
+  const __m128i quot =
+      _mm_mulhi_epu16(_mm_mulhi_epu16(v, _mm_setr_epi16(8389, 5243, 3277, kTop, 8389, 5243, 3277, kTop)),
+                      _mm_setr_epi16(1 << 7, 1 << 11, kTop, kTop, 1 << 7, 1 << 11, kTop, kTop));
   const __m128i tens = _mm_mullo_epi16(_mm_slli_epi64(quot, 16), _mm_set1_epi16(10));  // 10 q_(k-1), 0 for k = 0
   const __m128i digits = _mm_sub_epi16(quot, tens);
   _mm_storel_epi64(reinterpret_cast<__m128i*>(q), _mm_add_epi8(_mm_packus_epi16(digits, digits), _mm_set1_epi8('0')));

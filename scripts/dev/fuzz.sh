@@ -3,9 +3,10 @@
 # for SECONDS on its corpus (tests/fuzz/corpus/<target>/). Exits non-zero on any crash,
 # leak, timeout or out-of-memory; the reproducer is left in build-fuzz/artifacts/ -- copy
 # it into the target's corpus folder so that ctest replays it (fuzz.replay.<target>).
-#   usage: scripts/fuzz.sh [SECONDS]        (default 20; FUZZ_TARGETS="a b" for a subset)
+#   usage: scripts/dev/fuzz.sh [SECONDS]        (default 20; FUZZ_TARGETS="a b" for a subset)
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
+./scripts/setup-deps.sh fuzz
 SECONDS_EACH=${1:-20}
 BUILD=${FUZZ_BUILD_DIR:-build-fuzz}
 TARGETS=${FUZZ_TARGETS:-"log_csv config protocol candump can_frame calibration"}

@@ -1,6 +1,8 @@
-// RAII ownership of a file descriptor, and the one errno-to-exception helper of hal.
+// RAII ownership of a file descriptor, and the one errno-to-exception helper, for every
+// layer (hal's devices, the daemon's sockets, io's files).
 // Threading: an Fd belongs to one thread at a time. Errors: throw_errno throws
-// std::system_error whose what() is "WHAT: strerror(errno)" (WHAT names the device).
+// std::system_error whose what() is "WHAT: strerror(errno)" (WHAT names the device,
+// file or key).
 #pragma once
 
 #include <unistd.h>
@@ -10,7 +12,7 @@
 #include <system_error>
 #include <utility>
 
-namespace hal {
+namespace gfimu {
 
 class Fd {
  public:
@@ -44,4 +46,4 @@ class Fd {
   throw std::system_error(err, std::generic_category(), what);
 }
 
-}  // namespace hal
+}  // namespace gfimu

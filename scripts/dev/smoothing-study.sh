@@ -3,9 +3,9 @@
 # hand-held motion of the paper-like unit (gfimu-sim --motion hand, 60 s at 250 Hz, seeds
 # 1-3), scored after a 2 s warm-up: zero lag, gfimu-replay --smooth --lag S (the daemon's
 # fixed-lag smoother) and --smooth (RTS over the whole log). Prints a Markdown table.
-#   usage: scripts/smoothing-study.sh [BIN_DIR] [OUTDIR]   (default build/src, a temporary folder)
+#   usage: scripts/dev/smoothing-study.sh [BIN_DIR] [OUTDIR]   (default build/src, a temporary folder)
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 BIN=${1:-build/src} PLAN=config/paper-unit.yaml
 W=${2:-$(mktemp -d /tmp/gfimu-smoothing-XXXXXX)}
 mkdir -p "$W"

@@ -1,45 +1,45 @@
-#include "hal/factory.hpp"
+#include "daemon/backend_factory.hpp"
 
+#include "daemon/replay_backend.hpp"
 #include "hal/can/can_backend.hpp"
 #include "hal/candump/candump.hpp"
 #include "hal/chip/chip_backend.hpp"
 #include "hal/i2cdev/i2c_device.hpp"
-#include "hal/replay/replay_backend.hpp"
 #include "hal/spidev/spi_device.hpp"
 
 #include <algorithm>
 #include <system_error>
 
-namespace hal {
+namespace gfimu::daemon {
 
 namespace {
 
-std::unique_ptr<Backend> make_chip_backend(const gfimu::Config& cfg) {
+std::unique_ptr<hal::Backend> make_chip_backend(const Config& cfg) {
   const auto& b = cfg.backend;
-  Adxl355Config chip_cfg;
+  hal::Adxl355Config chip_cfg;
   chip_cfg.range_g = b.range_g;
   chip_cfg.odr_hz = b.rate;
   chip_cfg.fifo = b.fifo;
-  std::vector<ChipNode> nodes;
+  std::vector<hal::ChipNode> nodes;
   for (const auto& n : b.chips) {
-    std::unique_ptr<Device> dev;
+    std::unique_ptr<hal::Device> dev;
     if (b.type == "spi") {
-      SpiOptions so;
+      hal::SpiOptions so;
       so.mode = b.spi_mode;
       so.speed_hz = b.spi_speed_hz;
       so.bits = b.spi_bits;
-      dev = std::make_unique<SpiDevice>(n.device, so);
+      dev = std::make_unique<hal::SpiDevice>(n.device, so);
     } else {
-      dev = std::make_unique<I2cDevice>(n.device, static_cast<std::uint16_t>(n.address));
+      dev = std::make_unique<hal::I2cDevice>(n.device, static_cast<std::uint16_t>(n.address));
     }
-    ChipNode node;
-    node.chip = Adxl355::probe(std::move(dev), chip_cfg);
+    hal::ChipNode node;
+    node.chip = hal::Adxl355::probe(std::move(dev), chip_cfg);
     for (size_t a = 0; a < 3; ++a) {
       if (n.axes[a]) node.axes[a] = {n.axes[a]->index, n.axes[a]->sign};
     }
     nodes.push_back(std::move(node));
   }
-  ChipBackendOptions o;
+  hal::ChipBackendOptions o;
   o.type = b.type;
   o.rate_hz = b.rate;
   o.recheck_s = b.recheck;
@@ -47,12 +47,12 @@ std::unique_ptr<Backend> make_chip_backend(const gfimu::Config& cfg) {
   // The line counts as silent after backend.timeout, but never within two sample periods
   // (a slow ODR with a short timeout is not a dead line).
   o.drdy_timeout_s = std::max(b.timeout, 2.0 / b.rate);
-  if (!b.drdy_chip.empty()) o.data_ready = std::make_unique<DataReady>(b.drdy_chip, b.drdy_line);
-  return std::make_unique<ChipBackend>(std::move(nodes), std::move(o));
+  if (!b.drdy_chip.empty()) o.data_ready = std::make_unique<hal::DataReady>(b.drdy_chip, b.drdy_line);
+  return std::make_unique<hal::ChipBackend>(std::move(nodes), std::move(o));
 }
 
-CanSignal to_signal(const gfimu::CanSignalConfig& s) {
-  CanSignal out;
+hal::CanSignal to_signal(const hal::CanSignalConfig& s) {
+  hal::CanSignal out;
   out.start = s.start;
   out.length = s.length;
   out.little_endian = s.little_endian;
@@ -62,40 +62,40 @@ CanSignal to_signal(const gfimu::CanSignalConfig& s) {
   return out;
 }
 
-EpochAssembler make_assembler(const gfimu::Config& cfg) {
-  std::vector<CanNode> nodes;
+hal::EpochAssembler make_assembler(const Config& cfg) {
+  std::vector<hal::CanNode> nodes;
   for (const auto& n : cfg.backend.can_nodes) {
-    CanNode node;
+    hal::CanNode node;
     node.id = n.id;
     node.extended = n.extended;
     for (const auto& s : n.signals) {
-      CanChannel ch;
+      hal::CanChannel ch;
       ch.channel = s.target->index;
       ch.sign = s.target->sign;
       ch.signal = to_signal(s);
       try {
-        validate(ch.signal);
+        hal::validate(ch.signal);
       } catch (const std::invalid_argument& e) {
-        throw BackendError(cfg.path + ": CAN node 0x" + std::to_string(n.id) + " signal for '" + s.target->sensor +
-                           "': " + e.what());
+        throw hal::BackendError(cfg.path + ": CAN node 0x" + std::to_string(n.id) + " signal for '" + s.target->sensor +
+                                "': " + e.what());
       }
       node.channels.push_back(ch);
     }
     if (n.counter) node.counter = to_signal(*n.counter);
     nodes.push_back(std::move(node));
   }
-  return EpochAssembler(std::move(nodes), cfg.sensors.size(),
-                        static_cast<std::int64_t>(cfg.backend.epoch_timeout * 1e9));
+  return hal::EpochAssembler(std::move(nodes), cfg.sensors.size(),
+                             static_cast<std::int64_t>(cfg.backend.epoch_timeout * 1e9));
 }
 
 // A paced log's gap longer than this (in wall time) is skipped rather than waited out:
 // 10 s, or 20 x backend.timeout when that is longer, so a hole of a few timeouts still
 // replays as a silent sensor (STATUS stalled) while a clock jump does not hold the replay.
-double max_replay_wait(const gfimu::BackendConfig& b) { return std::max(10.0, 20.0 * b.timeout); }
+double max_replay_wait(const hal::BackendConfig& b) { return std::max(10.0, 20.0 * b.timeout); }
 
 }  // namespace
 
-std::unique_ptr<Backend> make_backend(const gfimu::Config& cfg) {
+std::unique_ptr<hal::Backend> make_backend(const Config& cfg) {
   const auto& b = cfg.backend;
   if (b.type == "replay") {
     ReplayOptions o;
@@ -108,20 +108,21 @@ std::unique_ptr<Backend> make_backend(const gfimu::Config& cfg) {
   }
   if (b.type == "spi" || b.type == "i2c") return make_chip_backend(cfg);
   if (b.type == "can") {
-    std::vector<CanFilterId> ids;
+    std::vector<hal::CanFilterId> ids;
     for (const auto& n : b.can_nodes) ids.push_back({n.id, n.extended});
-    auto sock = std::make_unique<CanSocket>(b.interface, ids);
-    std::optional<CanSyncOptions> sync;
-    if (b.sync) sync = CanSyncOptions{b.sync_id, false, b.rate};
+    auto sock = std::make_unique<hal::CanSocket>(b.interface, ids);
+    std::optional<hal::CanSyncOptions> sync;
+    if (b.sync) sync = hal::CanSyncOptions{b.sync_id, false, b.rate};
     // An interface that goes down or away while running is re-opened by the same name.
-    CanReopen reopen = [ifname = b.interface, ids] { return std::make_unique<CanSocket>(ifname, ids); };
-    return std::make_unique<CanBackend>(std::move(sock), make_assembler(cfg), cfg.sensors.size(), sync, std::move(reopen));
+    hal::CanReopen reopen = [ifname = b.interface, ids] { return std::make_unique<hal::CanSocket>(ifname, ids); };
+    return std::make_unique<hal::CanBackend>(std::move(sock), make_assembler(cfg), cfg.sensors.size(), sync,
+                                             std::move(reopen));
   }
   if (b.type == "candump") {
-    return std::make_unique<CandumpBackend>(CandumpOptions{b.file, b.speed, b.loop, max_replay_wait(b)},
-                                            make_assembler(cfg), cfg.sensors.size());
+    return std::make_unique<hal::CandumpBackend>(hal::CandumpOptions{b.file, b.speed, b.loop, max_replay_wait(b)},
+                                                 make_assembler(cfg), cfg.sensors.size());
   }
-  throw BackendError(cfg.path + ": key 'backend.type': '" + b.type + "' is not supported");
+  throw hal::BackendError(cfg.path + ": key 'backend.type': '" + b.type + "' is not supported");
 }
 
-}  // namespace hal
+}  // namespace gfimu::daemon

@@ -1,23 +1,20 @@
-#include "hal/replay/replay_backend.hpp"
+#include "daemon/replay_backend.hpp"
 
+#include "hal/clock.hpp"
 #include "io/log_csv.hpp"
 
 #include <spdlog/spdlog.h>
 
-#include <cerrno>
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
 #include <ctime>
 
-namespace hal {
+namespace gfimu::daemon {
 
 namespace {
 
-std::int64_t mono_ns() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
+using hal::mono_ns;
 
 // Wake at least this often while pacing, so a stop request is seen quickly.
 constexpr std::int64_t kMaxSleepNs = 50'000'000;
@@ -28,17 +25,18 @@ std::string left_out_note(std::uint64_t n) {
 
 }  // namespace
 
-ReplayBackend::ReplayBackend(ReplayOptions opt) : opt_(std::move(opt)), row_(std::make_unique<gfimu::LogRow>()) {
-  if (opt_.channels.size() > static_cast<std::size_t>(kMaxChannels)) {
-    throw BackendError(opt_.file + ": " + std::to_string(opt_.channels.size()) + " channels, at most " +
-                       std::to_string(kMaxChannels) + " are supported");
+ReplayBackend::ReplayBackend(ReplayOptions opt) : opt_(std::move(opt)), row_(std::make_unique<LogRow>()) {
+  if (opt_.channels.size() > static_cast<std::size_t>(hal::kMaxChannels)) {
+    throw hal::BackendError(opt_.file + ": " + std::to_string(opt_.channels.size()) + " channels, at most " +
+                            std::to_string(hal::kMaxChannels) + " are supported");
   }
-  if (!(opt_.speed >= 0.0) || !std::isfinite(opt_.speed)) throw BackendError(opt_.file + ": replay speed must be >= 0");
-  if (!(opt_.max_wait_s > 0.0)) throw BackendError(opt_.file + ": replay max_wait_s must be > 0");
+  if (!(opt_.speed >= 0.0) || !std::isfinite(opt_.speed))
+    throw hal::BackendError(opt_.file + ": replay speed must be >= 0");
+  if (!(opt_.max_wait_s > 0.0)) throw hal::BackendError(opt_.file + ": replay max_wait_s must be > 0");
   try {
-    reader_ = std::make_unique<gfimu::LogReader>(opt_.file, opt_.channels);
+    reader_ = std::make_unique<LogReader>(opt_.file, opt_.channels);
   } catch (const std::exception& e) {
-    throw BackendError(e.what());
+    throw hal::BackendError(e.what());
   }
 }
 
@@ -48,7 +46,7 @@ bool ReplayBackend::read_row() {
   try {
     return reader_->next(*row_);
   } catch (const std::exception& e) {
-    throw BackendError(e.what());
+    throw hal::BackendError(e.what());
   }
 }
 
@@ -67,16 +65,16 @@ bool ReplayBackend::sleep_until(std::int64_t due_ns, const std::stop_token& stop
   }
 }
 
-NextResult ReplayBackend::next(Sample& out, std::stop_token stop) {
-  if (stop.stop_requested()) return NextResult::kStopped;
+hal::NextResult ReplayBackend::next(hal::Sample& out, std::stop_token stop) {
+  if (stop.stop_requested()) return hal::NextResult::kStopped;
   std::uint32_t status = 0;
   if (!read_row()) {
-    if (!opt_.loop || !started_) return NextResult::kEnd;
+    if (!opt_.loop || !started_) return hal::NextResult::kEnd;
     reader_->rewind();
-    if (!read_row()) return NextResult::kEnd;
+    if (!read_row()) return hal::NextResult::kEnd;
     // Continue the time axis: one pass plus one sample period later.
     t_offset_ += (t_last_ - t_first_) + (period_ > 0.0 ? period_ : 0.0);
-    status |= kSampleLooped;
+    status |= hal::kSampleLooped;
   }
   const double t = row_->t + t_offset_;
   if (!started_) {
@@ -88,11 +86,11 @@ NextResult ReplayBackend::next(Sample& out, std::stop_token stop) {
     const double step = t - t_prev_;
     if (opt_.speed > 0.0 && step / opt_.speed > opt_.max_wait_s) {
       // Not waited out: deliver now with its own t, and pace the rest from this row.
-      status |= kSampleGapSkipped;
+      status |= hal::kSampleGapSkipped;
       skipped_gaps_.fetch_add(1, std::memory_order_relaxed);
       if (gap_log_.allow(mono_ns())) {
-        spdlog::warn("{}: t jumps by {} s after t = {} (more than {} s of waiting at speed {}): not waited out{}", opt_.file,
-                     step, t_prev_, opt_.max_wait_s, opt_.speed, left_out_note(gap_log_.take_left_out()));
+        spdlog::warn("{}: t jumps by {} s after t = {} (more than {} s of waiting at speed {}): not waited out{}",
+                     opt_.file, step, t_prev_, opt_.max_wait_s, opt_.speed, left_out_note(gap_log_.take_left_out()));
       }
       t0_ = t;
       wall0_ns_ = mono_ns();
@@ -110,8 +108,8 @@ NextResult ReplayBackend::next(Sample& out, std::stop_token stop) {
   if (opt_.speed > 0.0) {
     const double wall_s = (t - t0_) / opt_.speed;
     const auto due = wall0_ns_ + static_cast<std::int64_t>(std::llround(wall_s * 1e9));
-    if (mono_ns() > due + 100'000'000) status |= kSampleOverrun;  // > 100 ms late
-    if (!sleep_until(due, stop)) return NextResult::kStopped;
+    if (mono_ns() > due + 100'000'000) status |= hal::kSampleOverrun;  // > 100 ms late
+    if (!sleep_until(due, stop)) return hal::NextResult::kStopped;
   }
 
   out.t = t;
@@ -120,15 +118,15 @@ NextResult ReplayBackend::next(Sample& out, std::stop_token stop) {
   out.status = status;
   for (std::size_t i = 0; i < opt_.channels.size(); ++i) {
     const double v = row_->y[i];
-    if (!std::isfinite(v)) out.status |= kSampleBadValue;
+    if (!std::isfinite(v)) out.status |= hal::kSampleBadValue;
     out.y[i] = v;
   }
   out.rx_ns = mono_ns();
-  return NextResult::kSample;
+  return hal::NextResult::kSample;
 }
 
 std::vector<std::pair<std::string, std::uint64_t>> ReplayBackend::counters() const {
   return {{"skipped_gaps", skipped_gaps_.load()}, {"backward_steps", backward_steps_.load()}};
 }
 
-}  // namespace hal
+}  // namespace gfimu::daemon

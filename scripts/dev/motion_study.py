@@ -7,18 +7,16 @@ triads, 0.03 m/s^2 noise) and the paper-like unit. Motions (gfimu-sim): 'hand' (
 slow drifts, reversals, flicks up to ~1400 deg/s over tremor), 'hand-busy' (no pauses),
 'hand-translate' (slow turns, translations of 1-6 m/s^2), 'table'. Rates 286 Hz (hand) and 250 Hz (table).
 
-  motion_study.py --bin build/src --out DIR [--grid] [--filter KEY=VALUE ...]
+  scripts/dev/motion_study.py --bin build/src --out DIR [--grid] [--filter KEY=VALUE ...]
 
 --grid searches the paper filter's best single constant tuning (process_noise dw and a_B)
 over the whole set. Prints w RMS per log and error by |w| band.
 """
-import argparse, itertools, json, os, subprocess, sys
+import argparse, itertools, os, sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from accuracy_report import load, run  # noqa: E402  (one log reader and runner for both)
-
-DEG = 180 / np.pi
+from gfimu_study import DEG, load, run  # noqa: E402
 BANDS = [0, 17, 60, 200, 1e9]  # deg/s
 MOTIONS = 'hand,hand-busy,hand-translate'
 
