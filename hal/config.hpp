@@ -4,6 +4,8 @@
 // hal itself never sees the YAML file. Threading: value types. Errors: none.
 #pragma once
 
+#include "hal/can/can_frame.hpp"
+
 #include <array>
 #include <cstdint>
 #include <optional>
@@ -26,15 +28,10 @@ struct ChipNodeConfig {
   std::array<std::optional<ChannelTarget>, 3> axes;  // chip x, y, z
 };
 
-// A signal of a CAN node's frame, DBC-style (see hal/can/can_frame.hpp).
+// A signal of a CAN node's frame (DBC-style, hal/can/can_frame.hpp) and where it goes.
 struct CanSignalConfig {
   std::optional<ChannelTarget> target;  // absent for the counter
-  int start = 0;
-  int length = 16;
-  bool little_endian = true;
-  bool is_signed = true;
-  double scale = 1.0;
-  double offset = 0.0;
+  CanSignal signal;
 };
 
 struct CanNodeConfig {

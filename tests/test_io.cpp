@@ -515,7 +515,7 @@ TEST_CASE("config: integers are decimal or 0x hex, in range, never wrapped, roun
   SECTION("a CAN signal start beyond 32 bits does not wrap to 0") {
     REQUIRE_THAT(err(can_text("id: 0x100", "4294967296")),
                  Catch::Contains("key 'backend.nodes[0].signals[0].start'") && Catch::Contains("0..63"));
-    REQUIRE(parse_config(can_text("id: 0x100", "8"), "i.yaml").backend.can_nodes[0].signals[0].start == 8);
+    REQUIRE(parse_config(can_text("id: 0x100", "8"), "i.yaml").backend.can_nodes[0].signals[0].signal.start == 8);
   }
   SECTION("a leading zero is refused, not read as octal") {
     REQUIRE_THAT(err(can_text("id: 0100", "0")),

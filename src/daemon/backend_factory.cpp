@@ -51,17 +51,6 @@ std::unique_ptr<hal::Backend> make_chip_backend(const Config& cfg) {
   return std::make_unique<hal::ChipBackend>(std::move(nodes), std::move(o));
 }
 
-hal::CanSignal to_signal(const hal::CanSignalConfig& s) {
-  hal::CanSignal out;
-  out.start = s.start;
-  out.length = s.length;
-  out.little_endian = s.little_endian;
-  out.is_signed = s.is_signed;
-  out.scale = s.scale;
-  out.offset = s.offset;
-  return out;
-}
-
 hal::EpochAssembler make_assembler(const Config& cfg) {
   std::vector<hal::CanNode> nodes;
   for (const auto& n : cfg.backend.can_nodes) {
@@ -72,7 +61,7 @@ hal::EpochAssembler make_assembler(const Config& cfg) {
       hal::CanChannel ch;
       ch.channel = s.target->index;
       ch.sign = s.target->sign;
-      ch.signal = to_signal(s);
+      ch.signal = s.signal;
       try {
         hal::validate(ch.signal);
       } catch (const std::invalid_argument& e) {
@@ -81,7 +70,7 @@ hal::EpochAssembler make_assembler(const Config& cfg) {
       }
       node.channels.push_back(ch);
     }
-    if (n.counter) node.counter = to_signal(*n.counter);
+    if (n.counter) node.counter = n.counter->signal;
     nodes.push_back(std::move(node));
   }
   return hal::EpochAssembler(std::move(nodes), cfg.sensors.size(),

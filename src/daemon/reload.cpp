@@ -20,12 +20,12 @@ class Diff {
   }
   void signal(const std::string& key, const hal::CanSignalConfig& a, const hal::CanSignalConfig& b) {
     target(key + ".sensor", a.target, b.target);
-    cmp(key + ".start", a.start, b.start);
-    cmp(key + ".length", a.length, b.length);
-    cmp(key + ".byte_order", a.little_endian, b.little_endian);
-    cmp(key + ".signed", a.is_signed, b.is_signed);
-    cmp(key + ".scale", a.scale, b.scale);
-    cmp(key + ".offset", a.offset, b.offset);
+    cmp(key + ".start", a.signal.start, b.signal.start);
+    cmp(key + ".length", a.signal.length, b.signal.length);
+    cmp(key + ".byte_order", a.signal.little_endian, b.signal.little_endian);
+    cmp(key + ".signed", a.signal.is_signed, b.signal.is_signed);
+    cmp(key + ".scale", a.signal.scale, b.signal.scale);
+    cmp(key + ".offset", a.signal.offset, b.signal.offset);
   }
   std::vector<std::string> keys;
 };

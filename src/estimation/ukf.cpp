@@ -130,7 +130,6 @@ void Ukf<N, D>::predict_rotating(double dt) {
   const Vec3 a = x_.template segment<3>(kFA);
   F_ = Transition{};
   F_.dt = dt;
-  F_.mixes_a = true;
   F_.Faw = dt * skew(a);
   F_.Faa = Mat3::Identity() - dt * skew(w);
   x_.template segment<3>(kFA) += dt * a.cross(w);
@@ -149,7 +148,6 @@ double Ukf<N, D>::predict_linear_accel(double dt) {
   const double phi = std::exp(-dt / cfg_.lin_tau);
   F_ = Transition{};
   F_.dt = dt;
-  F_.mixes_a = true;
   F_.phi = phi;
   F_.Fal = (phi - 1.0) * Mat3::Identity();
   if (cfg_.rotating_a) {
@@ -175,7 +173,7 @@ void Ukf<N, D>::propagate_covariance() {
   const double dt = F_.dt;
   const auto rows = [&](int i) { return P_.template middleRows<3>(i); };
   const auto cols = [&](int i) { return P_.template middleCols<3>(i); };
-  if (F_.mixes_a) {
+  if (mixes_a()) {
     Eigen::Matrix<double, 3, D> Ra = F_.Faa.lazyProduct(rows(kFA));
     Ra.noalias() += F_.Faw.lazyProduct(rows(kFW));
     if constexpr (D == kFMaxDim) Ra.noalias() += F_.Fal.lazyProduct(rows(kFL));
@@ -240,7 +238,7 @@ template <int N, int D>
 typename Ukf<N, D>::FMat Ukf<N, D>::last_F() const {
   FMat F = FMat::Identity();
   F.template block<3, 3>(kFW, kFDw).diagonal().setConstant(F_.dt);
-  if (F_.mixes_a) {
+  if (mixes_a()) {
     F.template block<3, 3>(kFA, kFW) = F_.Faw;
     F.template block<3, 3>(kFA, kFA) = F_.Faa;
   }

@@ -115,7 +115,6 @@ class Ukf {
   // linear_accel, a_B' = Faw w + Faa a_B + Fal a_lin (Jacobians); a_lin' = phi a_lin.
   struct Transition {
     double dt = 0.0;
-    bool mixes_a = false;  // the a_B rows differ from the identity
     Mat3 Faw = Mat3::Zero(), Faa = Mat3::Identity(), Fal = Mat3::Zero();
     double phi = 1.0;
   };
@@ -125,6 +124,8 @@ class Ukf {
   void predict_rotating(double dt);
   double predict_linear_accel(double dt);  // returns var(v_lin)
   void propagate_covariance();             // P = F P F^T
+  // F's a_B rows differ from the identity (rotating_a or linear_accel).
+  bool mixes_a() const { return D == kFMaxDim || cfg_.rotating_a; }
   void add_process_noise(double dt, double q_lin);
   // update(), in its steps.
   ZVec project(const YVec& y) const;  // eq. 3

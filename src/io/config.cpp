@@ -303,22 +303,22 @@ hal::CanSignalConfig parse_signal(const Ctx& c, const YAML::Node& n, const std::
     s.target = parse_target(c, n["sensor"], key + ".sensor", cfg);
   }
   if (!n["start"]) c.fail(n, key + ".start", "missing");
-  s.start = c.integer_as<int>(n["start"], key + ".start", 0, 63);
-  if (n["length"]) s.length = c.integer_as<int>(n["length"], key + ".length", 1, 64);
+  s.signal.start = c.integer_as<int>(n["start"], key + ".start", 0, 63);
+  if (n["length"]) s.signal.length = c.integer_as<int>(n["length"], key + ".length", 1, 64);
   if (counter) {
-    s.length = n["length"] ? s.length : 8;
-    s.is_signed = false;
+    s.signal.length = n["length"] ? s.signal.length : 8;
+    s.signal.is_signed = false;
   }
   if (n["byte_order"]) {
     const std::string bo = c.str(n["byte_order"], key + ".byte_order");
     if (bo != "little_endian" && bo != "big_endian")
       c.fail(n["byte_order"], key + ".byte_order", "must be little_endian or big_endian");
-    s.little_endian = bo == "little_endian";
+    s.signal.little_endian = bo == "little_endian";
   }
-  if (n["signed"]) s.is_signed = c.boolean(n["signed"], key + ".signed");
-  if (n["scale"]) s.scale = c.num(n["scale"], key + ".scale");
-  if (n["offset"]) s.offset = c.num(n["offset"], key + ".offset");
-  if (s.scale == 0.0) c.fail(n["scale"], key + ".scale", "must be non-zero");
+  if (n["signed"]) s.signal.is_signed = c.boolean(n["signed"], key + ".signed");
+  if (n["scale"]) s.signal.scale = c.num(n["scale"], key + ".scale");
+  if (n["offset"]) s.signal.offset = c.num(n["offset"], key + ".offset");
+  if (s.signal.scale == 0.0) c.fail(n["scale"], key + ".scale", "must be non-zero");
   return s;
 }
 

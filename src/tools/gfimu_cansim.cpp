@@ -78,13 +78,11 @@ int main(int argc, char** argv) {
         f.extended = node.extended;
         f.dlc = 8;
         for (const auto& s : node.signals) {
-          hal::CanSignal sig{s.start, s.length, s.little_endian, s.is_signed, s.scale, s.offset};
           // The node reports what its axis sees; the config's sign maps it to the sensor.
-          hal::encode(sig, s.target->sign * y[k * N + static_cast<size_t>(s.target->index)], f.data.data());
+          hal::encode(s.signal, s.target->sign * y[k * N + static_cast<size_t>(s.target->index)], f.data.data());
         }
         if (node.counter) {
-          hal::CanSignal c{node.counter->start, node.counter->length, node.counter->little_endian, false, 1, 0};
-          hal::encode(c, counter, f.data.data());
+          hal::encode(node.counter->signal, counter, f.data.data());  // unsigned, scale 1 (config.cpp)
         }
         sock.send(f);
       }

@@ -22,6 +22,15 @@ def check(cond, what):
         raise Fail(what)
 
 
+def check_closed(conn, timeout, what):
+    """The daemon closes conn within timeout s: any further line fails with `what`."""
+    try:
+        more = conn.line(timeout)
+    except EOFError:
+        return
+    raise Fail("%s: %r" % (what, more))
+
+
 # ---------------------------------------------------------------------------- helpers
 def no_nan_constant(name):
     raise Fail("non-finite JSON constant %s published" % name)
@@ -565,11 +574,7 @@ def test_many_clients():
     big.send(b"{\"class\":\"" + b"A" * 5000 + b"\"}")
     e = big.recv()
     check(e["class"] == "ERROR" and "4096" in e["message"], "oversized line answered with %r" % e)
-    try:
-        more = big.line(3.0)
-        raise Fail("connection still open after an oversized line: %r" % more)
-    except EOFError:
-        pass
+    check_closed(big, 3.0, "connection still open after an oversized line")
     big.close()
     # The same without a newline at all.
     big = Conn(sock)
@@ -1427,11 +1432,7 @@ def test_idle_clients():
     m = parse(extra.line())
     check(m["class"] == "ERROR" and "uid %d" % os.getuid() in m["message"],
           "one user got all 4 slots of socket.max_clients: 4th connection answered %r" % m)
-    try:
-        more = extra.line(2.0)
-        raise Fail("refused connection still open: %r" % more)
-    except EOFError:
-        pass
+    check_closed(extra, 2.0, "refused connection still open")
     extra.close()
     other = "skip other user (needs root)"
     if os.geteuid() == 0:
@@ -1445,11 +1446,7 @@ def test_idle_clients():
         took = time.monotonic() - t0
         check(m["class"] == "ERROR" and "no request" in m["message"], "idle client got %r" % m)
         check(9.5 < took < 13.0, "idle client closed after %.1f s, not 10" % took)
-        try:
-            more = c.line(2.0)
-            raise Fail("idle client still open after its ERROR: %r" % more)
-        except EOFError:
-            pass
+        check_closed(c, 2.0, "idle client still open after its ERROR")
         c.close()
     late = [Conn(sock) for _ in range(2)]  # their slots are free again
     for c in late:

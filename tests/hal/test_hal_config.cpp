@@ -76,8 +76,8 @@ TEST_CASE("the example hardware configs load", "[hal][config]") {
   REQUIRE(can.backend.sync);
   REQUIRE(can.backend.sync_id == 0x80);
   REQUIRE(can.backend.can_nodes[2].id == 0x183);
-  REQUIRE(can.backend.can_nodes[2].counter->start == 48);
-  REQUIRE(can.backend.can_nodes[2].signals[1].scale == 0.00980665);
+  REQUIRE(can.backend.can_nodes[2].counter->signal.start == 48);
+  REQUIRE(can.backend.can_nodes[2].signals[1].signal.scale == 0.00980665);
   REQUIRE(can.backend.can_nodes[2].signals[1].target->index == 7);
 }
 
