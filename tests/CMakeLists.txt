@@ -45,5 +45,6 @@ set_tests_properties(systemd.unit PROPERTIES LABELS systemd)
 # (LINT_JOBS) and this build's compile commands.
 add_test(NAME lint.format COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/lint/check_format.sh ${CMAKE_SOURCE_DIR})
 add_test(NAME lint.tidy COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/lint/check_tidy.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
-set_tests_properties(lint.format lint.tidy PROPERTIES LABELS lint)
+add_test(NAME lint.tree COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/lint/check_tree.sh ${CMAKE_SOURCE_DIR})
+set_tests_properties(lint.format lint.tidy lint.tree PROPERTIES LABELS lint)
 set_tests_properties(lint.tidy PROPERTIES PROCESSORS 2 TIMEOUT 900)
