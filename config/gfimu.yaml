@@ -181,11 +181,13 @@ socket:
                        # within 10 s is closed. gfimud raises its soft RLIMIT_NOFILE to
                        # 2 * max_clients + 64 (refusing to start if the hard limit is lower).
 
-# realtime: scheduling of the estimation thread (gfimud only). Without the privilege
+# realtime: scheduling of the sample path (gfimud only). Without the privilege
 # (RLIMIT_RTPRIO and RLIMIT_MEMLOCK, as the systemd unit sets them, or CAP_SYS_NICE and
 # CAP_IPC_LOCK) gfimud logs one warning and runs normally.
 realtime:
-  priority: 0          # SCHED_FIFO priority 1..99; 0 = normal scheduling
+  priority: 0          # SCHED_FIFO priority P = 1..99 of the estimation thread; the
+                       # socket thread runs at P - 1 (at least 1), the shared-memory
+                       # notifier at 1. 0 = normal scheduling
   cpu: -1              # pin the sample path (backend, estimation and socket threads) to
                        # this CPU; -1 = any. One CPU for all three keeps each hand-off a
                        # local wake-up: on the 2-vCPU test machine the estimation thread

@@ -155,6 +155,10 @@ class Daemon {
 
   void tick() {
     pipeline_->reap();
+    if (pipeline_->check_socket_thread()) {
+      spdlog::warn("socket thread used over half a CPU at real-time priority; it runs with normal scheduling now");
+      event("socket thread back to normal scheduling (over half a CPU at real-time priority)");
+    }
     const EstimatorHealth h = pipeline_->health().filter;
     const BackendState bs = pipeline_->backend_state();
     health_events(h);

@@ -9,6 +9,7 @@
 #include <sys/mman.h>
 #include <sys/syscall.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <ctime>
@@ -109,6 +110,19 @@ std::string Pipeline::start() {
         warn += std::string("SCHED_FIFO priority 1 (shared-memory notifier): ") + std::strerror(en) + "; ";
       } else {
         shm_notifier_rt_.store(true, std::memory_order_relaxed);
+      }
+      // The socket thread just below the estimation thread: a fan-out to the watchers is
+      // not delayed by normal threads, and a real-time client below it gets all its copies
+      // at once instead of preempting each send(). check_socket_thread() drops it back to
+      // normal scheduling should clients ever keep it busy.
+      sched_param sp2{};
+      sp2.sched_priority = std::max(rt.priority - 1, 1);
+      if (const int es = pthread_setschedparam(::pthread_self(), SCHED_FIFO, &sp2); es != 0) {
+        warn += "SCHED_FIFO priority " + std::to_string(sp2.sched_priority) + " (socket thread): " + std::strerror(es) +
+                "; ";
+      } else {
+        socket_thread_rt_ = true;
+        socket_cpu_mark_ = {monotonic_ns(), thread_cpu_ns()};
       }
     }
   }
@@ -233,6 +247,21 @@ void Pipeline::shm_notify_loop(std::stop_token stop) {
       shm_notifier_rt_.store(false, std::memory_order_relaxed);
     }
   }
+}
+
+bool Pipeline::check_socket_thread() {
+  if (!socket_thread_rt_) return false;
+  const std::int64_t now = monotonic_ns();
+  if (now - socket_cpu_mark_.first < 1'000'000'000) return false;
+  const std::int64_t cpu = thread_cpu_ns();
+  const bool busy = 2 * (cpu - socket_cpu_mark_.second) > now - socket_cpu_mark_.first;
+  socket_cpu_mark_ = {now, cpu};
+  if (!busy) return false;
+  // Over half a CPU at a real-time priority starves the normal threads on that CPU.
+  sched_param sp{};
+  pthread_setschedparam(pthread_self(), SCHED_OTHER, &sp);
+  socket_thread_rt_ = false;
+  return true;
 }
 
 void Pipeline::wait_for_sample(std::uint32_t seen) noexcept {

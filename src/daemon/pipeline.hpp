@@ -31,6 +31,7 @@
 #include <memory>
 #include <string>
 #include <thread>
+#include <utility>
 
 namespace gfimu::daemon {
 
@@ -54,9 +55,13 @@ class Pipeline {
   // Starts the backend, estimation and shared-memory notifier threads. Returns an empty
   // string, or the one warning to log when the real-time settings could not all be applied
   // (the threads then run normally). realtime.cpu pins the three and the calling thread
-  // (the socket thread); realtime.priority makes the estimation thread SCHED_FIFO at that
-  // priority and the notifier SCHED_FIFO 1.
+  // (the socket thread); realtime.priority P makes the estimation thread SCHED_FIFO P, the
+  // socket thread SCHED_FIFO max(P - 1, 1) and the notifier SCHED_FIFO 1.
   std::string start();
+  // Called by the socket thread about once a second (its timer): true when it has just
+  // moved itself back to normal scheduling because it used over half a CPU in the last
+  // second at its real-time priority.
+  bool check_socket_thread();
   void stop();
 
   // SIGHUP: hand over a validated engine; the estimation thread adopts it before its
@@ -118,7 +123,9 @@ class Pipeline {
   std::atomic<std::uint32_t> consumer_waiting_{0};
   alignas(kCacheLine) std::atomic<std::uint32_t> shm_publishes_{0};  // the notifier's futex word
   std::atomic<std::uint32_t> shm_notifier_waiting_{0};
-  std::atomic<bool> shm_notifier_rt_{false};  // the notifier runs SCHED_FIFO (start())
+  std::atomic<bool> shm_notifier_rt_{false};                 // the notifier runs SCHED_FIFO (start())
+  bool socket_thread_rt_ = false;                            // the calling thread of start(), and only it
+  std::pair<std::int64_t, std::int64_t> socket_cpu_mark_{};  // (monotonic, thread CPU) ns
   std::atomic<std::uint64_t> delivered_{0}, dropped_{0}, heartbeat_{0};
   std::atomic<std::int64_t> last_rx_ns_{0};
   std::atomic<int> backend_state_{static_cast<int>(BackendState::kStarting)};
