@@ -1,6 +1,8 @@
 # gfimud on four ADXL355 on one SPI bus (spidev), one data-ready line (libgpiod).
 # Wiring: chip k on SPI0 chip select k (/dev/spidev0.k), SPI mode 0, up to 10 MHz; the
-# DRDY pin of chip 0 on GPIO 17 of gpiochip0 (all chips run from the same clock: the
+# DRDY pin of chip 0 on GPIO 17 of gpiochip0 (a Raspberry Pi 4 with the overlay
+# config/overlays/gfimu-rpi-spi0-4cs.dts; docs/hardware.md has the wiring table and the
+# Pi 5 and BeagleBone settings). All chips run from the same clock (the
 # SYNC pin of chips 1-3 may be tied to chip 0's DRDY, see docs/hardware.md).
 # Chip axis -> sensor of 'sensors:'; a leading '-' means the chip axis points opposite.
 sensors:

@@ -3,13 +3,17 @@
 # every one of them is already installed.
 #   usage: scripts/setup-deps.sh [JOB ...]        (default: all)
 #   demo    build gfimu (tools, gfimud, the test programs) and run scripts/demo.sh
-#   test    what scripts/test.sh runs: demo + daemon + kernel + lint + fuzz
+#   test    what scripts/test.sh runs: demo + daemon + kernel + lint + dtc
+#   full    what scripts/test.sh --full runs: test + fuzz + cross + package + system
 #   daemon  demo + the programs the gfimud end-to-end and systemd unit tests start
 #   kernel  demo + the kernel test tier (tests/kernel, scripts/dev/kernel-tier.sh)
 #   lint    demo + clang-format and clang-tidy (ctest lint.format, lint.tidy)
 #   fuzz    demo + clang with libFuzzer and its sanitizer runtimes (scripts/dev/fuzz.sh)
 #   bench   demo (scripts/bench.sh needs nothing more)
 #   study   demo + numpy, PyYAML and matplotlib (scripts/dev/accuracy-report.sh, the studies)
+#   cross   mmdebstrap and qemu-user for scripts/cross.sh (arm64, armhf)
+#   package debhelper, help2man and lintian for scripts/package.sh
+#   system  package + mmdebstrap and QEMU for scripts/system-test.sh
 #   all     every job
 set -euo pipefail
 
@@ -33,8 +37,13 @@ KERNEL_PKGS=(
   gpiod i2c-tools can-utils iproute2
 )
 LINT_PKGS=(clang-format clang-tidy)
+# dtc and fdtget for the device-tree overlays' test (tests/hardware).
+DTS_PKGS=(device-tree-compiler)
 FUZZ_PKGS=(clang libclang-rt-14-dev)
 STUDY_PKGS=(python3-numpy python3-yaml python3-matplotlib)
+CROSS_PKGS=(mmdebstrap qemu-user)
+PACKAGE_PKGS=(debhelper help2man lintian fakeroot)
+SYSTEM_PKGS=(mmdebstrap qemu-system-x86)
 
 jobs=("$@")
 [ ${#jobs[@]} -gt 0 ] || jobs=(all)
@@ -47,10 +56,16 @@ for job in "${jobs[@]}"; do
     lint) want+=("${LINT_PKGS[@]}") ;;
     fuzz) want+=("${FUZZ_PKGS[@]}") ;;
     study) want+=("${STUDY_PKGS[@]}") ;;
-    test) want+=("${DAEMON_PKGS[@]}" "${KERNEL_PKGS[@]}" "${LINT_PKGS[@]}" "${FUZZ_PKGS[@]}") ;;
-    all) want+=("${DAEMON_PKGS[@]}" "${KERNEL_PKGS[@]}" "${LINT_PKGS[@]}" "${FUZZ_PKGS[@]}" "${STUDY_PKGS[@]}") ;;
+    cross) want+=("${CROSS_PKGS[@]}") ;;
+    package) want+=("${PACKAGE_PKGS[@]}") ;;
+    system) want+=("${PACKAGE_PKGS[@]}" "${SYSTEM_PKGS[@]}") ;;
+    test) want+=("${DAEMON_PKGS[@]}" "${KERNEL_PKGS[@]}" "${LINT_PKGS[@]}" "${DTS_PKGS[@]}") ;;
+    full) want+=("${DAEMON_PKGS[@]}" "${KERNEL_PKGS[@]}" "${LINT_PKGS[@]}" "${DTS_PKGS[@]}" "${FUZZ_PKGS[@]}"
+                 "${CROSS_PKGS[@]}" "${PACKAGE_PKGS[@]}" "${SYSTEM_PKGS[@]}") ;;
+    all) want+=("${DAEMON_PKGS[@]}" "${KERNEL_PKGS[@]}" "${LINT_PKGS[@]}" "${DTS_PKGS[@]}" "${FUZZ_PKGS[@]}" "${STUDY_PKGS[@]}"
+                "${CROSS_PKGS[@]}" "${PACKAGE_PKGS[@]}" "${SYSTEM_PKGS[@]}") ;;
     *)
-      echo "setup-deps: unknown job '$job' (demo, test, daemon, kernel, lint, fuzz, bench, study, all)" >&2
+      echo "setup-deps: unknown job '$job' (demo, test, full, daemon, kernel, lint, fuzz, bench, study, cross, package, system, all)" >&2
       exit 2
       ;;
   esac

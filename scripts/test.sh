@@ -1,33 +1,70 @@
 #!/usr/bin/env bash
-# Installs what is missing (scripts/setup-deps.sh test), configures, builds and runs the
-# whole test suite (ctest, lint.format and lint.tidy included), then the sanitizer tiers
-# and a short fuzzing run:
-#   - the main build is Release with the warnings of our own targets as errors
-#     (GFIMU_WERROR, as the werror preset; GFIMU_WERROR=OFF in the environment turns it off);
-#   - the whole suite under the asan preset (ASan + UBSan, build-asan/), except the kernel
-#     tier (label kernel: its QEMU guest carries the release binaries of build/) and the
-#     lint tests (label lint: the same sources as the main build);
-#   - the threaded tests (daemon.*: queue, seqlock, protocol, gfimud end to end) under the
-#     tsan preset (build-tsan/, only the targets they need);
-#   - scripts/dev/fuzz.sh FUZZ_SECONDS (default 15) on every fuzz target.
-# GFIMU_SKIP_SANITIZERS=1 runs only the first part.
-#   usage: scripts/test.sh [CTEST ARGS]   (build folder: build/, override with BUILD_DIR)
+# Installs what is missing (scripts/setup-deps.sh), configures, builds and runs the tests.
+#   ./scripts/test.sh          the normal tier: a Release build with the warnings of our
+#                              own targets as errors (GFIMU_WERROR, as the werror preset;
+#                              GFIMU_WERROR=OFF in the environment turns it off) and its
+#                              whole ctest suite: unit, CLI, gfimud end to end, the unit
+#                              file, the install tree, lint, and the kernel tier (real
+#                              drivers in a QEMU guest).
+#   ./scripts/test.sh --full   the normal tier, then
+#                              - the whole suite under the asan preset (ASan + UBSan,
+#                                build-asan/), except the kernel tier (its guest carries
+#                                the release binaries of build/) and lint (the same sources);
+#                              - the threaded tests (daemon.*) under the tsan preset;
+#                              - scripts/dev/fuzz.sh FUZZ_SECONDS (default 15) on every target;
+#                              - scripts/cross.sh arm64 and armhf (built with Debian's cross
+#                                toolchains, tested under qemu-user);
+#                              - scripts/package.sh (the .debs, checked by lintian) and
+#                                scripts/system-test.sh amd64 (them booted under systemd).
+#                              .ci/run runs this.
+# Each step's time is printed at the end. ccache is used where it is installed.
+#   usage: scripts/test.sh [--full] [CTEST ARGS]   (build folder: build/, or BUILD_DIR)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-./scripts/setup-deps.sh test
-BUILD_DIR=${BUILD_DIR:-build}
-cmake -S . -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release -DGFIMU_WERROR="${GFIMU_WERROR:-ON}"
-cmake --build "$BUILD_DIR" -j2
-(cd "$BUILD_DIR" && ctest --output-on-failure -j2 "$@")
+full=0
+if [ "${1:-}" = --full ]; then
+  full=1
+  shift
+fi
+./scripts/setup-deps.sh "$([ "$full" = 1 ] && echo full || echo test)"
 
-if [ -n "${GFIMU_SKIP_SANITIZERS:-}" ]; then
-  echo "test.sh: GFIMU_SKIP_SANITIZERS set: sanitizer tiers and fuzzing skipped"
+launcher=()
+if command -v ccache > /dev/null; then
+  launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
+fi
+times=()
+t0=$SECONDS
+step() {  # NAME COMMAND...: runs the command, records its time
+  local name=$1 start=$SECONDS
+  shift
+  echo "test.sh: == $name"
+  "$@"
+  times+=("$(printf '%-34s %4d s' "$name" $((SECONDS - start)))")
+}
+summary() {
+  echo "test.sh: times"
+  printf '  %s\n' "${times[@]}"
+  printf '  %-34s %4d s\n' total $((SECONDS - t0))
+}
+
+BUILD_DIR=${BUILD_DIR:-build}
+step "configure" cmake -S . -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release -DGFIMU_WERROR="${GFIMU_WERROR:-ON}" \
+  "${launcher[@]}"
+step "build" cmake --build "$BUILD_DIR" -j2
+run_ctest() { (cd "$BUILD_DIR" && ctest --output-on-failure -j2 "$@"); }
+step "ctest (normal tier)" run_ctest "$@"
+if [ "$full" = 0 ]; then
+  summary
   exit 0
 fi
-cmake --preset asan >/dev/null
-cmake --build --preset asan
-ctest --preset asan
-cmake --preset tsan >/dev/null
-cmake --build --preset tsan
-ctest --preset tsan
-./scripts/dev/fuzz.sh "${FUZZ_SECONDS:-15}"
+
+step "asan: build" bash -c 'cmake --preset asan "$@" > /dev/null && cmake --build --preset asan' _ "${launcher[@]}"
+step "asan: ctest" ctest --preset asan
+step "tsan: build" bash -c 'cmake --preset tsan "$@" > /dev/null && cmake --build --preset tsan' _ "${launcher[@]}"
+step "tsan: ctest" ctest --preset tsan
+step "fuzz" ./scripts/dev/fuzz.sh "${FUZZ_SECONDS:-15}"
+step "cross arm64" ./scripts/cross.sh arm64
+step "cross armhf" ./scripts/cross.sh armhf
+step "packages amd64" ./scripts/package.sh amd64
+step "system test amd64" ./scripts/system-test.sh amd64
+summary
