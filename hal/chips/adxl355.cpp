@@ -14,7 +14,7 @@ using namespace adxl355;
 namespace {
 constexpr double kG = 9.80665;
 std::uint8_t u8(Reg r) { return static_cast<std::uint8_t>(r); }
-std::string hex(unsigned v) {
+std::string reg_hex(unsigned v) {
   char b[8];
   std::snprintf(b, sizeof b, "0x%02X", v);
   return b;
@@ -49,8 +49,8 @@ std::unique_ptr<Adxl355> Adxl355::probe(std::unique_ptr<Device> dev, const Adxl3
   std::uint8_t id[3] = {};
   dev->read_registers(u8(Reg::kDevIdAd), id);
   if (id[0] != kDevIdAdValue || id[1] != kDevIdMstValue || id[2] != kPartIdValue) {
-    throw std::runtime_error(dev->name() + ": not an ADXL355: DEVID_AD/DEVID_MST/PARTID read " + hex(id[0]) + " " +
-                             hex(id[1]) + " " + hex(id[2]) + ", expected 0xAD 0x1D 0xED");
+    throw std::runtime_error(dev->name() + ": not an ADXL355: DEVID_AD/DEVID_MST/PARTID read " + reg_hex(id[0]) + " " +
+                             reg_hex(id[1]) + " " + reg_hex(id[2]) + ", expected 0xAD 0x1D 0xED");
   }
   return std::unique_ptr<Adxl355>(new Adxl355(std::move(dev), cfg));
 }
@@ -72,8 +72,8 @@ bool Adxl355::verify_and_repair() {
   dev_->read_registers(u8(Reg::kDevIdAd), id);
   if (id[0] != kDevIdAdValue || id[1] != kDevIdMstValue || id[2] != kPartIdValue || (id[4] & kStatusReservedMask)) {
     throw std::system_error(EIO, std::generic_category(),
-                            dev_->name() + ": ADXL355 check: DEVID_AD/DEVID_MST/PARTID/STATUS read " + hex(id[0]) +
-                                " " + hex(id[1]) + " " + hex(id[2]) + " " + hex(id[4]) +
+                            dev_->name() + ": ADXL355 check: DEVID_AD/DEVID_MST/PARTID/STATUS read " + reg_hex(id[0]) +
+                                " " + reg_hex(id[1]) + " " + reg_hex(id[2]) + " " + reg_hex(id[4]) +
                                 ", expected 0xAD 0x1D 0xED and STATUS bits 7:5 clear (chip unplugged or bus fault)");
   }
   for (const auto& [reg, value] : table_) {

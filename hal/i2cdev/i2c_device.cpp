@@ -14,7 +14,7 @@ namespace hal {
 using gfimu::throw_errno;
 
 namespace {
-std::string hex(unsigned v) {
+std::string addr_hex(unsigned v) {
   char b[8];
   std::snprintf(b, sizeof b, "0x%02x", v);
   return b;
@@ -30,7 +30,8 @@ int smbus_access(int fd, char rw, std::uint8_t cmd, int size, i2c_smbus_data* da
 }
 }  // namespace
 
-I2cDevice::I2cDevice(const std::string& bus, std::uint16_t address) : name_(bus + "@" + hex(address)), addr_(address) {
+I2cDevice::I2cDevice(const std::string& bus, std::uint16_t address)
+    : name_(bus + "@" + addr_hex(address)), addr_(address) {
   fd_.reset(::open(bus.c_str(), O_RDWR | O_CLOEXEC));
   if (!fd_) throw_errno(bus + ": cannot open i2c-dev");
   unsigned long funcs = 0;
@@ -77,7 +78,7 @@ void I2cDevice::read_registers(std::uint8_t reg, std::span<std::uint8_t> out) {
     msgs[0] = {addr_, 0, 1, const_cast<std::uint8_t*>(&r)};
     msgs[1] = {addr_, I2C_M_RD, static_cast<std::uint16_t>(out.size()), out.data()};
     i2c_rdwr_ioctl_data data{msgs, 2};
-    if (::ioctl(fd_.get(), I2C_RDWR, &data) < 0) throw_errno(name_ + ": I2C_RDWR read of register " + hex(reg));
+    if (::ioctl(fd_.get(), I2C_RDWR, &data) < 0) throw_errno(name_ + ": I2C_RDWR read of register " + addr_hex(reg));
     return;
   }
   size_t done = 0;
@@ -88,13 +89,13 @@ void I2cDevice::read_registers(std::uint8_t reg, std::span<std::uint8_t> out) {
       const size_t len = std::min<size_t>(I2C_SMBUS_BLOCK_MAX, out.size() - done);
       d.block[0] = static_cast<std::uint8_t>(len);
       if (smbus_access(fd_.get(), I2C_SMBUS_READ, r, I2C_SMBUS_I2C_BLOCK_DATA, &d) < 0) {
-        throw_errno(name_ + ": SMBus block read of register " + hex(r));
+        throw_errno(name_ + ": SMBus block read of register " + addr_hex(r));
       }
       std::copy_n(d.block + 1, len, out.begin() + static_cast<std::ptrdiff_t>(done));
       done += len;
     } else {
       if (smbus_access(fd_.get(), I2C_SMBUS_READ, r, I2C_SMBUS_BYTE_DATA, &d) < 0) {
-        throw_errno(name_ + ": SMBus read of register " + hex(r));
+        throw_errno(name_ + ": SMBus read of register " + addr_hex(r));
       }
       out[done++] = d.byte;
     }
@@ -110,7 +111,7 @@ void I2cDevice::write_register(std::uint8_t reg, std::uint8_t value) {
   i2c_smbus_data d;
   d.byte = value;
   if (smbus_access(fd_.get(), I2C_SMBUS_WRITE, reg, I2C_SMBUS_BYTE_DATA, &d) < 0) {
-    throw_errno(name_ + ": SMBus write of register " + hex(reg));
+    throw_errno(name_ + ": SMBus write of register " + addr_hex(reg));
   }
 }
 

@@ -1,16 +1,13 @@
 #include "estimation/smoother.hpp"
 
+#include "estimation/ukf_kernels.hpp"
+
 #include <algorithm>
 #include <cmath>
 
 namespace gfimu {
 
 namespace {
-
-template <typename Mat>
-void symmetrise(Mat& P) {
-  P = (0.5 * (P + P.transpose())).eval();
-}
 
 // 12 x 12 products as coefficient-wise (lazy) products: Eigen sends A * B of this size to
 // its blocked GEMM, which costs more than the arithmetic here.
@@ -58,7 +55,7 @@ bool rts_map(const SVec& x_filt, const SMat& P_filt, const StepRecord& next, Rts
       out.G = llt.solve(FP).transpose();
       out.u.noalias() = x_filt - out.G * next.x_pred;
       out.U = P_filt - mul(out.G, FP);  // P_f - G P_p G^T, since P_p G^T = F P_f
-      symmetrise(out.U);
+      kernels::symmetrise(out.U);
       if (out.G.allFinite() && out.u.allFinite() && out.U.allFinite()) return true;
     }
   }

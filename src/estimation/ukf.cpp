@@ -32,11 +32,6 @@ Eigen::Matrix3d skew(const Vec3& v) {
   return m;
 }
 
-template <typename Mat>
-void symmetrise(Mat& P) {
-  P = (0.5 * (P + P.transpose())).eval();
-}
-
 // The strictly upper triangle of P from its lower one.
 template <typename Mat>
 void mirror_lower(Mat& P) {
@@ -255,7 +250,7 @@ template <int N, int D>
 void Ukf<N, D>::repair_P() {
   // Symmetrise and add growing diagonal jitter; as a last resort fall back to P0.
   ++counters_.cholesky_recoveries;
-  symmetrise(P_);
+  kernels::symmetrise(P_);
   const double scale = std::max(1e-12, P_.diagonal().cwiseAbs().maxCoeff());
   for (double eps = 1e-12; eps <= 1e-3; eps *= 100.0) {
     FMat Pj = P_;
@@ -370,7 +365,7 @@ bool Ukf<N, D>::update(const YVec& y) {
   if (!gain_and_downdate(S, Pxz, nu)) {
     ++counters_.cholesky_recoveries;
     clean = false;
-    symmetrise(S);
+    kernels::symmetrise(S);
     S += Rz_;  // the measurement noise alone is positive definite
     if (!gain_and_downdate(S, Pxz, nu)) {
       reset_from(y);

@@ -24,6 +24,12 @@
 
 namespace gfimu::kernels {
 
+// (P + P^T) / 2: a covariance kept symmetric against rounding.
+template <typename Mat>
+void symmetrise(Mat& P) {
+  P = (0.5 * (P + P.transpose())).eval();
+}
+
 template <int K>
 using Stacked = Eigen::Matrix<double, kZDim + K, kZDim>;
 
