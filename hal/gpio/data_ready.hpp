@@ -1,7 +1,8 @@
 // A data-ready line: the interface (DataReadyLine, so a test can hand the chip backend a
-// fake line) and its libgpiod 1.6 implementation (C++ bindings): the line is requested
-// for rising-edge events and the kernel's event timestamp is the sample time (STYLE: take
-// timestamps from the kernel, not after the read).
+// fake line) and its libgpiod implementation, DataReady: the line is requested for
+// rising-edge events and the kernel's event timestamp is the sample time (STYLE: take
+// timestamps from the kernel, not after the read). Which libgpiod API (1.6 or 2.x) it is
+// built on is private to hal/gpio/ (gpiod_edges.hpp).
 // Threading: one owner thread. Errors: the constructor throws naming chip and line;
 // wait() returns false on timeout and throws std::system_error on a read failure.
 #pragma once
@@ -10,11 +11,6 @@
 #include <cstdint>
 #include <memory>
 #include <string>
-
-namespace gpiod {
-class chip;
-class line;
-}  // namespace gpiod
 
 namespace hal {
 
@@ -29,8 +25,12 @@ class DataReadyLine {
   virtual const std::string& name() const = 0;
 };
 
+class GpiodEdges;
+
 class DataReady final : public DataReadyLine {
  public:
+  // `chip`: a path (/dev/gpiochip0), a name (gpiochip0), a number (0) or a label, as
+  // libgpiod 1.6's lookup takes it; `line`: the offset on that chip.
   DataReady(const std::string& chip, unsigned line, const std::string& consumer = "gfimud");
   ~DataReady() override;
   DataReady(const DataReady&) = delete;
@@ -42,8 +42,7 @@ class DataReady final : public DataReadyLine {
 
  private:
   std::string name_;
-  std::unique_ptr<gpiod::chip> chip_;
-  std::unique_ptr<gpiod::line> line_;
+  std::unique_ptr<GpiodEdges> edges_;
   std::uint64_t missed_ = 0;
 };
 

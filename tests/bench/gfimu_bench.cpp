@@ -156,7 +156,7 @@ void BM_FixedLag(benchmark::State& state) {
   size_t k = 0;
   for (auto _ : state) {
     k = k + 1 < recs.size() ? k + 1 : 1;  // record 0 starts a segment, once
-    const auto s = fl.push(recs[k]);
+    auto s = fl.push(recs[k]);
     benchmark::DoNotOptimize(s);
   }
 }
@@ -209,7 +209,7 @@ void BM_Replay(benchmark::State& state) {
   const Config cfg = parse_config(sensors_yaml(tl.unit), "bench.yaml");
   const Model model = build_model(cfg);
   for (auto _ : state) {
-    const ReplayStats st = replay_log(cfg, model, tl.log(), tl.base + "/est.csv");
+    ReplayStats st = replay_log(cfg, model, tl.log(), tl.base + "/est.csv");
     benchmark::DoNotOptimize(st.samples);
   }
   state.SetItemsProcessed(static_cast<int64_t>(state.iterations()) * static_cast<int64_t>(tl.d.tr.t.size()));
