@@ -13,7 +13,7 @@
 # read-only at /src, the build folder is <cache>/build (at /build), ccache's at
 # <cache>/ccache. The build uses GFIMU_WERROR=ON and fails unless CMake picked libgpiodcxx
 # 2.x and the programs link libgpiodcxx.so.2 or newer. Then ctest runs the tests that need
-# neither the QEMU guest, the linters, systemd nor user accounts (hal, core, daemon units,
+# neither the QEMU guest, the linters, systemd, dtc nor user accounts (hal, core, daemon units,
 # cli, fuzz corpora), and every program's --help.
 # --guest KT_BUILD_DIR also runs the v2 build against gpio-sim: it takes the initramfs tree
 # and kernel that tests/kernel/run-guest.sh left in KT_BUILD_DIR (scripts/dev/kernel-tier.sh
@@ -163,7 +163,7 @@ done
 # Excluded: the kernel tier (QEMU guest of bookworm binaries), lint (clang-format/-tidy
 # of bookworm), systemd.unit (systemd-analyze) and daemon.e2e (user accounts, systemd tools).
 say "ctest"
-in_root ctest --test-dir /build --output-on-failure -j2 --timeout 600 -LE '^(kernel|lint|systemd)$' -E '^daemon\.e2e'
+in_root ctest --test-dir /build --output-on-failure -j2 --timeout 600 -LE '^(kernel|lint|systemd|hardware)$' -E '^daemon\.e2e'
 say "PASS: gfimu builds against libgpiodcxx 2.x in Debian trixie and its tests pass"
 [ -n "$GUEST_KT" ] || exit 0
 
