@@ -557,8 +557,11 @@ TEST_CASE("a steady step performs no heap allocation", "[ukf][alloc]") {
   }
   SECTION("the counter itself works") {
     const long before = g_allocs.load();
-    auto* p = new std::vector<int>(100);
-    delete p;
+    // Through a volatile pointer: a compiler may drop or merge the allocation of a
+    // new-expression whose result it can see is unused.
+    static std::vector<int>* volatile sink = nullptr;
+    sink = new std::vector<int>(100);
+    delete sink;
     REQUIRE(g_allocs.load() - before >= 2);
   }
 }

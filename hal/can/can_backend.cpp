@@ -113,7 +113,7 @@ void CanBackend::link_lost(const std::system_error& e) {
 bool CanBackend::restore_link(const std::stop_token& stop) {
   for (std::int64_t left; (left = next_reopen_ns_ - mono_ns()) > 0;) {
     if (stop.stop_requested()) return false;
-    timespec ts{0, std::min(left, kStopSliceNs)};
+    timespec ts{0, static_cast<long>(std::min(left, kStopSliceNs))};
     ::nanosleep(&ts, nullptr);
   }
   asm_.expire(clock_ns(CLOCK_REALTIME));  // nothing open before the loss completes after it

@@ -179,7 +179,7 @@ NextResult CandumpBackend::next(Sample& out, std::stop_token stop) {
       const auto due = wall0_ns_ + static_cast<std::int64_t>((t - t0_) / opt_.speed * 1e9);
       for (std::int64_t left; (left = due - mono_ns()) > 0;) {
         if (stop.stop_requested()) return NextResult::kStopped;
-        timespec ts{0, std::min<std::int64_t>(left, 50'000'000)};
+        timespec ts{0, static_cast<long>(std::min<std::int64_t>(left, 50'000'000))};
         ::nanosleep(&ts, nullptr);
       }
     }

@@ -55,7 +55,7 @@ bool ChipBackend::wait_tick(std::int64_t& t_ns, const std::stop_token& stop) {
       next_due_ns_ += period;
       return true;
     }
-    timespec ts{0, std::min(left, kStopSliceNs)};
+    timespec ts{0, static_cast<long>(std::min(left, kStopSliceNs))};
     ::nanosleep(&ts, nullptr);
   }
   return false;
@@ -130,7 +130,7 @@ NextResult ChipBackend::next(Sample& out, std::stop_token stop) {
       // chip before the next read, so a chip that reset is reconfigured.
       counters_.backoffs.fetch_add(1, std::memory_order_relaxed);
       for (std::int64_t left = backoff_ns_; left > 0 && !stop.stop_requested(); left -= kStopSliceNs) {
-        timespec ts{0, std::min(left, kStopSliceNs)};
+        timespec ts{0, static_cast<long>(std::min(left, kStopSliceNs))};
         ::nanosleep(&ts, nullptr);
       }
       if (stop.stop_requested()) return NextResult::kStopped;

@@ -15,7 +15,6 @@ namespace gfimu {
 namespace {
 
 using u64 = std::uint64_t;
-__extension__ using u128 = unsigned __int128;  // GCC and Clang on 64-bit targets
 
 struct G {
   u64 g1, g0;
@@ -36,7 +35,33 @@ constexpr int flog10_three_quarters_pow2(int e) {
 }
 constexpr int flog2pow10(int e) { return static_cast<int>((static_cast<std::int64_t>(e) * 913124641741LL) >> 38); }
 
+// The high 64 bits of a b from four 32 x 32 -> 64 products, for targets without a 128-bit
+// integer (32-bit ARM, i386) and for GFIMU_PORTABLE builds. The middle sum is below 3 2^32,
+// so nothing overflows.
+constexpr u64 mul_high_portable(u64 a, u64 b) {
+  constexpr u64 kLow = 0xffffffffu;
+  const u64 a0 = a & kLow, a1 = a >> 32, b0 = b & kLow, b1 = b >> 32;
+  const u64 p00 = a0 * b0, p01 = a0 * b1, p10 = a1 * b0, p11 = a1 * b1;
+  const u64 mid = (p00 >> 32) + (p01 & kLow) + (p10 & kLow);
+  return p11 + (p01 >> 32) + (p10 >> 32) + (mid >> 32);
+}
+// Checked here in every build, whichever mul_high the target uses: carries out of the
+// middle sum, and the extremes.
+static_assert(mul_high_portable(~u64{0}, ~u64{0}) == ~u64{0} - 1);
+static_assert(mul_high_portable(u64{1} << 63, 2) == 1);
+static_assert(mul_high_portable(0xffffffffu, 0xffffffffu) == 0);
+static_assert(mul_high_portable(0x1ffffffffULL, 0x1ffffffffULL) == 3);
+static_assert(mul_high_portable(0x8000000080000000ULL, 0x8000000080000000ULL) == 0x4000000080000000ULL);
+static_assert(mul_high_portable(0xfedcba9876543210ULL, 0x0123456789abcdefULL) == 0x121fa00ad77d742ULL);
+
+#if defined(__SIZEOF_INT128__) && !defined(GFIMU_PORTABLE)
+__extension__ using u128 = unsigned __int128;
 u64 mul_high(u64 a, u64 b) { return static_cast<u64>((static_cast<u128>(a) * b) >> 64); }
+static_assert(static_cast<u64>((static_cast<u128>(0xfedcba9876543210ULL) * 0x0123456789abcdefULL) >> 64) ==
+              0x121fa00ad77d742ULL);
+#else
+constexpr u64 mul_high(u64 a, u64 b) { return mul_high_portable(a, b); }
+#endif
 
 // floor(g cp / 2^127), rounded to odd: its low bit is set when bits below were dropped,
 // so comparisons with the interval's ends stay exact.

@@ -10,7 +10,7 @@
 #include <cstring>
 #include <string>
 
-#if defined(__SSE2__)
+#if defined(__SSE2__) && !defined(GFIMU_PORTABLE)
 #include <emmintrin.h>
 #endif
 
@@ -60,7 +60,8 @@ inline constexpr std::uint64_t kPow10Int[] = {1ULL,
                                               1000000000000000000ULL,
                                               10000000000000000000ULL};
 
-// The 8 decimal digits of x < 10^8, leading zeros included, at q[0..8). With SSE2 all
+// The 8 decimal digits of x < 10^8, leading zeros included, at q[0..8). With SSE2 (and
+// without GFIMU_PORTABLE, which builds the scalar pairs on every target) all
 // eight at once: x = 10^4 h + l, h and l each spread over four 16-bit lanes, which two
 // multiply-highs turn into floor(h / 10^3), floor(h / 10^2), floor(h / 10), h (and the same
 // of l); each digit is then q_k - 10 q_(k-1). The constants M and s of
@@ -69,7 +70,7 @@ inline constexpr std::uint64_t kPow10Int[] = {1ULL,
 // tests/test_shortest.cpp checks every x.
 inline void put8_digits(char* q, std::uint32_t x) {
   const std::uint32_t h = x / 10000, l = x % 10000;
-#if defined(__SSE2__)
+#if defined(__SSE2__) && !defined(GFIMU_PORTABLE)
   __m128i v = _mm_cvtsi32_si128(static_cast<int>((h | l << 16) << 2));  // 4h, 4l in lanes 0, 1
   v = _mm_unpacklo_epi16(v, v);
   v = _mm_unpacklo_epi32(v, v);  // lanes 0-3 4h, 4-7 4l

@@ -5,7 +5,9 @@
 #include <fcntl.h>
 #include <unistd.h>
 
-#if defined(__SSE2__)
+// SSE2 field scanning on x86-64 (_mm_cvtsi128_si64 exists there only); other targets, and
+// GFIMU_PORTABLE builds, take the scalar loop.
+#if defined(__SSE2__) && defined(__x86_64__) && !defined(GFIMU_PORTABLE)
 #include <emmintrin.h>
 #endif
 
@@ -36,7 +38,7 @@ int scan_digits(const char*& p, const char* end, std::uint64_t& m) {
   return static_cast<int>(p - d0);
 }
 
-#if defined(__SSE2__)
+#if defined(__SSE2__) && defined(__x86_64__) && !defined(GFIMU_PORTABLE)
 // The length (up to 16) of the run of digits at p, p < end, in one 16-byte load: the bytes
 // from end on count as non-digits. The load may reach 16 bytes past p, into the block's
 // spare bytes (LogReader::kPad).
@@ -84,7 +86,7 @@ const char* scan_field(const char* p, const char* end, double& out) {
   int frac = 0;
   if (p < end && *p == '.') {
     ++p;
-#if defined(__SSE2__)
+#if defined(__SSE2__) && defined(__x86_64__) && !defined(GFIMU_PORTABLE)
     // The decimals without a loop (whose exit, after 8 to 10 of them, mispredicts).
     const int n = p < end ? digit_run(p, end) : 0;
     if (n > 0 && n < 16) {
@@ -203,7 +205,7 @@ LogReader::LogReader(std::string path, const std::vector<std::string>& names, bo
     }
     throw LogError(path_ + ":" + std::to_string(line_) + ": reference columns missing: " + miss);
   }
-  data_offset_ = static_cast<long>(::lseek(fd_, 0, SEEK_CUR)) - static_cast<long>(end_ - begin_);
+  data_offset_ = ::lseek(fd_, 0, SEEK_CUR) - static_cast<off_t>(end_ - begin_);
 }
 
 LogReader::~LogReader() {
@@ -454,7 +456,7 @@ char* put_sd(char* p, double v) {
   // [-44, 53] for these magnitudes (1e-13 > 2^-44, 1e16 < 2^54).
   std::uint64_t bits;
   std::memcpy(&bits, &v, sizeof bits);
-  const SdOctave& o = kSdOctaves[((bits >> 52) & 0x7ff) - (1023 + kSdOctaveMin)];
+  const SdOctave& o = kSdOctaves[static_cast<std::size_t>(((bits >> 52) & 0x7ff) - (1023 + kSdOctaveMin))];
   int e = o.e0 + (v * o.mul >= o.thr ? 1 : 0);
   const auto scaled = [v](int ex) {  // v * 10^(digits - 1 - ex), rounded once, half away from 0
     const int k = kSdDigits - 1 - ex;

@@ -11,6 +11,7 @@
 #include "estimation/estimator.hpp"
 #include "io/atomic_file.hpp"
 
+#include <sys/types.h>
 #include <Eigen/Dense>
 
 #include <array>
@@ -71,7 +72,7 @@ class LogReader {
   bool eof_ = false;
   std::uint64_t line_ = 0;
   std::uint64_t header_line_ = 0;
-  long data_offset_ = 0;
+  off_t data_offset_ = 0;
   std::vector<std::string> header_;
   // For each header column: -1 ignore, -2 t, 0..N-1 sensor, 1000+k reference k.
   std::vector<int> target_;

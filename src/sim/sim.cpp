@@ -77,10 +77,20 @@ struct Hand final : Rate {
   }
 };
 
+// Three normal draws, one a statement: the evaluation order of a call's arguments is
+// unspecified (GCC takes them right to left on x86-64, left to right on ARM), and one seed
+// must give the same motion and unit on every target. z, y, x is the x86-64 order, which
+// the bundled logs and the measured figures come from.
+Vec3 normal3(std::normal_distribution<double>& n, std::mt19937_64& rng) {
+  const double z = n(rng);
+  const double y = n(rng);
+  const double x = n(rng);
+  return {x, y, z};
+}
+
 Vec3 random_unit(std::mt19937_64& rng) {
   std::normal_distribution<double> n(0, 1);
-  Vec3 v(n(rng), n(rng), n(rng));
-  return v.normalized();
+  return normal3(n, rng).normalized();
 }
 
 std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, double linear_scale, std::mt19937_64& rng) {
@@ -199,7 +209,7 @@ std::vector<Sensor> perturb(const std::vector<Sensor>& plan, double pos_std, dou
   std::normal_distribution<double> n(0, 1);
   std::vector<Sensor> out = plan;
   for (auto& s : out) {
-    s.position += Vec3(n(rng), n(rng), n(rng)) * pos_std;
+    s.position += normal3(n, rng) * pos_std;
     Vec3 v = random_unit(rng);
     v = (v - v.dot(s.axis) * s.axis).normalized();
     const double ang = n(rng) * ang_std;
