@@ -13,7 +13,8 @@ usage() { echo "usage: $0 arm64|armhf [CTEST_ARG ...]" >&2; exit 2; }
 arch=$1
 shift
 case "$arch" in
-  arm64 | armhf) ;;
+  arm64) qemu=/usr/bin/qemu-aarch64 ;;
+  armhf) qemu=/usr/bin/qemu-arm ;;
   *) echo "cross: unknown ARCH '$arch' (arm64, armhf)" >&2; usage ;;
 esac
 [ "$(id -u)" -eq 0 ] || { echo "cross: needs root (chroot, mounts)" >&2; exit 1; }
@@ -99,5 +100,28 @@ status=0
   -LE "$label_re" "$@") || status=$?
 t2=$(date +%s)
 echo "cross: $arch tests took $((t2 - t1)) s (ctest -LE '$label_re')"
+
+# The same estimates as the x86-64 build: gfimu-replay of both builds on the bundled sample
+# log, the default filter and the paper's, within 1e-9 of each column's scale.
+native=${GFIMU_NATIVE_BUILD:-$repo/build}
+if [ ! -x "$native/src/gfimu-replay" ]; then
+  echo "cross: building the native gfimu-replay in $native for the comparison"
+  cmake -S "$repo" -B "$native" -DCMAKE_BUILD_TYPE=Release > /dev/null
+  nice -n 10 cmake --build "$native" -j2 --target gfimu-replay > /dev/null
+fi
+cmp_dir=$(mktemp -d /tmp/gfimu-cross-XXXXXX)
+{ cat "$repo/tests/data/sample-unit.yaml"; printf 'filter:\n  model: paper\n'; } > "$cmp_dir/paper.yaml"
+for cfg in "$repo/tests/data/sample-unit.yaml" "$cmp_dir/paper.yaml"; do
+  "$native/src/gfimu-replay" --quiet --config "$cfg" --input "$repo/tests/data/sample-table.csv" \
+    --output "$cmp_dir/x86.csv"
+  cp "$cfg" "$root/tmp/cmp.yaml"
+  in_root "$qemu" -L / \
+    "$build/src/gfimu-replay" --quiet --config /tmp/cmp.yaml --input "$repo/tests/data/sample-table.csv" \
+    --output /tmp/cmp.csv
+  printf 'cross: %s against x86-64, %s: ' "$arch" "$([ "$cfg" = "$cmp_dir/paper.yaml" ] && echo "model: paper" || echo "default filter")"
+  python3 "$repo/tests/cli/compare_estimates.py" "$root/tmp/cmp.csv" "$cmp_dir/x86.csv" || status=1
+  rm -f "$root/tmp/cmp.csv" "$root/tmp/cmp.yaml"
+done
+rm -rf "$cmp_dir"
 left_out
 exit "$status"

@@ -13,7 +13,7 @@
 #   study   demo + numpy, PyYAML and matplotlib (scripts/dev/accuracy-report.sh, the studies)
 #   cross   mmdebstrap and qemu-user for scripts/cross.sh (arm64, armhf)
 #   package debhelper, help2man and lintian for scripts/package.sh
-#   system  package + mmdebstrap and QEMU for scripts/system-test.sh
+#   system  package + kernel + mmdebstrap and QEMU for scripts/system-test.sh
 #   all     every job
 set -euo pipefail
 
@@ -58,7 +58,7 @@ for job in "${jobs[@]}"; do
     study) want+=("${STUDY_PKGS[@]}") ;;
     cross) want+=("${CROSS_PKGS[@]}") ;;
     package) want+=("${PACKAGE_PKGS[@]}") ;;
-    system) want+=("${PACKAGE_PKGS[@]}" "${SYSTEM_PKGS[@]}") ;;
+    system) want+=("${PACKAGE_PKGS[@]}" "${SYSTEM_PKGS[@]}" "${KERNEL_PKGS[@]}") ;;
     test) want+=("${DAEMON_PKGS[@]}" "${KERNEL_PKGS[@]}" "${LINT_PKGS[@]}" "${DTS_PKGS[@]}") ;;
     full) want+=("${DAEMON_PKGS[@]}" "${KERNEL_PKGS[@]}" "${LINT_PKGS[@]}" "${DTS_PKGS[@]}" "${FUZZ_PKGS[@]}"
                  "${CROSS_PKGS[@]}" "${PACKAGE_PKGS[@]}" "${SYSTEM_PKGS[@]}") ;;
