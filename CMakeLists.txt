@@ -15,6 +15,14 @@ endif()
 # the target has FMA, as every aarch64 has): results then depend only
 # on the code, not on the build machine, and the tests' tolerances hold on every target.
 add_compile_options(-ffp-contract=off)
+# 64-bit file offsets on 32-bit targets too (armhf): logs and recordings may pass 2 GiB.
+add_compile_definitions(_FILE_OFFSET_BITS=64)
+# The scalar paths that targets without SSE2 or unsigned __int128 (32-bit ARM) take,
+# forced on any host so that they are built and tested natively too (docs/cross.md).
+option(GFIMU_PORTABLE "Build the portable paths (no SSE2 intrinsics, no unsigned __int128)" OFF)
+if(GFIMU_PORTABLE)
+  add_compile_definitions(GFIMU_PORTABLE)
+endif()
 
 include(GNUInstallDirs)
 include(CTest)
@@ -40,5 +48,6 @@ if(BUILD_TESTING)
   add_subdirectory(tests)
 endif()
 
-install(FILES config/gfimu.yaml config/paper-unit.yaml config/spi-4x-adxl355.yaml config/i2c-4x-adxl355.yaml
-              config/can-4-nodes.yaml DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/gfimu)
+# Installed: components daemon (gfimud, gfimuctl, the configs in SYSCONFDIR/gfimu, the
+# systemd, sysusers, tmpfiles and udev files, the documents; src/daemon/CMakeLists.txt)
+# and tools (gfimu-replay, gfimu-calibrate, gfimu-sim, gfimu-cansim; src/CMakeLists.txt).

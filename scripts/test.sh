@@ -16,7 +16,8 @@
 #                                toolchains, tested under qemu-user);
 #                              - scripts/package.sh (the .debs, checked by lintian) and
 #                                scripts/system-test.sh amd64 (them booted under systemd).
-#                              .ci/run runs this.
+#                              GFIMU_FULL="asan tsan fuzz cross package system" (the
+#                              default) names the parts of --full to run.
 # Each step's time is printed at the end. ccache is used where it is installed.
 #   usage: scripts/test.sh [--full] [CTEST ARGS]   (build folder: build/, or BUILD_DIR)
 set -euo pipefail
@@ -26,7 +27,6 @@ if [ "${1:-}" = --full ]; then
   full=1
   shift
 fi
-./scripts/setup-deps.sh "$([ "$full" = 1 ] && echo full || echo test)"
 
 launcher=()
 if command -v ccache > /dev/null; then
@@ -48,6 +48,24 @@ summary() {
 }
 
 BUILD_DIR=${BUILD_DIR:-build}
+# --full: the cross roots (mostly download and unpacking) are made while the normal tier
+# builds; their log is BUILD_DIR/cross-roots.log.
+parts=" ${GFIMU_FULL:-asan tsan fuzz cross package system} "
+for p in $parts; do
+  case $p in asan | tsan | fuzz | cross | package | system) ;; *) echo "test.sh: unknown GFIMU_FULL part '$p'" >&2; exit 2 ;; esac
+done
+part() { [[ "$parts" == *" $1 "* ]]; }
+jobs=(test)
+if [ "$full" = 1 ]; then
+  for p in fuzz cross package system; do part "$p" && jobs+=("$p"); done
+fi
+./scripts/setup-deps.sh "${jobs[@]}"
+roots_pid=
+if [ "$full" = 1 ] && part cross; then
+  mkdir -p "$BUILD_DIR"
+  (./scripts/dev/cross-root.sh arm64 && ./scripts/dev/cross-root.sh armhf) > "$BUILD_DIR/cross-roots.log" 2>&1 &
+  roots_pid=$!
+fi
 step "configure" cmake -S . -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release -DGFIMU_WERROR="${GFIMU_WERROR:-ON}" \
   "${launcher[@]}"
 step "build" cmake --build "$BUILD_DIR" -j2
@@ -58,13 +76,26 @@ if [ "$full" = 0 ]; then
   exit 0
 fi
 
-step "asan: build" bash -c 'cmake --preset asan "$@" > /dev/null && cmake --build --preset asan' _ "${launcher[@]}"
-step "asan: ctest" ctest --preset asan
-step "tsan: build" bash -c 'cmake --preset tsan "$@" > /dev/null && cmake --build --preset tsan' _ "${launcher[@]}"
-step "tsan: ctest" ctest --preset tsan
-step "fuzz" ./scripts/dev/fuzz.sh "${FUZZ_SECONDS:-15}"
-step "cross arm64" ./scripts/cross.sh arm64
-step "cross armhf" ./scripts/cross.sh armhf
-step "packages amd64" ./scripts/package.sh amd64
-step "system test amd64" ./scripts/system-test.sh amd64
+if part asan; then
+  step "asan: build" bash -c 'cmake --preset asan "$@" > /dev/null && cmake --build --preset asan' _ "${launcher[@]}"
+  step "asan: ctest" ctest --preset asan
+fi
+if part tsan; then
+  step "tsan: build" bash -c 'cmake --preset tsan "$@" > /dev/null && cmake --build --preset tsan' _ "${launcher[@]}"
+  step "tsan: ctest" ctest --preset tsan
+fi
+part fuzz && step "fuzz" ./scripts/dev/fuzz.sh "${FUZZ_SECONDS:-15}"
+if part cross; then
+  wait_roots() {
+    wait "$roots_pid" || { cat "$BUILD_DIR/cross-roots.log"; echo "test.sh: the cross roots failed" >&2; return 1; }
+  }
+  step "cross roots (after the overlap)" wait_roots
+  step "cross arm64" ./scripts/cross.sh arm64
+  step "cross armhf" ./scripts/cross.sh armhf
+fi
+# The package build runs no tests of its own here: the normal tier ran them on this source.
+if part package || part system; then
+  step "packages amd64" env DEB_BUILD_OPTIONS=nocheck ./scripts/package.sh amd64
+fi
+part system && step "system test amd64" ./scripts/system-test.sh amd64
 summary

@@ -24,12 +24,51 @@ target_link_libraries(gfimu_sim PUBLIC gfimu_model PRIVATE gfimu_warnings)
 add_library(gfimu_offline offline/offline.cpp)
 target_link_libraries(gfimu_offline PUBLIC gfimu_io PRIVATE gfimu_warnings)
 
-# Tools: thin mains.
+# Man pages from each program's --help (help2man), installed with the program's component.
+# A cross build runs the programs under CMAKE_CROSSCOMPILING_EMULATOR (e.g. qemu-aarch64).
+find_program(HELP2MAN help2man)
+if(HELP2MAN)
+  set(man_default ON)
+else()
+  set(man_default OFF)
+endif()
+option(GFIMU_MAN_PAGES "Generate and install the man pages with help2man" ${man_default})
+if(GFIMU_MAN_PAGES AND NOT HELP2MAN)
+  message(FATAL_ERROR "GFIMU_MAN_PAGES is ON but help2man is not found (Debian package help2man)")
+endif()
+if(NOT GFIMU_MAN_PAGES)
+  message(STATUS "help2man not found: no man pages (Debian package help2man)")
+endif()
+# gfimu_man_page(TARGET SECTION DESCRIPTION COMPONENT)
+function(gfimu_man_page target section description component)
+  if(NOT GFIMU_MAN_PAGES)
+    return()
+  endif()
+  # help2man names the page after the program's file name, so it runs a wrapper of
+  # that name, which adds the emulator of a cross build.
+  set(dir ${PROJECT_BINARY_DIR}/man)
+  string(REPLACE ";" " " emulator "${CMAKE_CROSSCOMPILING_EMULATOR}")
+  file(GENERATE OUTPUT ${dir}/run/${target} CONTENT
+    "#!/bin/sh\nexec ${emulator} \"$<TARGET_FILE:${target}>\" \"$@\"\n"
+    FILE_PERMISSIONS OWNER_READ OWNER_WRITE OWNER_EXECUTE GROUP_READ GROUP_EXECUTE WORLD_READ WORLD_EXECUTE)
+  set(page ${dir}/${target}.${section})
+  add_custom_command(OUTPUT ${page}
+    COMMAND ${HELP2MAN} --no-info --section=${section} --name=${description}
+            --version-string=${PROJECT_VERSION} --source=gfimu --output=${page} ${dir}/run/${target}
+    DEPENDS ${target} VERBATIM)
+  add_custom_target(${target}-man ALL DEPENDS ${page})
+  install(FILES ${page} DESTINATION ${CMAKE_INSTALL_MANDIR}/man${section} COMPONENT ${component})
+endfunction()
+
+# Tools: thin mains (component tools; gfimud and gfimuctl are the daemon component).
 foreach(tool replay calibrate sim)
   add_executable(gfimu-${tool} tools/gfimu_${tool}.cpp)
   target_link_libraries(gfimu-${tool} PRIVATE gfimu_offline gfimu_sim gfimu_warnings)
-  install(TARGETS gfimu-${tool} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+  install(TARGETS gfimu-${tool} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT tools)
 endforeach()
+gfimu_man_page(gfimu-replay 1 "run the gfimu estimator over a recorded log" tools)
+gfimu_man_page(gfimu-calibrate 1 "estimate the calibration of a gfimu unit from a log with reference motion" tools)
+gfimu_man_page(gfimu-sim 1 "simulate a gfimu accelerometer unit on a rotation table" tools)
 
 # The daemon pipeline, the backend factory, gfimud and gfimuctl.
 add_subdirectory(daemon)
@@ -37,4 +76,5 @@ add_subdirectory(daemon)
 # Simulated CAN nodes (needs hal's SocketCAN and the simulator).
 add_executable(gfimu-cansim tools/gfimu_cansim.cpp)
 target_link_libraries(gfimu-cansim PRIVATE gfimu_hal gfimu_io gfimu_sim gfimu_warnings)
-install(TARGETS gfimu-cansim RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(TARGETS gfimu-cansim RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT tools)
+gfimu_man_page(gfimu-cansim 1 "play simulated gfimu CAN sensor nodes on a SocketCAN interface" tools)

@@ -24,14 +24,40 @@ add_executable(gfimud ../tools/gfimud.cpp)
 target_link_libraries(gfimud PRIVATE gfimu_daemon gfimu_warnings)
 add_executable(gfimuctl ../tools/gfimuctl.cpp)
 target_link_libraries(gfimuctl PRIVATE gfimu_daemon gfimu_warnings)
-install(TARGETS gfimud gfimuctl RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(TARGETS gfimud gfimuctl RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT daemon)
+gfimu_man_page(gfimud 8 "gfimu estimation daemon: body motion from single-axis accelerometers" daemon)
+gfimu_man_page(gfimuctl 1 "query and stream the estimates of a running gfimud" daemon)
 
-# systemd units and the user/runtime-directory snippets, relative to the prefix
-# (prefix /usr gives /usr/lib/systemd/system, which Debian's merged /usr searches).
+# The daemon component: gfimud, gfimuctl, the configs, the systemd units, the
+# sysusers/tmpfiles snippets, the udev rules and the documents. Directories relative to
+# the install prefix; each may be set absolute (debian/rules puts the units in
+# /lib/systemd/system, where bookworm's dh_installsystemd looks).
 set(GFIMU_SYSTEMD_UNIT_DIR "lib/systemd/system" CACHE STRING "Where gfimud.service and gfimud.socket are installed")
-set(sysd ${CMAKE_CURRENT_SOURCE_DIR}/../../systemd)
-install(FILES ${sysd}/gfimud.service ${sysd}/gfimud.socket DESTINATION ${GFIMU_SYSTEMD_UNIT_DIR})
-install(FILES ${sysd}/gfimu.sysusers.conf DESTINATION lib/sysusers.d RENAME gfimu.conf)
-install(FILES ${sysd}/gfimu.tmpfiles.conf DESTINATION lib/tmpfiles.d RENAME gfimu.conf)
-# The CAN drop-in and the udev rules are examples for the administrator to enable.
-install(FILES ${sysd}/gfimud-can.conf ${sysd}/60-gfimu.rules DESTINATION ${CMAKE_INSTALL_DOCDIR}/examples)
+set(GFIMU_UDEV_RULES_DIR "lib/udev/rules.d" CACHE STRING "Where 60-gfimu.rules is installed")
+set(sysd ${PROJECT_SOURCE_DIR}/systemd)
+# gfimud.service names the installed gfimud and config: configured here for the
+# configured prefix (the build tree's copy, read by ctest systemd.unit), and again by
+# systemd/install.cmake for the prefix that `cmake --install --prefix` gives, which also
+# installs /etc/gfimu (prefix /usr; PREFIX/etc otherwise).
+configure_file(${sysd}/gfimud.service.in ${PROJECT_BINARY_DIR}/systemd/gfimud.service @ONLY)
+set(configs gfimu.yaml paper-unit.yaml spi-4x-adxl355.yaml i2c-4x-adxl355.yaml can-4-nodes.yaml)
+install(CODE "
+  set(GFIMU_SOURCE_DIR [[${PROJECT_SOURCE_DIR}]])
+  set(GFIMU_BINARY_DIR [[${PROJECT_BINARY_DIR}]])
+  set(GFIMU_BINDIR [[${CMAKE_INSTALL_BINDIR}]])
+  set(GFIMU_SYSCONFDIR [[${CMAKE_INSTALL_SYSCONFDIR}]])
+  set(GFIMU_DOCDIR [[${CMAKE_INSTALL_DOCDIR}]])
+  set(GFIMU_UNIT_DIR [[${GFIMU_SYSTEMD_UNIT_DIR}]])
+  set(GFIMU_CONFIGS [[${configs}]])
+  include([[${sysd}/install.cmake]])" COMPONENT daemon)
+install(FILES ${sysd}/gfimu.sysusers.conf DESTINATION lib/sysusers.d RENAME gfimu.conf COMPONENT daemon)
+install(FILES ${sysd}/gfimu.tmpfiles.conf DESTINATION lib/tmpfiles.d RENAME gfimu.conf COMPONENT daemon)
+install(FILES ${sysd}/60-gfimu.rules DESTINATION ${GFIMU_UDEV_RULES_DIR} COMPONENT daemon)
+# The CAN drop-in is an example for the administrator to enable.
+install(FILES ${sysd}/gfimud-can.conf ${PROJECT_SOURCE_DIR}/config/overlays/gfimu-rpi-spi0-4cs.dts
+              ${PROJECT_SOURCE_DIR}/config/overlays/gfimu-bbb-spi0-4cs.dts
+        DESTINATION ${CMAKE_INSTALL_DOCDIR}/examples COMPONENT daemon)
+# README.md (gfimud.service's Documentation=) and the documents it links to.
+install(FILES ${PROJECT_SOURCE_DIR}/README.md DESTINATION ${CMAKE_INSTALL_DOCDIR} COMPONENT daemon)
+file(GLOB docs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/docs/*.md)
+install(FILES ${docs} DESTINATION ${CMAKE_INSTALL_DOCDIR}/docs COMPONENT daemon)

@@ -1,8 +1,8 @@
-# gfimu-bench: Google Benchmark figures for the README (never timed unit tests).
+# gfimu-bench: Google Benchmark figures for the README (never timed unit tests). A
+# developer's program, run from the build tree (scripts/bench.sh): not installed.
 find_package(benchmark REQUIRED)
 add_executable(gfimu-bench gfimu_bench.cpp)
 target_link_libraries(gfimu-bench PRIVATE gfimu_offline gfimu_sim gfimu_daemon benchmark::benchmark gfimu_warnings)
-install(TARGETS gfimu-bench RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 # The benchmark's straightforward baseline UKF computes the same numbers as Ukf<12>.
 add_executable(gfimu-bench-tests ../main.cpp test_baseline_ukf.cpp)

@@ -1023,6 +1023,46 @@ def test_realtime_cpu():
     print("ok: %s" % ", ".join("%s on %s" % kv for kv in sorted(allowed.items())))
 
 
+def test_realtime_priority():
+    """realtime.priority P: the estimation thread runs SCHED_FIFO P, the socket thread
+    just below it (P - 1) and the shared-memory notifier at 1; the backend and the rest
+    stay normal, and estimation runs on."""
+    import resource
+    soft, _ = resource.getrlimit(resource.RLIMIT_RTPRIO)
+    if os.geteuid() != 0 and soft != resource.RLIM_INFINITY and soft < 20:
+        raise Fail("needs root or RLIMIT_RTPRIO >= 20 to set SCHED_FIFO 20 (have %d)" % soft)
+    log = gen_log("prio", seconds=20)
+    cfg, sock = write_config("prio", log, speed=2.0, extra="realtime:\n  priority: 20\n")
+    d = Daemon(cfg, sock)
+    pid = d.p.pid
+    sched = {}
+    for tid in os.listdir("/proc/%d/task" % pid):
+        with open("/proc/%d/task/%s/comm" % (pid, tid)) as f:
+            name = f.read().strip()
+        if tid == str(pid):
+            name = "main (socket)"
+        elif not name.startswith("gfimu-"):
+            continue
+        with open("/proc/%d/task/%s/stat" % (pid, tid)) as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        # proc(5): rt_priority and policy are fields 40 and 41 (index 37, 38 after comm).
+        sched[name] = (int(fields[38]), int(fields[37]))
+    want = {"gfimu-estimate": (1, 20), "main (socket)": (1, 19), "gfimu-shm": (1, 1), "gfimu-backend": (0, 0)}
+    for name, pol in want.items():
+        check(sched.get(name) == pol, "thread %s: (policy, rt_priority) %r, want %r (all: %r)"
+              % (name, sched.get(name), pol, sched))
+    c = Conn(sock)
+    a = c.request({"class": "POLL"}, "STATE")
+    time.sleep(0.3)
+    b = c.request({"class": "POLL"}, "STATE")
+    check(b["seq"] > a["seq"], "estimation not running at SCHED_FIFO")
+    check("real-time settings not applied" not in d.logtext(), "warning: %s" % d.logtext())
+    c.close()
+    rc, _ = d.stop()
+    check(rc == 0, "exit status %r" % rc)
+    print("ok: %s" % ", ".join("%s %s" % kv for kv in sorted(sched.items())))
+
+
 class NotifySocket:
     """systemd's NOTIFY_SOCKET, read continuously (as systemd does: a datagram queue that
     nobody reads fills up and blocks the sender)."""

@@ -1,13 +1,21 @@
 #!/usr/bin/env bash
 # The shipped unit's hardening, read by systemd itself (systemd-analyze security --offline):
 # the exposure of gfimud.service alone and with the SocketCAN drop-in, no capabilities,
-# and a restart policy that never gives up. (That each DeviceAllow= class is one the real
-# drivers register is checked in the kernel tier: tests/kernel/guest/sanity.sh unit-devices.)
-#   usage: tests/systemd/check_unit.sh SOURCE_DIR
+# and a restart policy that never gives up. UNIT is the unit as CMake configured it from
+# systemd/gfimud.service.in (BUILD/systemd/gfimud.service; ctest passes it in GFIMU_UNIT).
+# (That each DeviceAllow= class is one the real drivers register is checked in the kernel
+# tier: tests/kernel/guest/sanity.sh unit-devices.)
+#   usage: tests/systemd/check_unit.sh SOURCE_DIR [UNIT]      (UNIT default: $GFIMU_UNIT)
 set -euo pipefail
-src=${1:?source dir}
-unit=$src/systemd/gfimud.service
+src=${1:?usage: check_unit.sh SOURCE_DIR [UNIT]}
+unit=${2:-${GFIMU_UNIT:-}}
 fail() { echo "check_unit: FAIL: $*"; exit 1; }
+[ -n "$unit" ] || fail "no configured unit: pass BUILD/systemd/gfimud.service (or set GFIMU_UNIT)"
+[ -f "$unit" ] || fail "$unit: no such file (configure the build: cmake -S . -B BUILD)"
+if grep -n '@[A-Za-z_]*@' "$unit"; then fail "$unit: placeholders left unconfigured"; fi
+exec_start=$(sed -n 's/^ExecStart=\([^ ]*\).*/\1/p' "$unit")
+case $exec_start in /*/gfimud) ;; *) fail "$unit: ExecStart='$exec_start', want an absolute path to gfimud" ;; esac
+echo "check_unit: $unit: ExecStart=$exec_start ok"
 command -v systemd-analyze >/dev/null || fail "systemd-analyze not found (Debian package systemd; scripts/setup-deps.sh daemon)"
 
 work=$(mktemp -d)

@@ -150,8 +150,8 @@ unit-devices)
   # Every DeviceAllow=char-CLASS of the shipped unit names a class that the guest's real
   # drivers register in /proc/devices (spidev registers "spi", i2c-dev "i2c", gpiolib
   # "gpiochip"); systemd matches the class by that name, so a wrong one allows nothing.
-  classes=$(sed -n 's/^DeviceAllow=char-\([^ ]*\).*/\1/p' systemd/gfimud.service)
-  [ -n "$classes" ] || fail "no DeviceAllow=char-... in systemd/gfimud.service"
+  classes=$(sed -n 's/^DeviceAllow=char-\([^ ]*\).*/\1/p' systemd/gfimud.service.in)
+  [ -n "$classes" ] || fail "no DeviceAllow=char-... in systemd/gfimud.service.in"
   for c in $classes; do
     awk -v c="$c" '/^Block devices:/ { exit } $2 == c { found = 1 } END { exit !found }' /proc/devices ||
       fail "DeviceAllow=char-$c: no character device class '$c' in /proc/devices: $(awk 'NR > 1 && NF == 2 { printf "%s ", $2 }' /proc/devices)"
