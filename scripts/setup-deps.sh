@@ -3,7 +3,7 @@
 # every one of them is already installed.
 #   usage: scripts/setup-deps.sh [JOB ...]        (default: all)
 #   demo    build gfimu (tools, gfimud, the test programs) and run scripts/demo.sh
-#   test    what scripts/test.sh runs: demo + daemon + kernel + lint + dtc
+#   test    what scripts/test.sh runs: demo + daemon + kernel + lint + dtc + help2man
 #   full    what scripts/test.sh --full runs: test + fuzz + cross + package + system
 #   daemon  demo + the programs the gfimud end-to-end and systemd unit tests start
 #   kernel  demo + the kernel test tier (tests/kernel, scripts/dev/kernel-tier.sh)
@@ -37,8 +37,9 @@ KERNEL_PKGS=(
   gpiod i2c-tools can-utils iproute2
 )
 LINT_PKGS=(clang-format clang-tidy)
-# dtc and fdtget for the device-tree overlays' test (tests/hardware).
-DTS_PKGS=(device-tree-compiler)
+# dtc and fdtget for the device-tree overlays' test (tests/hardware), help2man for the man
+# pages that the install test (tests/install) checks.
+DTS_PKGS=(device-tree-compiler help2man)
 FUZZ_PKGS=(clang libclang-rt-14-dev)
 STUDY_PKGS=(python3-numpy python3-yaml python3-matplotlib)
 CROSS_PKGS=(mmdebstrap qemu-user)

@@ -60,7 +60,7 @@ function(gfimu_man_page target section description component)
   install(FILES ${page} DESTINATION ${CMAKE_INSTALL_MANDIR}/man${section} COMPONENT ${component})
 endfunction()
 
-# Tools: thin mains (component tools; gfimud and gfimuctl are the daemon component).
+# Tools: thin mains (component tools, with gfimuctl; gfimud is the daemon component).
 foreach(tool replay calibrate sim)
   add_executable(gfimu-${tool} tools/gfimu_${tool}.cpp)
   target_link_libraries(gfimu-${tool} PRIVATE gfimu_offline gfimu_sim gfimu_warnings)

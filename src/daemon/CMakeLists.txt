@@ -24,11 +24,12 @@ add_executable(gfimud ../tools/gfimud.cpp)
 target_link_libraries(gfimud PRIVATE gfimu_daemon gfimu_warnings)
 add_executable(gfimuctl ../tools/gfimuctl.cpp)
 target_link_libraries(gfimuctl PRIVATE gfimu_daemon gfimu_warnings)
-install(TARGETS gfimud gfimuctl RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT daemon)
+install(TARGETS gfimud RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT daemon)
+install(TARGETS gfimuctl RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT tools)
 gfimu_man_page(gfimud 8 "gfimu estimation daemon: body motion from single-axis accelerometers" daemon)
-gfimu_man_page(gfimuctl 1 "query and stream the estimates of a running gfimud" daemon)
+gfimu_man_page(gfimuctl 1 "query and stream the estimates of a running gfimud" tools)
 
-# The daemon component: gfimud, gfimuctl, the configs, the systemd units, the
+# The daemon component: gfimud, the configs, the systemd units, the
 # sysusers/tmpfiles snippets, the udev rules and the documents. Directories relative to
 # the install prefix; each may be set absolute (debian/rules puts the units in
 # /lib/systemd/system, where bookworm's dh_installsystemd looks).

@@ -68,11 +68,9 @@ check() {
   extra=$(ls "$d$prefix/bin" | grep -vxF -f <(printf '%s\n' "${programs[@]}") || true)
   [ -z "$extra" ] || fail "prefix $prefix: unexpected programs in $prefix/bin: $extra"
   [ ! -e "$d$prefix/bin/gfimu-bench" ] || fail "prefix $prefix: gfimu-bench installed (a developer benchmark)"
-  for p in gfimud gfimuctl; do
-    [ ! -e "$d.tools$prefix/bin/$p" ] || fail "component tools holds $p"
-    [ -x "$d.daemon$prefix/bin/$p" ] || fail "component daemon lacks $p"
-  done
-  for p in gfimu-replay gfimu-calibrate gfimu-sim gfimu-cansim; do
+  [ ! -e "$d.tools$prefix/bin/gfimud" ] || fail "component tools holds gfimud"
+  [ -x "$d.daemon$prefix/bin/gfimud" ] || fail "component daemon lacks gfimud"
+  for p in gfimuctl gfimu-replay gfimu-calibrate gfimu-sim gfimu-cansim; do
     [ ! -e "$d.daemon$prefix/bin/$p" ] || fail "component daemon holds $p"
     [ -x "$d.tools$prefix/bin/$p" ] || fail "component tools lacks $p"
   done
