@@ -112,7 +112,9 @@ check_install() {
   id alice > /dev/null 2>&1 || useradd -M -s /bin/sh -G gfimu alice
   id bob > /dev/null 2>&1 || useradd -M -s /bin/sh bob
   INSTALLED=1
+  # is-enabled exits 1 for a disabled unit, which is how the packages install them.
   DETAIL="${pkgs[*]}; enabled: gfimud $(systemctl is-enabled gfimud.service 2>&1), gfimud.socket $(systemctl is-enabled gfimud.socket 2>&1)"
+  return 0
 }
 
 # systemctl start returns once READY=1 came (Type=notify); the socket from gfimud.socket.
