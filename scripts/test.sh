@@ -37,7 +37,7 @@ t0=$SECONDS
 step() {  # NAME COMMAND...: runs the command, records its time
   local name=$1 start=$SECONDS
   shift
-  echo "test.sh: == $name"
+  echo "test.sh: == $name (at $((SECONDS - t0)) s)"
   "$@"
   times+=("$(printf '%-34s %4d s' "$name" $((SECONDS - start)))")
 }
