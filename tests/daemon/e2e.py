@@ -400,6 +400,19 @@ def test_shm_watch():
     print("ok: SHM fds sealed, watch --shm = gfimu-replay over 50 samples in order, exit seen")
 
 
+def gfimud_threads(pid):
+    """gfimud's threads by name: "main (socket)" and the gfimu-* ones, with their ids."""
+    out = {}
+    for tid in os.listdir("/proc/%d/task" % pid):
+        with open("/proc/%d/task/%s/comm" % (pid, tid)) as f:
+            name = f.read().strip()
+        if tid == str(pid):
+            out["main (socket)"] = tid  # by thread id: a sanitizer's own threads share its name
+        elif name.startswith("gfimu-"):
+            out[name] = tid
+    return out
+
+
 def task_status(pid, tid, key):
     """One field of /proc/PID/task/TID/status (proc(5)), as text."""
     with open("/proc/%d/task/%s/status" % (pid, tid)) as f:
@@ -999,15 +1012,7 @@ def test_realtime_cpu():
     cfg, sock = write_config("cpu", log, speed=2.0, extra="realtime:\n  cpu: %d\n" % cpu)
     d = Daemon(cfg, sock)
     pid = d.p.pid
-    allowed = {}
-    for tid in os.listdir("/proc/%d/task" % pid):
-        with open("/proc/%d/task/%s/comm" % (pid, tid)) as f:
-            name = f.read().strip()
-        if tid == str(pid):
-            name = "main (socket)"  # by thread id: a sanitizer's own threads share its name
-        elif not name.startswith("gfimu-"):
-            continue
-        allowed[name] = task_status(pid, tid, "Cpus_allowed_list")
+    allowed = {name: task_status(pid, tid, "Cpus_allowed_list") for name, tid in gfimud_threads(pid).items()}
     for name in ("main (socket)", "gfimu-estimate", "gfimu-backend"):
         check(allowed.get(name) == str(cpu), "thread %s: Cpus_allowed_list %r, want '%d' (all: %r)"
               % (name, allowed.get(name), cpu, allowed))
@@ -1036,13 +1041,7 @@ def test_realtime_priority():
     d = Daemon(cfg, sock)
     pid = d.p.pid
     sched = {}
-    for tid in os.listdir("/proc/%d/task" % pid):
-        with open("/proc/%d/task/%s/comm" % (pid, tid)) as f:
-            name = f.read().strip()
-        if tid == str(pid):
-            name = "main (socket)"
-        elif not name.startswith("gfimu-"):
-            continue
+    for name, tid in gfimud_threads(pid).items():
         with open("/proc/%d/task/%s/stat" % (pid, tid)) as f:
             fields = f.read().rsplit(")", 1)[1].split()
         # proc(5): rt_priority and policy are fields 40 and 41 (index 37, 38 after comm).
