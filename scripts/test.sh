@@ -9,7 +9,8 @@
 #   ./scripts/test.sh --full   the normal tier, then
 #                              - the whole suite under the asan preset (ASan + UBSan,
 #                                build-asan/), except the kernel tier (its guest carries
-#                                the release binaries of build/) and lint (the same sources);
+#                                the release binaries of build/), lint and install (the
+#                                same sources and the release build's install rules);
 #                              - the threaded tests (daemon.*) under the tsan preset;
 #                              - scripts/dev/fuzz.sh FUZZ_SECONDS (default 15) on every target;
 #                              - scripts/cross.sh arm64 and armhf (built with Debian's cross
