@@ -50,8 +50,10 @@ fi
 root=$GFIMU_CROSS_ROOT
 [ -x "$root/usr/bin/cmake" ] || { echo "cross: $root is no cross root (scripts/dev/cross-root.sh $arch)" >&2; exit 1; }
 mounts=()
+cmp_dir=
 cleanup() {
   local i
+  [ -z "$cmp_dir" ] || rm -rf "$cmp_dir"
   for ((i = ${#mounts[@]} - 1; i >= 0; i--)); do
     umount "${mounts[i]}" 2>/dev/null || umount -l "${mounts[i]}" || echo "cross: could not unmount ${mounts[i]}" >&2
   done
@@ -122,6 +124,5 @@ for cfg in "$repo/tests/data/sample-unit.yaml" "$cmp_dir/paper.yaml"; do
   python3 "$repo/tests/cli/compare_estimates.py" "$root/tmp/cmp.csv" "$cmp_dir/x86.csv" || status=1
   rm -f "$root/tmp/cmp.csv" "$root/tmp/cmp.yaml"
 done
-rm -rf "$cmp_dir"
 left_out
 exit "$status"
