@@ -1,5 +1,5 @@
 // The value type every backend produces and the daemon consumes: one timestamped vector
-// of single-axis accelerometer readings. Plain, fixed-size and trivially copyable so it
+// of single-axis accelerometer readings, with the instant each reading was taken. Plain, fixed-size and trivially copyable so it
 // can cross threads through a lock-free queue without allocation.
 // Threading: a value type, no sharing. Errors: none.
 #pragma once
@@ -31,6 +31,10 @@ struct Sample {
   int n = 0;                 // channels used in y, in model order
   std::uint32_t status = 0;  // SampleStatus bits
   std::array<double, kMaxChannels> y{};
+  // When channel i's value was taken, in s after t, as the backend measured it (the time of
+  // its chip's transfer or data-ready edge, its CAN frame's receive time; 0: at t). The
+  // estimator adds the sensor's configured delay and aligns the channels to one instant.
+  std::array<double, kMaxChannels> offset{};
 };
 static_assert(std::is_trivially_copyable_v<Sample>);
 
