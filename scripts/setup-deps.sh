@@ -13,7 +13,9 @@
 #   study   demo + numpy, PyYAML and matplotlib (scripts/dev/accuracy-report.sh, the studies)
 #   cross   mmdebstrap and qemu-user for scripts/cross.sh (arm64, armhf)
 #   package debhelper, help2man and lintian for scripts/package.sh
-#   system  package + kernel + mmdebstrap and QEMU for scripts/system-test.sh
+#   system  package + kernel + mmdebstrap and QEMU for scripts/system-test.sh (amd64)
+#   system-arm64  system + qemu-system-arm, qemu-user-static and arch-test for
+#                 scripts/system-test.sh arm64 (its root is made through binfmt_misc)
 #   all     every job
 set -euo pipefail
 
@@ -45,6 +47,7 @@ STUDY_PKGS=(python3-numpy python3-yaml python3-matplotlib)
 CROSS_PKGS=(mmdebstrap qemu-user)
 PACKAGE_PKGS=(debhelper help2man lintian fakeroot)
 SYSTEM_PKGS=(mmdebstrap qemu-system-x86)
+SYSTEM_ARM64_PKGS=(qemu-system-arm qemu-user-static binfmt-support arch-test)
 
 jobs=("$@")
 [ ${#jobs[@]} -gt 0 ] || jobs=(all)
@@ -60,13 +63,14 @@ for job in "${jobs[@]}"; do
     cross) want+=("${CROSS_PKGS[@]}") ;;
     package) want+=("${PACKAGE_PKGS[@]}") ;;
     system) want+=("${PACKAGE_PKGS[@]}" "${SYSTEM_PKGS[@]}" "${KERNEL_PKGS[@]}") ;;
+    system-arm64) want+=("${PACKAGE_PKGS[@]}" "${SYSTEM_PKGS[@]}" "${KERNEL_PKGS[@]}" "${SYSTEM_ARM64_PKGS[@]}") ;;
     test) want+=("${DAEMON_PKGS[@]}" "${KERNEL_PKGS[@]}" "${LINT_PKGS[@]}" "${DTS_PKGS[@]}") ;;
     full) want+=("${DAEMON_PKGS[@]}" "${KERNEL_PKGS[@]}" "${LINT_PKGS[@]}" "${DTS_PKGS[@]}" "${FUZZ_PKGS[@]}"
                  "${CROSS_PKGS[@]}" "${PACKAGE_PKGS[@]}" "${SYSTEM_PKGS[@]}") ;;
     all) want+=("${DAEMON_PKGS[@]}" "${KERNEL_PKGS[@]}" "${LINT_PKGS[@]}" "${DTS_PKGS[@]}" "${FUZZ_PKGS[@]}" "${STUDY_PKGS[@]}"
-                "${CROSS_PKGS[@]}" "${PACKAGE_PKGS[@]}" "${SYSTEM_PKGS[@]}") ;;
+                "${CROSS_PKGS[@]}" "${PACKAGE_PKGS[@]}" "${SYSTEM_PKGS[@]}" "${SYSTEM_ARM64_PKGS[@]}") ;;
     *)
-      echo "setup-deps: unknown job '$job' (demo, test, full, daemon, kernel, lint, fuzz, bench, study, cross, package, system, all)" >&2
+      echo "setup-deps: unknown job '$job' (demo, test, full, daemon, kernel, lint, fuzz, bench, study, cross, package, system, system-arm64, all)" >&2
       exit 2
       ;;
   esac

@@ -12,7 +12,7 @@
 #    kept beside it.
 # 2. Every run: the kernel tier's out-of-tree modules (tests/kernel/modules: gpio-sim and
 #    the emulated-ADXL355 SPI controller) are built against the guest kernel's headers
-#    (cached), and a payload disk (ext4, label gfimu-payload) carries the .debs of
+#    (for arm64 in an arm64 root of their own, through binfmt_misc; cached), and a payload disk (ext4, label gfimu-payload) carries the .debs of
 #    <repo>/build-deb/ (scripts/package.sh ARCH), the modules, tests/system/guest/,
 #    config/ and tests/data/. The root disk is the cached image with snapshot=on (the
 #    guest's writes go to a temporary file under the run folder), so it is never written.
@@ -68,11 +68,17 @@ esac
 TIMEOUT=${GFIMU_SYSTEM_TIMEOUT:-$DEFAULT_TIMEOUT}
 
 need=(mmdebstrap "$QEMU" mke2fs dpkg-deb sha256sum make gcc timeout xz)
+[ "$ARCH" = amd64 ] || need+=(arch-test update-binfmts)
 missing=()
 for t in "${need[@]}"; do command -v "$t" >/dev/null 2>&1 || missing+=("$t"); done
-[ ${#missing[@]} -eq 0 ] || die "missing tools: ${missing[*]} (scripts/setup-deps.sh system; for arm64 also apt-get install qemu-system-arm qemu-user-static)"
+[ ${#missing[@]} -eq 0 ] || die "missing tools: ${missing[*]} (scripts/setup-deps.sh $([ "$ARCH" = amd64 ] && echo system || echo system-arm64))"
 if [ "$ARCH" = arm64 ] && [ ! -e /proc/sys/fs/binfmt_misc/qemu-aarch64 ]; then
-  die "mmdebstrap runs the arm64 root's maintainer scripts through binfmt_misc: install qemu-user-static and register qemu-aarch64 (update-binfmts --enable qemu-aarch64, binfmt_misc mounted at /proc/sys/fs/binfmt_misc)"
+  # mmdebstrap runs the arm64 root's maintainer scripts, and the module build its gcc,
+  # through binfmt_misc with qemu-user-static.
+  mountpoint -q /proc/sys/fs/binfmt_misc || mount -t binfmt_misc binfmt_misc /proc/sys/fs/binfmt_misc ||
+    die "binfmt_misc is not mounted at /proc/sys/fs/binfmt_misc and cannot be"
+  update-binfmts --enable qemu-aarch64 > /dev/null 2>&1 || true
+  [ -e /proc/sys/fs/binfmt_misc/qemu-aarch64 ] || die "qemu-aarch64 is not registered in binfmt_misc (update-binfmts --enable qemu-aarch64 failed; qemu-user-static installed?)"
 fi
 LINUX_SRC_TAR=/usr/src/linux-source-6.1.tar.xz
 [ -f "$LINUX_SRC_TAR" ] || die "$LINUX_SRC_TAR missing; install linux-source-6.1 (scripts/setup-deps.sh kernel)"
@@ -175,17 +181,35 @@ else
 fi
 
 # ---------------------------------------------------------------- out-of-tree modules
-# The kernel tier's sources, built the way tests/kernel/run-guest.sh builds them.
+# The kernel tier's sources, built the way tests/kernel/run-guest.sh builds them: against
+# the amd64 headers installed here, or for arm64 against Debian's arm64 headers in an arm64
+# root of their own (cached beside the image), compiled there by the arm64 gcc under
+# qemu-user through binfmt_misc.
 t0=$(now)
-MB=$CACHE/modules/$KVER
 mkey=$( { echo "$KVER"; stat -c '%s %Y' "$LINUX_SRC_TAR"; cat "$REPO/tests/kernel/modules/gfimu_spi_adxl355.c" "$REPO/tests/kernel/modules/Kbuild"; } | sha256sum | cut -d' ' -f1)
-if [ "$ARCH" != amd64 ]; then
-  MODULES_OK=0
-  say "NOTE: the SPI check needs gpio-sim.ko and gfimu_spi_adxl355.ko built for the $ARCH kernel; they are not built for $ARCH here, so the spi-adxl355 check is left out on $ARCH"
-elif [ "$(cat "$MB/.key" 2>/dev/null || true)" = "$mkey" ] && [ -f "$MB/gpio-sim.ko" ] && [ -f "$MB/gfimu_spi_adxl355.ko" ]; then
+if [ "$ARCH" = amd64 ]; then
+  MB=$CACHE/modules/$KVER
+  kbuild() { nice -n 10 make -s -j2 -C "$hdr" M="$MB" modules; }
+else
+  KB_ROOT=$CACHE/kbuild-root
+  if [ "$(cat "$KB_ROOT/.kver" 2>/dev/null || true)" != "$KVER" ]; then
+    say "creating the $ARCH module build root (linux-headers-$KVER, gcc, make)"
+    rm -rf "$KB_ROOT"
+    mmdebstrap --variant=minbase --mode=root --architectures="$ARCH" \
+      --include="linux-headers-$KVER,gcc-12,make,libc6-dev" --aptopt='Acquire::Retries "3"' \
+      --dpkgopt='path-exclude=/usr/share/doc/*' --dpkgopt='path-exclude=/usr/share/man/*' \
+      "$SUITE" "$KB_ROOT" \
+      "deb $MIRROR $SUITE main" "deb $MIRROR $SUITE-updates main" "deb $SECURITY_MIRROR $SUITE-security main" \
+      > "$CACHE/kbuild-root.log" 2>&1 || { tail -n 40 "$CACHE/kbuild-root.log" >&2; die "mmdebstrap of the module build root failed (log: $CACHE/kbuild-root.log)"; }
+    echo "$KVER" > "$KB_ROOT/.kver"
+  fi
+  MB=$KB_ROOT/build/modules
+  kbuild() { nice -n 10 chroot "$KB_ROOT" make -s -j2 -C "/usr/src/linux-headers-$KVER" M=/build/modules modules; }
+fi
+if [ "$(cat "$MB/.key" 2>/dev/null || true)" = "$mkey" ] && [ -f "$MB/gpio-sim.ko" ] && [ -f "$MB/gfimu_spi_adxl355.ko" ]; then
   MODULES_OK=1
 else
-  say "building gpio-sim.ko and gfimu_spi_adxl355.ko against $hdr"
+  say "building gpio-sim.ko and gfimu_spi_adxl355.ko for linux $KVER"
   rm -rf "$MB"
   mkdir -p "$MB/src"
   tar -xJf "$LINUX_SRC_TAR" -C "$MB/src" --strip-components=1 \
@@ -196,8 +220,9 @@ else
   sed 's/handle_simple_irq(irq_to_desc(irqnum));/generic_handle_irq(irqnum);/' \
     "$MB/src/kernel/irq/irq_sim.c" > "$MB/irq_sim.c"
   grep -q 'generic_handle_irq(irqnum);' "$MB/irq_sim.c" || die "irq_sim.c patch did not apply"
+  rm -rf "$MB/src"
   cp "$REPO/tests/kernel/modules/gfimu_spi_adxl355.c" "$REPO/tests/kernel/modules/Kbuild" "$MB/"
-  nice -n 10 make -s -j2 -C "$hdr" M="$MB" modules > "$MB/build.log" 2>&1 || { cat "$MB/build.log" >&2; die "module build failed"; }
+  kbuild > "$MB/build.log" 2>&1 || { cat "$MB/build.log" >&2; die "module build failed"; }
   echo "$mkey" > "$MB/.key"
   MODULES_OK=1
 fi
