@@ -18,7 +18,9 @@
 #                              - scripts/package.sh (the .debs, checked by lintian) and
 #                                scripts/system-test.sh amd64 (them booted under systemd).
 #                              GFIMU_FULL="asan tsan fuzz cross package system" (the
-#                              default) names the parts of --full to run.
+#                              default) names the parts of --full to run; the part
+#                              system-arm64 (not in the default) adds the arm64 .debs
+#                              and scripts/system-test.sh arm64 (TCG, about 12 min cold).
 # Each step's time is printed at the end. ccache is used where it is installed.
 #   usage: scripts/test.sh [--full] [CTEST ARGS]   (build folder: build/, or BUILD_DIR)
 set -euo pipefail
@@ -53,12 +55,12 @@ BUILD_DIR=${BUILD_DIR:-build}
 # builds; their log is BUILD_DIR/cross-roots.log.
 parts=" ${GFIMU_FULL:-asan tsan fuzz cross package system} "
 for p in $parts; do
-  case $p in asan | tsan | fuzz | cross | package | system) ;; *) echo "test.sh: unknown GFIMU_FULL part '$p'" >&2; exit 2 ;; esac
+  case $p in asan | tsan | fuzz | cross | package | system | system-arm64) ;; *) echo "test.sh: unknown GFIMU_FULL part '$p'" >&2; exit 2 ;; esac
 done
 part() { [[ "$parts" == *" $1 "* ]]; }
 jobs=(test)
 if [ "$full" = 1 ]; then
-  for p in fuzz cross package system; do part "$p" && jobs+=("$p"); done
+  for p in fuzz cross package system system-arm64; do part "$p" && jobs+=("$p"); done
 fi
 ./scripts/setup-deps.sh "${jobs[@]}"
 roots_pid=
@@ -99,4 +101,8 @@ if part package || part system; then
   step "packages amd64" env DEB_BUILD_OPTIONS=nocheck ./scripts/package.sh amd64
 fi
 part system && step "system test amd64" ./scripts/system-test.sh amd64
+if part system-arm64; then
+  step "packages arm64" env DEB_BUILD_OPTIONS=nocheck ./scripts/package.sh arm64
+  step "system test arm64" ./scripts/system-test.sh arm64
+fi
 summary
