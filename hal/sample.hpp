@@ -1,6 +1,7 @@
 // The value type every backend produces and the daemon consumes: one timestamped vector
-// of single-axis accelerometer readings, with the instant each reading was taken. Plain, fixed-size and trivially copyable so it
-// can cross threads through a lock-free queue without allocation.
+// of single-axis accelerometer readings, with the instant each reading was taken. Plain,
+// fixed-size and trivially copyable so it can cross threads through a lock-free queue
+// without allocation.
 // Threading: a value type, no sharing. Errors: none.
 #pragma once
 
