@@ -2,7 +2,8 @@
 # (id 0x080, one counter byte 1..240) at 'rate'; every node answers with one frame of
 # three int16 axes (little endian, 1 mg = 0.00980665 m/s^2 per bit) and the echoed
 # counter in byte 6. Epochs are assembled by counter; a node missing for
-# 'epoch_timeout' drops the epoch.
+# 'epoch_timeout' drops the epoch. Each node's readings are timed by its frame's kernel
+# receive time after the epoch's first frame ('gfimuctl timing').
 sensors:
   - name: S1
     position: [0.050000, 0.000000, 0.000000]

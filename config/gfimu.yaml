@@ -13,6 +13,11 @@ log_level: info
 #   position:  [x, y, z] in the body frame, m
 #   axis:      sensitive axis in the body frame (normalised on load, must not be zero)
 #   noise_std: white measurement noise, m/s^2 (> 0)
+#   delay:     optional, default 0: when the sensor's readings are taken, s after the
+#              sample's t, beyond what the backend measures (its chip's read-out order,
+#              a filter's group delay), |delay| <= 0.01. With filter.align each sensor is
+#              interpolated to one instant: the sample's t, or t + the most negative delay
+#              if one is < 0 (docs/filter.md, "Sample instants")
 # This is the paper-like unit of config/paper-unit.yaml (Schopp et al., Fig. 1): four
 # triaxial nodes about 5 cm from the centre, not coplanar.
 sensors:
@@ -108,6 +113,10 @@ filter:
     a_B: 0.5           # m/s^2, > 0
     w: 1.0             # rad/s, > 0
     dw: 5.0            # rad/s^2, > 0
+  align: true          # interpolate every sensor to one instant from its delay: and the
+                       # offsets the backend measured (the log's delay_ columns); false
+                       # takes every value as read at the sample's t (docs/filter.md,
+                       # "Sample instants")
   max_gap: 0.5         # s: a longer gap between samples re-initialises the filter, > 0
   sign_std_scale: 1.4  # the published sign confidence is Phi(|w| / (this x sd(w))): 1.4
                        # calibrates it on hand-held motion (1 under model: paper), > 0
@@ -148,6 +157,10 @@ backend:
   #                    # data_ready, the poll timer; at most 4000
   # range_g: 2         # 2, 4 or 8 (3.9, 7.8, 15.6 ug per LSB)
   # fifo: false        # read FIFO_DATA instead of XDATA3..ZDATA1
+  # sync: internal     # internal | external | external_interpolated: the chips' SYNC
+  #                    # register (EXT_SYNC 00/01/10), with a common SYNC line at `rate`
+  # ext_clk: false     # true = the chips' clock from a common line on INT2 (EXT_CLK,
+  #                    # 256 x the ODR); sync: external needs it (docs/hardware.md)
   # recheck: 1.0       # s between read-backs of each chip's register table; a chip
   #                    # that reset is reconfigured and counted (STATUS backend_counters)
   # data_ready: {chip: /dev/gpiochip0, line: 17}   # rising edges, kernel timestamps;
@@ -155,6 +168,7 @@ backend:
   # spi: {mode: 0, speed_hz: 5000000, bits: 8}      # spi only
   # nodes:             # one chip each; every sensor mapped exactly once; "-S3" = reversed
   #   - {device: /dev/spidev0.0, axes: {x: S1, y: S2, z: S3}}              # spi
+  #     # drdy: {chip: /dev/gpiochip0, line: 27}: the chip's own DRDY, timing its readings
   #   - {device: /dev/i2c-1, address: 0x1d, axes: {x: S4, y: S5, z: S6}}  # i2c (0x1d or 0x53)
   # --- can / candump: CAN nodes, DBC-style frame layouts (hal/can/*) ---
   # interface: can0    # can only: the SocketCAN interface
@@ -206,6 +220,9 @@ smoothing:
 # recording: raw samples to a log CSV in the core format, with size rotation
 # (PATH, PATH.1 ... PATH.max_files), off the real-time thread (gfimud only).
 # A write error (full disk) stops the recording, shown in STATUS; estimation goes on.
+# The offsets a backend measured go into delay_<sensor> columns, from the first sample
+# with a non-zero one (a new file if rows were written before), so gfimu-replay of the
+# recording gives the daemon's states.
 recording:
   # path: /var/lib/gfimu/record.csv   # default: absent = no recording
   max_bytes: 67108864  # rotate before a file exceeds this many bytes (>= 4096; 64 MiB)

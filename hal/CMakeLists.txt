@@ -1,9 +1,10 @@
 # Sample backends: one interface (backend.hpp, sample.hpp, the bus Device in device.hpp)
 # and the configuration they are built from (config.hpp), one folder per implementation:
 # spidev, i2cdev, gpio (libgpiod data-ready), chips (ADXL355 driver), chip (SPI/I2C epoch
-# assembly), can (SocketCAN), candump (log replay through the CAN decoder). hal depends
-# on base alone; the replay of the core log format and the factory that builds a backend
-# from the config are the daemon's (src/daemon/).
+# assembly), can (SocketCAN), candump (log replay through the CAN decoder), timing (the
+# per-node sample offsets STATUS reports). hal depends on base alone; the replay of the
+# core log format and the factory that builds a backend from the config are the daemon's
+# (src/daemon/).
 pkg_check_modules(GPIODCXX REQUIRED IMPORTED_TARGET libgpiodcxx>=1.6)
 # The data-ready line has one implementation per libgpiod C++ API (hal/gpio/gpiod_edges.hpp):
 # 1.6 (bookworm) and 2.x (trixie, Raspberry Pi OS), which share no API. GFIMU_GPIOD_API
@@ -36,7 +37,8 @@ add_library(gfimu_hal
   can/epoch_assembler.cpp
   can/can_socket.cpp
   can/can_backend.cpp
-  candump/candump.cpp)
+  candump/candump.cpp
+  timing/timing_stats.cpp)
 target_link_libraries(gfimu_hal PUBLIC gfimu_hal_config gfimu_base PRIVATE PkgConfig::GPIODCXX spdlog::spdlog gfimu_warnings)
 if(GFIMU_GPIOD_API EQUAL 2)
   set_source_files_properties(${gfimu_gpiod_edges} PROPERTIES COMPILE_DEFINITIONS GFIMU_GPIOD_V2)

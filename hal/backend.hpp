@@ -22,6 +22,13 @@ class BackendError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// One node of a backend: a chip or a CAN node, whose channels share one sampling instant
+// (Sample::offset is the same for all of them).
+struct NodeInfo {
+  std::string name;           // the chip's device (/dev/spidev0.1, /dev/i2c-1@0x53) or CAN id (0x181)
+  std::vector<int> channels;  // the sample channels it fills, in model order
+};
+
 enum class NextResult {
   kSample,   // out holds a new sample
   kEnd,      // the source is exhausted (a replay file without loop); no more samples
@@ -54,6 +61,12 @@ class Backend {
   // data-ready line went silent, re-opening a CAN interface that went down), for STATUS's
   // health_reason; empty while it runs normally. Safe to call from any thread.
   virtual std::string degraded() const { return {}; }
+  // The nodes and the channels each fills, for the per-node timing in STATUS; empty for a
+  // source without nodes (a log replay). Fixed for the backend's lifetime; any thread.
+  virtual std::vector<NodeInfo> nodes() const { return {}; }
+  // Whether Sample::offset carries measured instants (so a recording keeps them in
+  // delay_ columns): every source with nodes, and a log replay whose log has them.
+  virtual bool measures_offsets() const { return !nodes().empty(); }
 };
 
 }  // namespace hal

@@ -26,6 +26,18 @@ struct ChipNodeConfig {
   std::string device;
   unsigned address = 0x1D;                           // I2C only
   std::array<std::optional<ChannelTarget>, 3> axes;  // chip x, y, z
+  // The chip's own data-ready line (drdy: {chip, line}; empty: none): its edges time the
+  // chip's readings. The same line as backend.data_ready says this chip drives that line.
+  std::string drdy_chip;
+  unsigned drdy_line = 0;
+};
+
+// ADXL355 synchronisation (SYNC register 0x2B, EXT_SYNC bits 1:0; datasheet, "External
+// synchronization and interpolation").
+enum class ChipSync {
+  kInternal,              // 00: each chip on its own oscillator
+  kExternal,              // 01: conversions on the SYNC pin's edges, decimation on EXT_CLK
+  kExternalInterpolated,  // 10: own oscillator, outputs interpolated to the SYNC edges
 };
 
 // A signal of a CAN node's frame (DBC-style, hal/can/can_frame.hpp) and where it goes.
@@ -51,8 +63,10 @@ struct BackendConfig {
   double rate = 1000.0;  // Hz: chip ODR, and the poll rate without a data-ready line
   int range_g = 2;
   bool fifo = false;
-  double recheck = 1.0;   // s between configuration re-checks
-  std::string drdy_chip;  // data-ready line: gpiochip (empty: timer at `rate`)
+  ChipSync chip_sync = ChipSync::kInternal;  // backend.sync (spi, i2c)
+  bool ext_clk = false;                      // backend.ext_clk: SYNC.EXT_CLK, the clock on INT2
+  double recheck = 1.0;                      // s between configuration re-checks
+  std::string drdy_chip;                     // data-ready line: gpiochip (empty: timer at `rate`)
   unsigned drdy_line = 0;
   std::uint8_t spi_mode = 0;
   std::uint32_t spi_speed_hz = 5000000;

@@ -2,7 +2,9 @@
 # The performance benchmarks, one table each, and the targets they are held to:
 #   1. gfimu-bench (Google Benchmark): BM_UkfStep and BM_UkfStepGfimu against
 #      BM_UkfStepBaseline (the straightforward UKF) in the same run, BM_UkfStepN for
-#      N = 12/15/24/48, BM_Calibrate, BM_LogParse; medians of REPS repetitions.
+#      N = 12/15/24/48, BM_UkfStepDelays (the Estimator step with every sensor delay 0,
+#      and with skewed sensors aligned), BM_Calibrate, BM_LogParse; medians of REPS
+#      repetitions.
 #   2. gfimu-replay as a whole process over a 10-minute 1 kHz 12-sensor log, against
 #      cat (reading the file) and dd (writing a file of the output's size with fsync), and
 #      with its output on tmpfs (no disk).
@@ -17,7 +19,7 @@
 #      thread's one wake-up; BENCH_SHM_WAKE=2 gives each its own (gfimu-latency --shm 2).
 # The last table holds each figure against its target (docs/performance.md):
 #   BM_UkfStepBaseline / BM_UkfStep >= 4x, BM_UkfStepBaseline / BM_UkfStepGfimu >= 3x,
-#   BM_Calibrate <= 5 ms; socket watchers' p99 <= 2x BM_SocketFanout/W of the same run
+#   BM_UkfStepDelays/1 / BM_UkfStepDelays/0 <= 1.10, BM_Calibrate <= 5 ms; socket watchers' p99 <= 2x BM_SocketFanout/W of the same run
 #   (the system calls alone; W = 1, 4 or 16), shared-memory watchers' p99 <= 100 us.
 #   Exit status 0 whatever the verdicts: wall-clock figures on a shared machine are noisy.
 #   usage: scripts/bench.sh [BUILD_DIR] [SECONDS] [WATCHERS] [REPS]
@@ -99,6 +101,10 @@ for name, r in rows.items():
 for name, need in (("BM_UkfStep", 4.0), ("BM_UkfStepGfimu", 3.0)):
     x = base / us(rows[name])
     goal("BM_UkfStepBaseline / %s >= %gx" % (name, need), "%.2fx" % x, x >= need)
+x = us(rows["BM_UkfStepDelays/1"]) / us(rows["BM_UkfStepDelays/0"])
+print()
+print("Estimator step with skewed sensors aligned (BM_UkfStepDelays/1) / with every delay 0 (/0): %.3fx" % x)
+goal("BM_UkfStepDelays/1 / BM_UkfStepDelays/0 <= 1.10", "%.3fx" % x, x <= 1.10)
 ms = us(rows["BM_Calibrate"]) / 1e3
 goal("BM_Calibrate <= 5 ms", "%.2f ms" % ms, ms <= 5.0)
 '

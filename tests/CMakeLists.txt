@@ -44,7 +44,8 @@ add_executable(gfimu-tests
   test_sign.cpp
   test_health.cpp
   test_smoother.cpp
-  test_shortest.cpp)
+  test_shortest.cpp
+  test_aligner.cpp)
 target_link_libraries(gfimu-tests PRIVATE gfimu_offline gfimu_sim Catch2::Catch2 gfimu_warnings)
 catch_discover_tests(gfimu-tests)
 
@@ -56,6 +57,10 @@ set_tests_properties(cli.end_to_end PROPERTIES LABELS cli)
 add_test(NAME cli.smooth
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/smooth.sh ${GFIMU_TEST_TOOLS_DIR} ${CMAKE_SOURCE_DIR}/config/paper-unit.yaml)
 set_tests_properties(cli.smooth PROPERTIES LABELS cli)
+# gfimu-sim --skew and the alignment of the sensors' sample instants (delay:, delay_ columns).
+add_test(NAME cli.skew
+  COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/skew.sh ${GFIMU_TEST_TOOLS_DIR} ${CMAKE_SOURCE_DIR}/config/paper-unit.yaml)
+set_tests_properties(cli.skew PROPERTIES LABELS cli)
 add_test(NAME cli.paper_reference
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/paper_reference.sh ${GFIMU_TEST_TOOLS_DIR} ${CMAKE_SOURCE_DIR})
 set_tests_properties(cli.paper_reference PROPERTIES LABELS cli)

@@ -410,6 +410,107 @@ TEST_CASE("config: smoothing.lag is seconds, 0 or absent is off; bad values and 
                Catch::Contains("key 'smoothing'") && Catch::Contains("mapping"));
 }
 
+TEST_CASE("config: a sensor's delay is seconds within +/-0.01 s, written back when not 0, and filter.align",
+          "[io][config]") {
+  // sensors_text(): "sensors:", then 4 lines per sensor; sensor 2's noise_std is line 13.
+  const auto with_delay = [](const std::string& v) {
+    std::string t = sensors_text();
+    std::size_t pos = 0;
+    for (int i = 0; i <= 2; ++i) pos = t.find("noise_std: ", pos) + 11;
+    t.insert(t.find('\n', pos) + 1, "    delay: " + v + "\n");
+    return t;
+  };
+  const Config c = parse_config(with_delay("0.0005"), "u.yaml");
+  REQUIRE(c.sensors[2].delay == 0.0005);
+  REQUIRE(c.sensors[0].delay == 0.0);
+  REQUIRE(parse_config(with_delay("-0.01"), "u.yaml").sensors[2].delay == -0.01);
+  REQUIRE_THAT(error_of([&] { parse_config(with_delay("0.02"), "u.yaml"); }),
+               Catch::Contains("u.yaml:14:12:") && Catch::Contains("key 'sensors[2].delay'") &&
+                   Catch::Contains("+/-0.01 s"));
+  REQUIRE_THAT(error_of([&] { parse_config(with_delay("soon"), "u.yaml"); }),
+               Catch::Contains("u.yaml:14:") && Catch::Contains("key 'sensors[2].delay'") &&
+                   Catch::Contains("not a finite number"));
+  // Written back (gfimu-sim's configs, which gfimu-calibrate copies): only where not 0, exactly.
+  REQUIRE(sensors_text().find("delay") == std::string::npos);
+  const std::string again = sensors_yaml(c.sensors);
+  REQUIRE(again.find("delay: 5e-04") != std::string::npos);
+  const Config c2 = parse_config(again, "again.yaml");
+  for (std::size_t i = 0; i < 12; ++i) REQUIRE(c2.sensors[i].delay == c.sensors[i].delay);
+  // filter.align: on unless switched off, with either model.
+  REQUIRE(c.filter.align);
+  REQUIRE_FALSE(parse_config(sensors_text() + "filter:\n  align: false\n", "u.yaml").filter.align);
+  REQUIRE_FALSE(parse_config(sensors_text() + "filter:\n  model: paper\n  align: false\n", "u.yaml").filter.align);
+  REQUIRE(parse_config(sensors_text() + "filter:\n  model: paper\n", "u.yaml").filter.align);
+  REQUIRE_THAT(error_of([] { parse_config(sensors_text() + "filter:\n  align: sometimes\n", "u.yaml"); }),
+               Catch::Contains("u.yaml:51:") && Catch::Contains("key 'filter.align'") &&
+                   Catch::Contains("true or false"));
+}
+
+TEST_CASE("log CSV: delay_ columns hold the measured offsets, and bad ones name the line and the column", "[io][csv]") {
+  TempDir d;
+  const std::string header = "t,S1,S2,S3,S4,S5,S6,S7,S8,S9,S10,S11,S12";
+  const std::string values = "1,2,3,4,5,6,7,8,9,10,11,12";
+  SECTION("read where present, 0 where not") {
+    const auto p =
+        d.write("d.csv", header + ",delay_S3,delay_S1\n0," + values + ",0.00025,-1e-4\n0.01," + values + ",0,0.01\n");
+    LogReader r(p, names12());
+    REQUIRE(r.has_delays());
+    LogRow row;
+    REQUIRE(r.next(row));
+    REQUIRE(row.offset.size() == 12);
+    REQUIRE(row.offset[2] == 0.00025);
+    REQUIRE(row.offset[0] == -1e-4);
+    REQUIRE(row.offset[1] == 0.0);
+    REQUIRE(r.next(row));
+    REQUIRE(row.offset[2] == 0.0);
+    REQUIRE(row.offset[0] == 0.01);
+    LogReader plain(d.write("p.csv", header + "\n0," + values + "\n"), names12());
+    REQUIRE_FALSE(plain.has_delays());
+    REQUIRE(plain.next(row));
+    REQUIRE(row.offset == std::vector<double>(12, 0.0));
+  }
+  const auto read_all = [&](const std::string& path) {
+    LogReader r(path, names12());
+    LogRow row;
+    while (r.next(row)) {
+    }
+  };
+  SECTION("beyond 0.01 s, not finite, not a number") {
+    const auto big = d.write("big.csv", header + ",delay_S3\n0," + values + ",0\n0.01," + values + ",0.02\n");
+    REQUIRE_THAT(error_of([&] { read_all(big); }),
+                 Catch::Contains("big.csv:3:") && Catch::Contains("column 'delay_S3'") && Catch::Contains("0.02 s"));
+    const auto neg = d.write("neg.csv", header + ",delay_S12\n0," + values + ",-0.0101\n");
+    REQUIRE_THAT(error_of([&] { read_all(neg); }),
+                 Catch::Contains("neg.csv:2:") && Catch::Contains("column 'delay_S12'") && Catch::Contains("beyond"));
+    const auto nan = d.write("nan.csv", header + ",delay_S1\n0," + values + ",nan\n");
+    REQUIRE_THAT(error_of([&] { read_all(nan); }), Catch::Contains("nan.csv:2:") &&
+                                                       Catch::Contains("column 'delay_S1'") &&
+                                                       Catch::Contains("non-finite"));
+    const auto txt = d.write("txt.csv", header + ",delay_S1\n0," + values + ",late\n");
+    REQUIRE_THAT(error_of([&] { read_all(txt); }),
+                 Catch::Contains("txt.csv:2:") && Catch::Contains("column 'delay_S1'") && Catch::Contains("'late'"));
+    const auto twice = d.write("twice.csv", header + ",delay_S1,delay_S1\n");
+    REQUIRE_THAT(error_of([&] { read_all(twice); }),
+                 Catch::Contains("twice.csv:1:") && Catch::Contains("'delay_S1' appears twice"));
+  }
+  SECTION("LogWriter writes them exactly") {
+    const std::string p = (d.dir / "w.csv").string();
+    {
+      LogWriter w(p, names12(), false, {"test"}, 6, true);
+      std::vector<double> y(12, 1.5), off(12, 0.0);
+      off[4] = 1.0 / 3.0 * 1e-3;
+      w.row(0.5, y.data(), nullptr, off.data());
+      w.commit();
+    }
+    LogReader r(p, names12());
+    REQUIRE(r.has_delays());
+    LogRow row;
+    REQUIRE(r.next(row));
+    REQUIRE(row.offset[4] == 1.0 / 3.0 * 1e-3);
+    REQUIRE(row.y[4] == 1.5);
+  }
+}
+
 TEST_CASE("config errors name the file, the line and the key", "[io][config]") {
   SECTION("unknown top-level key") {
     REQUIRE_THAT(error_of([] { parse_config(sensors_text() + "filtr:\n  alpha: 1\n", "u.yaml"); }),

@@ -494,6 +494,28 @@ TEST_CASE("a covariance that is not positive definite is repaired and counted", 
   }
 }
 
+TEST_CASE("a steady step aligning skewed sensors performs no heap allocation", "[ukf][alloc][align]") {
+  // N = 12 and 24, configured delays (one negative) and measured offsets on every sample.
+  for (const int extra : {0, 4}) {
+    auto unit = paper_unit(extra);
+    const size_t N = unit.size();
+    for (size_t i = 0; i < N; ++i) unit[i].delay = static_cast<double>(i / 3) * 0.0007 - 0.0005;
+    const Model model(unit);
+    auto est = make_estimator(model, FilterConfig{});
+    const Run run = simulate(unit, "table", 2.0, 4);
+    std::vector<double> offset(N);
+    long before = 0;
+    for (size_t k = 0; k < 2000; ++k) {
+      if (k == 10) before = g_allocs.load();
+      for (size_t i = 0; i < N; ++i) offset[i] = 1e-5 * static_cast<double>((k + i) % 7);
+      const State s = est->step(static_cast<double>(k) * 0.004,
+                                std::span<const double>(&run.y[(k % run.tr.t.size()) * N], N), offset);
+      REQUIRE(s.x.allFinite());
+    }
+    REQUIRE(g_allocs.load() - before == 0);
+  }
+}
+
 TEST_CASE("a steady step performs no heap allocation", "[ukf][alloc]") {
   const auto check = [](const std::vector<Sensor>& unit, const FilterConfig& cfg = FilterConfig{}) {
     const Model model(unit);

@@ -180,6 +180,7 @@ NextResult CanBackend::next(Sample& out, std::stop_token stop) {
     out.n = static_cast<int>(channels_);
     out.status = 0;
     std::copy(e->y.begin(), e->y.end(), out.y.begin());
+    asm_.offsets(*e, out.offset);
     return NextResult::kSample;
   }
   return NextResult::kStopped;

@@ -1,7 +1,8 @@
 // Backend for CAN accelerometer nodes over SocketCAN (type can). Optionally sends a
 // CANopen-like SYNC frame (configured id, 1-byte counter 1..240) at the sample rate;
 // nodes answer with frames that carry the counter and epochs are assembled by counter
-// (EpochAssembler). Error frames are counted by class, bus-off separately, and logged at
+// (EpochAssembler). Sample::offset: each node's frame's kernel receive time after the
+// epoch's t (its first frame's). Error frames are counted by class, bus-off separately, and logged at
 // a bounded rate (a storm is counted in full, not logged in full).
 //   An interface that goes down or away (ENETDOWN, ENODEV, ENXIO: `ip link set down`, an
 //   unplugged USB adapter) is not a backend failure: the socket is closed and re-opened
@@ -47,6 +48,7 @@ class CanBackend final : public Backend {
   NextResult next(Sample& out, std::stop_token stop) override;
   std::vector<std::pair<std::string, std::uint64_t>> counters() const override;
   std::string degraded() const override;
+  std::vector<NodeInfo> nodes() const override { return asm_.node_info(); }
 
  private:
   void handle_error_frame(const CanFrame& f);

@@ -1,5 +1,6 @@
 #include "hal/can/epoch_assembler.hpp"
 
+#include <cstdio>
 #include <stdexcept>
 
 namespace hal {
@@ -15,6 +16,28 @@ EpochAssembler::EpochAssembler(std::vector<CanNode> nodes, std::size_t channels,
   }
   have_.assign(nodes_.size(), false);
   cur_.y.assign(channels_, 0.0);
+  cur_.node_t.assign(nodes_.size(), 0);
+}
+
+std::vector<NodeInfo> EpochAssembler::node_info() const {
+  std::vector<NodeInfo> out;
+  for (const auto& n : nodes_) {
+    char id[16];
+    std::snprintf(id, sizeof id, n.extended ? "0x%08x" : "0x%03x", static_cast<unsigned>(n.id));
+    NodeInfo info{id, {}};
+    for (const auto& c : n.channels) info.channels.push_back(c.channel);
+    out.push_back(std::move(info));
+  }
+  return out;
+}
+
+void EpochAssembler::offsets(const Epoch& e, std::array<double, kMaxChannels>& out) const {
+  for (std::size_t k = 0; k < nodes_.size(); ++k) {
+    const double o = static_cast<double>(e.node_t[k] - e.t_ns) * 1e-9;
+    for (const auto& c : nodes_[k].channels) {
+      if (c.channel >= 0 && c.channel < kMaxChannels) out[static_cast<std::size_t>(c.channel)] = o;
+    }
+  }
 }
 
 void EpochAssembler::start(std::int64_t t_ns, std::uint64_t counter) {
@@ -51,6 +74,7 @@ const Epoch* EpochAssembler::feed(const CanFrame& f, std::int64_t t_ns) {
   if (!open_) start(t_ns, counter);
   if (have_[k]) return nullptr;  // a duplicate frame for this epoch
   for (const auto& c : node.channels) cur_.y[static_cast<size_t>(c.channel)] = c.sign * decode(c.signal, f.data.data());
+  cur_.node_t[k] = t_ns;
   have_[k] = true;
   if (++have_count_ < nodes_.size()) return nullptr;
   open_ = false;

@@ -9,8 +9,11 @@
 // Threading: one owner. Errors: the constructor throws std::invalid_argument.
 #pragma once
 
+#include "hal/backend.hpp"
 #include "hal/can/can_frame.hpp"
+#include "hal/sample.hpp"
 
+#include <array>
 #include <cstdint>
 #include <optional>
 #include <string>
@@ -32,9 +35,10 @@ struct CanNode {
 };
 
 struct Epoch {
-  std::int64_t t_ns = 0;      // receive time of the epoch's first frame
-  std::uint64_t counter = 0;  // the SYNC counter, when counters are used
-  std::vector<double> y;      // one per channel
+  std::int64_t t_ns = 0;             // receive time of the epoch's first frame
+  std::uint64_t counter = 0;         // the SYNC counter, when counters are used
+  std::vector<double> y;             // one per channel
+  std::vector<std::int64_t> node_t;  // per node: its frame's receive time
 };
 
 class EpochAssembler {
@@ -52,6 +56,11 @@ class EpochAssembler {
   std::uint64_t missing_nodes() const { return missing_nodes_; }
   std::uint64_t unknown_frames() const { return unknown_; }
   const std::vector<CanNode>& nodes() const { return nodes_; }
+  // Sample::offset of a complete epoch: each node's channels get its frame's receive time
+  // after the epoch's first frame (s).
+  void offsets(const Epoch& e, std::array<double, kMaxChannels>& out) const;
+  // The nodes as STATUS names them (their id, 0x181) with their channels.
+  std::vector<NodeInfo> node_info() const;
 
  private:
   void drop_open();

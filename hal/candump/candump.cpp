@@ -189,6 +189,7 @@ NextResult CandumpBackend::next(Sample& out, std::stop_token stop) {
     out.n = static_cast<int>(channels_);
     out.status = status;
     std::copy(e->y.begin(), e->y.end(), out.y.begin());
+    asm_.offsets(*e, out.offset);
     return NextResult::kSample;
   }
   return NextResult::kStopped;

@@ -57,6 +57,7 @@ class CandumpBackend final : public Backend {
   bool paced() const override { return opt_.speed > 0; }
   NextResult next(Sample& out, std::stop_token stop) override;
   std::vector<std::pair<std::string, std::uint64_t>> counters() const override;
+  std::vector<NodeInfo> nodes() const override { return asm_.node_info(); }
 
  private:
   bool read_record(CandumpRecord& r);

@@ -26,7 +26,17 @@ std::string left_out_note(LogLimiter& l) {
 ChipBackend::ChipBackend(std::vector<ChipNode> nodes, ChipBackendOptions opt)
     : nodes_(std::move(nodes)), opt_(std::move(opt)) {
   if (nodes_.empty()) throw BackendError(opt_.type + ": no nodes configured");
-  for (auto& n : nodes_) n.chip->configure();
+  clock_ = opt_.clock ? opt_.clock : std::function<std::int64_t()>(&mono_ns);
+  lines_.assign(nodes_.size(), NodeLine{});
+  for (auto& n : nodes_) {
+    if (n.drdy_is_trigger && !opt_.data_ready) {
+      throw BackendError(n.chip->name() + ": said to drive the data-ready line, but there is none");
+    }
+    n.chip->configure();
+  }
+  // The tables were just written: the first re-check is one interval away, so the first
+  // epoch is not slowed by it (its readings would be taken late).
+  next_check_ns_ = mono_ns() + static_cast<std::int64_t>(opt_.recheck_s * 1e9);
 }
 
 std::string ChipBackend::source() const {
@@ -34,6 +44,68 @@ std::string ChipBackend::source() const {
   for (const auto& n : nodes_) s += (s.empty() ? "" : " ") + n.chip->name();
   if (opt_.data_ready) s += " drdy " + opt_.data_ready->name();
   return s;
+}
+
+std::vector<NodeInfo> ChipBackend::nodes() const {
+  std::vector<NodeInfo> out;
+  for (const auto& n : nodes_) {
+    NodeInfo info{n.chip->name(), {}};
+    for (const auto& a : n.axes) {
+      if (a.channel >= 0) info.channels.push_back(a.channel);
+    }
+    out.push_back(std::move(info));
+  }
+  return out;
+}
+
+std::int64_t ChipBackend::node_edge(std::size_t k, std::int64_t t_ns, std::int64_t period_ns) {
+  DataReadyLine& line = *nodes_[k].drdy;
+  NodeLine& l = lines_[k];
+  const std::int64_t half = period_ns / 2;
+  std::int64_t edge = l.pending;
+  l.pending = 0;
+  std::int64_t e = 0;
+  if (line.wait(std::chrono::nanoseconds(0), e)) edge = e;  // the newest queued
+  const std::int64_t now = clock_();
+  if (edge > t_ns - half) {
+    // Taken: in the window (or, read late, after it).
+  } else if (!l.silent && line.wait(std::chrono::nanoseconds(std::max<std::int64_t>(0, t_ns + half - now)), e)) {
+    edge = e;  // a chip whose conversion follows t
+  } else {
+    edge = 0;
+  }
+  if (edge != 0) l.last_edge = clock_();
+  if (l.last_edge == 0) l.last_edge = now;  // the first epoch: silence counts from here
+  const bool silent = clock_() - l.last_edge > static_cast<std::int64_t>(opt_.drdy_timeout_s * 1e9);
+  if (silent != l.silent) {
+    l.silent = silent;
+    silent_nodes_.fetch_add(silent ? 1 : -1, std::memory_order_relaxed);
+    if (silent) counters_.node_drdy_timeouts.fetch_add(1, std::memory_order_relaxed);
+    if (node_log_.allow(mono_ns())) {
+      if (silent) {
+        spdlog::warn(
+            "{}: data-ready line {} of {} silent for {} s; its offsets come from the transfer times until "
+            "it has edges again{}",
+            name(), line.name(), nodes_[k].chip->name(), opt_.drdy_timeout_s, left_out_note(node_log_));
+      } else {
+        spdlog::info("{}: data-ready line {} of {} has edges again{}", name(), line.name(), nodes_[k].chip->name(),
+                     left_out_note(node_log_));
+      }
+    }
+  }
+  if (edge != 0) return edge;
+  return l.silent ? 0 : -1;
+}
+
+std::int64_t ChipBackend::node_edge_after_read(std::size_t k, std::int64_t edge, std::int64_t start) {
+  std::int64_t e = 0;
+  if (!nodes_[k].drdy->wait(std::chrono::nanoseconds(0), e)) return edge;
+  lines_[k].last_edge = clock_();
+  // A conversion before the read started is what was read; one during the read is left
+  // for the next epoch (the reading is taken as the older one).
+  if (e <= start) return e;
+  lines_[k].pending = e;
+  return edge;
 }
 
 bool ChipBackend::wait_tick(std::int64_t& t_ns, const std::stop_token& stop) {
@@ -164,17 +236,51 @@ NextResult ChipBackend::next(Sample& out, std::stop_token stop) {
       }
     }
     out.n = static_cast<int>(opt_.channels);
-    for (auto& n : nodes_) {
-      std::array<double, 3> v{};
+    const auto period = static_cast<std::int64_t>(1e9 / opt_.rate_hz);
+    const bool on_edge = opt_.data_ready && (status & kSampleNoDataReady) == 0 && !polling_;
+    bool slipped = false;
+    for (std::size_t k = 0; k < nodes_.size(); ++k) {
+      ChipNode& n = nodes_[k];
       if (!ok || reconfigured) break;
+      std::int64_t edge = n.drdy ? node_edge(k, t_ns, period) : 0;
+      if (edge < 0) {  // no conversion near t: no fresh reading of this chip for this epoch
+        slipped = true;
+        break;
+      }
+      if (n.drdy && edge == 0) status |= kSampleNoDataReady;
+      std::array<double, 3> v{};
+      const std::int64_t start = clock_();
       if (!n.chip->read_sample(v)) {
         ok = false;
         counters_.bus_errors.fetch_add(1, std::memory_order_relaxed);
         break;
       }
-      for (size_t a = 0; a < 3; ++a) {
-        if (n.axes[a].channel >= 0) out.y[static_cast<size_t>(n.axes[a].channel)] = n.axes[a].sign * v[a];
+      const std::int64_t end = clock_();
+      if (edge > 0) edge = node_edge_after_read(k, edge, start);
+      // When this chip's reading was taken (the rules in chip_backend.hpp).
+      std::int64_t taken = 0;
+      if (edge != 0) {
+        taken = edge;
+      } else if ((n.drdy_is_trigger && on_edge) || opt_.synchronised) {
+        // The conversion at t, or a later one when the read started a whole period or more
+        // after t (a slow epoch: the configuration check, a late wake-up).
+        taken = t_ns + (start > t_ns ? (start - t_ns) / period * period : 0);
+      } else {
+        taken = opt_.fifo ? start : start + (end - start) / 2;
       }
+      const double offset = static_cast<double>(taken - t_ns) * 1e-9;
+      for (size_t a = 0; a < 3; ++a) {
+        if (n.axes[a].channel >= 0) {
+          const auto ch = static_cast<size_t>(n.axes[a].channel);
+          out.y[ch] = n.axes[a].sign * v[a];
+          out.offset[ch] = offset;
+        }
+      }
+    }
+    if (ok && slipped) {
+      counters_.drdy_slips.fetch_add(1, std::memory_order_relaxed);
+      counters_.dropped.fetch_add(1, std::memory_order_relaxed);
+      continue;
     }
     if (ok && reconfigured) {
       // A chip just reconfigured has not measured in its configuration yet: drop the
@@ -185,7 +291,6 @@ NextResult ChipBackend::next(Sample& out, std::stop_token stop) {
     if (!ok) {
       counters_.dropped.fetch_add(1, std::memory_order_relaxed);  // never fuse a stale value
       if (++fail_run_ >= kBackoffAfter) {
-        const auto period = static_cast<std::int64_t>(1e9 / opt_.rate_hz);
         backoff_ns_ = backoff_ns_ == 0 ? period : std::min(2 * backoff_ns_, kMaxBackoffNs);
         if (fail_run_ == kBackoffAfter) spdlog::warn("{}: {} failed epochs in a row; backing off", name(), fail_run_);
       }
@@ -214,12 +319,21 @@ std::vector<std::pair<std::string, std::uint64_t>> ChipBackend::counters() const
           {"bus_errors", counters_.bus_errors.load()},
           {"backoffs", counters_.backoffs.load()},
           {"recoveries", counters_.recoveries.load()},
-          {"drdy_timeouts", counters_.drdy_timeouts.load()}};
+          {"drdy_timeouts", counters_.drdy_timeouts.load()},
+          {"node_drdy_timeouts", counters_.node_drdy_timeouts.load()},
+          {"drdy_slips", counters_.drdy_slips.load()}};
 }
 
 std::string ChipBackend::degraded() const {
-  if (!polling_flag_.load(std::memory_order_relaxed)) return {};
-  return fmt::format("data-ready line {} silent: polling the chips at {} Hz", opt_.data_ready->name(), opt_.rate_hz);
+  std::string why;
+  if (polling_flag_.load(std::memory_order_relaxed)) {
+    why = fmt::format("data-ready line {} silent: polling the chips at {} Hz", opt_.data_ready->name(), opt_.rate_hz);
+  }
+  if (const int n = silent_nodes_.load(std::memory_order_relaxed); n > 0) {
+    why += fmt::format("{}{} chip data-ready line{} silent: offsets from the transfer times", why.empty() ? "" : "; ",
+                       n, n == 1 ? "" : "s");
+  }
+  return why;
 }
 
 }  // namespace hal

@@ -21,6 +21,24 @@ std::string reg_hex(unsigned v) {
 }
 }  // namespace
 
+std::uint8_t adxl355_sync_register(ChipSync sync, bool ext_clk) {
+  const std::uint8_t clk = ext_clk ? kSyncExtClk : 0;
+  switch (sync) {
+    case ChipSync::kInternal: return static_cast<std::uint8_t>(kSyncInternal | clk);
+    case ChipSync::kExternal:
+      if (!ext_clk) {
+        throw std::invalid_argument(
+            "external synchronisation without interpolation (EXT_SYNC = 01) needs the external clock (EXT_CLK): "
+            "without it the chip resets its digital filters on every SYNC pulse (datasheet, Table 12)");
+      }
+      return static_cast<std::uint8_t>(kSyncExternal | clk);
+    case ChipSync::kExternalInterpolated: return static_cast<std::uint8_t>(kSyncInterpolated | clk);
+  }
+  throw std::invalid_argument("unknown ADXL355 synchronisation mode");
+}
+
+bool adxl355_has_data_ready(ChipSync sync, bool ext_clk) { return sync == ChipSync::kInternal || !ext_clk; }
+
 Adxl355::Adxl355(std::unique_ptr<Device> dev, const Adxl355Config& cfg) : dev_(std::move(dev)), cfg_(cfg) {
   std::uint8_t range = 0;
   switch (cfg_.range_g) {
@@ -34,13 +52,19 @@ Adxl355::Adxl355(std::unique_ptr<Device> dev, const Adxl355Config& cfg) : dev_(s
   if (!(cfg_.odr_hz > 0)) throw std::runtime_error(dev_->name() + ": ODR must be > 0");
   odr_code_ = static_cast<int>(std::lround(std::log2(kOdrMaxHz / cfg_.odr_hz)));
   odr_code_ = std::clamp(odr_code_, 0, 10);
+  std::uint8_t sync = 0;
+  try {
+    sync = adxl355_sync_register(cfg_.sync, cfg_.ext_clk);
+  } catch (const std::invalid_argument& e) {
+    throw std::runtime_error(dev_->name() + ": " + e.what());
+  }
   // Configuration table, written at start and re-checked while running (PX4 style).
   table_ = {
       {Reg::kFilter, static_cast<std::uint8_t>(odr_code_)},    // no high-pass, ODR_LPF
       {Reg::kRange, static_cast<std::uint8_t>(0x80 | range)},  // I2C high speed, INT active high
       {Reg::kFifoSamples, 0x60},                               // reset value
-      {Reg::kIntMap, 0x00},
-      {Reg::kSync, 0x00},               // internal clock, DRDY output
+      {Reg::kIntMap, 0x00},             // nothing on INT1/INT2: with EXT_SYNC = 10, INT2 then carries DRDY
+      {Reg::kSync, sync},               // EXT_SYNC and EXT_CLK (backend.sync, backend.ext_clk)
       {Reg::kPowerCtl, kPowerTempOff},  // measurement mode, temperature off
   };
 }

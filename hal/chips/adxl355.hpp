@@ -6,6 +6,7 @@
 #pragma once
 
 #include "hal/chips/adxl355_registers.hpp"
+#include "hal/config.hpp"
 #include "hal/device.hpp"
 
 #include <array>
@@ -20,7 +21,18 @@ struct Adxl355Config {
   int range_g = 2;       // 2, 4 or 8
   double odr_hz = 1000;  // rounded to the nearest 4000 / 2^k
   bool fifo = false;     // read samples through FIFO_DATA instead of XDATA
+  ChipSync sync = ChipSync::kInternal;
+  bool ext_clk = false;  // EXT_CLK: the chip's clock is the signal on its INT2 pin
 };
+
+// The SYNC register value for a configuration; throws std::invalid_argument for the
+// combinations the datasheet rules out (Table 12: EXT_SYNC = 01 without EXT_CLK resets the
+// digital filters on every SYNC pulse, "not recommended").
+std::uint8_t adxl355_sync_register(ChipSync sync, bool ext_clk);
+// Whether a chip so configured drives a data-ready signal: the DRDY pin with internal
+// synchronisation; with EXT_SYNC = 10 and no EXT_CLK the DRDY pin is the SYNC input and
+// DRDY comes out on INT2 (INT_MAP[7:4] = 0); otherwise there is none (Table 12, note 3).
+bool adxl355_has_data_ready(ChipSync sync, bool ext_clk);
 
 class Adxl355 {
  public:

@@ -43,6 +43,12 @@ inline constexpr std::uint8_t kStatusReservedMask = 0xE0;
 // POWER_CTL bits.
 inline constexpr std::uint8_t kPowerStandby = 0x01;
 inline constexpr std::uint8_t kPowerTempOff = 0x02;
+// SYNC bits (datasheet, "External synchronization and interpolation", Table 12).
+inline constexpr std::uint8_t kSyncExtSyncMask = 0x03;   // EXT_SYNC[1:0]
+inline constexpr std::uint8_t kSyncInternal = 0x00;      // 00: internal synchronisation
+inline constexpr std::uint8_t kSyncExternal = 0x01;      // 01: external sync, no interpolation (needs EXT_CLK)
+inline constexpr std::uint8_t kSyncInterpolated = 0x02;  // 10: external sync, interpolation filter
+inline constexpr std::uint8_t kSyncExtClk = 0x04;        // EXT_CLK: the clock comes in on INT2
 // RANGE field values and the scale factor per LSB (datasheet Table 1: 3.9, 7.8, 15.6 ug/LSB).
 inline constexpr std::uint8_t kRange2g = 0x01;
 inline constexpr std::uint8_t kRange4g = 0x02;

@@ -20,6 +20,8 @@ std::unique_ptr<hal::Backend> make_chip_backend(const Config& cfg) {
   chip_cfg.range_g = b.range_g;
   chip_cfg.odr_hz = b.rate;
   chip_cfg.fifo = b.fifo;
+  chip_cfg.sync = b.chip_sync;
+  chip_cfg.ext_clk = b.ext_clk;
   std::vector<hal::ChipNode> nodes;
   for (const auto& n : b.chips) {
     std::unique_ptr<hal::Device> dev;
@@ -37,6 +39,14 @@ std::unique_ptr<hal::Backend> make_chip_backend(const Config& cfg) {
     for (size_t a = 0; a < 3; ++a) {
       if (n.axes[a]) node.axes[a] = {n.axes[a]->index, n.axes[a]->sign};
     }
+    // A node's own data-ready line; the common line named again says this chip drives it.
+    if (!n.drdy_chip.empty()) {
+      if (n.drdy_chip == b.drdy_chip && n.drdy_line == b.drdy_line) {
+        node.drdy_is_trigger = true;
+      } else {
+        node.drdy = std::make_unique<hal::DataReady>(n.drdy_chip, n.drdy_line);
+      }
+    }
     nodes.push_back(std::move(node));
   }
   hal::ChipBackendOptions o;
@@ -44,6 +54,9 @@ std::unique_ptr<hal::Backend> make_chip_backend(const Config& cfg) {
   o.rate_hz = b.rate;
   o.recheck_s = b.recheck;
   o.channels = cfg.sensors.size();
+  o.fifo = b.fifo;
+  // In the external modes every chip converts on the common SYNC edge (docs/hardware.md).
+  o.synchronised = b.chip_sync != hal::ChipSync::kInternal;
   // The line counts as silent after backend.timeout, but never within two sample periods
   // (a slow ODR with a short timeout is not a dead line).
   o.drdy_timeout_s = std::max(b.timeout, 2.0 / b.rate);

@@ -89,6 +89,7 @@ class Daemon {
       ro.max_files = cfg_.recording.max_files;
       ro.names = names_;
       ro.origin = backend->name() + " " + backend->source() + ", config " + cfg_.path;
+      ro.offsets = backend->measures_offsets();
       recorder_ = std::make_unique<Recorder>(std::move(ro));
       spdlog::info("recording: {} (rotate at {} bytes, keep {})", cfg_.recording.path, cfg_.recording.max_bytes,
                    cfg_.recording.max_files);
@@ -269,6 +270,8 @@ class Daemon {
     r.backend_error = pipeline_->backend_error();
     r.backend_delivered = pipeline_->delivered();
     r.backend_counters = b.counters();
+    r.nodes = b.nodes();
+    r.timing = pipeline_->timing();
     r.sensors = names_;
     r.events = events_;
     r.events_total = events_total_;

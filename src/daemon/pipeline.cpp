@@ -73,6 +73,9 @@ Pipeline::Pipeline(std::unique_ptr<hal::Backend> backend, std::unique_ptr<Engine
   notify_.reset(fd);
   current_ = engine.release();
   active_.store(current_, std::memory_order_release);
+  std::vector<int> first;  // node k's first channel, as STATUS lists the nodes
+  for (const auto& n : backend_->nodes()) first.push_back(n.channels.empty() ? -1 : n.channels.front());
+  if (!first.empty()) timing_ = std::make_unique<hal::TimingStats>(std::move(first));
 }
 
 Pipeline::~Pipeline() {
@@ -291,6 +294,9 @@ void Pipeline::backend_loop(std::stop_token stop) {
         backend_state_.store(static_cast<int>(BackendState::kRunning), std::memory_order_release);
       }
       delivered_.fetch_add(1, std::memory_order_relaxed);
+      // The per-node offsets for STATUS: O(nodes) here, off the estimation thread; the
+      // snapshot goes out once per block (a tenth of the window).
+      if (timing_ && timing_->add(s)) timing_snapshot_.store(timing_->snapshot());
       if (recorder_) recorder_->offer(s);
       if (backend_->paced()) {
         // A source on its own clock cannot wait for us: drop and count, like hardware.
@@ -356,7 +362,9 @@ void Pipeline::estimation_loop(std::stop_token stop) {
       continue;
     }
     stale = false;
-    const State st = current_->est->step(s.t, std::span<const double>(s.y.data(), static_cast<std::size_t>(s.n)));
+    const auto n = static_cast<std::size_t>(s.n);
+    const State st =
+        current_->est->step(s.t, std::span<const double>(s.y.data(), n), std::span<const double>(s.offset.data(), n));
     p.index = index;
     p.seq = s.seq;
     p.t = st.t;

@@ -25,6 +25,7 @@
 #include "daemon/shm.hpp"
 #include "daemon/spsc_queue.hpp"
 #include "hal/backend.hpp"
+#include "hal/timing/timing_stats.hpp"
 #include "io/config.hpp"
 
 #include <atomic>
@@ -94,6 +95,14 @@ class Pipeline {
   std::uint64_t delivered() const { return delivered_.load(std::memory_order_relaxed); }
   std::uint64_t dropped() const { return dropped_.load(std::memory_order_relaxed); }
   std::uint64_t heartbeat() const { return heartbeat_.load(std::memory_order_relaxed); }
+  // The per-node sample offsets over the last second (hal/timing/timing_stats.hpp): kept
+  // by the backend thread, published every tenth of a second of sample time; nodes = 0 for
+  // a backend without nodes.
+  hal::TimingSnapshot timing() const {
+    hal::TimingSnapshot t;
+    timing_snapshot_.load(t);
+    return t;
+  }
 
  private:
   void backend_loop(std::stop_token stop);
@@ -110,6 +119,8 @@ class Pipeline {
   SpscQueue<hal::Sample> queue_;
   StateShm shm_;  // the published ring, in a sealed memfd
   SeqLock<HealthSnapshot> health_;
+  std::unique_ptr<hal::TimingStats> timing_;  // backend thread only (null: a backend without nodes)
+  SeqLock<hal::TimingSnapshot> timing_snapshot_;
   Fd notify_;
   ShmWakeups shm_wakeups_;
   std::atomic<std::uint32_t> socket_wanted_{1};

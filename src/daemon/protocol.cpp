@@ -6,6 +6,7 @@
 #include "estimation/orientation.hpp"
 
 #include <algorithm>
+#include <array>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
@@ -416,6 +417,34 @@ const char* recording_state_name(RecorderStatus::State s) {
   return "stopped";
 }
 
+// "timing_window" and "timing": per node, when its readings were taken after the sample's
+// t (Sample::offset) over the last window: mean, standard deviation, spread (max - min).
+void timing_members(JsonWriter& w, const StatusReport& r, std::size_t tm) {
+  const auto n = std::min<std::size_t>(r.nodes.size(), static_cast<std::size_t>(std::max(r.timing.nodes, 0)));
+  w.number("timing_window", r.timing.window).array("timing");
+  for (std::size_t k = 0; k < n; ++k) {
+    const hal::NodeInfo& node = r.nodes[k];
+    const hal::NodeTiming& t = r.timing.node[k];
+    w.object().text("node", node.name, tm).array("channels");
+    for (const int c : node.channels) {
+      const auto i = static_cast<std::size_t>(c);
+      if (c >= 0 && i < r.sensors.size()) {
+        w.text(nullptr, r.sensors[i], tm);
+      } else {
+        w.text(nullptr, std::to_string(c));
+      }
+    }
+    w.end_array().count("samples", t.samples);
+    if (t.samples == 0) {
+      w.null("offset_mean").null("offset_std").null("offset_spread");
+    } else {
+      w.number("offset_mean", t.mean).number("offset_std", t.std).number("offset_spread", t.spread);
+    }
+    w.end_object();
+  }
+  w.end_array();
+}
+
 // tm: the bound of each echoed text; with_events: the events list (else only its count).
 void status_body(std::string& out, const StatusReport& r, std::size_t tm, bool with_events) {
   const EstimatorHealth& h = r.health.filter;
@@ -438,11 +467,13 @@ void status_body(std::string& out, const StatusReport& r, std::size_t tm, bool w
   w.object("backend_counters");
   for (const auto& [name, value] : r.backend_counters) w.count(std::string_view(name), value);
   w.end_object();
+  timing_members(w, r, tm);
 
   w.object("filter").count("resets", h.resets).count("cholesky_recoveries", h.cholesky_recoveries);
   w.count("time_faults", h.time_faults).count("gaps", h.gaps).count("invalid_samples", h.invalid_samples);
   w.count("out_of_range", h.out_of_range).count("divergences", h.divergences);
   w.count("sensor_faults", h.sensor_faults).count("sensor_recoveries", h.sensor_recoveries);
+  w.count("align_clamped", h.align_clamped);
   w.count("stale_published", r.health.stale_published).count("nonfinite_suppressed", r.health.nonfinite_suppressed);
   sensor_names(w, "faulty_sensors", r.sensors, h.faulty_mask, tm);
   sensor_names(w, "excluded_sensors", r.sensors, h.excluded_mask, tm);
@@ -553,6 +584,165 @@ std::string sensor_list(const std::vector<std::string>& names, std::uint64_t mas
     if (!out.empty()) out += ',';
     out += names[i];
   }
+  return out;
+}
+
+namespace {
+// A reader for the one shape format_status writes "timing" in: an array of flat objects
+// whose values are strings, numbers, null or arrays of strings.
+class TimingReader {
+ public:
+  explicit TimingReader(std::string_view s) : s_(s) {}
+  bool eat(char c) {
+    skip();
+    if (i_ < s_.size() && s_[i_] == c) {
+      ++i_;
+      return true;
+    }
+    return false;
+  }
+  bool peek(char c) {
+    skip();
+    return i_ < s_.size() && s_[i_] == c;
+  }
+  std::optional<std::string> str() {
+    if (!eat('"')) return std::nullopt;
+    std::string out;
+    while (i_ < s_.size() && s_[i_] != '"') {
+      char c = s_[i_++];
+      if (c == '\\' && i_ < s_.size()) {
+        const char e = s_[i_++];
+        switch (e) {
+          case 'n': c = '\n'; break;
+          case 't': c = '\t'; break;
+          case 'u':  // kept as written: only names are read here, for display
+            out += "\\u";
+            continue;
+          default: c = e;
+        }
+      }
+      out += c;
+    }
+    if (!eat('"')) return std::nullopt;
+    return out;
+  }
+  // A number or null (nullopt in *v); false when neither.
+  bool number(std::optional<double>* v) {
+    skip();
+    if (s_.substr(i_, 4) == "null") {
+      i_ += 4;
+      v->reset();
+      return true;
+    }
+    double d = 0;
+    const auto [p, ec] = std::from_chars(s_.data() + i_, s_.data() + s_.size(), d);
+    if (ec != std::errc()) return false;
+    i_ = static_cast<std::size_t>(p - s_.data());
+    *v = d;
+    return true;
+  }
+
+ private:
+  void skip() {
+    while (i_ < s_.size() && (s_[i_] == ' ' || s_[i_] == '\t' || s_[i_] == '\n' || s_[i_] == '\r')) ++i_;
+  }
+  std::string_view s_;
+  std::size_t i_ = 0;
+};
+
+std::optional<TimingRow> timing_row(TimingReader& in) {
+  if (!in.eat('{')) return std::nullopt;
+  TimingRow row;
+  if (in.eat('}')) return row;
+  do {
+    const auto key = in.str();
+    if (!key || !in.eat(':')) return std::nullopt;
+    if (*key == "node") {
+      const auto v = in.str();
+      if (!v) return std::nullopt;
+      row.node = *v;
+    } else if (*key == "channels") {
+      if (!in.eat('[')) return std::nullopt;
+      if (!in.eat(']')) {
+        do {
+          const auto v = in.str();
+          if (!v) return std::nullopt;
+          row.channels.push_back(*v);
+        } while (in.eat(','));
+        if (!in.eat(']')) return std::nullopt;
+      }
+    } else {
+      std::optional<double> v;
+      if (!in.number(&v)) return std::nullopt;
+      if (*key == "samples") row.samples = v ? static_cast<std::uint64_t>(std::max(0.0, *v)) : 0;
+      if (*key == "offset_mean") row.mean = v;
+      if (*key == "offset_std") row.std = v;
+      if (*key == "offset_spread") row.spread = v;
+    }
+  } while (in.eat(','));
+  if (!in.eat('}')) return std::nullopt;
+  return row;
+}
+}  // namespace
+
+std::optional<std::vector<TimingRow>> parse_status_timing(std::string_view status, double* window) {
+  if (window) {
+    *window = 0.0;
+    constexpr std::string_view kWindow = "\"timing_window\":";
+    if (const auto at = status.find(kWindow); at != std::string_view::npos) {
+      TimingReader w(status.substr(at + kWindow.size()));
+      std::optional<double> v;
+      if (w.number(&v) && v) *window = *v;
+    }
+  }
+  constexpr std::string_view kKey = "\"timing\":";
+  const auto at = status.find(kKey);
+  if (at == std::string_view::npos) return std::nullopt;
+  TimingReader in(status.substr(at + kKey.size()));
+  if (!in.eat('[')) return std::nullopt;
+  std::vector<TimingRow> rows;
+  if (in.eat(']')) return rows;
+  do {
+    auto row = timing_row(in);
+    if (!row) return std::nullopt;
+    rows.push_back(std::move(*row));
+  } while (in.eat(','));
+  if (!in.eat(']')) return std::nullopt;
+  return rows;
+}
+
+std::string format_timing_table(const std::vector<TimingRow>& rows, double window) {
+  std::vector<std::array<std::string, 6>> cells;
+  cells.push_back({"node", "channels", "samples", "mean [us]", "std [us]", "spread [us]"});
+  const auto us = [](const std::optional<double>& v) {
+    if (!v) return std::string("-");
+    char b[32];
+    std::snprintf(b, sizeof b, "%.1f", *v * 1e6);
+    return std::string(b);
+  };
+  for (const auto& r : rows) {
+    std::string c;
+    for (const auto& ch : r.channels) c += (c.empty() ? "" : ",") + ch;
+    cells.push_back({r.node, c, std::to_string(r.samples), us(r.mean), us(r.std), us(r.spread)});
+  }
+  std::array<std::size_t, 6> width{};
+  for (const auto& row : cells) {
+    for (std::size_t i = 0; i < row.size(); ++i) width[i] = std::max(width[i], row[i].size());
+  }
+  std::string out;
+  for (const auto& row : cells) {
+    for (std::size_t i = 0; i < row.size(); ++i) {
+      const std::string pad(width[i] - row[i].size(), ' ');
+      if (i > 0) out += "  ";
+      out += i < 2 ? row[i] + pad : pad + row[i];  // text left, numbers right
+    }
+    while (!out.empty() && out.back() == ' ') out.pop_back();
+    out += '\n';
+  }
+  char line[160];
+  std::snprintf(line, sizeof line,
+                "(when each node's readings were taken after the sample's t, over the last %.1f s)\n", window);
+  out += line;
   return out;
 }
 

@@ -9,7 +9,9 @@
 
 #include "daemon/published.hpp"
 #include "daemon/recorder.hpp"
+#include "hal/backend.hpp"
 #include "hal/config.hpp"
+#include "hal/timing/timing_stats.hpp"
 
 #include <climits>
 #include <cstddef>
@@ -24,7 +26,7 @@
 namespace gfimu::daemon {
 
 inline constexpr int kProtoMajor = 1;
-inline constexpr int kProtoMinor = 2;  // 1.1: STATE "smoothed", CONFIG "smoothing"; 1.2: SHM
+inline constexpr int kProtoMinor = 3;  // 1.1: STATE "smoothed", CONFIG "smoothing"; 1.2: SHM; 1.3: STATUS "timing"
 // A request line longer than this (excluding the newline) is refused and the client
 // disconnected.
 inline constexpr std::size_t kMaxRequestBytes = 4096;
@@ -99,6 +101,8 @@ struct StatusReport {
   std::string backend_error;     // after a failure
   std::uint64_t backend_delivered = 0;
   std::vector<std::pair<std::string, std::uint64_t>> backend_counters;  // hal::Backend::counters()
+  std::vector<hal::NodeInfo> nodes;                                     // hal::Backend::nodes(), for "timing"
+  hal::TimingSnapshot timing;                                           // Pipeline::timing(), node k = nodes[k]
   std::vector<std::string> sensors;  // names in model order, for the faulty and excluded lists
   std::deque<StatusEvent> events;    // the recent ones, oldest first
   std::uint64_t events_total = 0;
@@ -120,6 +124,19 @@ inline constexpr std::size_t kMaxNotApplied = 64;
 // kMaxEchoBytes; should the whole still be too long, it goes again without the events
 // and with texts cut shorter, and as a last resort as its counters alone.
 void format_status(std::string& out, const StatusReport& r);
+
+// STATUS "timing" read back, for gfimuctl timing: one row per node.
+struct TimingRow {
+  std::string node;
+  std::vector<std::string> channels;
+  std::uint64_t samples = 0;
+  std::optional<double> mean, std, spread;  // s; none while the node has no samples
+};
+// The "timing" array of a STATUS line, and its window (s); nullopt when the line has none
+// or it is not in the shape format_status writes.
+std::optional<std::vector<TimingRow>> parse_status_timing(std::string_view status, double* window = nullptr);
+// A table of the rows for a terminal, offsets in microseconds.
+std::string format_timing_table(const std::vector<TimingRow>& rows, double window);
 
 // The names of the set bits of mask, comma-separated ("S1,S7").
 std::string sensor_list(const std::vector<std::string>& names, std::uint64_t mask);

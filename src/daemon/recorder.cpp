@@ -1,5 +1,6 @@
 #include "daemon/recorder.hpp"
 
+#include "estimation/aligner.hpp"
 #include "io/log_csv.hpp"
 
 #include <fcntl.h>
@@ -30,6 +31,11 @@ Recorder::Recorder(RecorderOptions opt) : opt_(std::move(opt)), queue_(opt_.queu
   for (const auto& n : opt_.names) {
     header_.push_back(',');
     header_ += n;
+  }
+  for (std::size_t i = 0; opt_.offsets && i < opt_.names.size(); ++i) {
+    header_.push_back(',');
+    header_ += kDelayPrefix;
+    header_ += opt_.names[i];
   }
   header_.push_back('\n');
   header_lines_ = static_cast<std::uint64_t>(std::count(header_.begin(), header_.end(), '\n'));
@@ -209,6 +215,10 @@ void Recorder::run(std::stop_token stop) {
     for (int i = 0; i < s.n; ++i) {
       line.push_back(',');
       append_number(line, s.y[static_cast<std::size_t>(i)]);
+    }
+    for (int i = 0; opt_.offsets && i < s.n; ++i) {
+      line.push_back(',');
+      append_number(line, usable_offset(s.offset[static_cast<std::size_t>(i)]));
     }
     line.push_back('\n');
     if (file_bytes_ + buf_.size() + line.size() > opt_.max_bytes) {

@@ -1,6 +1,9 @@
 // Raw recording: every incoming sample written to a log CSV in the core format
 // (io/log_csv.hpp), with size-based rotation (PATH, PATH.1 ... PATH.max_files), on its
-// own thread so no file write ever sits in the estimation path.
+// own thread so no file write ever sits in the estimation path. When the backend measures
+// offsets (hal::Backend::measures_offsets), every file has delay_<sensor> columns with
+// them, as the estimator uses them (estimation/aligner.hpp), so that a replay of the
+// recording gives the daemon's states.
 // Threading: offer() from the backend thread only; status() from any thread.
 // Errors: the constructor throws std::runtime_error if the first file cannot be opened or
 // PATH is a symbolic link (a start-up error; PATH is opened with O_NOFOLLOW at every
@@ -32,6 +35,7 @@ struct RecorderOptions {
   int max_files = 8;
   std::vector<std::string> names;  // sensor column names
   std::string origin;              // written into the provenance comment
+  bool offsets = false;            // delay_<sensor> columns with each sample's offsets
   std::size_t queue_capacity = 8192;
   std::chrono::milliseconds retry{1000};  // while the disk is full, one row is tried this often
 };

@@ -42,6 +42,8 @@ void backend(Diff& d, const hal::BackendConfig& a, const hal::BackendConfig& b) 
   d.cmp("backend.rate", a.rate, b.rate);
   d.cmp("backend.range_g", a.range_g, b.range_g);
   d.cmp("backend.fifo", a.fifo, b.fifo);
+  d.cmp("backend.sync", a.chip_sync, b.chip_sync);
+  d.cmp("backend.ext_clk", a.ext_clk, b.ext_clk);
   d.cmp("backend.recheck", a.recheck, b.recheck);
   d.cmp("backend.data_ready.chip", a.drdy_chip, b.drdy_chip);
   d.cmp("backend.data_ready.line", a.drdy_line, b.drdy_line);
@@ -63,6 +65,8 @@ void backend(Diff& d, const hal::BackendConfig& a, const hal::BackendConfig& b) 
     const hal::ChipNodeConfig &x = a.chips[i], &y = b.chips[i];
     d.cmp(key + ".device", x.device, y.device);
     d.cmp(key + ".address", x.address, y.address);
+    d.cmp(key + ".drdy.chip", x.drdy_chip, y.drdy_chip);
+    d.cmp(key + ".drdy.line", x.drdy_line, y.drdy_line);
     for (std::size_t k = 0; k < 3; ++k) d.target(key + ".axes." + kAxis[k], x.axes[k], y.axes[k]);
   }
   for (std::size_t i = 0; i < a.can_nodes.size(); ++i) {

@@ -120,10 +120,13 @@ hal::NextResult ReplayBackend::next(hal::Sample& out, std::stop_token stop) {
     const double v = row_->y[i];
     if (!std::isfinite(v)) out.status |= hal::kSampleBadValue;
     out.y[i] = v;
+    out.offset[i] = row_->offset[i];  // the log's delay_ column (0 without one)
   }
   out.rx_ns = mono_ns();
   return hal::NextResult::kSample;
 }
+
+bool ReplayBackend::measures_offsets() const { return reader_->has_delays(); }
 
 std::vector<std::pair<std::string, std::uint64_t>> ReplayBackend::counters() const {
   return {{"skipped_gaps", skipped_gaps_.load()}, {"backward_steps", backward_steps_.load()}};

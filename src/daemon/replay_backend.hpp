@@ -1,6 +1,8 @@
 // Replay backend: a log CSV (the core format, io/log_csv.hpp) delivered as if it came
-// from a sensor, paced by the log's own timestamps. It lives with the daemon, not in
-// hal/, because it reads io's log format and hal depends on nothing above it.
+// from a sensor, paced by the log's own timestamps. The log's delay_<sensor> columns, the
+// offsets a backend measured when it was recorded, become Sample::offset (0 without). It
+// lives with the daemon, not in hal/, because it reads io's log format and hal depends on
+// nothing above it.
 //   speed 1: real time; speed k: k times faster; speed 0: as fast as the consumer takes.
 //   loop: at the end of the file start again; t keeps increasing (each pass adds the
 //   file's duration plus one median sample period) so the estimator sees no time fault.
@@ -49,6 +51,7 @@ class ReplayBackend final : public hal::Backend {
   bool paced() const override { return opt_.speed > 0.0; }
   hal::NextResult next(hal::Sample& out, std::stop_token stop) override;
   std::vector<std::pair<std::string, std::uint64_t>> counters() const override;
+  bool measures_offsets() const override;
 
  private:
   bool read_row();

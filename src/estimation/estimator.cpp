@@ -1,9 +1,11 @@
 #include "estimation/estimator.hpp"
 
+#include "estimation/aligner.hpp"
 #include "estimation/orientation.hpp"
 
 #include <array>
 #include <cmath>
+#include <vector>
 
 namespace gfimu {
 
@@ -43,7 +45,13 @@ class UkfEstimator final : public Estimator {
  public:
   using Filter = Ukf<N, D>;
   UkfEstimator(const Model& model, const FilterConfig& cfg, const HealthConfig& hc)
-      : ukf_(model, cfg), alt_(model, cfg), annotator_(cfg), cfg_(cfg), sensors_(model.size(), hc), nis_(hc) {
+      : ukf_(model, cfg),
+        alt_(model, cfg),
+        annotator_(cfg),
+        cfg_(cfg),
+        sensors_(model.size(), hc),
+        nis_(hc),
+        aligner_(delays(model), cfg.max_gap, hc.max_abs) {
     y_ = Filter::YVec::Zero(model.size());
     n_ = model.size();
     if (n_ > kZDim) {
@@ -55,7 +63,15 @@ class UkfEstimator final : public Estimator {
     }
   }
 
-  State step(double t, std::span<const double> y) override {
+  using Estimator::step;
+  State step(double t, std::span<const double> y, std::span<const double> offset) override {
+    if (cfg_.align && y.size() == static_cast<size_t>(n_)) {
+      // Every value at one instant (aligner.hpp); from here on t is that instant.
+      const std::span<double> out(aligned_.data(), y.size());
+      if (aligner_.align(t, y, offset, out) > 0) ++health_.align_clamped;
+      y = out;
+      t += aligner_.reference_delay();
+    }
     State s;
     s.t = t;
     s.seq = health_.samples++;
@@ -267,6 +283,12 @@ class UkfEstimator final : public Estimator {
     for (int a = 0; a < excluded_k_; ++a) y_(excluded_[static_cast<std::size_t>(a)]) -= d(a);
   }
 
+  static std::vector<double> delays(const Model& model) {
+    std::vector<double> d;
+    for (const Sensor& sensor : model.sensors()) d.push_back(sensor.delay);
+    return d;
+  }
+
   static constexpr int kMaxExcluded = 8;
   using ExMat = Eigen::Matrix<double, kMaxExcluded, kMaxExcluded>;
   using ExVec = Eigen::Matrix<double, kMaxExcluded, 1>;
@@ -300,6 +322,8 @@ class UkfEstimator final : public Estimator {
   bool started_ = false;
   double t_last_ = 0.0;
   double t_init_ = 0.0;
+  Aligner aligner_;
+  std::array<double, kMaxSensors> aligned_{};
 };
 
 }  // namespace

@@ -1,7 +1,7 @@
 // The estimator seen by the daemon and the offline tools: timestamps in, State out.
 // It wraps Ukf<12> or Ukf<Dynamic> (chosen by N) with 9 states or, under
-// filter.linear_accel, 12, handles dt from each sample's own
-// timestamp, (re)initialisation from eq. 3 and the per-sample flags.
+// filter.linear_accel, 12, aligns the sensors' sample instants (aligner.hpp), handles dt
+// from each sample's own timestamp, (re)initialisation from eq. 3 and the per-sample flags.
 //
 // Threading: one instance belongs to one thread. Errors: make_estimator() throws
 // ModelError; step() never throws, never allocates and never returns a non-finite State.
@@ -56,8 +56,12 @@ Vec3 sign_confidence(const XVec& x, const XVec& sd, double std_scale);
 class Estimator {
  public:
   virtual ~Estimator() = default;
-  // One sample: y has one entry per sensor, in Model order.
-  virtual State step(double t, std::span<const double> y) = 0;
+  // One sample: y has one entry per sensor, in Model order; offset, one per sensor or
+  // none (all 0), says when each value was taken, in s after t (hal::Sample::offset).
+  // Under filter.align the values are interpolated to one instant first (aligner.hpp), and
+  // State::t is that instant: t + min(0, the smallest Sensor::delay).
+  virtual State step(double t, std::span<const double> y, std::span<const double> offset) = 0;
+  State step(double t, std::span<const double> y) { return step(t, y, {}); }
   virtual const EstimatorHealth& health() const = 0;
   virtual int size() const = 0;
   // The smoother's input (smoother.hpp): while recording is on (off by default), each

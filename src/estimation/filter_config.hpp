@@ -73,6 +73,10 @@ struct FilterConfig {
   double sign_std_scale = 1.4;
   // Below this |w| (rad/s; 17 deg/s) a state carries the LOW_RATE observability flag.
   double observability_rate = 0.3;
+  // Per-sensor sample instants (aligner.hpp, docs/filter.md "Sample instants"): each
+  // sensor's values interpolated to one instant from its Sensor::delay and the offsets the
+  // backend measured. Off: every value is taken as read at the sample's t.
+  bool align = true;
   // Timestamps: a gap longer than this re-initialises the filter from eq. 3 (s).
   double max_gap = 0.5;
   // States younger than this after an (re)initialisation carry the INITIALISING flag (s).

@@ -46,6 +46,9 @@ struct EstimatorHealth {
   std::uint64_t divergences = 0;      // re-initialisations by the NIS test
   std::uint64_t sensor_faults = 0;    // sensors found stuck or clipping (events)
   std::uint64_t sensor_recoveries = 0;
+  // samples in which a sensor's value could not be interpolated to the sample's instant
+  // (filter.align: too little history) and took its nearest value
+  std::uint64_t align_clamped = 0;
   std::uint64_t faulty_mask = 0;    // bit i: sensor i is faulty now
   std::uint64_t excluded_mask = 0;  // bit i: sensor i is excluded from the update now
   // The counters of a later estimator added (the daemon's stay cumulative across
@@ -61,6 +64,7 @@ struct EstimatorHealth {
     divergences += later.divergences;
     sensor_faults += later.sensor_faults;
     sensor_recoveries += later.sensor_recoveries;
+    align_clamped += later.align_clamped;
     faulty_mask = later.faulty_mask;
     excluded_mask = later.excluded_mask;
     return *this;

@@ -1,5 +1,7 @@
 #include "io/config.hpp"
 
+#include "estimation/aligner.hpp"
+
 #include <yaml-cpp/yaml.h>
 
 #include <algorithm>
@@ -131,7 +133,7 @@ void parse_sensors(const Ctx& c, const YAML::Node& n, Config& cfg) {
   for (size_t i = 0; i < n.size(); ++i) {
     const auto& s = n[i];
     const std::string where = "sensors[" + std::to_string(i) + "]";
-    c.check_keys(s, where, {"name", "position", "axis", "noise_std"});
+    c.check_keys(s, where, {"name", "position", "axis", "noise_std", "delay"});
     for (const char* k : {"name", "position", "axis", "noise_std"}) {
       if (!s[k]) c.fail(s, where + "." + k, "missing");
     }
@@ -151,6 +153,14 @@ void parse_sensors(const Ctx& c, const YAML::Node& n, Config& cfg) {
       std::ostringstream range;
       range << "must be " << kMinNoiseStd << ".." << kMaxNoiseStd << " m/s^2";
       c.fail(s["noise_std"], where + ".noise_std", range.str());
+    }
+    if (s["delay"]) {
+      sensor.delay = c.num(s["delay"], where + ".delay");
+      if (!(std::fabs(sensor.delay) <= kMaxDelay)) {
+        std::ostringstream range;
+        range << "must be within +/-" << kMaxDelay << " s (the instant of its readings after the sample's t)";
+        c.fail(s["delay"], where + ".delay", range.str());
+      }
     }
     cfg.sensors.push_back(sensor);
   }
@@ -203,7 +213,7 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
   c.check_keys(n, "filter",
                {"model", "alpha", "beta", "kappa", "process_noise", "initial_std", "max_gap", "settle_time",
                 "rotating_a", "linear_accel", "integration", "keep_sign", "adaptive", "observability_rate",
-                "sign_std_scale"});
+                "sign_std_scale", "align"});
   if (n["observability_rate"])
     f.observability_rate = c.non_negative(n["observability_rate"], "filter.observability_rate");
   if (n["model"]) {
@@ -216,6 +226,7 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
       c.fail(n["model"], "filter.model", "must be paper (eq. 4 as published) or gfimu (the default)");
     }
   }
+  if (n["align"]) f.align = c.boolean(n["align"], "filter.align");
   if (n["sign_std_scale"]) f.sign_std_scale = c.positive(n["sign_std_scale"], "filter.sign_std_scale");
   if (n["rotating_a"]) f.rotating_a = c.boolean(n["rotating_a"], "filter.rotating_a");
   if (n["linear_accel"]) {
@@ -334,6 +345,57 @@ void check_coverage(const Ctx& c, const YAML::Node& n, const Config& cfg,
   }
 }
 
+// backend.sync and backend.ext_clk: the ADXL355 SYNC register (datasheet, "External
+// synchronization and interpolation", Table 12).
+void parse_chip_sync(const Ctx& c, const YAML::Node& n, hal::BackendConfig& b) {
+  if (n["ext_clk"]) b.ext_clk = c.boolean(n["ext_clk"], "backend.ext_clk");
+  if (!n["sync"]) return;
+  const std::string m = c.str(n["sync"], "backend.sync");
+  if (m == "internal") {
+    b.chip_sync = hal::ChipSync::kInternal;
+  } else if (m == "external") {
+    b.chip_sync = hal::ChipSync::kExternal;
+  } else if (m == "external_interpolated") {
+    b.chip_sync = hal::ChipSync::kExternalInterpolated;
+  } else {
+    c.fail(n["sync"], "backend.sync", "'" + m + "' is not a mode (internal, external, external_interpolated)");
+  }
+  if (b.chip_sync == hal::ChipSync::kExternal) {
+    if (!b.ext_clk) {
+      c.fail(n["sync"], "backend.sync",
+             "external (EXT_SYNC = 01) needs ext_clk: true: without the external clock the ADXL355 resets its digital "
+             "filters on every SYNC pulse (datasheet, Table 12); use external_interpolated without a clock");
+    }
+    // The clock on INT2 runs the decimation at exactly 256 x ODR: the rate must be an ODR.
+    const double k = std::log2(4000.0 / b.rate);
+    if (std::abs(k - std::round(k)) > 1e-9 || k < 0 || k > 10) {
+      c.fail(n["rate"] ? n["rate"] : n["sync"], "backend.rate",
+             "with sync: external the rate must be an ADXL355 ODR, 4000 / 2^k Hz (k = 0..10), the external clock "
+             "256 x that");
+    }
+  }
+}
+
+// backend.nodes[i].drdy: the chip's own data-ready line.
+void parse_node_drdy(const Ctx& c, const YAML::Node& d, const std::string& key, const hal::BackendConfig& b,
+                     hal::ChipNodeConfig& chip) {
+  c.check_keys(d, key + ".drdy", {"chip", "line"});
+  if (!d["chip"] || !d["line"]) c.fail(d, key + ".drdy", "needs chip and line");
+  chip.drdy_chip = c.path(d["chip"], key + ".drdy.chip");
+  chip.drdy_line = c.integer_as<unsigned>(d["line"], key + ".drdy.line", 0, 1023);
+  // Table 12, note 3: with EXT_CLK and external synchronisation, DRDY is the SYNC input and
+  // INT2 the clock input; the chip has no data-ready output.
+  if (b.chip_sync != hal::ChipSync::kInternal && b.ext_clk) {
+    c.fail(d, key + ".drdy",
+           "the ADXL355 has no data-ready output with external synchronisation and ext_clk: true (datasheet, "
+           "Table 12: its DRDY pin is the SYNC input and INT2 the clock input)");
+  }
+  for (const auto& other : b.chips) {
+    if (other.drdy_chip == chip.drdy_chip && other.drdy_line == chip.drdy_line)
+      c.fail(d, key + ".drdy", "the same line as an earlier node's drdy: each chip has its own");
+  }
+}
+
 void parse_backend(const Ctx& c, const YAML::Node& n, Config& cfg) {
   hal::BackendConfig& b = cfg.backend;
   if (!n.IsMap()) c.fail(n, "backend", "must be a mapping");
@@ -343,7 +405,8 @@ void parse_backend(const Ctx& c, const YAML::Node& n, Config& cfg) {
     c.fail(n["type"], "backend.type", "'" + b.type + "' is not a backend (replay, spi, i2c, can, candump)");
   std::set<std::string> keys{"type", "timeout"};
   if (b.type == "replay" || b.type == "candump") keys.insert({"file", "speed", "loop"});
-  if (b.type == "spi" || b.type == "i2c") keys.insert({"rate", "range_g", "fifo", "recheck", "data_ready", "nodes"});
+  if (b.type == "spi" || b.type == "i2c")
+    keys.insert({"rate", "range_g", "fifo", "sync", "ext_clk", "recheck", "data_ready", "nodes"});
   if (b.type == "spi") keys.insert("spi");
   if (b.type == "can" || b.type == "candump") keys.insert({"nodes", "epoch_timeout"});
   if (b.type == "can") keys.insert({"interface", "rate", "sync"});
@@ -365,6 +428,7 @@ void parse_backend(const Ctx& c, const YAML::Node& n, Config& cfg) {
     }
     if (b.rate > 4000) c.fail(n["rate"], "backend.rate", "the ADXL355 runs at most at 4000 Hz");
     if (n["fifo"]) b.fifo = c.boolean(n["fifo"], "backend.fifo");
+    parse_chip_sync(c, n, b);
     if (n["recheck"]) b.recheck = c.positive(n["recheck"], "backend.recheck");
     if (const auto& d = n["data_ready"]) {
       c.check_keys(d, "backend.data_ready", {"chip", "line"});
@@ -385,8 +449,8 @@ void parse_backend(const Ctx& c, const YAML::Node& n, Config& cfg) {
       const auto& nd = nodes[i];
       const std::string key = "backend.nodes[" + std::to_string(i) + "]";
       c.check_keys(nd, key,
-                   b.type == "i2c" ? std::set<std::string>{"device", "address", "axes"}
-                                   : std::set<std::string>{"device", "axes"});
+                   b.type == "i2c" ? std::set<std::string>{"device", "address", "axes", "drdy"}
+                                   : std::set<std::string>{"device", "axes", "drdy"});
       hal::ChipNodeConfig chip;
       if (!nd["device"]) c.fail(nd, key + ".device", "missing");
       chip.device = c.path(nd["device"], key + ".device");
@@ -399,6 +463,7 @@ void parse_backend(const Ctx& c, const YAML::Node& n, Config& cfg) {
         if (ax[names[a]])
           chip.axes[static_cast<size_t>(a)] = parse_target(c, ax[names[a]], key + ".axes." + names[a], cfg);
       }
+      if (const auto& d = nd["drdy"]) parse_node_drdy(c, d, key, b, chip);
       b.chips.push_back(std::move(chip));
     }
     for (const auto& chip : b.chips) {

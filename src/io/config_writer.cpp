@@ -26,6 +26,10 @@ std::string sensors_yaml(const std::vector<Sensor>& sensors) {
     vec(out, s.axis.data(), 3);
     out += "\n    noise_std: ";
     append_number(out, s.noise_std);
+    if (s.delay != 0.0) {  // the default (0) is left out
+      out += "\n    delay: ";
+      append_number(out, s.delay);
+    }
     out += '\n';
   }
   return out;

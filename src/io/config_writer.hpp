@@ -10,7 +10,7 @@
 
 namespace gfimu {
 
-// "sensors:" block for the given sensors.
+// "sensors:" block for the given sensors (delay only where it is not 0).
 std::string sensors_yaml(const std::vector<Sensor>& sensors);
 // "calibration:" block with A (one flow list of 12 per sensor) and offset.
 std::string calibration_yaml(const Eigen::MatrixXd& A, const Eigen::VectorXd& offset);

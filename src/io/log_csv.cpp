@@ -1,5 +1,6 @@
 #include "io/log_csv.hpp"
 
+#include "estimation/aligner.hpp"
 #include "estimation/orientation.hpp"
 
 #include <fcntl.h>
@@ -25,6 +26,7 @@ namespace {
 constexpr int kIgnore = -1;
 constexpr int kTime = -2;
 constexpr int kRefBase = 1000;
+constexpr int kDelayBase = 2000;
 constexpr size_t kBlock = 1 << 20;
 
 // Exact powers of ten (10^22 is the largest that a double holds exactly).
@@ -161,7 +163,7 @@ LogReader::LogReader(std::string path, const std::vector<std::string>& names, bo
     pos = c + 1;
   }
   target_.assign(header_.size(), kIgnore);
-  std::vector<bool> found(names.size(), false);
+  std::vector<bool> found(names.size(), false), delay_found(names.size(), false);
   std::array<bool, 9> ref_found{};
   bool t_found = false;
   for (size_t i = 0; i < header_.size(); ++i) {
@@ -179,6 +181,14 @@ LogReader::LogReader(std::string path, const std::vector<std::string>& names, bo
         }
         found[k] = true;
         target_[i] = static_cast<int>(k);
+      } else if (target_[i] == kIgnore && h.size() == kDelayPrefix.size() + names[k].size() &&
+                 h.starts_with(kDelayPrefix) && h.ends_with(names[k])) {
+        if (delay_found[k]) {
+          throw LogError(path_ + ":" + std::to_string(line_) + ": column '" + quoted(h) + "' appears twice");
+        }
+        delay_found[k] = true;
+        has_delays_ = true;
+        target_[i] = kDelayBase + static_cast<int>(k);
       }
     }
     for (size_t k = 0; k < kRefColumns.size(); ++k) {
@@ -270,6 +280,7 @@ bool LogReader::next(LogRow& row) {
   }
   row.line = line_;
   row.y.resize(n_sensors_);
+  row.offset.assign(n_sensors_, 0.0);  // a sensor without a delay_ column: 0
   const char* p = line.data();
   const char* const end = p + line.size();
   size_t col = 0;
@@ -298,6 +309,14 @@ bool LogReader::next(LogRow& row) {
     }
     if (tgt == kTime) {
       row.t = v;
+    } else if (tgt >= kDelayBase) {
+      // A measured offset: what hal::Sample::offset may hold (estimation/aligner.hpp).
+      if (!(std::fabs(v) <= kMaxDelay)) {
+        char text[64];
+        const auto r = std::to_chars(text, text + sizeof text, v);
+        fail_column(col, std::string(text, r.ptr) + " s is beyond +/-0.01 s (the instant of the reading after t)");
+      }
+      row.offset[static_cast<size_t>(tgt - kDelayBase)] = v;
     } else if (tgt >= kRefBase) {
       row.ref[static_cast<size_t>(tgt - kRefBase)] = v;
     } else if (tgt != kIgnore) {
@@ -341,12 +360,15 @@ LogData read_log(const std::string& path, const std::vector<std::string>& names,
 }
 
 LogWriter::LogWriter(const std::string& path, const std::vector<std::string>& names, bool with_ref,
-                     const std::vector<std::string>& comments, int precision)
-    : file_(path), n_(names.size()), with_ref_(with_ref), precision_(precision) {
+                     const std::vector<std::string>& comments, int precision, bool with_delays)
+    : file_(path), n_(names.size()), with_ref_(with_ref), with_delays_(with_delays), precision_(precision) {
   std::string h;
   for (const auto& c : comments) h += "# " + c + "\n";
   h += "t";
   for (const auto& n : names) h += "," + n;
+  if (with_delays) {
+    for (const auto& n : names) h += "," + std::string(kDelayPrefix) + n;
+  }
   if (with_ref) {
     for (const char* r : kRefColumns) h += std::string(",") + r;
   }
@@ -354,12 +376,18 @@ LogWriter::LogWriter(const std::string& path, const std::vector<std::string>& na
   file_.write(h);
 }
 
-void LogWriter::row(double t, const double* y, const double* ref) {
+void LogWriter::row(double t, const double* y, const double* ref, const double* delays) {
   line_.clear();
   append_number(line_, t, precision_ > 0 ? precision_ + 3 : 0);  // keep sub-microsecond times
   for (size_t i = 0; i < n_; ++i) {
     line_ += ',';
     append_number(line_, y[i], precision_);
+  }
+  if (with_delays_) {
+    for (size_t i = 0; i < n_; ++i) {
+      line_ += ',';
+      append_number(line_, delays ? delays[i] : 0.0);
+    }
   }
   if (with_ref_) {
     for (size_t i = 0; i < 9; ++i) {

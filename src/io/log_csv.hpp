@@ -1,7 +1,10 @@
 // Log CSV format (the contract of every tool that reads a log):
-//   '#' comment lines, then a header "t,<sensor names>[,ref_ax..ref_dwz][,anything]",
-//   then one row per sample. Columns are matched by name, in any order; extra columns
-//   are ignored. SI units: s, m/s^2, rad/s, rad/s^2.
+//   '#' comment lines, then a header
+//   "t,<sensor names>[,delay_<sensor name>...][,ref_ax..ref_dwz][,anything]", then one row
+//   per sample. Columns are matched by name, in any order; extra columns are ignored. The
+//   optional delay_<sensor> columns hold the instant each value was taken, in s after the
+//   row's t, as the backend measured it (hal::Sample::offset; |v| <= 0.01 s, a missing
+//   column reads as 0). SI units: s, m/s^2, rad/s, rad/s^2.
 // Errors: LogError, whose message is "FILE:LINE: column 'NAME': reason" (LINE is the
 // file's own 1-based line number, comments and header counted).
 // Threading: one reader per thread.
@@ -29,12 +32,16 @@ class LogError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// The prefix of a sensor's measured-offset column: delay_<sensor name>.
+inline constexpr std::string_view kDelayPrefix = "delay_";
+
 inline const std::array<const char*, 9> kRefColumns = {"ref_ax", "ref_ay",  "ref_az",  "ref_wx", "ref_wy",
                                                        "ref_wz", "ref_dwx", "ref_dwy", "ref_dwz"};
 
 struct LogRow {
   double t = 0.0;
   std::vector<double> y;        // one per requested sensor, in the requested order
+  std::vector<double> offset;   // the same: its delay_ column, 0 without one (s)
   std::array<double, 9> ref{};  // [a, w, dw] reference, if the log has it
   std::uint64_t line = 0;
 };
@@ -52,6 +59,8 @@ class LogReader {
   // Start again after the header (for looping replay).
   void rewind();
   bool has_ref() const { return has_ref_; }
+  // Whether the header has a delay_ column for one of the requested sensors.
+  bool has_delays() const { return has_delays_; }
   const std::string& path() const { return path_; }
 
  private:
@@ -74,10 +83,12 @@ class LogReader {
   std::uint64_t header_line_ = 0;
   off_t data_offset_ = 0;
   std::vector<std::string> header_;
-  // For each header column: -1 ignore, -2 t, 0..N-1 sensor, 1000+k reference k.
+  // For each header column: -1 ignore, -2 t, 0..N-1 sensor, 1000+k reference k, 2000+k
+  // the delay of sensor k.
   std::vector<int> target_;
   size_t n_sensors_ = 0;
   bool has_ref_ = false;
+  bool has_delays_ = false;
 };
 
 struct LogData {
@@ -90,16 +101,18 @@ LogData read_log(const std::string& path, const std::vector<std::string>& names,
 // Writes a log CSV (the format above) atomically.
 class LogWriter {
  public:
-  // precision: significant digits per value (0: shortest exact round trip).
+  // precision: significant digits per value (0: shortest exact round trip). with_delays:
+  // a delay_ column per sensor after the sensors' (always written exactly).
   LogWriter(const std::string& path, const std::vector<std::string>& names, bool with_ref,
-            const std::vector<std::string>& comments = {}, int precision = 0);
-  void row(double t, const double* y, const double* ref = nullptr);
+            const std::vector<std::string>& comments = {}, int precision = 0, bool with_delays = false);
+  void row(double t, const double* y, const double* ref = nullptr, const double* delays = nullptr);
   void commit() { file_.commit(); }
 
  private:
   AtomicFile file_;
   size_t n_;
   bool with_ref_;
+  bool with_delays_;
   int precision_;
   std::string line_;
 };

@@ -36,12 +36,15 @@ class ModelError : public std::runtime_error {
 };
 
 // One single-axis accelerometer (eq. 1): position r (m) in the body frame, sensitive
-// axis s (unit vector), white noise std (m/s^2).
+// axis s (unit vector), white noise std (m/s^2), and the delay (s) of its readings: a
+// value of a sample at t was taken at t + delay, plus the offset the backend measured
+// (estimation/aligner.hpp). Not part of eq. 1: A does not depend on it.
 struct Sensor {
   std::string name;
   Vec3 position = Vec3::Zero();
   Vec3 axis = Vec3::UnitX();
   double noise_std = 0.0;
+  double delay = 0.0;
 };
 
 // The 12 coefficients of one row of A for a sensor at r with axis s (eq. 1 expanded):

@@ -34,7 +34,7 @@ double thread_cpu_s() {
 
 struct Batch {
   size_t rows = 0;
-  std::vector<double> t, y, ref;
+  std::vector<double> t, y, offset, ref;  // offset: the log's delay_ columns, if it has them
   std::vector<State> out;
 };
 
@@ -81,6 +81,7 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
   const double warmup = opt.warmup;
   ReplayStats st;
   st.has_ref = reader.has_ref();
+  const bool delays = reader.has_delays();
   std::array<double, 9> sq{};
   // Smoothing: the worker keeps every State (and reference row) and feeds the smoother;
   // the rows are written once the whole log has been filtered.
@@ -96,6 +97,7 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
   for (auto& b : pl.slots) {
     b.t.resize(kBatchRows);
     b.y.resize(kBatchRows * N);
+    b.offset.resize(delays ? kBatchRows * N : 0);
     b.ref.resize(st.has_ref ? kBatchRows * 9 : 0);
     b.out.resize(kBatchRows);
   }
@@ -116,7 +118,11 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
       Batch& b = pl.slots[k % kSlots];
       for (size_t i = 0; i < b.rows; ++i) {
         const double t = b.t[i];
-        b.out[i] = est->step(t, std::span<const double>(&b.y[i * N], N));
+        // The measured offsets as the daemon passes hal::Sample::offset, so that a recording
+        // gives the daemon's states.
+        const std::span<const double> offset =
+            delays ? std::span<const double>(&b.offset[i * N], N) : std::span<const double>();
+        b.out[i] = est->step(t, std::span<const double>(&b.y[i * N], N), offset);
         if (std::isnan(t0)) t0 = t;
         if (st.has_ref && t >= t0 + warmup) {
           for (size_t j = 0; j < 9; ++j) {
@@ -158,6 +164,9 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
         while (b.rows < kBatchRows && reader.next(row)) {
           b.t[b.rows] = row.t;
           std::copy(row.y.begin(), row.y.end(), b.y.begin() + static_cast<std::ptrdiff_t>(b.rows * N));
+          if (delays) {
+            std::copy(row.offset.begin(), row.offset.end(), b.offset.begin() + static_cast<std::ptrdiff_t>(b.rows * N));
+          }
           if (st.has_ref)
             std::copy(row.ref.begin(), row.ref.end(), b.ref.begin() + static_cast<std::ptrdiff_t>(b.rows * 9));
           ++b.rows;

@@ -170,8 +170,8 @@ std::vector<std::string> motion_names() {
   return {"zrot", "calibration", "table", "hand", "hand-busy", "hand-translate", "static"};
 }
 
-Trajectory make_motion(const std::string& motion, double seconds, double rate, std::uint64_t seed,
-                       double linear_scale) {
+Trajectory make_motion(const std::string& motion, double seconds, double rate, std::uint64_t seed, double linear_scale,
+                       double shift) {
   if (!(seconds > 0) || !(rate > 0)) throw std::invalid_argument("seconds and rate must be > 0");
   std::mt19937_64 rng(seed);
   const auto profile = make_rate(motion, seconds, linear_scale, rng);
@@ -186,21 +186,29 @@ Trajectory make_motion(const std::string& motion, double seconds, double rate, s
   // specific force of a body at rest on the table is R^T [0 0 g] (gravity rotates with it).
   Eigen::Quaterniond q = Eigen::Quaterniond::Identity();
   const double dt = 1.0 / rate;
-  constexpr int kSub = 8;
+  static constexpr int kSub = 8;
+  // q turned by the rotation of [t, t + h] (h may be negative), kSub midpoint steps.
+  const auto turn = [&profile](Eigen::Quaterniond r, double t, double h) {
+    for (int s = 0; s < kSub; ++s) {
+      Vec3 wm, dwm;
+      profile->eval(t + (s + 0.5) * h / kSub, wm, dwm);
+      const Vec3 th = wm * h / kSub;
+      const double ang = th.norm();
+      if (ang > 0) r = r * Eigen::Quaterniond(Eigen::AngleAxisd(ang, th / ang));
+    }
+    return r.normalized();
+  };
   for (size_t k = 0; k < n; ++k) {
     const double t = static_cast<double>(k) * dt;
     tr.t[k] = t;
-    profile->eval(t, tr.w[k], tr.dw[k]);
-    tr.q[k] = q;
-    tr.a[k] = q.toRotationMatrix().transpose() * Vec3(0, 0, kGravity) + profile->linear(t);
-    for (int s = 0; s < kSub; ++s) {
-      Vec3 wm, dwm;
-      profile->eval(t + (s + 0.5) * dt / kSub, wm, dwm);
-      const Vec3 th = wm * dt / kSub;
-      const double ang = th.norm();
-      if (ang > 0) q = q * Eigen::Quaterniond(Eigen::AngleAxisd(ang, th / ang));
-    }
-    q.normalize();
+    // A shifted trajectory is the same motion seen shift s later: its orientation is this
+    // one's carried over the shift, so both stay one motion.
+    const double ts = t + shift;
+    const Eigen::Quaterniond qs = shift == 0.0 ? q : turn(q, t, shift);
+    profile->eval(ts, tr.w[k], tr.dw[k]);
+    tr.q[k] = qs;
+    tr.a[k] = qs.toRotationMatrix().transpose() * Vec3(0, 0, kGravity) + profile->linear(ts);
+    q = turn(q, t, dt);
   }
   return tr;
 }
@@ -220,12 +228,23 @@ std::vector<Sensor> perturb(const std::vector<Sensor>& plan, double pos_std, dou
 
 std::vector<double> measure(const std::vector<Sensor>& unit, const Trajectory& tr, const std::vector<double>& offset,
                             std::mt19937_64& rng) {
+  return measure(unit, std::vector<const Trajectory*>(unit.size(), &tr), offset, rng);
+}
+
+std::vector<double> measure(const std::vector<Sensor>& unit, const std::vector<const Trajectory*>& per_sensor,
+                            const std::vector<double>& offset, std::mt19937_64& rng) {
+  if (per_sensor.size() != unit.size()) throw std::invalid_argument("measure: one trajectory per sensor");
   std::normal_distribution<double> n(0, 1);
   const size_t N = unit.size();
-  std::vector<double> y(tr.t.size() * N);
-  for (size_t k = 0; k < tr.t.size(); ++k) {
+  const size_t K = N > 0 ? per_sensor[0]->t.size() : 0;
+  for (const Trajectory* tr : per_sensor) {
+    if (tr->t.size() != K) throw std::invalid_argument("measure: the trajectories differ in length");
+  }
+  std::vector<double> y(K * N);
+  for (size_t k = 0; k < K; ++k) {
     for (size_t i = 0; i < N; ++i) {
       const auto& s = unit[i];
+      const Trajectory& tr = *per_sensor[i];
       // eq. 1: a_S = s^T (a_B + dw x r + w x (w x r)) + a_o
       const Vec3 acc = tr.a[k] + tr.dw[k].cross(s.position) + tr.w[k].cross(tr.w[k].cross(s.position));
       y[k * N + i] = s.axis.dot(acc) + (i < offset.size() ? offset[i] : 0.0) + s.noise_std * n(rng);

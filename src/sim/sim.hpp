@@ -33,8 +33,10 @@ struct Trajectory {
 // static:      at rest
 std::vector<std::string> motion_names();
 // linear_scale multiplies the hand motions' linear acceleration (sway and movements).
+// shift (s): the same motion sampled at t_k + shift (t still holds t_k), what a sensor
+// read shift late sees; its orientation is the unshifted one carried over the shift.
 Trajectory make_motion(const std::string& motion, double seconds, double rate, std::uint64_t seed,
-                       double linear_scale = 1.0);
+                       double linear_scale = 1.0, double shift = 0.0);
 
 // A "real" unit that differs from its construction plan: positions moved by N(0, pos_std)
 // (m) per axis, axes tilted by N(0, ang_std) (rad) about a random perpendicular.
@@ -44,5 +46,9 @@ std::vector<Sensor> perturb(const std::vector<Sensor>& plan, double pos_std, dou
 // Returns samples x sensors, row-major.
 std::vector<double> measure(const std::vector<Sensor>& unit, const Trajectory& tr, const std::vector<double>& offset,
                             std::mt19937_64& rng);
+// The same with sensor i reading per_sensor[i] (the motion shifted by its skew), all of
+// one length; the noise draws are those of the other form, so a skew changes nothing else.
+std::vector<double> measure(const std::vector<Sensor>& unit, const std::vector<const Trajectory*>& per_sensor,
+                            const std::vector<double>& offset, std::mt19937_64& rng);
 
 }  // namespace gfimu::sim

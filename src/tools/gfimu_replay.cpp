@@ -15,7 +15,9 @@ constexpr const char* kUsage =
     "LOG and writes one row per sample to EST:\n"
     "  t,ax,ay,az,wx,wy,wz,dwx,dwy,dwz,sd_ax..sd_dwz,flags,p_sign_wx..p_sign_wz (SI units)\n"
     "EST appears only when the whole run succeeded (written to a temporary file, then\n"
-    "renamed). When LOG has ref_* columns, the RMS error against them is printed.\n"
+    "renamed). When LOG has ref_* columns, the RMS error against them is printed. Its\n"
+    "delay_<sensor> columns (the offsets a backend measured, s) are passed to the estimator\n"
+    "as gfimud passes them, which aligns the sensors' sample instants (filter.align).\n"
     "\n"
     "  --smooth   write smoothed states instead: the filter runs over the whole log, then\n"
     "             the Rauch-Tung-Striebel smoother runs backwards over it, so each row's\n"
@@ -51,10 +53,13 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "gfimu-replay: CPU %.3f s parse + format, %.3f s estimation (%.2f + %.2f us/sample)\n",
                    st.io_cpu_s, st.estimate_cpu_s, 1e6 * st.io_cpu_s / static_cast<double>(st.samples),
                    1e6 * st.estimate_cpu_s / static_cast<double>(st.samples));
-      std::fprintf(stderr, "gfimu-replay: filter health: resets %llu, cholesky recoveries %llu, time faults %llu\n",
+      std::fprintf(stderr,
+                   "gfimu-replay: filter health: resets %llu, cholesky recoveries %llu, time faults %llu, "
+                   "align clamped %llu\n",
                    static_cast<unsigned long long>(st.health.resets),
                    static_cast<unsigned long long>(st.health.cholesky_recoveries),
-                   static_cast<unsigned long long>(st.health.time_faults));
+                   static_cast<unsigned long long>(st.health.time_faults),
+                   static_cast<unsigned long long>(st.health.align_clamped));
       if (opt.smooth) {
         std::fprintf(stderr, "gfimu-replay: %llu of %llu rows smoothed (%s)\n",
                      static_cast<unsigned long long>(st.smoothed), static_cast<unsigned long long>(st.samples),

@@ -1,10 +1,12 @@
 // gfimu-sim: simulated logs and truth for a unit described by a config.
+#include "estimation/aligner.hpp"
 #include "io/config.hpp"
 #include "io/config_writer.hpp"
 #include "io/log_csv.hpp"
 #include "sim/sim.hpp"
 #include "tools/cli.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <exception>
@@ -37,15 +39,43 @@ constexpr const char* kUsage =
     "  --seed N          seed of the motion and the noise (default 1)\n"
     "  --geom-seed N     seed of the real unit: perturbation and offsets (default 1000);\n"
     "                    keep it fixed to simulate several runs of one unit\n"
+    "  --skew S          node k is read k*S seconds after the sample's t (S may be < 0): the\n"
+    "                    log value of its sensors at row time t is the true reading at\n"
+    "                    t + k*S, and both configs carry the matching delay: per sensor.\n"
+    "                    Nodes: the chips or CAN nodes of PLAN's backend:, in its order,\n"
+    "                    if it has them, else consecutive groups of 3 sensors (S1-S3 node 0,\n"
+    "                    S4-S6 node 1, ...). Every delay must be within +/-0.01 s\n"
     "  --with-ref        add the ref_* columns (for gfimu-calibrate)\n";
+
+// The node of each sensor: its chip's or CAN node's place in backend.nodes, or i / 3.
+std::vector<int> sensor_nodes(const gfimu::Config& cfg) {
+  std::vector<int> node(cfg.sensors.size(), -1);
+  int k = 0;
+  for (const auto& chip : cfg.backend.chips) {
+    for (const auto& t : chip.axes) {
+      if (t) node[static_cast<size_t>(t->index)] = k;
+    }
+    ++k;
+  }
+  for (const auto& can : cfg.backend.can_nodes) {
+    for (const auto& sig : can.signals) {
+      if (sig.target) node[static_cast<size_t>(sig.target->index)] = k;
+    }
+    ++k;
+  }
+  for (size_t i = 0; i < node.size(); ++i) {
+    if (node[i] < 0) node[i] = static_cast<int>(i / 3);  // no backend nodes (the parser maps every sensor else)
+  }
+  return node;
 }
+}  // namespace
 
 int main(int argc, char** argv) {
   using namespace gfimu;
   try {
     const cli::Args args(argc, argv,
                          {"config", "out", "motion", "seconds", "rate", "noise", "linear", "perturb-mm", "perturb-deg",
-                          "offset-std", "seed", "geom-seed"},
+                          "offset-std", "seed", "geom-seed", "skew"},
                          {"help", "with-ref"});
     if (args.has("help")) {
       std::fputs(kUsage, stdout);
@@ -68,7 +98,7 @@ int main(int argc, char** argv) {
     }
     std::mt19937_64 grng(geom_seed);
     const double deg = 3.14159265358979323846 / 180.0;
-    const std::vector<Sensor> unit =
+    std::vector<Sensor> unit =
         sim::perturb(plan, args.number("perturb-mm", 0) * 1e-3, args.number("perturb-deg", 0) * deg, grng);
     std::normal_distribution<double> nd(0, 1);
     std::vector<double> offset(plan.size());
@@ -78,16 +108,38 @@ int main(int argc, char** argv) {
     const double linear = args.number("linear", 1.0);
     if (!(linear >= 0)) throw cli::UsageError("--linear must be >= 0");
     const sim::Trajectory tr = sim::make_motion(motion, seconds, rate, seed, linear);
+    // --skew: one trajectory per node, the motion k*S later; the reference columns and the
+    // truth stay those of the row's t.
+    const double skew = args.number("skew", 0.0);
+    const std::vector<int> node = sensor_nodes(cfg);
+    std::vector<sim::Trajectory> shifted;
+    std::vector<const sim::Trajectory*> per_sensor(plan.size(), &tr);
+    if (skew != 0.0) {
+      const int nodes = *std::max_element(node.begin(), node.end()) + 1;
+      if (!(std::fabs(skew * (nodes - 1)) <= kMaxDelay)) {
+        throw cli::UsageError("--skew: " + std::to_string(nodes) + " nodes read " + std::to_string(skew) +
+                              " s apart need delays beyond +/-0.01 s");
+      }
+      shifted.reserve(static_cast<size_t>(nodes));
+      for (int k = 0; k < nodes; ++k)
+        shifted.push_back(sim::make_motion(motion, seconds, rate, seed, linear, k * skew));
+      for (size_t i = 0; i < plan.size(); ++i) {
+        per_sensor[i] = &shifted[static_cast<size_t>(node[i])];
+        plan[i].delay = unit[i].delay = node[i] * skew;
+      }
+    }
     std::mt19937_64 nrng(seed * 7919 + 17);
-    const std::vector<double> y = sim::measure(unit, tr, offset, nrng);
+    const std::vector<double> y = sim::measure(unit, per_sensor, offset, nrng);
 
     std::vector<std::string> names;
     for (const auto& s : plan) names.push_back(s.name);
     const bool with_ref = args.has("with-ref");
-    char prov[256];
-    std::snprintf(prov, sizeof prov, "gfimu-sim: motion %s, %.1f s at %.1f Hz, seed %llu, unit seed %llu",
+    char skew_text[64] = "";
+    if (skew != 0.0) std::snprintf(skew_text, sizeof skew_text, ", node k read k*%g s late", skew);
+    char prov[320];
+    std::snprintf(prov, sizeof prov, "gfimu-sim: motion %s, %.1f s at %.1f Hz, seed %llu, unit seed %llu%s",
                   motion.c_str(), seconds, rate, static_cast<unsigned long long>(seed),
-                  static_cast<unsigned long long>(geom_seed));
+                  static_cast<unsigned long long>(geom_seed), skew_text);
     // 9 significant digits: far below the sensor noise, and half the size of exact text.
     LogWriter log(out + ".csv", names, with_ref, {prov, "SI units: t in s, accelerations in m/s^2"}, 9);
     LogWriter truth(out + ".truth.csv", {"ax", "ay", "az", "wx", "wy", "wz", "dwx", "dwy", "dwz"}, false, {}, 9);

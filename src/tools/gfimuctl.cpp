@@ -20,10 +20,12 @@ constexpr const char* kUsage =
     "                                   stream STATEs (every sample, or decimated to HZ);\n"
     "                                   --shm reads them from the daemon's shared-memory ring\n"
     "  status                           the daemon's STATUS\n"
+    "  timing                           STATUS \"timing\" as a table: per chip or CAN node, when\n"
+    "                                   its readings are taken after the sample's t (us)\n"
     "  config                           geometry and calibration summary (CONFIG)\n"
     "\n"
-    "Prints protocol JSON, one object per line (pipe into jq), or CSV rows with --csv:\n"
-    "gfimu-replay's estimate columns with seq after t, then the smoothed state\n"
+    "Prints protocol JSON, one object per line (pipe into jq; timing: a table), or CSV rows\n"
+    "with --csv: gfimu-replay's estimate columns with seq after t, then the smoothed state\n"
     "(s_seq,s_t,s_ax,...) when the daemon publishes one (empty fields while it has none).\n"
     "PATH defaults to /run/gfimu/gfimu.sock. --timeout: seconds to wait for a reply\n"
     "(default 5; for watch, the longest gap between states, default 10; 0 = forever).\n"
@@ -68,7 +70,7 @@ int main(int argc, char** argv) {
     if (cmd == "get") {
       request = R"({"class":"POLL"})";
       want = "STATE";
-    } else if (cmd == "status") {
+    } else if (cmd == "status" || cmd == "timing") {
       request = R"({"class":"STATUS"})";
       want = "STATUS";
     } else if (cmd == "config") {
@@ -113,7 +115,16 @@ int main(int argc, char** argv) {
         if (cls == "ERROR") return fail("gfimud: " + string_member(*line, "message"));
         if (cls != want) continue;  // VERSION, the WATCH acknowledgement
       }
-      if (csv) {
+      if (cmd == "timing") {
+        double window = 0;
+        const auto rows = parse_status_timing(*line, &window);
+        if (!rows) return fail("the STATUS of gfimud has no \"timing\" (protocol 1.3)");
+        if (rows->empty()) {
+          std::fputs("no nodes: the backend has no chips or CAN nodes (a log replay)\n", stdout);
+        } else {
+          std::fputs(format_timing_table(*rows, window).c_str(), stdout);
+        }
+      } else if (csv) {
         if (!header) {
           smoothed = state_has_smoothed(*line);
           std::fputs(state_csv_header(smoothed).c_str(), stdout);

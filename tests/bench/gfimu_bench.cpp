@@ -6,6 +6,10 @@
 //                       the 12-state linear_accel filter Ukf<12, 12>)
 //   BM_UkfStepGfimu9    the same without linear_accel (9 states, Ukf<12>)
 //   BM_UkfStepN         one Estimator step (default model) for N = 12, 15, 24, 48
+//   BM_UkfStepDelays    BM_UkfStepN/12 with every Sensor::delay 0 (/0) or node k read
+//                       k*333 us late (/1: nine of the twelve sensors interpolated,
+//                       estimation/aligner.hpp), the same motion; scripts/bench.sh holds
+//                       their ratio to <= 1.10
 //   BM_FixedLag         one FixedLagSmoother::push (smoother.hpp) at lag 5, 20, 100, 400
 //                       (the records are the Estimator's, taken beforehand)
 //   BM_Calibrate        eq. 7 over 2 min at 250 Hz (30k samples)
@@ -123,9 +127,8 @@ void BM_UkfStepBaseline(benchmark::State& state) {
 }
 BENCHMARK(BM_UkfStepBaseline);
 
-void BM_UkfStepN(benchmark::State& state) {
-  const int N = static_cast<int>(state.range(0));
-  const auto unit = unit_with_nodes(N / 3);
+// The Estimator's step (the default filter) over a table run of `unit`, t on a 250 Hz grid.
+void estimator_steps(benchmark::State& state, const std::vector<Sensor>& unit) {
   const Model model(unit);
   const Data d = simulate(unit, "table", 10.0);
   auto est = make_estimator(model, FilterConfig{});
@@ -139,7 +142,20 @@ void BM_UkfStepN(benchmark::State& state) {
     benchmark::DoNotOptimize(s.x.data());
   }
 }
+
+void BM_UkfStepN(benchmark::State& state) {
+  estimator_steps(state, unit_with_nodes(static_cast<int>(state.range(0)) / 3));
+}
 BENCHMARK(BM_UkfStepN)->Arg(12)->Arg(15)->Arg(24)->Arg(48);
+
+void BM_UkfStepDelays(benchmark::State& state) {
+  auto unit = unit_with_nodes(4);
+  if (state.range(0) != 0) {
+    for (size_t i = 0; i < unit.size(); ++i) unit[i].delay = static_cast<double>(i / 3) * 333e-6;
+  }
+  estimator_steps(state, unit);
+}
+BENCHMARK(BM_UkfStepDelays)->Arg(0)->Arg(1);
 
 void BM_FixedLag(benchmark::State& state) {
   const auto unit = unit_with_nodes(4);

@@ -28,6 +28,7 @@ foreach(t replay_matches_offline requests backend_end_and_loop decimated_watch m
           replay_time_jump candump_no_usable_frame
           # recording, reload and output
           recording_resumes_after_full_disk
+          recording_offsets
           recording_symlink_refused
           status_bad_log_bounded
           sighup_not_applied

@@ -66,7 +66,7 @@ class Conn:
         self.buf = b""
         if read_version:
             v = self.recv()
-            check(v["class"] == "VERSION" and v["proto_major"] == 1 and v["proto_minor"] == 2 and "release" in v,
+            check(v["class"] == "VERSION" and v["proto_major"] == 1 and v["proto_minor"] == 3 and "release" in v,
                   "first message is not VERSION: %r" % v)
 
     def send(self, obj_or_text):
@@ -307,6 +307,7 @@ def test_requests():
     check(st["samples"] > p2["seq"], "samples %r vs seq %r" % (st["samples"], p2["seq"]))
     check(st["clients"] == 1, "clients %r" % st["clients"])
     check(st["filter"]["resets"] >= 0 and st["filter"]["cholesky_recoveries"] == 0, "filter %r" % st["filter"])
+    check(st["timing"] == [], "a log replay has no nodes to time: %r" % st["timing"])
     check(st["calibration"]["file"] == cfg and re.fullmatch("[0-9a-f]{16}", st["calibration"]["hash"]),
           "calibration %r" % st["calibration"])
     cf = c.request({"class": "CONFIG"}, "CONFIG")
@@ -331,6 +332,8 @@ def test_requests():
     lines = r.stdout.splitlines()
     check(r.returncode == 0 and len(lines) == 21, "watch --csv: %r" % r.stdout[:300])
     check_watch_csv("watch --csv", lines, est_header, est_rows)
+    r = run([binary("gfimuctl"), "--socket", sock, "timing"])
+    check(r.returncode == 0 and "no nodes" in r.stdout, "gfimuctl timing: rc %d %r" % (r.returncode, r.stdout))
     r = run([binary("gfimuctl"), "--socket", sock, "frobnicate"])
     check(r.returncode == 2 and "unknown command" in r.stderr, "gfimuctl bad command: %r" % r.stderr)
     rc, _ = d.stop()
@@ -867,6 +870,64 @@ def test_recording():
         vb = [float(x) for x in b.split(",")[:13]]
         check(va == vb, "recorded %r vs input %r" % (a, b))
     print("ok: %d rows in 4 rotated files, equal to the input" % len(rows))
+
+
+def test_recording_offsets():
+    """Samples with measured offsets (a log with delay_ columns, the first 50 rows all 0):
+    gfimud aligns the sensors with them and records them (delay_ columns in the one file,
+    from its first row), and gfimu-replay of the recording gives the states gfimud
+    published."""
+    import random
+    src = gen_log("o", seconds=8, motion="hand")
+    rng = random.Random(5)
+    lines = [l for l in open(src).read().splitlines() if l and not l.startswith("#")]
+    names = lines[0].split(",")[1:13]
+    log = os.path.join(WORK, "offsets.csv")
+    offsets = {}  # t text -> the 12 offsets
+    with open(log, "w") as f:
+        f.write("# e2e: gfimu-sim hand motion, node k read k*333 us late plus up to 50 us of jitter\n")
+        f.write(lines[0] + "," + ",".join("delay_" + n for n in names) + "\n")
+        for k, l in enumerate(lines[1:]):
+            off = [0.0] * 12 if k < 50 else [(i // 3) * 333e-6 + rng.uniform(0, 50e-6) for i in range(12)]
+            offsets[l.split(",")[0]] = off
+            f.write(l + "," + ",".join(repr(v) for v in off) + "\n")
+    rec = os.path.join(WORK, "orec.csv")
+    cfg, sock = write_config("o", log, speed=2.0, extra="recording:\n  path: %s\n" % rec)
+    d = Daemon(cfg, sock)
+    c = Conn(sock)
+    c.request({"class": "WATCH", "enable": True}, "WATCH")
+    states = c.states(300)
+    c.close()
+    deadline = time.monotonic() + 20
+    while d.status()["backend_state"] != "ended":
+        check(time.monotonic() < deadline, "did not end")
+        time.sleep(0.05)
+    d.wait_recording(lambda r: r["samples"] == len(lines) - 1, "recording incomplete", deadline)
+    rs = d.status()["recording"]
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    check(rs["rotations"] == 0, "the recording rotated: %r" % rs)
+    with open(rec) as f:
+        recorded = [l for l in f.read().splitlines() if l and not l.startswith("#")]
+    check(recorded[0] == "t," + ",".join(names) + "," + ",".join("delay_" + n for n in names),
+          "recording header %r" % recorded[0])
+    check(len(recorded) == len(lines), "%d rows recorded of %d" % (len(recorded) - 1, len(lines) - 1))
+    for l in recorded[1:]:
+        v = l.split(",")
+        check([float(x) for x in v[13:]] == offsets[v[0]], "recorded offsets %r vs %r" % (v[13:], offsets[v[0]]))
+    _, rows = replay_estimate(rec, "orec")
+    _, unaligned = replay_estimate(src, "osrc")  # the same values without their offsets
+    moved = 0.0
+    for s in states:
+        check(s["t"] in rows, "t=%r not in gfimu-replay's output of the recording" % s["t"])
+        ref = rows[s["t"]]
+        got = s["a"] + s["w"] + s["dw"] + s["a_std"] + s["w_std"] + s["dw_std"]
+        for i in range(18):
+            check(close(got[i], ref[1 + i]), "t=%r column %d: daemon %r vs replay %r" % (s["t"], i + 1, got[i], ref[1 + i]))
+        check(s["flag_bits"] & 0xff == int(ref[19]), "t=%r flags %d vs %d" % (s["t"], s["flag_bits"], ref[19]))
+        moved = max(moved, max(abs(a - b) for a, b in zip(got[3:6], unaligned[s["t"]][4:7])))
+    check(moved > 1e-3, "the offsets changed no state (largest w difference %g rad/s)" % moved)
+    print("ok: 300 states of a run with offsets equal gfimu-replay of its recording (w moved by up to %.3g rad/s)" % moved)
 
 
 def test_recording_full_disk():

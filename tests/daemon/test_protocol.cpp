@@ -68,7 +68,7 @@ TEST_CASE("formatters write one JSON line and escape strings", "[daemon][protoco
   std::string out;
   SECTION("VERSION names the protocol version") {
     format_version(out, "1.2.3");
-    CHECK(out == "{\"class\":\"VERSION\",\"release\":\"1.2.3\",\"proto_major\":1,\"proto_minor\":2}\n");
+    CHECK(out == "{\"class\":\"VERSION\",\"release\":\"1.2.3\",\"proto_major\":1,\"proto_minor\":3}\n");
   }
   SECTION("ERROR escapes quotes, backslashes and control characters") {
     format_error(out, "bad \"x\"\\\n\x01");
@@ -298,6 +298,48 @@ TEST_CASE("STATUS is formatted from a plain report, shortened when its echoes ar
   CHECK(out ==
         "{\"class\":\"STATUS\",\"release\":\"1.2.3\",\"samples\":7,\"dropped\":0,\"backend_state\":\"stalled\","
         "\"shortened\":true,\"ready\":true}\n");
+}
+
+TEST_CASE("STATUS timing: per node, when its readings were taken, read back and tabled for gfimuctl",
+          "[daemon][protocol][timing]") {
+  StatusReport r;
+  r.sensors = {"S1", "S2", "S3", "S4", "S\"5", "S6"};
+  r.nodes = {{"/dev/spidev0.0", {0, 1, 2}}, {"/dev/spidev0.1", {3, 4, 5}}, {"/dev/spidev0.2", {}}};
+  r.timing.window = 1.0;
+  r.timing.nodes = 3;
+  r.timing.node[0] = {1000, 12.5e-6, 0.25e-6, 1e-6};
+  r.timing.node[1] = {1000, 262.5e-6, 80e-6, 300e-6};
+  std::string out;
+  format_status(out, r);
+  CHECK_THAT(out, Catch::Contains("\"timing_window\":1,\"timing\":[{\"node\":\"/dev/spidev0.0\",\"channels\":[\"S1\","
+                                  "\"S2\",\"S3\"],\"samples\":1000,\"offset_mean\":1.25e-05,\"offset_std\":2.5e-07,"
+                                  "\"offset_spread\":1e-06},"));
+  // A node without samples in the window has no figures (null), never a made-up 0.
+  CHECK_THAT(out, Catch::Contains("{\"node\":\"/dev/spidev0.2\",\"channels\":[],\"samples\":0,\"offset_mean\":null,"
+                                  "\"offset_std\":null,\"offset_spread\":null}]"));
+  double window = 0;
+  const auto rows = parse_status_timing(out, &window);
+  REQUIRE(rows);
+  CHECK(window == 1.0);
+  REQUIRE(rows->size() == 3);
+  CHECK((*rows)[1].node == "/dev/spidev0.1");
+  CHECK((*rows)[1].channels == std::vector<std::string>{"S4", "S\"5", "S6"});
+  CHECK((*rows)[1].samples == 1000);
+  CHECK(*(*rows)[1].mean == Approx(262.5e-6));
+  CHECK(*(*rows)[1].spread == Approx(300e-6));
+  CHECK_FALSE((*rows)[2].mean);
+  const std::string table = format_timing_table(*rows, window);
+  CHECK_THAT(table, Catch::StartsWith("node            channels   samples  mean [us]  std [us]  spread [us]\n"));
+  CHECK_THAT(table, Catch::Contains("/dev/spidev0.1  S4,S\"5,S6     1000      262.5      80.0        300.0\n"));
+  CHECK_THAT(table, Catch::Contains("/dev/spidev0.2                   0          -         -            -\n"));
+  CHECK_THAT(table, Catch::EndsWith("over the last 1.0 s)\n"));
+  // A backend without nodes (a log replay): an empty list. Not a STATUS: nothing.
+  out.clear();
+  format_status(out, StatusReport{});
+  REQUIRE(parse_status_timing(out));
+  CHECK(parse_status_timing(out)->empty());
+  CHECK_FALSE(parse_status_timing("{\"class\":\"STATUS\"}"));
+  CHECK_FALSE(parse_status_timing("{\"timing\":[{\"node\":3}]}"));
 }
 
 TEST_CASE("CONFIG lists the active engine's sensors, calibration, filter and backend", "[daemon][protocol]") {

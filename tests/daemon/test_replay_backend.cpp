@@ -62,6 +62,37 @@ TEST_CASE("replay delivers every row in order, channels by name, then ends", "[d
   CHECK(b.next(s, stop.get_token()) == hal::NextResult::kEnd);
 }
 
+TEST_CASE("replay fills Sample::offset from the log's delay_ columns, 0 where it has none", "[daemon][replay]") {
+  TempLog log("t,S2,S1,delay_S2\n0,2,1,0.00025\n0.01,4,3,-1e-5\n");
+  ReplayBackend b(options(log, false));
+  hal::Sample s;
+  std::stop_source stop;
+  REQUIRE(b.next(s, stop.get_token()) == hal::NextResult::kSample);
+  CHECK(s.offset[0] == 0.0);  // S1: no column
+  CHECK(s.offset[1] == 0.00025);
+  REQUIRE(b.next(s, stop.get_token()) == hal::NextResult::kSample);
+  CHECK(s.offset[1] == -1e-5);
+  TempLog plain("t,S1,S2\n0,1,2\n");
+  ReplayBackend p(options(plain, false));
+  REQUIRE(p.next(s, stop.get_token()) == hal::NextResult::kSample);
+  CHECK(s.offset[0] == 0.0);
+  CHECK(s.offset[1] == 0.0);
+}
+
+TEST_CASE("replay refuses a delay_ value beyond 0.01 s, naming the line and the column", "[daemon][replay]") {
+  TempLog log("t,S1,S2,delay_S1\n0,1,2,0\n0.01,1,2,0.5\n");
+  ReplayBackend b(options(log, false));
+  hal::Sample s;
+  std::stop_source stop;
+  REQUIRE(b.next(s, stop.get_token()) == hal::NextResult::kSample);
+  try {
+    b.next(s, stop.get_token());
+    FAIL("no error");
+  } catch (const hal::BackendError& e) {
+    CHECK_THAT(e.what(), Catch::Contains(":4:") && Catch::Contains("column 'delay_S1'"));
+  }
+}
+
 TEST_CASE("looping replay keeps time increasing and flags the restart", "[daemon][replay]") {
   TempLog log("t,S1,S2\n10,1,1\n10.5,2,2\n11,3,3\n");
   ReplayBackend b(options(log, true));

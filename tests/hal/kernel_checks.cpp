@@ -17,6 +17,7 @@
 #include <time.h>
 
 #include <atomic>
+#include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <memory>
@@ -307,4 +308,78 @@ TEST_CASE("vcan: an interface set down or deleted under the CAN backend is re-op
   REQUIRE(r.result == NextResult::kSample);
   CHECK(backend->degraded().empty());
   CHECK(backend_counter(*backend, "reopens") >= 2);
+}
+
+// ---- timing: the chips of an epoch are read one after another ----
+
+namespace {
+// Runs `n` samples and returns each node's mean offset (s); every sample must have the
+// nodes in order (each read after the one before) and within one period of t.
+std::vector<double> mean_offsets(Backend& b, int n, double period, const std::string& what) {
+  const auto nodes = b.nodes();
+  std::vector<double> sum(nodes.size(), 0.0);
+  int within = 0;
+  Sample s;
+  for (int k = 0; k < n; ++k) {
+    const BoundedNext r = next_bounded(b, s, 5.0);
+    INFO(what << " sample " << k << ": " << r.error);
+    REQUIRE(r.result == NextResult::kSample);
+    bool ok = true;
+    for (std::size_t i = 0; i < nodes.size(); ++i) {
+      const double o = s.offset[static_cast<std::size_t>(nodes[i].channels.front())];
+      for (const int c : nodes[i].channels) REQUIRE(s.offset[static_cast<std::size_t>(c)] == o);
+      if (i > 0) REQUIRE(o > s.offset[static_cast<std::size_t>(nodes[i - 1].channels.front())]);
+      REQUIRE(o >= 0.0);
+      ok = ok && o < period;
+      sum[i] += o;
+    }
+    within += ok ? 1 : 0;
+  }
+  for (auto& v : sum) v /= n;
+  std::string line = "KTIMING " + what + " mean offset per chip (us):";
+  for (std::size_t i = 0; i < nodes.size(); ++i) {
+    char b2[64];
+    std::snprintf(b2, sizeof b2, " %s %.1f", nodes[i].name.c_str(), sum[i] * 1e6);
+    line += b2;
+  }
+  std::printf("%s; %d of %d samples within one period (%.0f us)\n", line.c_str(), within, n, period * 1e6);
+  // The emulated CPU may wake the timer late now and then; the reads stay in order.
+  CHECK(within >= n * 9 / 10);
+  for (const double m : sum) CHECK(m < period);
+  return sum;
+}
+}  // namespace
+
+TEST_CASE("spidev and i2c-dev: each chip's readings are timed by its own transfer, in read order", "[kernel][timing]") {
+  SECTION("spidev, four chips polled at 250 Hz") {
+    std::string text = read_file("config/spi-4x-adxl355.yaml");
+    replace(text, "  data_ready: {chip: /dev/gpiochip0, line: 17}\n", "");
+    replace(text, "rate: 1000 ", "rate: 250 ");
+    const gfimu::Config cfg = gfimu::parse_config(text, "spi-4x-adxl355.yaml (kernel tier)");
+    auto backend = gfimu::daemon::make_backend(cfg);
+    const auto m = mean_offsets(*backend, 500, 1.0 / 250, "spi");
+    CHECK(m[3] > m[0]);
+  }
+  SECTION("i2c-dev on i2c-stub, four chips on one bus polled at 100 Hz") {
+    const std::string bus = env("GFIMU_KT_I2C");
+    const auto addrs = words(env("GFIMU_KT_I2C_ADDRS"));
+    REQUIRE(addrs.size() == 4);
+    std::string text = read_file("config/i2c-4x-adxl355.yaml");
+    const std::string nodes_at = "  nodes:\n";
+    const auto at = text.find(nodes_at);
+    const auto end = text.find("socket:", at);
+    REQUIRE(at != std::string::npos);
+    std::string nodes = nodes_at;
+    for (int c = 0; c < 4; ++c) {
+      const std::string s = std::to_string(3 * c + 1);
+      nodes += "    - {device: " + bus + ", address: " + addrs[static_cast<std::size_t>(c)] + ", axes: {x: S" + s +
+               ", y: S" + std::to_string(3 * c + 2) + ", z: S" + std::to_string(3 * c + 3) + "}}\n";
+    }
+    text.replace(at, end - at, nodes);
+    replace(text, "rate: 500", "rate: 100");
+    const gfimu::Config cfg = gfimu::parse_config(text, "i2c-4x-adxl355.yaml (kernel tier)");
+    auto backend = gfimu::daemon::make_backend(cfg);
+    const auto m = mean_offsets(*backend, 200, 1.0 / 100, "i2c");
+    CHECK(m[3] > m[0]);
+  }
 }

@@ -108,6 +108,18 @@ TEST_CASE("epoch assembly by SYNC counter: complete, missing node, late node", "
   REQUIRE(e->counter == 7);
   REQUIRE(e->t_ns == 1000);
   REQUIRE(e->y == std::vector<double>{1, -2, 3, -4, 5, -6});
+  // Each node's channels are timed by its own frame, after the epoch's first.
+  std::array<double, kMaxChannels> offset{};
+  a.offsets(*e, offset);
+  CHECK(offset[0] == 0.0);
+  CHECK(offset[1] == 0.0);
+  CHECK(offset[2] == Approx(100e-9));
+  CHECK(offset[3] == Approx(100e-9));
+  CHECK(offset[5] == Approx(200e-9));
+  const auto info = a.node_info();
+  REQUIRE(info.size() == 3);
+  CHECK(info[1].name == "0x182");
+  CHECK(info[1].channels == std::vector<int>{2, 3});
 
   SECTION("a missing node drops the epoch when the next counter starts") {
     REQUIRE(a.feed(frame(0x181, 1, 1, 8), 2000) == nullptr);
@@ -213,7 +225,12 @@ TEST_CASE("the candump backend replays a log through the epoch assembler", "[hal
     REQUIRE(s.y[0] == Approx(k).margin(1e-3));
     REQUIRE(s.y[4] == Approx(k + 0.2).margin(1e-3));
     REQUIRE(s.y[5] == Approx(k).margin(1e-3));  // -(-k)
+    // The nodes' frames came 1 ms apart: their readings are timed so.
+    CHECK(s.offset[1] == 0.0);
+    CHECK(s.offset[2] == Approx(1e-3).margin(1e-9));
+    CHECK(s.offset[5] == Approx(2e-3).margin(1e-9));
   }
+  CHECK(b.nodes().size() == 3);
   REQUIRE_THROWS_WITH(b.next(s, stop.get_token()), Catch::Contains(std::string(path) + ":12: "));
   ::unlink(path);
 }
@@ -257,7 +274,13 @@ TEST_CASE("the SocketCAN backend sends SYNC and assembles the nodes' answers (so
     REQUIRE(backend.next(s, stop.get_token()) == NextResult::kSample);
     REQUIRE(s.y[0] == Approx(k).margin(1e-3));  // the counter runs 1, 2, 3, ...
     REQUIRE(s.y[3] == Approx(-1).margin(1e-3));
+    // The nodes answer in order: each frame received after the one before.
+    CHECK(s.offset[0] == 0.0);
+    CHECK(s.offset[2] >= 0.0);
+    CHECK(s.offset[4] >= s.offset[2]);
+    CHECK(s.offset[4] < 0.05);
   }
+  CHECK(backend.nodes()[2].name == "0x183");
   nodes_thread.request_stop();
   nodes_thread.join();
   ::close(sv[1]);

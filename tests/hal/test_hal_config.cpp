@@ -100,3 +100,60 @@ TEST_CASE("hardware config mistakes are refused with the key", "[hal][config]") 
                                 "byte_order: middle, signed: true, scale: 0.00980665}\n    - id: 0x182")),
                Catch::Contains("little_endian or big_endian"));
 }
+
+TEST_CASE("ADXL355 synchronisation and per-chip data-ready lines: parsed, and what the datasheet rules out refused",
+          "[hal][config][sync]") {
+  const std::string spi = read("config/spi-4x-adxl355.yaml");
+  const Config def = parse_config(spi, "spi.yaml");
+  CHECK(def.backend.chip_sync == hal::ChipSync::kInternal);
+  CHECK_FALSE(def.backend.ext_clk);
+  CHECK(def.backend.chips[1].drdy_chip.empty());
+
+  const auto with = [&](const std::string& sync, const std::string& ext_clk) {
+    return replace(replace(spi, "sync: internal ", "sync: " + sync + " "), "ext_clk: false ",
+                   "ext_clk: " + ext_clk + " ");
+  };
+  const Config ext = parse_config(with("external", "true"), "spi.yaml");
+  CHECK(ext.backend.chip_sync == hal::ChipSync::kExternal);
+  CHECK(ext.backend.ext_clk);
+  CHECK(parse_config(with("external_interpolated", "false"), "spi.yaml").backend.chip_sync ==
+        hal::ChipSync::kExternalInterpolated);
+  CHECK(parse_config(with("external_interpolated", "true"), "spi.yaml").backend.ext_clk);
+  CHECK(parse_config(with("internal", "true"), "spi.yaml").backend.ext_clk);
+
+  // EXT_SYNC = 01 without EXT_CLK resets the filters on every pulse (Table 12).
+  CHECK_THAT(error_of(with("external", "false")),
+             Catch::Contains("backend.sync") && Catch::Contains("ext_clk: true") && Catch::Contains("Table 12"));
+  CHECK_THAT(error_of(with("sometimes", "false")),
+             Catch::Contains("backend.sync") && Catch::Contains("'sometimes' is not a mode"));
+  CHECK_THAT(error_of(with("internal", "maybe")), Catch::Contains("backend.ext_clk"));
+  // The external clock is 256 x the ODR: the rate must be one.
+  CHECK_THAT(error_of(replace(with("external", "true"), "rate: 1000 ", "rate: 900 ")),
+             Catch::Contains("backend.rate") && Catch::Contains("4000 / 2^k"));
+  CHECK(parse_config(replace(with("external_interpolated", "false"), "rate: 1000 ", "rate: 900 "), "spi.yaml")
+            .backend.rate == 900);
+
+  // A chip's own line; the common line named again: that chip drives it.
+  const std::string own = replace(replace(spi, "{device: /dev/spidev0.1, axes:",
+                                          "{device: /dev/spidev0.1, drdy: {chip: /dev/gpiochip0, line: 27}, axes:"),
+                                  "{device: /dev/spidev0.0, axes:",
+                                  "{device: /dev/spidev0.0, drdy: {chip: /dev/gpiochip0, line: 17}, axes:");
+  const Config o = parse_config(own, "spi.yaml");
+  CHECK(o.backend.chips[1].drdy_chip == "/dev/gpiochip0");
+  CHECK(o.backend.chips[1].drdy_line == 27);
+  CHECK(o.backend.chips[0].drdy_line == 17);
+  CHECK(o.backend.chips[2].drdy_chip.empty());
+  CHECK_THAT(error_of(replace(own, "line: 27}, axes:", "line: 17}, axes:")),
+             Catch::Contains("backend.nodes[1].drdy") && Catch::Contains("same line"));
+  CHECK_THAT(error_of(replace(own, "line: 27}, axes:", "pin: 27}, axes:")), Catch::Contains("backend.nodes[1].drdy"));
+  // With EXT_CLK and external synchronisation the chip has no data-ready output.
+  CHECK_THAT(error_of(replace(replace(own, "sync: internal ", "sync: external "), "ext_clk: false ", "ext_clk: true ")),
+             Catch::Contains("backend.nodes[0].drdy") && Catch::Contains("no data-ready output"));
+  CHECK(
+      parse_config(replace(own, "sync: internal ", "sync: external_interpolated "), "spi.yaml").backend.chips.size() ==
+      4);
+  // CAN keeps its own sync: {id}.
+  CHECK(parse_config(read("config/can-4-nodes.yaml"), "can.yaml").backend.sync);
+  CHECK_THAT(error_of(replace(read("config/can-4-nodes.yaml"), "rate: 250\n", "rate: 250\n  ext_clk: true\n")),
+             Catch::Contains("backend.ext_clk") && Catch::Contains("unknown key"));
+}

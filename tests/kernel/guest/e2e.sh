@@ -42,6 +42,10 @@ timeout 60 gfimuctl --socket "$W/g.sock" watch -n 300 --csv > "$W/watch.csv" || 
 # The shared-memory ring on this kernel (memfd, F_SEAL_FUTURE_WRITE, SCM_RIGHTS, eventfd).
 timeout 60 gfimuctl --socket "$W/g.sock" watch --shm -n 100 --csv > "$W/shm.csv" || fail "gfimuctl watch --shm"
 gfimuctl --socket "$W/g.sock" status > "$W/status.json" || fail "gfimuctl status"
+# STATUS timing: one row per chip or CAN node, each with its samples of the last second.
+gfimuctl --socket "$W/g.sock" timing > "$W/timing.txt" || fail "gfimuctl timing"
+sed "s/^/e2e-$kind: timing: /" "$W/timing.txt"
+[ "$(grep -cE '^(/dev/spidev0\.[0-3]|0x18[1-4]) ' "$W/timing.txt")" = 4 ] || fail "gfimuctl timing: not 4 nodes"
 kill -TERM $dpid
 wait $dpid || fail "gfimud exit status $?"
 [ ! -e "$W/g.sock" ] || fail "socket not removed"
@@ -68,6 +72,7 @@ same_as_replay() {
     END { printf "e2e: %s: %d watched, %d matched, %d missing, %d values differ, %d seq gaps\n", what, n, matched, missing, bad, gaps
           exit !(n == want && matched == want && bad == 0) }' "$W/est.csv" "$3"
 }
-same_as_replay socket 300 "$W/watch.csv" || fail "daemon and replay disagree"
+same_as_replay socket 300 "$W/watch.csv" ||
+  fail "daemon and replay disagree ($(grep -o '"recording":{[^}]*}' "$W/status.json"))"
 same_as_replay shm 100 "$W/shm.csv" || fail "shared-memory watcher and replay disagree"
 echo "e2e-$kind: PASS ($(grep -o '"backend_counters":{[^}]*}' "$W/status.json"))"
