@@ -768,7 +768,8 @@ void format_config(std::string& out, const Engine& e, const hal::BackendConfig& 
   for (std::size_t i = 0; i < m.sensors().size(); ++i) {
     const Sensor& s = m.sensors()[i];
     w.object().text("name", s.name).numbers("position", s.position.data(), 3).numbers("axis", s.axis.data(), 3);
-    w.number("noise_std", s.noise_std).number("offset", m.offset()(static_cast<Eigen::Index>(i))).end_object();
+    w.number("noise_std", s.noise_std).number("offset", m.offset()(static_cast<Eigen::Index>(i)));
+    w.number("delay", s.delay).end_object();
   }
   w.end_array();
   w.object("calibration").text("source", m.from_calibration() ? "calibration" : "geometry").text("hash", e.hash);
@@ -782,10 +783,17 @@ void format_config(std::string& out, const Engine& e, const hal::BackendConfig& 
   const FilterConfig& f = e.filter;
   w.object("filter").number("alpha", f.alpha).number("beta", f.beta).number("kappa", f.kappa);
   w.number("q_a_B", f.q_a).number("q_w", f.q_w).number("q_dw", f.q_dw);
-  w.number("max_gap", f.max_gap).number("settle_time", f.settle_time).end_object();
+  w.number("max_gap", f.max_gap).number("settle_time", f.settle_time).boolean("align", f.align).end_object();
   w.object("smoothing").number("lag", e.smoothing_lag).end_object();
   w.object("backend").text("type", backend.type).text("file", backend.file).number("speed", backend.speed);
-  w.boolean("loop", backend.loop).end_object();
+  w.boolean("loop", backend.loop);
+  if (backend.type == "spi" || backend.type == "i2c") {
+    const char* sync = backend.chip_sync == hal::ChipSync::kInternal   ? "internal"
+                       : backend.chip_sync == hal::ChipSync::kExternal ? "external"
+                                                                       : "external_interpolated";
+    w.text("sync", sync).boolean("ext_clk", backend.ext_clk);
+  }
+  w.end_object();
   w.end_line();
 }
 

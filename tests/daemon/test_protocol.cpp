@@ -348,7 +348,7 @@ TEST_CASE("CONFIG lists the active engine's sensors, calibration, filter and bac
   const char* axis[3] = {"[1, 0, 0]", "[0, 1, 0]", "[0, 0, 1]"};
   for (int i = 0; i < 12; ++i) {
     yaml += "  - {name: S" + std::to_string(i + 1) + ", position: " + pos[i / 3] + ", axis: " + axis[i % 3] +
-            ", noise_std: 0.05}\n";
+            ", noise_std: 0.05" + (i == 3 ? ", delay: 0.00025" : "") + "}\n";
   }
   yaml += "backend: {type: replay, file: run.csv, speed: 2}\n";
   const gfimu::Config cfg = gfimu::parse_config(yaml, "unit.yaml");
@@ -357,11 +357,36 @@ TEST_CASE("CONFIG lists the active engine's sensors, calibration, filter and bac
   format_config(out, *engine, cfg.backend);
   CHECK_THAT(out,
              Catch::StartsWith("{\"class\":\"CONFIG\",\"file\":\"unit.yaml\",\"n\":12,\"sensors\":[{\"name\":\"S1\","
-                               "\"position\":[0.05,0,0],\"axis\":[1,0,0],\"noise_std\":0.05,\"offset\":0},"));
+                               "\"position\":[0.05,0,0],\"axis\":[1,0,0],\"noise_std\":0.05,\"offset\":0,"
+                               "\"delay\":0},"));
+  CHECK_THAT(out, Catch::Contains("{\"name\":\"S4\",\"position\":[-0.025,0.0433,0],\"axis\":[1,0,0],"
+                                  "\"noise_std\":0.05,\"offset\":0,\"delay\":0.00025}"));
+  CHECK_THAT(out, Catch::Contains(",\"settle_time\":0.2,\"align\":true}"));
   CHECK_THAT(out, Catch::Contains("],\"calibration\":{\"source\":\"geometry\",\"hash\":\"" + engine->hash + "\""));
   CHECK_THAT(out, Catch::Contains("\"generation\":3,\"A\":[["));
   CHECK_THAT(out, Catch::Contains("\"smoothing\":{\"lag\":0}"));
   CHECK_THAT(out,
              Catch::EndsWith(",\"backend\":{\"type\":\"replay\",\"file\":\"run.csv\",\"speed\":2,\"loop\":false}}\n"));
   CHECK(out.find('\n') == out.size() - 1);
+}
+
+TEST_CASE("CONFIG names the ADXL355 synchronisation of a chip backend", "[daemon][protocol]") {
+  std::string yaml = "sensors:\n";
+  const char* pos[4] = {"[0.05, 0, 0]", "[-0.025, 0.0433, 0]", "[-0.025, -0.0433, 0]", "[0, 0, 0.05]"};
+  const char* axis[3] = {"[1, 0, 0]", "[0, 1, 0]", "[0, 0, 1]"};
+  for (int i = 0; i < 12; ++i) {
+    yaml += "  - {name: S" + std::to_string(i + 1) + ", position: " + pos[i / 3] + ", axis: " + axis[i % 3] +
+            ", noise_std: 0.05}\n";
+  }
+  yaml += "backend:\n  type: spi\n  rate: 1000\n  sync: external_interpolated\n  nodes:\n";
+  for (int k = 0; k < 4; ++k) {
+    yaml += "    - {device: /dev/spidev0." + std::to_string(k) + ", axes: {x: S" + std::to_string(3 * k + 1) +
+            ", y: S" + std::to_string(3 * k + 2) + ", z: S" + std::to_string(3 * k + 3) + "}}\n";
+  }
+  const gfimu::Config cfg = gfimu::parse_config(yaml, "spi.yaml");
+  const auto engine = make_engine(cfg, 1);
+  std::string out;
+  format_config(out, *engine, cfg.backend);
+  CHECK_THAT(out, Catch::Contains("\"backend\":{\"type\":\"spi\","));
+  CHECK_THAT(out, Catch::EndsWith(",\"sync\":\"external_interpolated\",\"ext_clk\":false}}\n"));
 }
