@@ -186,7 +186,7 @@ fi
 # root of their own (cached beside the image), compiled there by the arm64 gcc under
 # qemu-user through binfmt_misc.
 t0=$(now)
-mkey=$( { echo "$KVER"; stat -c '%s %Y' "$LINUX_SRC_TAR"; cat "$REPO/tests/kernel/modules/gfimu_spi_adxl355.c" "$REPO/tests/kernel/modules/Kbuild"; } | sha256sum | cut -d' ' -f1)
+mkey=$( { echo "$KVER"; stat -c '%s %Y' "$LINUX_SRC_TAR"; cat "$REPO/tests/kernel/modules/gfimu_spi_adxl355.c" "$REPO/tests/kernel/modules/Kbuild" "$REPO/tests/kernel/module-sources.sh"; } | sha256sum | cut -d' ' -f1)
 if [ "$ARCH" = amd64 ]; then
   MB=$CACHE/modules/$KVER
   kbuild() { nice -n 10 make -s -j2 -C "$hdr" M="$MB" modules; }
@@ -211,17 +211,7 @@ if [ "$(cat "$MB/.key" 2>/dev/null || true)" = "$mkey" ] && [ -f "$MB/gpio-sim.k
 else
   say "building gpio-sim.ko and gfimu_spi_adxl355.ko for linux $KVER"
   rm -rf "$MB"
-  mkdir -p "$MB/src"
-  tar -xJf "$LINUX_SRC_TAR" -C "$MB/src" --strip-components=1 \
-    linux-source-6.1/drivers/gpio/gpio-sim.c linux-source-6.1/drivers/gpio/gpiolib.h linux-source-6.1/kernel/irq/irq_sim.c
-  cp "$MB/src/drivers/gpio/gpio-sim.c" "$MB/gpio-sim-core.c"
-  cp "$MB/src/drivers/gpio/gpiolib.h" "$MB/gpiolib.h"
-  # irq_to_desc is not exported to modules: generic_handle_irq does the same here.
-  sed 's/handle_simple_irq(irq_to_desc(irqnum));/generic_handle_irq(irqnum);/' \
-    "$MB/src/kernel/irq/irq_sim.c" > "$MB/irq_sim.c"
-  grep -q 'generic_handle_irq(irqnum);' "$MB/irq_sim.c" || die "irq_sim.c patch did not apply"
-  rm -rf "$MB/src"
-  cp "$REPO/tests/kernel/modules/gfimu_spi_adxl355.c" "$REPO/tests/kernel/modules/Kbuild" "$MB/"
+  "$REPO/tests/kernel/module-sources.sh" "$LINUX_SRC_TAR" "$MB" || die "module sources"
   kbuild > "$MB/build.log" 2>&1 || { cat "$MB/build.log" >&2; die "module build failed"; }
   echo "$mkey" > "$MB/.key"
   MODULES_OK=1

@@ -108,20 +108,11 @@ VMLINUZ=$KROOT/boot/vmlinuz-$KVER
 
 # ---------------------------------------------------------------- out-of-tree modules
 MB=$MODDIR/$KVER
-key=$( { echo "$KVER"; stat -c '%s %Y' "$LINUX_SRC_TAR"; cat "$HERE/modules/gfimu_spi_adxl355.c" "$HERE/modules/Kbuild" "$HERE/tools/spi_xfer.c"; } | sha256sum | cut -d' ' -f1)
+key=$( { echo "$KVER"; stat -c '%s %Y' "$LINUX_SRC_TAR"; cat "$HERE/modules/gfimu_spi_adxl355.c" "$HERE/modules/Kbuild" "$HERE/module-sources.sh" "$HERE/tools/spi_xfer.c"; } | sha256sum | cut -d' ' -f1)
 if [ "$(cat "$MB/.key" 2>/dev/null || true)" != "$key" ] || [ ! -f "$MB/gpio-sim.ko" ] || [ ! -f "$MB/gfimu_spi_adxl355.ko" ] || [ ! -x "$MB/spi_xfer" ]; then
   say "building gpio-sim.ko and gfimu_spi_adxl355.ko against $KHEADERS"
   rm -rf "$MB"
-  mkdir -p "$MB/src"
-  tar -xJf "$LINUX_SRC_TAR" -C "$MB/src" --strip-components=1 \
-    linux-source-6.1/drivers/gpio/gpio-sim.c linux-source-6.1/drivers/gpio/gpiolib.h linux-source-6.1/kernel/irq/irq_sim.c
-  cp "$MB/src/drivers/gpio/gpio-sim.c" "$MB/gpio-sim-core.c"
-  cp "$MB/src/drivers/gpio/gpiolib.h" "$MB/gpiolib.h"
-  # irq_to_desc is not exported to modules: generic_handle_irq does the same here.
-  sed 's/handle_simple_irq(irq_to_desc(irqnum));/generic_handle_irq(irqnum);/' \
-    "$MB/src/kernel/irq/irq_sim.c" > "$MB/irq_sim.c"
-  grep -q 'generic_handle_irq(irqnum);' "$MB/irq_sim.c" || die "irq_sim.c patch did not apply"
-  cp "$HERE/modules/gfimu_spi_adxl355.c" "$HERE/modules/Kbuild" "$MB/"
+  "$HERE/module-sources.sh" "$LINUX_SRC_TAR" "$MB" || die "module sources"
   make -s -C "$KHEADERS" M="$MB" modules > "$MB/build.log" 2>&1 || { cat "$MB/build.log" >&2; die "module build failed"; }
   gcc -O2 -Wall -static -o "$MB/spi_xfer" "$HERE/tools/spi_xfer.c" || die "spi_xfer build failed"
   echo "$key" > "$MB/.key"
