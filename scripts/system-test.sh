@@ -2,7 +2,10 @@
 # System test: gfimu's Debian packages installed and gfimud run under real systemd (PID 1)
 # in a QEMU guest booted with Debian bookworm's own kernel and initramfs.
 #
-#   usage: scripts/system-test.sh [amd64|arm64]        (default: amd64)
+#   usage: scripts/system-test.sh [--prepare] [amd64|arm64]        (default: amd64)
+#   --prepare: steps 1 and the module build of 2 only (the cached image and modules made
+#   or brought up to date, nothing booted), so that a later run only boots; test.sh --full
+#   prepares while it builds the other parts.
 #
 # 1. The guest image (cached in ${GFIMU_SYSTEM_CACHE:-<repo>/build-system}/ARCH/ and reused
 #    while its package list is unchanged): mmdebstrap makes a bookworm root from
@@ -36,7 +39,12 @@
 #                           always runs)
 set -euo pipefail
 
-usage() { echo "usage: $0 [amd64|arm64]" >&2; exit 2; }
+usage() { echo "usage: $0 [--prepare] [amd64|arm64]" >&2; exit 2; }
+PREPARE=0
+if [ "${1:-}" = --prepare ]; then
+  PREPARE=1
+  shift
+fi
 [ $# -le 1 ] || usage
 ARCH=${1:-amd64}
 case $ARCH in amd64 | arm64) ;; *) usage ;; esac
@@ -217,6 +225,10 @@ else
   MODULES_OK=1
 fi
 T_MODULES=$(( $(now) - t0 ))
+if [ "$PREPARE" = 1 ]; then
+  say "prepared: image ${T_IMAGE}s (0 = cached), modules ${T_MODULES}s"
+  exit 0
+fi
 
 # ---------------------------------------------------------------- payload and disks
 P=$WORK/payload

@@ -79,6 +79,17 @@ if [ "$full" = 0 ]; then
   exit 0
 fi
 
+# The package build runs no tests of its own here: the normal tier ran them on this source.
+# The system test's image (mostly download and unpacking) is made from the packages'
+# dependencies while the other parts build; its log is BUILD_DIR/system-prepare.log.
+system_pid=
+if part package || part system; then
+  step "packages amd64" env DEB_BUILD_OPTIONS=nocheck ./scripts/package.sh amd64
+fi
+if part system; then
+  ./scripts/system-test.sh --prepare amd64 > "$BUILD_DIR/system-prepare.log" 2>&1 &
+  system_pid=$!
+fi
 if part asan; then
   step "asan: build" bash -c 'cmake --preset asan "$@" > /dev/null && cmake --build --preset asan' _ "${launcher[@]}"
   step "asan: ctest" ctest --preset asan
@@ -96,11 +107,13 @@ if part cross; then
   step "cross arm64" ./scripts/cross.sh arm64
   step "cross armhf" ./scripts/cross.sh armhf
 fi
-# The package build runs no tests of its own here: the normal tier ran them on this source.
-if part package || part system; then
-  step "packages amd64" env DEB_BUILD_OPTIONS=nocheck ./scripts/package.sh amd64
+if part system; then
+  wait_system() {
+    wait "$system_pid" || { cat "$BUILD_DIR/system-prepare.log"; echo "test.sh: preparing the system test failed" >&2; return 1; }
+  }
+  step "system image (after the overlap)" wait_system
+  step "system test amd64" ./scripts/system-test.sh amd64
 fi
-part system && step "system test amd64" ./scripts/system-test.sh amd64
 if part system-arm64; then
   step "packages arm64" env DEB_BUILD_OPTIONS=nocheck ./scripts/package.sh arm64
   step "system test arm64" ./scripts/system-test.sh arm64
