@@ -43,6 +43,7 @@ endif()
 
 add_subdirectory(src)
 add_subdirectory(hal)
+add_subdirectory(python)
 
 if(BUILD_TESTING)
   add_subdirectory(tests)
@@ -50,4 +51,5 @@ endif()
 
 # Installed: components daemon (gfimud, gfimuctl, the configs in SYSCONFDIR/gfimu, the
 # systemd, sysusers, tmpfiles and udev files, the documents; src/daemon/CMakeLists.txt)
-# and tools (gfimu-replay, gfimu-calibrate, gfimu-sim, gfimu-cansim; src/CMakeLists.txt).
+# and tools (gfimu-replay, gfimu-calibrate, gfimu-sim, gfimu-cansim; src/CMakeLists.txt;
+# the Python package gfimu in lib/python3/dist-packages, python/CMakeLists.txt).

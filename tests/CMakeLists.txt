@@ -66,6 +66,8 @@ add_test(NAME cli.paper_reference
 set_tests_properties(cli.paper_reference PROPERTIES LABELS cli)
 
 add_subdirectory(daemon)
+# The Python client package (python/gfimu) against a real gfimud (label python).
+add_subdirectory(python)
 
 add_subdirectory(hal)
 add_subdirectory(kernel)

@@ -3,7 +3,8 @@
 # staging trees, for prefix /usr and /usr/local, and the FHS paths of what lands there:
 # the configs in SYSCONFDIR/gfimu (/etc for prefix /usr), the six programs in bin (no
 # gfimu-bench), a unit whose ExecStart= is the installed gfimud and whose --config and
-# Documentation= targets are in the tree, the sysusers, tmpfiles and udev files. The two
+# Documentation= targets are in the tree, the sysusers, tmpfiles and udev files, the Python
+# package gfimu in lib/python3/dist-packages (importable from there). The two
 # components together hold every installed file, and neither holds the other's programs.
 # MAN_PAGES is the build's GFIMU_MAN_PAGES: OFF (no help2man when CMake configured) checks
 # everything else, then exits 77 (skipped) naming the unchecked man: links.
@@ -118,6 +119,14 @@ check() {
   grep -q '^d /run/gfimu ' "$d$prefix/lib/tmpfiles.d/gfimu.conf" 2>/dev/null || fail "prefix $prefix: lib/tmpfiles.d/gfimu.conf lacks /run/gfimu"
   grep -q 'SUBSYSTEM=="spidev"' "$d$rules/60-gfimu.rules" 2>/dev/null || fail "prefix $prefix: $rules/60-gfimu.rules missing"
   [ -f "$d$prefix/share/doc/gfimu/examples/gfimud-can.conf" ] || fail "prefix $prefix: share/doc/gfimu/examples/gfimud-can.conf missing"
+  # The Python package, in the tools component, where Debian's python3 looks; imported
+  # from there (from $work, so that nothing else on the path holds a gfimu).
+  local py=$prefix/lib/python3/dist-packages
+  [ -f "$d.tools$py/gfimu/__init__.py" ] || fail "component tools lacks the Python package $py/gfimu"
+  [ ! -e "$d.daemon$py/gfimu" ] || fail "component daemon holds the Python package"
+  (cd "$work" && PYTHONPATH=$d$py python3 -s -B -c \
+    'import sys, gfimu; sys.exit(gfimu.__file__ != sys.argv[1] + "/gfimu/__init__.py")' "$d$py") ||
+    fail "prefix $prefix: PYTHONPATH=$py python3 -c 'import gfimu' does not import the installed package"
   ok "prefix $prefix: $(wc -l <"$work/all") files, configs in $etc/gfimu"
 }
 
