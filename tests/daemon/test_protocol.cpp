@@ -342,14 +342,22 @@ TEST_CASE("STATUS timing: per node, when its readings were taken, read back and 
   CHECK_FALSE(parse_status_timing("{\"timing\":[{\"node\":3}]}"));
 }
 
-TEST_CASE("CONFIG lists the active engine's sensors, calibration, filter and backend", "[daemon][protocol]") {
+namespace {
+// The sensors: section of a 12-sensor unit (four triads), S4 with `extra` (e.g. a delay).
+std::string unit_sensors_yaml(const std::string& s4_extra = "") {
   std::string yaml = "sensors:\n";
   const char* pos[4] = {"[0.05, 0, 0]", "[-0.025, 0.0433, 0]", "[-0.025, -0.0433, 0]", "[0, 0, 0.05]"};
   const char* axis[3] = {"[1, 0, 0]", "[0, 1, 0]", "[0, 0, 1]"};
   for (int i = 0; i < 12; ++i) {
     yaml += "  - {name: S" + std::to_string(i + 1) + ", position: " + pos[i / 3] + ", axis: " + axis[i % 3] +
-            ", noise_std: 0.05" + (i == 3 ? ", delay: 0.00025" : "") + "}\n";
+            ", noise_std: 0.05" + (i == 3 ? s4_extra : "") + "}\n";
   }
+  return yaml;
+}
+}  // namespace
+
+TEST_CASE("CONFIG lists the active engine's sensors, calibration, filter and backend", "[daemon][protocol]") {
+  std::string yaml = unit_sensors_yaml(", delay: 0.00025");
   yaml += "backend: {type: replay, file: run.csv, speed: 2}\n";
   const gfimu::Config cfg = gfimu::parse_config(yaml, "unit.yaml");
   const auto engine = make_engine(cfg, 3);
@@ -371,13 +379,7 @@ TEST_CASE("CONFIG lists the active engine's sensors, calibration, filter and bac
 }
 
 TEST_CASE("CONFIG names the ADXL355 synchronisation of a chip backend", "[daemon][protocol]") {
-  std::string yaml = "sensors:\n";
-  const char* pos[4] = {"[0.05, 0, 0]", "[-0.025, 0.0433, 0]", "[-0.025, -0.0433, 0]", "[0, 0, 0.05]"};
-  const char* axis[3] = {"[1, 0, 0]", "[0, 1, 0]", "[0, 0, 1]"};
-  for (int i = 0; i < 12; ++i) {
-    yaml += "  - {name: S" + std::to_string(i + 1) + ", position: " + pos[i / 3] + ", axis: " + axis[i % 3] +
-            ", noise_std: 0.05}\n";
-  }
+  std::string yaml = unit_sensors_yaml();
   yaml += "backend:\n  type: spi\n  rate: 1000\n  sync: external_interpolated\n  nodes:\n";
   for (int k = 0; k < 4; ++k) {
     yaml += "    - {device: /dev/spidev0." + std::to_string(k) + ", axes: {x: S" + std::to_string(3 * k + 1) +
