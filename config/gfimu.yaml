@@ -227,3 +227,26 @@ recording:
   # path: /var/lib/gfimu/record.csv   # default: absent = no recording
   max_bytes: 67108864  # rotate before a file exceeds this many bytes (>= 4096; 64 MiB)
   max_files: 8         # rotated files kept, 1..1000
+
+# mqtt: the MQTT bridge gfimu-mqtt (package gfimu-mqtt, gfimu-mqtt.service), which reads
+# this gfimud's socket and publishes to a broker (docs/fleet.md). gfimud checks and
+# ignores this section; it opens no network socket itself. Topics: PREFIX/UNIT/state (each
+# STATE), PREFIX/UNIT/imu (sensor_msgs/Imu-shaped JSON), PREFIX/UNIT/status (STATUS every
+# 5 s, retained; "offline" when the bridge stops, dies or has no gfimud).
+mqtt:
+  host: localhost      # the broker
+  # port: 1883         # default 1883, or 8883 with tls
+  # unit: rig-7        # one topic level (no '/', '+', '#'); default: the host name
+  topic_prefix: gfimu  # one or more topic levels, e.g. site1/gfimu
+  rate: 10             # Hz of published states, decimated by gfimud on the samples'
+                       # clock (WATCH rate); 0 = every state
+  qos: 0               # 0..2
+  keepalive: 60        # s, 5..65535; the broker publishes the last will after 1.5 x this
+                       # without a word from a bridge whose connection did not close
+  # tls:               # TLS to the broker: ca checks its certificate (and host name);
+  #   ca: /etc/gfimu/mqtt-ca.pem       # cert and key, together, authenticate the bridge
+  #   cert: /etc/gfimu/mqtt-client.pem
+  #   key: /etc/gfimu/mqtt-client.key
+  # username: rig-7
+  # password_file: /etc/gfimu/mqtt.password  # its first line; not readable by others
+  #                                          # (chgrp gfimu; chmod 0640)

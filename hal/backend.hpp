@@ -29,6 +29,14 @@ struct NodeInfo {
   std::vector<int> channels;  // the sample channels it fills, in model order
 };
 
+// The clock Sample::t is on (docs/protocol.md, "Clocks"), so that the daemon can put the
+// sample on CLOCK_REALTIME (STATE t_real).
+enum class TimeBase {
+  kMonotonic,  // CLOCK_MONOTONIC: GPIO line events, the pacing timer
+  kRealtime,   // CLOCK_REALTIME: kernel receive timestamps (SO_TIMESTAMPNS)
+  kLog,        // a replayed log's own t: no relation to the host's clocks
+};
+
 enum class NextResult {
   kSample,   // out holds a new sample
   kEnd,      // the source is exhausted (a replay file without loop); no more samples
@@ -67,6 +75,11 @@ class Backend {
   // Whether Sample::offset carries measured instants (so a recording keeps them in
   // delay_ columns): every source with nodes, and a log replay whose log has them.
   virtual bool measures_offsets() const { return !nodes().empty(); }
+  // Which clock Sample::t is on. Fixed for the backend's lifetime; any thread.
+  virtual TimeBase time_base() const { return TimeBase::kMonotonic; }
+  // The latest die temperature of each node (nodes() order), degC, NaN where unknown (not
+  // read yet, a node without a sensor); empty for a backend without temperatures. Any thread.
+  virtual std::vector<double> temperatures() const { return {}; }
 };
 
 }  // namespace hal

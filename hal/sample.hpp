@@ -9,6 +9,7 @@
 
 #include <array>
 #include <cstdint>
+#include <limits>
 #include <type_traits>
 
 namespace hal {
@@ -25,6 +26,13 @@ enum SampleStatus : std::uint32_t {
   kSampleGapSkipped = 1u << 4,   // a replayed log jumped forward further than the replay waits: not waited out
 };
 
+// Sample::temperature before a node's temperature is known (and for nodes without one).
+inline constexpr std::array<float, kMaxChannels> no_temperatures() {
+  std::array<float, kMaxChannels> a{};
+  a.fill(std::numeric_limits<float>::quiet_NaN());
+  return a;
+}
+
 struct Sample {
   double t = 0.0;            // the sensor's own time (s): kernel event time, or the log's t
   std::uint64_t seq = 0;     // backend sample counter, from 0
@@ -36,6 +44,9 @@ struct Sample {
   // its chip's transfer or data-ready edge, its CAN frame's receive time; 0: at t). The
   // estimator adds the sensor's configured delay and aligns the channels to one instant.
   std::array<double, kMaxChannels> offset{};
+  // The die temperature of node k (Backend::nodes() order), in degC, as last read (the
+  // chip backends read it about once a second, not per sample); NaN where unknown.
+  std::array<float, kMaxChannels> temperature = no_temperatures();
 };
 static_assert(std::is_trivially_copyable_v<Sample>);
 

@@ -24,11 +24,15 @@ set -euo pipefail
 DEMO_PKGS=(
   build-essential cmake pkg-config python3 bsdextrautils
   libeigen3-dev libyaml-cpp-dev libspdlog-dev catch2 libbenchmark-dev
-  libgpiod-dev libsystemd-dev
+  libgpiod-dev libsystemd-dev libmosquitto-dev
 )
 # useradd/groupadd (passwd), setpriv (util-linux), systemd-socket-activate and
-# systemd-analyze (systemd), strace: tests/daemon/e2e.py, tests/systemd/check_unit.sh.
-DAEMON_PKGS=(passwd util-linux systemd strace)
+# systemd-analyze (systemd), strace: tests/daemon/e2e.py, tests/systemd/check_unit.sh;
+# matplotlib and Chromium (headless): gfimu-plot and gfimu-web against gfimud
+# (tests/python/test_plot.py, test_web.py).
+# mosquitto, mosquitto-clients and openssl: the MQTT bridge's tests (tests/bridge/mqtt_e2e.py:
+# a broker on loopback, mosquitto_sub, mosquitto_passwd, a test CA).
+DAEMON_PKGS=(passwd util-linux systemd strace python3-matplotlib chromium mosquitto mosquitto-clients openssl)
 # QEMU, a busybox initramfs, the stock tools it carries, and headers + sources to build
 # gpio-sim and the emulated SPI controller. linux-headers-amd64 pulls the headers of the
 # kernel behind linux-image-amd64, which tests/kernel/run-guest.sh fetches with

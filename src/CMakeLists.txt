@@ -73,6 +73,12 @@ gfimu_man_page(gfimu-sim 1 "simulate a gfimu accelerometer unit on a rotation ta
 # The daemon pipeline, the backend factory, gfimud and gfimuctl.
 add_subdirectory(daemon)
 
+# The MQTT bridge gfimu-mqtt, a client of the daemon (component mqtt); needs libmosquitto.
+option(GFIMU_MQTT "Build the MQTT bridge gfimu-mqtt (needs libmosquitto-dev)" ON)
+if(GFIMU_MQTT)
+  add_subdirectory(bridge)
+endif()
+
 # Simulated CAN nodes (needs hal's SocketCAN and the simulator).
 add_executable(gfimu-cansim tools/gfimu_cansim.cpp)
 target_link_libraries(gfimu-cansim PRIVATE gfimu_hal gfimu_io gfimu_sim gfimu_warnings)

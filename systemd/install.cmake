@@ -10,19 +10,7 @@
 # or absolute), GFIMU_UNIT_DIR, GFIMU_CONFIGS (config file names).
 
 # gfimu_full_dir(OUT DIR SYSCONF): DIR under the install-time prefix.
-function(gfimu_full_dir out dir sysconf)
-  string(REGEX REPLACE "/+$" "" prefix "${CMAKE_INSTALL_PREFIX}")
-  if(IS_ABSOLUTE "${dir}")
-    set(full "${dir}")
-  elseif(sysconf AND (prefix STREQUAL "" OR prefix STREQUAL "/usr"))
-    set(full "/${dir}")
-  elseif(sysconf AND prefix MATCHES "^/opt/")
-    set(full "/${dir}${prefix}")
-  else()
-    set(full "${prefix}/${dir}")
-  endif()
-  set(${out} "${full}" PARENT_SCOPE)
-endfunction()
+include("${GFIMU_SOURCE_DIR}/systemd/full_dir.cmake")
 
 gfimu_full_dir(CMAKE_INSTALL_FULL_BINDIR "${GFIMU_BINDIR}" FALSE)
 gfimu_full_dir(CMAKE_INSTALL_FULL_SYSCONFDIR "${GFIMU_SYSCONFDIR}" TRUE)

@@ -66,6 +66,10 @@ add_test(NAME cli.paper_reference
 set_tests_properties(cli.paper_reference PROPERTIES LABELS cli)
 
 add_subdirectory(daemon)
+# The MQTT bridge gfimu-mqtt (labels mqtt, daemon), when it is built (GFIMU_MQTT).
+if(GFIMU_MQTT)
+  add_subdirectory(bridge)
+endif()
 # The Python client package (python/gfimu) against a real gfimud (label python).
 add_subdirectory(python)
 

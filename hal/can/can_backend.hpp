@@ -45,6 +45,7 @@ class CanBackend final : public Backend {
   std::string source() const override { return ifname_; }
   std::size_t channels() const override { return channels_; }
   bool paced() const override { return true; }
+  TimeBase time_base() const override { return TimeBase::kRealtime; }  // kernel receive timestamps (SO_TIMESTAMPNS)
   NextResult next(Sample& out, std::stop_token stop) override;
   std::vector<std::pair<std::string, std::uint64_t>> counters() const override;
   std::string degraded() const override;

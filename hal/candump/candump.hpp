@@ -55,6 +55,7 @@ class CandumpBackend final : public Backend {
   std::string source() const override { return opt_.file; }
   std::size_t channels() const override { return channels_; }
   bool paced() const override { return opt_.speed > 0; }
+  TimeBase time_base() const override { return TimeBase::kLog; }  // the log's timestamps
   NextResult next(Sample& out, std::stop_token stop) override;
   std::vector<std::pair<std::string, std::uint64_t>> counters() const override;
   std::vector<NodeInfo> nodes() const override { return asm_.node_info(); }

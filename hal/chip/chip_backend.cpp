@@ -7,6 +7,7 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <limits>
 #include <system_error>
 
 namespace hal {
@@ -26,6 +27,12 @@ std::string left_out_note(LogLimiter& l) {
 ChipBackend::ChipBackend(std::vector<ChipNode> nodes, ChipBackendOptions opt)
     : nodes_(std::move(nodes)), opt_(std::move(opt)) {
   if (nodes_.empty()) throw BackendError(opt_.type + ": no nodes configured");
+  if (nodes_.size() > static_cast<std::size_t>(kMaxChannels)) {
+    throw BackendError(opt_.type + ": " + std::to_string(nodes_.size()) + " chips, more than " +
+                       std::to_string(kMaxChannels));
+  }
+  temperature_shared_ = std::make_unique<std::atomic<float>[]>(nodes_.size());
+  for (std::size_t k = 0; k < nodes_.size(); ++k) temperature_shared_[k].store(temperature_[k]);
   clock_ = opt_.clock ? opt_.clock : std::function<std::int64_t()>(&mono_ns);
   lines_.assign(nodes_.size(), NodeLine{});
   for (auto& n : nodes_) {
@@ -219,11 +226,18 @@ NextResult ChipBackend::next(Sample& out, std::stop_token stop) {
     bool reconfigured = false;
     if (now >= next_check_ns_) {
       next_check_ns_ = now + static_cast<std::int64_t>(opt_.recheck_s * 1e9);
-      for (auto& n : nodes_) {
+      for (std::size_t k = 0; k < nodes_.size(); ++k) {
+        ChipNode& n = nodes_[k];
         try {
           if (n.chip->verify_and_repair()) {
             counters_.reconfigured.fetch_add(1, std::memory_order_relaxed);
             reconfigured = true;
+          } else {
+            // The chip answered its IDs: its temperature (once a recheck, not per sample).
+            double c = 0.0;
+            temperature_[k] =
+                n.chip->read_temperature(c) ? static_cast<float>(c) : std::numeric_limits<float>::quiet_NaN();
+            temperature_shared_[k].store(temperature_[k], std::memory_order_relaxed);
           }
         } catch (const std::system_error& e) {
           // A bus error during the check, or a chip that does not answer (IDs read 0x00 or
@@ -304,6 +318,7 @@ NextResult ChipBackend::next(Sample& out, std::stop_token stop) {
       backoff_ns_ = 0;
     }
     out.t = static_cast<double>(t_ns) * 1e-9;
+    out.temperature = temperature_;
     out.seq = seq_++;
     out.rx_ns = now;
     out.status = status;
@@ -322,6 +337,12 @@ std::vector<std::pair<std::string, std::uint64_t>> ChipBackend::counters() const
           {"drdy_timeouts", counters_.drdy_timeouts.load()},
           {"node_drdy_timeouts", counters_.node_drdy_timeouts.load()},
           {"drdy_slips", counters_.drdy_slips.load()}};
+}
+
+std::vector<double> ChipBackend::temperatures() const {
+  std::vector<double> out(nodes_.size());
+  for (std::size_t k = 0; k < nodes_.size(); ++k) out[k] = temperature_shared_[k].load(std::memory_order_relaxed);
+  return out;
 }
 
 std::string ChipBackend::degraded() const {

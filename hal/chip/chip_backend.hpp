@@ -7,6 +7,9 @@
 //   read back: an ID/STATUS mismatch (an unplugged chip reads 0x00 or 0xFF) is a bus error
 //   that drops the epoch and is re-checked on every epoch until it passes; a chip that reset
 //   is reconfigured (counted), and that epoch is dropped (its data predate the configuration).
+//   With the same re-check, each chip's die temperature is read (Adxl355::read_temperature)
+//   and carried in every Sample::temperature until the next; a read that fails leaves it
+//   unknown (NaN) until one succeeds.
 //   A data-ready line silent for `drdy_timeout` (backend.timeout, at least two periods: a
 //   wire off, a chip reset into a state without DRDY) is counted (drdy_timeouts), every
 //   chip is re-checked, and the chips are polled by timer at `rate` (samples flagged
@@ -105,6 +108,7 @@ class ChipBackend final : public Backend {
   std::vector<std::pair<std::string, std::uint64_t>> counters() const override;
   std::string degraded() const override;
   std::vector<NodeInfo> nodes() const override;
+  std::vector<double> temperatures() const override;
 
  private:
   // Waits for the next data-ready edge, or timer tick while there is no line or it is
@@ -129,6 +133,8 @@ class ChipBackend final : public Backend {
   std::vector<NodeLine> lines_;       // per node, for those with their own line
   std::atomic<int> silent_nodes_{0};  // how many lines are silent, for degraded()
   BackendCounters counters_;
+  std::array<float, kMaxChannels> temperature_ = no_temperatures();  // per node, backend thread
+  std::unique_ptr<std::atomic<float>[]> temperature_shared_;         // the same, for temperatures()
   std::uint64_t seq_ = 0;
   std::int64_t next_due_ns_ = 0;
   std::int64_t next_check_ns_ = 0;

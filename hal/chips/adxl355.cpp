@@ -63,9 +63,9 @@ Adxl355::Adxl355(std::unique_ptr<Device> dev, const Adxl355Config& cfg) : dev_(s
       {Reg::kFilter, static_cast<std::uint8_t>(odr_code_)},    // no high-pass, ODR_LPF
       {Reg::kRange, static_cast<std::uint8_t>(0x80 | range)},  // I2C high speed, INT active high
       {Reg::kFifoSamples, 0x60},                               // reset value
-      {Reg::kIntMap, 0x00},             // nothing on INT1/INT2: with EXT_SYNC = 10, INT2 then carries DRDY
-      {Reg::kSync, sync},               // EXT_SYNC and EXT_CLK (backend.sync, backend.ext_clk)
-      {Reg::kPowerCtl, kPowerTempOff},  // measurement mode, temperature off
+      {Reg::kIntMap, 0x00},    // nothing on INT1/INT2: with EXT_SYNC = 10, INT2 then carries DRDY
+      {Reg::kSync, sync},      // EXT_SYNC and EXT_CLK (backend.sync, backend.ext_clk)
+      {Reg::kPowerCtl, 0x00},  // measurement mode, temperature on (read_temperature)
   };
 }
 
@@ -81,7 +81,7 @@ std::unique_ptr<Adxl355> Adxl355::probe(std::unique_ptr<Device> dev, const Adxl3
 
 void Adxl355::write_table() {
   // Registers other than POWER_CTL may only be written in standby (datasheet, POWER_CTL).
-  dev_->write_register(u8(Reg::kPowerCtl), kPowerStandby | kPowerTempOff);
+  dev_->write_register(u8(Reg::kPowerCtl), kPowerStandby);
   for (const auto& [reg, value] : table_) dev_->write_register(u8(reg), value);
 }
 
@@ -127,6 +127,32 @@ bool Adxl355::read_sample(std::array<double, 3>& out) {
     }
     for (int i = 0; i < 3; ++i) out[static_cast<size_t>(i)] = decode_axis(b + 3 * i) * scale_;
     return true;
+  } catch (const std::system_error&) {
+    return false;
+  }
+}
+
+bool Adxl355::read_temperature(double& celsius) {
+  try {
+    // TEMP2 and TEMP1 are not double-buffered (datasheet, "TEMP2"/"TEMP1"): a conversion
+    // between the two bytes of a burst tears the value (a jump of ~30 degC when TEMP1 wraps).
+    // Two equal bursts in a row are a value the chip held; three tries, then none this time.
+    unsigned last = 0x10000;
+    for (int k = 0; k < 3; ++k) {
+      std::uint8_t b[2] = {};
+      dev_->read_registers(u8(Reg::kTemp2), b);
+      const unsigned raw = (static_cast<unsigned>(b[0] & 0x0F) << 8) | b[1];
+      if (raw == last) {
+        const double c = temperature_c(static_cast<double>(raw));
+        // Outside the chip's rating with margin (-40..125 degC): a bus that reads 0x000 or
+        // 0xFFF (no chip answering), not a temperature.
+        if (!(c > kMinTemperatureC && c < kMaxTemperatureC)) return false;
+        celsius = c;
+        return true;
+      }
+      last = raw;
+    }
+    return false;
   } catch (const std::system_error&) {
     return false;
   }

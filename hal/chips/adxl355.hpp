@@ -34,6 +34,11 @@ std::uint8_t adxl355_sync_register(ChipSync sync, bool ext_clk);
 // DRDY comes out on INT2 (INT_MAP[7:4] = 0); otherwise there is none (Table 12, note 3).
 bool adxl355_has_data_ready(ChipSync sync, bool ext_clk);
 
+// A temperature outside these (degC) is not taken from the chip: the ADXL355 is rated for
+// -40..125 degC, and a floating bus reads 0x000 (233 degC) or 0xFFF (-219 degC).
+inline constexpr double kMinTemperatureC = -60.0;
+inline constexpr double kMaxTemperatureC = 150.0;
+
 class Adxl355 {
  public:
   // Checks DEVID_AD, DEVID_MST and PARTID; throws naming the device on a mismatch.
@@ -52,6 +57,12 @@ class Adxl355 {
   // Latest sample in m/s^2 (x, y, z). With fifo, the newest complete FIFO entry is taken
   // and the FIFO drained. Returns false on a bus error or when no new data is available.
   bool read_sample(std::array<double, 3>& out);
+
+  // The die temperature in degC from TEMP2/TEMP1 (temperature processing is on in the
+  // configuration table). Returns false on a bus error, a torn read that does not settle,
+  // or a value outside kMinTemperatureC..kMaxTemperatureC; never throws. Costs up to three
+  // 2-byte transfers: the backend calls it about once a second, not per sample.
+  bool read_temperature(double& celsius);
 
   const std::string& name() const { return dev_->name(); }
   double odr_hz() const { return 4000.0 / static_cast<double>(1 << odr_code_); }

@@ -59,6 +59,13 @@ inline constexpr double kUgPerLsb2g = 3.9;
 inline constexpr std::uint8_t kFifoXMarker = 0x01;
 inline constexpr std::uint8_t kFifoEmpty = 0x02;
 
+// TEMP2 (bits 3:0: bits 11:8) and TEMP1 (bits 7:0): the 12-bit temperature, unsigned;
+// 1885 LSB at 25 degC, -9.05 LSB/degC (datasheet Table 1, "Temperature sensor"). The two
+// registers are not double-buffered: a conversion between their reads tears the value.
+inline constexpr double kTempLsbAt25C = 1885.0;
+inline constexpr double kTempLsbPerC = -9.05;
+inline constexpr double temperature_c(double code) { return 25.0 + (code - kTempLsbAt25C) / kTempLsbPerC; }
+
 // ODR_LPF codes of the FILTER register: ODR = 4000 Hz / 2^code, code 0..10.
 inline constexpr double kOdrMaxHz = 4000.0;
 

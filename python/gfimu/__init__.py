@@ -7,6 +7,8 @@ Standard library only (Python 3.11). docs/python.md describes the API.
         print(c.get().w)                  # the latest angular rate, rad/s
         for s in c.watch(rate=10, n=20):  # 10 Hz on the samples' clock
             print(s.t, s.w, s.flags.names)
+        for m in c.watch(raw=True, n=5):  # each State after its raw Sample
+            print(type(m).__name__, m.seq, m.t_real)
 
     log = gfimu.read_log("run.csv")       # t, sensors, delay_*, ref_*
     est = gfimu.read_estimates("est.csv")  # gfimu-replay --output
@@ -22,11 +24,11 @@ from .csvio import (ESTIMATE_COLUMNS, REF_COLUMNS, Log, Table, read_estimates,
                     read_log, write_log)
 from .errors import (ConnectError, ConnectionClosed, CsvError, DaemonError,
                      GfimuError, ProtocolTimeout)
-from .state import Flag, Smoothed, State, Version
+from .state import Flag, Sample, Smoothed, State, Version
 
 __all__ = [
     "Client", "Watch", "DEFAULT_SOCKET", "PROTO_MAJOR",
-    "State", "Smoothed", "Version", "Flag",
+    "State", "Sample", "Smoothed", "Version", "Flag",
     "read_log", "read_estimates", "write_log", "Log", "Table",
     "ESTIMATE_COLUMNS", "REF_COLUMNS",
     "GfimuError", "ConnectError", "DaemonError", "ProtocolTimeout",

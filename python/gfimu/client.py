@@ -18,7 +18,7 @@ import time
 
 from .errors import (ConnectError, ConnectionClosed, DaemonError,
                      GfimuError, ProtocolTimeout)
-from .state import State, Version
+from .state import Sample, State, Version
 
 DEFAULT_SOCKET = "/run/gfimu/gfimu.sock"
 # The protocol major version this client speaks; a minor one only adds.
@@ -177,26 +177,46 @@ class Client:
         return Version.from_dict(self._request({"class": "VERSION"},
                                                "VERSION"))
 
-    def watch(self, rate=None, n=None, timeout=10.0):
+    def watch(self, rate=None, n=None, timeout=10.0, raw=False):
         """A stream of States: every sample, or decimated to rate Hz.
 
         rate     Hz on the samples' own clock (the daemon decimates:
                  the first state of each 1/rate s); None or 0: all
         n        stop after n states (None: until closed)
         timeout  the longest wait for a state, s (None: for ever)
+        raw      also yield each State's raw Sample, just before it
+                 (protocol 1.4: WATCH raw), decimated alike
 
         Returns a Watch, an iterator; the WATCH is in effect when this
         returns (an invalid rate raises DaemonError here). Leaving a
         ``with`` block, closing it, its n-th state or any other request
         on this client stops the watch.
         """
+        return self._start_watch(rate, n, timeout, raw, samples_only=False)
+
+    def samples(self, rate=None, n=None, timeout=10.0):
+        """A stream of raw Samples only (WATCH raw; the States skipped).
+
+        rate, timeout as for watch(); n: stop after n samples.
+        """
+        return self._start_watch(rate, n, timeout, True, samples_only=True)
+
+    def _start_watch(self, rate, n, timeout, raw, samples_only):
         if self._watch is not None:
             self._watch.close()
         req = {"class": "WATCH", "enable": True}
         if rate is not None:
             req["rate"] = rate
+        if raw:
+            req["raw"] = True
         ack = self._request(req, "WATCH")
-        self._watch = Watch(self, ack, n, timeout)
+        if raw and ack.get("raw") is not True:
+            self._request({"class": "WATCH", "enable": False}, "WATCH")
+            raise GfimuError("%s: gfimud did not acknowledge raw samples "
+                             "(protocol 1.4 needed, it speaks %d.%d)"
+                             % (self.path, self.greeting.proto_major,
+                                self.greeting.proto_minor))
+        self._watch = Watch(self, ack, n, timeout, samples_only)
         return self._watch
 
     def _stop_watch(self, watch):
@@ -226,12 +246,17 @@ class Client:
 class Watch:
     """The iterator Client.watch returns: States until n or close().
 
-    ``rate`` is the decimation the daemon acknowledged (0: none).
+    ``rate`` is the decimation the daemon acknowledged (0: none);
+    ``raw`` whether Samples come too (Client.watch(raw=True)), each
+    before the State estimated from it. Client.samples() makes one
+    that yields the Samples only and counts n in them.
     """
 
-    def __init__(self, client, ack, n, timeout):
+    def __init__(self, client, ack, n, timeout, samples_only=False):
         self._client = client
         self.rate = ack.get("rate", 0)
+        self.raw = ack.get("raw") is True
+        self._samples_only = samples_only
         self._left = n
         self._timeout = timeout
         self.closed = False
@@ -244,19 +269,25 @@ class Watch:
             self.close()
             raise StopIteration
         c = self._client
+        want = "SAMPLE" if self._samples_only else "STATE"
         while True:
-            msg = c._recv(self._timeout, "STATE")
+            msg = c._recv(self._timeout, want)
             cls = msg["class"]
-            if cls == "STATE":
+            if cls == "SAMPLE" and self.raw:
+                if not self._samples_only:
+                    return Sample.from_dict(msg)  # its State follows
+                break
+            if cls == "STATE" and not self._samples_only:
                 break
             if cls == "ERROR":
                 raise DaemonError(str(msg.get("message")))
-        state = State.from_dict(msg)
+        item = (Sample.from_dict(msg) if cls == "SAMPLE"
+                else State.from_dict(msg))
         if self._left is not None:
             self._left -= 1
             if self._left == 0:
                 self.close()  # the daemon stops streaming now, not later
-        return state
+        return item
 
     def close(self):
         """Stops the watch (WATCH enable:false); the client stays open."""

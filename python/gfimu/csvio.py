@@ -20,6 +20,11 @@ import os
 from .errors import CsvError
 
 DELAY_PREFIX = "delay_"
+# gfimud's recording: temp_<chip> columns, a chip's temperature in degC, empty
+# while unknown; gfimuctl watch --raw --csv adds t_real and seq. None are
+# sensors.
+TEMP_PREFIX = "temp_"
+_NOT_SENSORS = ("t", "t_real", "seq")
 REF_COLUMNS = ("ref_ax", "ref_ay", "ref_az", "ref_wx", "ref_wy", "ref_wz",
                "ref_dwx", "ref_dwy", "ref_dwz")
 STATE_COLUMNS = ("ax", "ay", "az", "wx", "wy", "wz", "dwx", "dwy", "dwz")
@@ -203,18 +208,20 @@ def read_log(path, sensors=None):
     sensors  the config's sensor names (e.g. from Client.config()):
              each must be a column; the other columns that are not t,
              delay_<sensor> or ref_* are then extras, kept but not
-             sensors. None: every such column is a sensor.
+             sensors. None: every such column is a sensor, but for
+             temp_<chip> (degC), t_real and seq.
 
     Every field must be a finite number, as gfimud's reader demands;
-    a delay_ value within +/-0.01 s.
+    a delay_ value within +/-0.01 s; an empty temp_ field (unknown) is
+    None.
     """
     path = os.fspath(path)
 
     def make(header, comments, lineno):
         _check_header(path, header, lineno)
         if sensors is None:
-            names = [h for h in header if h != "t"
-                     and not h.startswith(DELAY_PREFIX)
+            names = [h for h in header if h not in _NOT_SENSORS
+                     and not h.startswith((DELAY_PREFIX, TEMP_PREFIX))
                      and h not in REF_COLUMNS]
         else:
             names = list(sensors)
@@ -226,6 +233,8 @@ def read_log(path, sensors=None):
         return Log(path, header, comments, names)
 
     def field(text, name, where):
+        if not text and name.startswith(TEMP_PREFIX):
+            return None
         v = _number(text, name, where)
         if name.startswith(DELAY_PREFIX) and not abs(v) <= MAX_DELAY:
             raise CsvError("%s: %r s is beyond +/-0.01 s (the instant of "

@@ -1,4 +1,4 @@
-"""Typed views of gfimud's STATE and VERSION messages (docs/protocol.md).
+"""Typed views of gfimud's STATE, SAMPLE and VERSION messages (docs/protocol.md).
 
 Every number keeps the daemon's SI units: s, m/s^2, rad/s, rad/s^2, rad.
 Vectors are tuples of floats. Each object keeps the message it came from
@@ -8,7 +8,7 @@ in ``raw``, so members this release does not know stay reachable.
 import enum
 import time
 from dataclasses import dataclass, field
-from typing import Optional, Tuple
+from typing import Dict, Optional, Tuple
 
 from .errors import GfimuError
 
@@ -107,6 +107,9 @@ class State:
     nis        normalised innovation squared of this update
     rx_mono    CLOCK_MONOTONIC (s) when the backend delivered the sample
     pub_mono   CLOCK_MONOTONIC (s) when the daemon published it
+    t_real     the sample's instant on CLOCK_REALTIME (s since the epoch,
+               comparable with time.time(); docs/protocol.md, "Clocks");
+               None from a daemon before protocol 1.4
     smoothed   Smoothed, or None: absent (no ``smoothing.lag``) or null
                (none yet, or not across a reset); ``has_smoothing``
                tells the two apart
@@ -130,6 +133,7 @@ class State:
     nis: float
     rx_mono: float
     pub_mono: float
+    t_real: Optional[float]
     smoothed: Optional[Smoothed]
     has_smoothing: bool
     raw: dict = field(repr=False, compare=False)
@@ -160,6 +164,7 @@ class State:
             nis=_num(msg, "nis", where),
             rx_mono=_num(msg, "rx_mono", where),
             pub_mono=_num(msg, "pub_mono", where),
+            t_real=_num(msg, "t_real", where) if "t_real" in msg else None,
             smoothed=Smoothed.from_dict(sm) if sm is not None else None,
             has_smoothing="smoothed" in msg,
             raw=msg)
@@ -185,6 +190,73 @@ class State:
         Valid on the daemon's host only: rx_mono is its CLOCK_MONOTONIC.
         """
         return time.clock_gettime(time.CLOCK_MONOTONIC) - self.rx_mono
+
+
+def _numbers(msg, key, where, null_ok=False):
+    v = msg.get(key)
+    if not isinstance(v, list) or not all(
+            (x is None and null_ok) or
+            (isinstance(x, (int, float)) and not isinstance(x, bool))
+            for x in v):
+        raise GfimuError("%s: member %r is not an array of numbers: %r"
+                         % (where, key, v))
+    return tuple(float("nan") if x is None else x for x in v)
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One raw sample (a SAMPLE message, ``Client.watch(raw=True)``).
+
+    seq          the backend's sample counter: the State with this seq
+                 is the estimate from it (it follows the Sample)
+    t            the sample's own timestamp, s (the State's t)
+    t_real       the same instant on CLOCK_REALTIME, s since the epoch
+    y            the N readings in model order, m/s^2 (NaN: the daemon
+                 sent null, a reading that was not a number)
+    delay        when each reading was taken after t, s (the backend's
+                 measured instants; 0 where it measures none)
+    fault        per sensor: faulty or excluded by the sensor-health
+                 check after this sample
+    temperature  chip (device name) -> die temperature, degC, for the
+                 chips whose temperature is known; {} for backends
+                 without (a log replay, CAN)
+    raw          the message as parsed JSON
+    """
+
+    seq: int
+    t: float
+    t_real: float
+    y: Tuple[float, ...]
+    delay: Tuple[float, ...]
+    fault: Tuple[bool, ...]
+    temperature: Dict[str, float]
+    raw: dict = field(repr=False, compare=False)
+
+    @classmethod
+    def from_dict(cls, msg):
+        """The Sample of a parsed SAMPLE message; GfimuError if malformed."""
+        where = "SAMPLE seq %r" % (msg.get("seq"),)
+        if msg.get("class") != "SAMPLE":
+            raise GfimuError("not a SAMPLE: %r" % (msg.get("class"),))
+        y = _numbers(msg, "y", where, null_ok=True)
+        delay = _numbers(msg, "delay", where)
+        fault = msg.get("fault")
+        if (not isinstance(fault, list) or len(fault) != len(y) or
+                not all(isinstance(b, bool) for b in fault)):
+            raise GfimuError("%s: member 'fault' is not %d booleans: %r"
+                             % (where, len(y), fault))
+        if len(delay) != len(y):
+            raise GfimuError("%s: %d delays for %d readings"
+                             % (where, len(delay), len(y)))
+        temp = msg.get("temperature", {})
+        if not isinstance(temp, dict) or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool)
+                for v in temp.values()):
+            raise GfimuError("%s: member 'temperature' is not an object "
+                             "of numbers: %r" % (where, temp))
+        return cls(seq=_num(msg, "seq", where), t=_num(msg, "t", where),
+                   t_real=_num(msg, "t_real", where), y=y, delay=delay,
+                   fault=tuple(fault), temperature=dict(temp), raw=msg)
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,7 @@ native=(
 # <triplet>-pkg-config that searches the ARCH multiarch folders.
 foreign=(
   libyaml-cpp-dev libspdlog-dev libfmt-dev libgpiod-dev libsystemd-dev libbenchmark-dev
-  libstdc++6 pkg-config
+  libmosquitto-dev libstdc++6 pkg-config
 )
 pkgs=("${native[@]}")
 for p in "${foreign[@]}"; do pkgs+=("$p:$arch"); done

@@ -174,6 +174,55 @@ bool append_members(std::string_view obj, const char* const* keys, std::size_t n
 }
 }  // namespace
 
+std::string sample_csv_header(const std::vector<std::string>& names) {
+  std::string h = "t";
+  for (const auto& n : names) h += "," + n;
+  for (const auto& n : names) h += "," + std::string(kDelayPrefix) + n;
+  h += ",t_real,seq\n";
+  return h;
+}
+
+bool sample_csv_row(std::string_view line, std::size_t channels, std::string& out) {
+  if (message_class(line) != "SAMPLE") return false;
+  const std::string_view t = raw_member(line, "t"), t_real = raw_member(line, "t_real"), seq = raw_member(line, "seq");
+  const std::string_view y = raw_member(line, "y"), delay = raw_member(line, "delay");
+  if (t.empty() || t_real.empty() || seq.empty()) return false;
+  // Each array as its fields: exactly `channels` of them; null (not finite) left empty.
+  const auto fields = [channels](std::string_view a, std::string& row) {
+    std::size_t count = 0;
+    for (std::size_t b = 0; !a.empty() && b <= a.size(); ++count) {
+      const std::size_t e = std::min(a.find(',', b), a.size());
+      const std::string_view f = a.substr(b, e - b);
+      row.push_back(',');
+      if (f != "null") row.append(f);
+      b = e + 1;
+    }
+    return count == channels;
+  };
+  std::string row(t);
+  if (!fields(y, row) || !fields(delay, row)) return false;
+  row.push_back(',');
+  row.append(t_real);
+  row.push_back(',');
+  row.append(seq);
+  row.push_back('\n');
+  out += row;
+  return true;
+}
+
+std::vector<std::string> config_sensor_names(std::string_view line) {
+  std::vector<std::string> names;
+  const auto at = line.find("\"sensors\":[");
+  if (at == std::string_view::npos) return names;
+  const auto end = line.find("}],", at);  // the sensor objects hold no arrays of objects
+  std::string_view sensors = line.substr(at, end == std::string_view::npos ? std::string_view::npos : end - at + 1);
+  for (std::size_t p; (p = sensors.find("{\"name\":")) != std::string_view::npos;) {
+    sensors.remove_prefix(p + 1);
+    names.push_back(string_member(sensors, "name"));
+  }
+  return names;
+}
+
 std::string state_csv_header(bool smoothed) {
   // gfimu-replay's columns with seq after t (kEstimateColumns starts "t,").
   std::string h = "t,seq";

@@ -110,4 +110,14 @@ bool state_has_smoothed(std::string_view line);
 // `smoothed`, a STATE whose "smoothed" is null or absent gets empty smoothed fields.
 bool state_csv_row(std::string_view line, std::string& out, bool smoothed = false);
 
+// CSV for gfimuctl watch --raw --csv: the core log format (io/log_csv.hpp), so that the
+// output replays: t, the sensors' readings, delay_<sensor> (Sample::offset), then t_real
+// and seq, which the log reader ignores. `names`: the sensors in model order (CONFIG).
+std::string sample_csv_header(const std::vector<std::string>& names);
+// One row from a SAMPLE line; false when the line is not a SAMPLE of names.size() channels.
+// A reading published as null (not finite) is an empty field.
+bool sample_csv_row(std::string_view line, std::size_t channels, std::string& out);
+// The sensor names of a CONFIG line, in model order (empty when it has none).
+std::vector<std::string> config_sensor_names(std::string_view config_line);
+
 }  // namespace gfimu::daemon

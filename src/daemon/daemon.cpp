@@ -90,6 +90,9 @@ class Daemon {
       ro.names = names_;
       ro.origin = backend->name() + " " + backend->source() + ", config " + cfg_.path;
       ro.offsets = backend->measures_offsets();
+      if (!backend->temperatures().empty()) {
+        for (const auto& n : backend->nodes()) ro.temperatures.push_back(n.name);
+      }
       recorder_ = std::make_unique<Recorder>(std::move(ro));
       spdlog::info("recording: {} (rotate at {} bytes, keep {})", cfg_.recording.path, cfg_.recording.max_bytes,
                    cfg_.recording.max_files);
@@ -105,11 +108,15 @@ class Daemon {
     hooks.reload = [this] { reload(); };
     hooks.tick = [this] { tick(); };
     hooks.want_states = [this](bool on) { pipeline_->want_socket_states(on); };
+    hooks.want_samples = [this](bool on) { pipeline_->want_samples(on); };
     ShmExport shm;
     shm.shm = &pipeline_->shm();
     shm.wakeups = &pipeline_->shm_wakeups();
+    RawExport raw;
+    raw.ring = &pipeline_->samples();
+    for (const auto& n : pipeline_->backend().nodes()) raw.nodes.push_back(n.name);
     server_ = std::make_unique<Server>(*listener_, cfg_.socket.max_clients, pipeline_->states(), pipeline_->notify_fd(),
-                                       std::move(hooks), release(), std::move(shm));
+                                       std::move(hooks), release(), std::move(shm), std::move(raw));
     std::uint64_t wd_usec = 0;
     if (sd_watchdog_enabled(0, &wd_usec) > 0) watchdog_ns_ = static_cast<std::int64_t>(wd_usec) * 1000;
 
@@ -272,6 +279,7 @@ class Daemon {
     r.backend_counters = b.counters();
     r.nodes = b.nodes();
     r.timing = pipeline_->timing();
+    r.temperatures = b.temperatures();
     r.sensors = names_;
     r.events = events_;
     r.events_total = events_total_;

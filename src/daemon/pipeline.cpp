@@ -22,6 +22,21 @@ std::int64_t monotonic_ns() noexcept {
   return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
 }
 
+std::int64_t realtime_ns() noexcept {
+  timespec ts{};
+  clock_gettime(CLOCK_REALTIME, &ts);
+  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
+
+double real_time_of(hal::TimeBase base, double t, std::int64_t rx_ns, std::int64_t mono_ns, std::int64_t real_ns) {
+  switch (base) {
+    case hal::TimeBase::kRealtime: return t;
+    case hal::TimeBase::kMonotonic: return t + static_cast<double>(real_ns - mono_ns) * 1e-9;
+    case hal::TimeBase::kLog: break;
+  }
+  return static_cast<double>(rx_ns + (real_ns - mono_ns)) * 1e-9;
+}
+
 const char* backend_state_name(BackendState s) {
   switch (s) {
     case BackendState::kStarting: return "starting";
@@ -73,6 +88,8 @@ Pipeline::Pipeline(std::unique_ptr<hal::Backend> backend, std::unique_ptr<Engine
   notify_.reset(fd);
   current_ = engine.release();
   active_.store(current_, std::memory_order_release);
+  samples_ = std::make_unique<SampleRing>();
+  time_base_ = backend_->time_base();
   std::vector<int> first;  // node k's first channel, as STATUS lists the nodes
   for (const auto& n : backend_->nodes()) first.push_back(n.channels.empty() ? -1 : n.channels.front());
   if (!first.empty()) timing_ = std::make_unique<hal::TimingStats>(std::move(first));
@@ -317,6 +334,20 @@ void Pipeline::backend_loop(std::stop_token stop) {
   }
 }
 
+void Pipeline::publish_sample(const hal::Sample& s, const PublishedState& p, const EstimatorHealth& h) noexcept {
+  PublishedSample& r = sample_;
+  r.index = p.index;
+  r.seq = s.seq;
+  r.t = s.t;
+  r.t_real = p.t_real + (s.t - p.t);
+  r.n = s.n;
+  r.fault_mask = h.faulty_mask | h.excluded_mask;
+  r.y = s.y;
+  r.offset = s.offset;
+  r.temperature = s.temperature;
+  samples_->publish(r);
+}
+
 void Pipeline::estimation_loop(std::stop_token stop) {
   ::pthread_setname_np(::pthread_self(), "gfimu-estimate");
   hal::Sample s;
@@ -388,10 +419,13 @@ void Pipeline::estimation_loop(std::stop_token stop) {
     p.smoothed.valid = false;
     if (p.smoothing) publish_smoothed(*current_, st.seq, s.seq, p.smoothed);
     p.pub_ns = monotonic_ns();
+    p.t_real = real_time_of(time_base_, p.t, s.rx_ns, p.pub_ns, realtime_ns());
     // Never publish a non-finite state (the estimator promises finiteness; this is the
     // belt to its braces): count it instead.
     const bool ok = state_is_finite(p);
     if (ok) {
+      // The raw sample first, so that a reader who finds the state finds its sample too.
+      if (samples_wanted_.load(std::memory_order_relaxed)) publish_sample(s, p, current_->est->health());
       shm_.ring().publish(p);
       ++index;
     } else {

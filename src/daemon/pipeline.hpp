@@ -2,7 +2,9 @@
 // queue, and the estimation thread stepping the Estimator and publishing each State to
 // a seqlock ring in shared memory (shm.hpp), then poking an eventfd for the socket thread
 // and, while a shared-memory watcher exists, waking the shared-memory notifier thread,
-// which writes each watcher's own eventfd (ShmWakeups).
+// which writes each watcher's own eventfd (ShmWakeups). While a client watches raw
+// samples (want_samples), each sample goes to a second seqlock ring (samples()) under
+// its state's index, just before the state; otherwise that costs one relaxed load.
 //
 // The estimation thread never blocks on I/O, a client, a lock or an allocation: it waits
 // for samples on a futex with a timeout, publishes with plain atomic stores, and signals
@@ -88,6 +90,10 @@ class Pipeline {
   // itself: a publish that raced the switch may not have written the eventfd (the ordering
   // is in signal_published(); docs/performance.md, "Idle socket thread").
   int notify_fd() const { return notify_.get(); }
+  // The raw samples, published beside the states only while want_samples(true) (a client
+  // watches raw): otherwise the estimation thread pays one relaxed load for them.
+  const SampleRing& samples() const { return *samples_; }
+  void want_samples(bool on) { samples_wanted_.store(on, std::memory_order_relaxed); }
   void want_socket_states(bool on) { socket_wanted_.exchange(on ? 1u : 0u, std::memory_order_acq_rel); }
   BackendState backend_state() const;
   std::string backend_error() const;  // after kError
@@ -109,6 +115,7 @@ class Pipeline {
   void estimation_loop(std::stop_token stop);
   void wake_consumer() noexcept;
   void signal_published() noexcept;
+  void publish_sample(const hal::Sample& s, const PublishedState& p, const EstimatorHealth& h) noexcept;
   void wait_for_sample(std::uint32_t seen) noexcept;
   void shm_notify_loop(std::stop_token stop);
   void wake_shm_notifier() noexcept;
@@ -124,6 +131,9 @@ class Pipeline {
   Fd notify_;
   ShmWakeups shm_wakeups_;
   std::atomic<std::uint32_t> socket_wanted_{1};
+  std::unique_ptr<SampleRing> samples_;  // ~0.7 MB: on the heap, allocated once
+  std::atomic<bool> samples_wanted_{false};
+  hal::TimeBase time_base_ = hal::TimeBase::kMonotonic;
 
   Engine* current_ = nullptr;  // owned; touched by the estimation thread only while it runs
   std::atomic<Engine*> active_{nullptr};
@@ -142,6 +152,7 @@ class Pipeline {
   std::atomic<int> backend_state_{static_cast<int>(BackendState::kStarting)};
   std::string backend_error_;    // written once before backend_state_ = kError (release)
   std::uint64_t nonfinite_ = 0;  // estimation thread only
+  PublishedSample sample_;       // estimation thread only: publish_sample's staging copy
 
   std::jthread estimation_;
   std::jthread backend_thread_;
@@ -149,5 +160,11 @@ class Pipeline {
 };
 
 std::int64_t monotonic_ns() noexcept;
+std::int64_t realtime_ns() noexcept;
+// A sample's t on CLOCK_REALTIME (docs/protocol.md, "Clocks"): t itself for a backend on
+// CLOCK_REALTIME; t moved by (real - mono), the clocks' offset read at publish, for one on
+// CLOCK_MONOTONIC; for a replayed log, whose t is no host clock, the instant the backend
+// delivered it (rx_ns, monotonic) moved the same way.
+double real_time_of(hal::TimeBase base, double t, std::int64_t rx_ns, std::int64_t mono_ns, std::int64_t real_ns);
 
 }  // namespace gfimu::daemon

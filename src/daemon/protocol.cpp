@@ -167,6 +167,7 @@ Request parse_request(std::string_view line) {
   std::optional<std::string> cls;
   std::optional<bool> enable;
   std::optional<double> rate;
+  std::optional<bool> raw;
   FlatJson parser(line);
   std::string err = parser.parse([&](const std::string& key, const FlatJson::Value& v) -> std::string {
     using T = FlatJson::Value::Type;
@@ -180,6 +181,9 @@ Request parse_request(std::string_view line) {
       if (v.type != T::kNumber) return "\"rate\" must be a number (Hz)";
       if (!(v.d >= 0.0) || v.d > kMaxWatchRate) return "\"rate\" must be 0..100000 Hz (0 = every sample)";
       rate = v.d;
+    } else if (key == "raw") {
+      if (v.type != T::kBool) return "\"raw\" must be true or false";
+      raw = v.b;
     } else {
       return "unknown member \"" + key + "\"";
     }
@@ -189,14 +193,15 @@ Request parse_request(std::string_view line) {
   if (err.empty()) {
     using K = Request::Kind;
     const bool watch = *cls == "WATCH";
-    if ((enable || rate) && !watch) {
-      err = R"("enable" and "rate" apply to WATCH only)";
+    if ((enable || rate || raw) && !watch) {
+      err = R"("enable", "rate" and "raw" apply to WATCH only)";
     } else if (*cls == "POLL") {
       req.kind = K::kPoll;
     } else if (watch) {
       req.kind = K::kWatch;
       req.enable = enable.value_or(true);
       req.rate = rate.value_or(0.0);
+      req.raw = raw.value_or(false);
     } else if (*cls == "STATUS") {
       req.kind = K::kStatus;
     } else if (*cls == "CONFIG") {
@@ -331,6 +336,12 @@ class JsonWriter {
     out_ += ':';
     first_ = true;  // the value follows its key without a separator
     return count(nullptr, v);
+  }
+  // The value of a member whose name was written as data (text(nullptr, name)).
+  JsonWriter& raw_value(double v) {
+    out_ += ':';
+    append_json_number(out_, v);
+    return *this;
   }
   JsonWriter& text(const char* key, std::string_view v, std::size_t max_bytes = SIZE_MAX) {
     member(key);
@@ -468,6 +479,12 @@ void status_body(std::string& out, const StatusReport& r, std::size_t tm, bool w
   for (const auto& [name, value] : r.backend_counters) w.count(std::string_view(name), value);
   w.end_object();
   timing_members(w, r, tm);
+  // Each chip's die temperature (degC; null until read), where the backend measures them.
+  w.array("chips");
+  for (std::size_t k = 0; k < r.temperatures.size() && k < r.nodes.size(); ++k) {
+    w.object().text("name", r.nodes[k].name, tm).number("temperature", r.temperatures[k]).end_object();
+  }
+  w.end_array();
 
   w.object("filter").count("resets", h.resets).count("cholesky_recoveries", h.cholesky_recoveries);
   w.count("time_faults", h.time_faults).count("gaps", h.gaps).count("invalid_samples", h.invalid_samples);
@@ -504,6 +521,7 @@ void status_body(std::string& out, const StatusReport& r, std::size_t tm, bool w
   w.count("overflowed", c.clients_overflowed).count("messages_dropped", c.messages_dropped);
   w.count("bad_requests", c.bad_requests).count("oversized_requests", c.oversized_requests);
   w.count("states_skipped", c.states_skipped).count("rate_limited", c.rate_limited).count("shm_handed", c.shm_handed);
+  w.count("samples_skipped", c.samples_skipped);
   w.end_object();
 
   w.object("recording");
@@ -537,8 +555,14 @@ void format_error(std::string& out, std::string_view message) {
   JsonWriter(out).object().text("class", "ERROR").text("message", message).end_line();
 }
 
-void format_watch_ack(std::string& out, bool enable, double rate) {
-  JsonWriter(out).object().text("class", "WATCH").boolean("enable", enable).number("rate", rate).end_line();
+void format_watch_ack(std::string& out, bool enable, double rate, bool raw) {
+  JsonWriter(out)
+      .object()
+      .text("class", "WATCH")
+      .boolean("enable", enable)
+      .number("rate", rate)
+      .boolean("raw", raw)
+      .end_line();
 }
 
 void format_shm(std::string& out, std::uint32_t layout, std::size_t bytes, std::size_t slots) {
@@ -563,6 +587,8 @@ void format_state(std::string& out, const PublishedState& s) {
   w.numbers("rpy", rpy.data(), 3).number("yaw_std", s.yaw_std);
   // Monotonic times (s) of arrival and publication, for latency measurement on the host.
   w.number("rx_mono", static_cast<double>(s.rx_ns) * 1e-9).number("pub_mono", static_cast<double>(s.pub_ns) * 1e-9);
+  // The sample's instant on CLOCK_REALTIME (docs/protocol.md, "Clocks").
+  w.number("t_real", s.t_real);
   // Last, so that the top-level members come first for simple readers (gfimuctl --csv).
   if (s.smoothing) {
     const PublishedSmoothed& m = s.smoothed;
@@ -575,6 +601,22 @@ void format_state(std::string& out, const PublishedState& s) {
     }
   }
   w.end_line();
+}
+
+void format_sample(std::string& out, const PublishedSample& s, const std::vector<std::string>& nodes) {
+  JsonWriter w(out);
+  w.object().text("class", "SAMPLE").count("seq", s.seq).number("t", s.t).number("t_real", s.t_real);
+  const int n = std::clamp(s.n, 0, hal::kMaxChannels);
+  w.numbers("y", s.y.data(), n).numbers("delay", s.offset.data(), n).array("fault");
+  for (int i = 0; i < n; ++i) w.boolean(nullptr, i < 64 && ((s.fault_mask >> i) & 1u) != 0);
+  w.end_array().object("temperature");
+  for (std::size_t k = 0; k < nodes.size() && k < s.temperature.size(); ++k) {
+    if (std::isfinite(s.temperature[k])) {
+      w.text(nullptr, nodes[k], kMaxEchoBytes);
+      w.raw_value(static_cast<double>(s.temperature[k]));
+    }
+  }
+  w.end_object().end_line();
 }
 
 std::string sensor_list(const std::vector<std::string>& names, std::uint64_t mask) {
@@ -744,6 +786,39 @@ std::string format_timing_table(const std::vector<TimingRow>& rows, double windo
                 "(when each node's readings were taken after the sample's t, over the last %.1f s)\n", window);
   out += line;
   return out;
+}
+
+std::optional<std::vector<ChipRow>> parse_status_chips(std::string_view status) {
+  constexpr std::string_view kKey = "\"chips\":";
+  const auto at = status.find(kKey);
+  if (at == std::string_view::npos) return std::nullopt;
+  TimingReader in(status.substr(at + kKey.size()));
+  if (!in.eat('[')) return std::nullopt;
+  std::vector<ChipRow> rows;
+  if (in.eat(']')) return rows;
+  do {
+    if (!in.eat('{')) return std::nullopt;
+    ChipRow row;
+    if (!in.peek('}')) {
+      do {
+        const auto key = in.str();
+        if (!key || !in.eat(':')) return std::nullopt;
+        if (*key == "name") {
+          const auto v = in.str();
+          if (!v) return std::nullopt;
+          row.name = *v;
+        } else {
+          std::optional<double> v;
+          if (!in.number(&v)) return std::nullopt;
+          if (*key == "temperature") row.temperature = v;
+        }
+      } while (in.eat(','));
+    }
+    if (!in.eat('}')) return std::nullopt;
+    rows.push_back(std::move(row));
+  } while (in.eat(','));
+  if (!in.eat(']')) return std::nullopt;
+  return rows;
 }
 
 void format_status(std::string& out, const StatusReport& r) {

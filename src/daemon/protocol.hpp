@@ -26,7 +26,9 @@
 namespace gfimu::daemon {
 
 inline constexpr int kProtoMajor = 1;
-inline constexpr int kProtoMinor = 3;  // 1.1: STATE "smoothed", CONFIG "smoothing"; 1.2: SHM; 1.3: STATUS "timing"
+// 1.1: STATE "smoothed", CONFIG "smoothing"; 1.2: SHM; 1.3: STATUS "timing"; 1.4: WATCH "raw"
+// and SAMPLE, STATE "t_real", STATUS "chips" (temperatures).
+inline constexpr int kProtoMinor = 4;
 // A request line longer than this (excluding the newline) is refused and the client
 // disconnected.
 inline constexpr std::size_t kMaxRequestBytes = 4096;
@@ -38,6 +40,7 @@ struct Request {
   Kind kind = Kind::kInvalid;
   bool enable = true;  // WATCH
   double rate = 0.0;   // WATCH: Hz; 0 = every sample
+  bool raw = false;    // WATCH: SAMPLEs as well
   std::string error;   // kInvalid: why
 };
 
@@ -61,11 +64,14 @@ inline constexpr std::size_t kMaxStatusBytes = 64 * 1024;
 
 void format_version(std::string& out, std::string_view release);
 void format_error(std::string& out, std::string_view message);
-void format_watch_ack(std::string& out, bool enable, double rate);
+void format_watch_ack(std::string& out, bool enable, double rate, bool raw = false);
 // The SHM reply; the server sends it with the ring's memfd and the shared-memory
 // eventfd attached (SCM_RIGHTS), in that order.
 void format_shm(std::string& out, std::uint32_t layout, std::size_t bytes, std::size_t slots);
 void format_state(std::string& out, const PublishedState& s);
+// SAMPLE: the raw sample behind a state; nodes names node k of s.temperature (hal::Backend::
+// nodes()), and only the nodes whose temperature is known are listed.
+void format_sample(std::string& out, const PublishedSample& s, const std::vector<std::string>& nodes);
 
 // The socket server's counters (STATUS client_stats).
 struct ServerStats {
@@ -79,6 +85,7 @@ struct ServerStats {
   std::uint64_t bad_requests = 0;         // answered with ERROR
   std::uint64_t oversized_requests = 0;   // over kMaxRequestBytes: ERROR and disconnect
   std::uint64_t states_skipped = 0;       // states the socket thread fell too far behind for
+  std::uint64_t samples_skipped = 0;      // states sent to raw watchers without a SAMPLE (none, or overwritten)
   std::uint64_t rate_limited = 0;         // requests refused: over the per-client rate
   std::uint64_t shm_handed = 0;           // SHM replies sent (shared-memory watchers attached)
 };
@@ -103,6 +110,7 @@ struct StatusReport {
   std::vector<std::pair<std::string, std::uint64_t>> backend_counters;  // hal::Backend::counters()
   std::vector<hal::NodeInfo> nodes;                                     // hal::Backend::nodes(), for "timing"
   hal::TimingSnapshot timing;                                           // Pipeline::timing(), node k = nodes[k]
+  std::vector<double> temperatures;  // hal::Backend::temperatures(), node k = nodes[k]; empty: none
   std::vector<std::string> sensors;  // names in model order, for the faulty and excluded lists
   std::deque<StatusEvent> events;    // the recent ones, oldest first
   std::uint64_t events_total = 0;
@@ -137,6 +145,14 @@ struct TimingRow {
 std::optional<std::vector<TimingRow>> parse_status_timing(std::string_view status, double* window = nullptr);
 // A table of the rows for a terminal, offsets in microseconds.
 std::string format_timing_table(const std::vector<TimingRow>& rows, double window);
+
+// STATUS "chips" read back, for gfimuctl status: each chip and its temperature (degC; none
+// while unknown). nullopt when the line has no "chips" (a daemon before 1.4).
+struct ChipRow {
+  std::string name;
+  std::optional<double> temperature;
+};
+std::optional<std::vector<ChipRow>> parse_status_chips(std::string_view status);
 
 // The names of the set bits of mask, comma-separated ("S1,S7").
 std::string sensor_list(const std::vector<std::string>& names, std::uint64_t mask);

@@ -1,8 +1,10 @@
 // The plain values the estimation thread publishes to the socket thread (through
-// seqlock.hpp). Threading: value types. Errors: none.
+// seqlock.hpp), and the ring of raw samples. Threading: value types. Errors: none.
 #pragma once
 
+#include "daemon/seqlock.hpp"
 #include "estimation/sensor_health.hpp"
+#include "hal/sample.hpp"
 
 #include <array>
 #include <cstdint>
@@ -30,6 +32,7 @@ struct PublishedState {
   std::uint64_t index = 0;     // position in the published stream (SeqRing index)
   std::uint64_t seq = 0;       // the sample's backend counter
   double t = 0.0;              // the sample's own timestamp (s)
+  double t_real = 0.0;         // the same instant on CLOCK_REALTIME (s; docs/protocol.md, "Clocks")
   std::array<double, 9> x{};   // a_B, w, dw
   std::array<double, 9> sd{};  // their standard deviations
   std::uint32_t flags = 0;     // StateFlag bits | kFlagDegraded
@@ -42,6 +45,24 @@ struct PublishedState {
   bool smoothing = false;   // the engine smooths: STATE carries "smoothed" (null when !valid)
   PublishedSmoothed smoothed;
 };
+
+// One raw sample as the estimator took it (WATCH raw: SAMPLE), published beside the state
+// it produced, under the same index, while a client watches raw samples.
+struct PublishedSample {
+  std::uint64_t index = 0;  // the PublishedState::index of the state it produced
+  std::uint64_t seq = 0;    // the backend counter
+  double t = 0.0;
+  double t_real = 0.0;                             // as PublishedState::t_real
+  int n = 0;                                       // channels used, model order
+  std::uint64_t fault_mask = 0;                    // sensors faulty or excluded after this sample (sensor_health.hpp)
+  std::array<double, hal::kMaxChannels> y{};       // m/s^2
+  std::array<double, hal::kMaxChannels> offset{};  // hal::Sample::offset (s)
+  std::array<float, hal::kMaxChannels> temperature{};  // hal::Sample::temperature, per node (NaN: unknown)
+};
+
+// The latest raw samples (by state index): half a second at 1 kHz for a socket thread that
+// fell behind; a SAMPLE whose slot was overwritten is skipped (counted).
+using SampleRing = SeqRing<PublishedSample, 512>;
 
 // Filter health plus pipeline counters, republished after every sample.
 struct HealthSnapshot {

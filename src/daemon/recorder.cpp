@@ -10,6 +10,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cmath>
 #include <cstring>
 #include <stdexcept>
 
@@ -36,6 +37,11 @@ Recorder::Recorder(RecorderOptions opt) : opt_(std::move(opt)), queue_(opt_.queu
     header_.push_back(',');
     header_ += kDelayPrefix;
     header_ += opt_.names[i];
+  }
+  for (const auto& node : opt_.temperatures) {
+    header_ += ",temp_";
+    // A column name of the CSV: the node's name without separators, quotes or blanks.
+    for (const char c : node) header_.push_back(static_cast<unsigned char>(c) <= ' ' || c == ',' || c == '"' ? '_' : c);
   }
   header_.push_back('\n');
   header_lines_ = static_cast<std::uint64_t>(std::count(header_.begin(), header_.end(), '\n'));
@@ -219,6 +225,11 @@ void Recorder::run(std::stop_token stop) {
     for (int i = 0; opt_.offsets && i < s.n; ++i) {
       line.push_back(',');
       append_number(line, usable_offset(s.offset[static_cast<std::size_t>(i)]));
+    }
+    for (std::size_t k = 0; k < opt_.temperatures.size() && k < s.temperature.size(); ++k) {
+      line.push_back(',');
+      // Rounded to 0.01 degC (the sensor resolves 0.11 degC); empty while unknown.
+      if (std::isfinite(s.temperature[k])) append_number(line, std::round(s.temperature[k] * 100.0) / 100.0);
     }
     line.push_back('\n');
     if (file_bytes_ + buf_.size() + line.size() > opt_.max_bytes) {

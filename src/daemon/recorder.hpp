@@ -3,7 +3,8 @@
 // own thread so no file write ever sits in the estimation path. When the backend measures
 // offsets (hal::Backend::measures_offsets), every file has delay_<sensor> columns with
 // them, as the estimator uses them (estimation/aligner.hpp), so that a replay of the
-// recording gives the daemon's states.
+// recording gives the daemon's states. A backend that reads its chips' temperatures adds
+// temp_<chip> columns (degC), which the log reader ignores.
 // Threading: offer() from the backend thread only; status() from any thread.
 // Errors: the constructor throws std::runtime_error if the first file cannot be opened or
 // PATH is a symbolic link (a start-up error; PATH is opened with O_NOFOLLOW at every
@@ -36,6 +37,9 @@ struct RecorderOptions {
   std::vector<std::string> names;  // sensor column names
   std::string origin;              // written into the provenance comment
   bool offsets = false;            // delay_<sensor> columns with each sample's offsets
+  // Node names (hal::Backend::nodes()) for temp_<node> columns: each sample's
+  // Sample::temperature of node k in degC, an empty field while unknown. Empty: none.
+  std::vector<std::string> temperatures;
   std::size_t queue_capacity = 8192;
   std::chrono::milliseconds retry{1000};  // while the disk is full, one row is tried this often
 };

@@ -49,6 +49,7 @@ class ReplayBackend final : public hal::Backend {
   std::string source() const override { return opt_.file; }
   std::size_t channels() const override { return opt_.channels.size(); }
   bool paced() const override { return opt_.speed > 0.0; }
+  hal::TimeBase time_base() const override { return hal::TimeBase::kLog; }  // the log's t
   hal::NextResult next(hal::Sample& out, std::stop_token stop) override;
   std::vector<std::pair<std::string, std::uint64_t>> counters() const override;
   bool measures_offsets() const override;

@@ -275,6 +275,8 @@ struct Server::Client {
   bool requested = false;    // has sent a request line (kFirstRequestTimeoutNs)
   bool read_paused = false;  // over the request rate: not read until a token is back
   bool watching = false;
+  bool raw = false;          // WATCH raw: a SAMPLE before each STATE
+  bool raw_started = false;  // the raw watch has sent its first SAMPLE
   WatchDecimator decimator;
   bool pending_poll = false;
   bool draining = false;  // ERROR sent; discarding input until EOF or the deadline
@@ -289,7 +291,7 @@ struct Server::Client {
 };
 
 Server::Server(const Listener& listener, int max_clients, const StateRing& ring, int notify_fd, Hooks hooks,
-               std::string release, ShmExport shm)
+               std::string release, ShmExport shm, RawExport raw)
     : listen_fd_(listener.fd()),
       max_clients_(max_clients),
       max_per_user_(max_clients_per_user(max_clients)),
@@ -297,7 +299,8 @@ Server::Server(const Listener& listener, int max_clients, const StateRing& ring,
       notify_fd_(notify_fd),
       hooks_(std::move(hooks)),
       release_(std::move(release)),
-      shm_(std::move(shm)) {
+      shm_(std::move(shm)),
+      raw_(std::move(raw)) {
   epoll_.reset(::epoll_create1(EPOLL_CLOEXEC));
   if (!epoll_) throw_errno("epoll_create1");
   sigset_t set;
@@ -394,8 +397,15 @@ void Server::handle_event(std::uint64_t tag, std::uint32_t ev) {
 // the count is read again, and the eventfd written here covers any publish in between
 // that did not see the flag.
 void Server::update_wanted(std::uint64_t from) {
-  bool want = false;
-  for (const auto& [fd, c] : clients_) want = want || c->watching || c->pending_poll;
+  bool want = false, raw = false;
+  for (const auto& [fd, c] : clients_) {
+    want = want || c->watching || c->pending_poll;
+    raw = raw || (c->watching && c->raw);
+  }
+  if (raw != raw_wanted_) {
+    raw_wanted_ = raw;
+    if (hooks_.want_samples) hooks_.want_samples(raw);
+  }
   if (want == wanted_) return;
   wanted_ = want;
   if (hooks_.want_states) hooks_.want_states(want);
@@ -597,8 +607,14 @@ void Server::handle_line(Client& c, std::string_view line, std::int64_t now) {
     }
     case K::kWatch:
       c.watching = req.enable;
+      c.raw = req.enable && req.raw && raw_.ring != nullptr;
+      c.raw_started = false;
       c.decimator = WatchDecimator(req.rate);
-      format_watch_ack(scratch_, req.enable, req.rate);
+      if (req.raw && !raw_.ring) {
+        format_error(scratch_, "raw samples are not available from this daemon");
+        break;
+      }
+      format_watch_ack(scratch_, req.enable, req.rate, c.raw);
       break;
     case K::kStatus:
       if (hooks_.status) hooks_.status(scratch_);
@@ -736,14 +752,40 @@ void Server::dispatch_states() {
       continue;
     }
     state_line_.clear();
+    sample_line_.clear();
+    bool sample_read = false;     // looked up in the sample ring (at most once per state)
+    bool sample_missing = false;  // counted in samples_skipped (once per state)
     for (auto it = clients_.begin(); it != clients_.end();) {
       Client& c = *it->second;
       ++it;  // enqueue and send_now may erase the current client
-      bool send = c.pending_poll && next_index_ + 1 == count;
-      if (c.watching && c.decimator.pass(p.t)) send = true;
-      if (!send) continue;
-      if (c.pending_poll && next_index_ + 1 == count) c.pending_poll = false;
+      const bool polled = c.pending_poll && next_index_ + 1 == count;
+      const bool watched = c.watching && c.decimator.pass(p.t);
+      if (!polled && !watched) continue;
+      if (polled) c.pending_poll = false;
       if (state_line_.empty()) format_state(state_line_, p);
+      if (watched && c.raw) {
+        // The sample behind the state, before it: the same decimation, the same order.
+        if (!sample_read) {
+          sample_read = true;
+          PublishedSample ps;
+          if (raw_.ring && raw_.ring->read(next_index_, ps)) format_sample(sample_line_, ps, raw_.nodes);
+        }
+        if (sample_line_.empty()) {
+          // A raw watch starts with the first state that has its sample: the pipeline
+          // publishes samples only from shortly after the WATCH. Later, a state without one
+          // (a stale republish, or a sample overwritten before it was read) goes alone.
+          if (!c.raw_started && !polled) continue;
+          if (!sample_missing) ++stats_.samples_skipped;
+          sample_missing = true;
+          enqueue(c, state_line_);
+          continue;
+        }
+        c.raw_started = true;
+        const int fd = c.fd.get();
+        if (!enqueue(c, sample_line_) || !clients_.count(fd)) continue;
+        enqueue(c, state_line_);
+        continue;
+      }
       if (single && c.pending() == 0 && !c.write_shut) {
         send_now(c, state_line_);
       } else {

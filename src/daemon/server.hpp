@@ -121,6 +121,13 @@ struct ShmExport {
   ShmWakeups* wakeups = nullptr;
 };
 
+// What WATCH raw reads (Pipeline::samples()) and the names of the nodes of its temperatures
+// (hal::Backend::nodes()); ring == nullptr: no raw samples.
+struct RawExport {
+  const SampleRing* ring = nullptr;
+  std::vector<std::string> nodes;
+};
+
 class Server {
  public:
   struct Hooks {
@@ -131,10 +138,13 @@ class Server {
     // Called with false when no client watches or waits for a POLL, and with true when one
     // starts to: the pipeline then skips the notify eventfd (Pipeline::want_socket_states).
     std::function<void(bool)> want_states;
+    // Called with true when a client starts to watch raw samples and false when none does:
+    // the pipeline publishes them only meanwhile (Pipeline::want_samples).
+    std::function<void(bool)> want_samples;
   };
 
   Server(const Listener& listener, int max_clients, const StateRing& ring, int notify_fd, Hooks hooks,
-         std::string release, ShmExport shm = {});
+         std::string release, ShmExport shm = {}, RawExport raw = {});
   ~Server();
   Server(const Server&) = delete;
   Server& operator=(const Server&) = delete;
@@ -174,6 +184,8 @@ class Server {
   Hooks hooks_;
   std::string release_;
   ShmExport shm_;
+  RawExport raw_;
+  bool raw_wanted_ = false;  // some client watches raw samples (want_samples)
   Fd epoll_, signal_fd_, timer_fd_;
   std::unordered_map<int, std::unique_ptr<Client>> clients_;
   std::uint64_t next_index_ = 0;  // next ring index to dispatch
@@ -182,6 +194,7 @@ class Server {
   std::string scratch_;
   std::string rate_error_;  // the ERROR for a request over the rate, formatted once
   std::string state_line_;  // dispatch_states' STATE line and ready list, kept between calls
+  std::string sample_line_;
   std::vector<int> ready_;
 };
 

@@ -58,7 +58,7 @@ struct ShmHeader {
   std::uint32_t slots;         // StateRing::capacity()
   std::uint32_t state_bytes;   // sizeof(PublishedState)
 };
-inline constexpr std::uint32_t kShmLayout = 1;
+inline constexpr std::uint32_t kShmLayout = 2;  // 2: PublishedState::t_real
 
 class ShmError : public std::runtime_error {
  public:

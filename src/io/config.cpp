@@ -583,6 +583,61 @@ void parse_smoothing(const Ctx& c, const YAML::Node& n, SmoothingConfig& sm) {
   }
 }
 
+// An MQTT topic level (unit) or levels (topic_prefix): no wildcards, no NUL, not empty,
+// and a unit no '/' (it is one level: PREFIX/UNIT/state).
+std::string topic_part(const Ctx& c, const YAML::Node& n, const std::string& key, bool levels) {
+  std::string v = c.str(n, key);
+  if (v.empty()) c.fail(n, key, "must not be empty");
+  if (v.size() > 256) c.fail(n, key, "longer than 256 bytes");
+  for (const char ch : v) {
+    if (ch == '+' || ch == '#') c.fail(n, key, "'" + v + "': MQTT wildcards '+' and '#' are not allowed in a topic");
+    if (ch == '\0' || ch == '\n') c.fail(n, key, "invalid character");
+    if (ch == '/' && !levels) c.fail(n, key, "'" + v + "': one topic level, without '/'");
+  }
+  if (levels && (v.front() == '/' || v.back() == '/' || v.find("//") != std::string::npos))
+    c.fail(n, key, "'" + v + "': no empty topic levels (leading, trailing or double '/')");
+  return v;
+}
+
+void parse_mqtt(const Ctx& c, const YAML::Node& n, MqttConfig& m) {
+  c.check_keys(n, "mqtt",
+               {"host", "port", "unit", "topic_prefix", "rate", "qos", "tls", "username", "password_file",
+                "keepalive"});
+  if (n["host"]) {
+    m.host = c.str(n["host"], "mqtt.host");
+    if (m.host.empty()) c.fail(n["host"], "mqtt.host", "must not be empty");
+  }
+  if (n["port"]) m.port = c.integer_as<int>(n["port"], "mqtt.port", 1, 65535);
+  if (n["unit"]) m.unit = topic_part(c, n["unit"], "mqtt.unit", false);
+  if (n["topic_prefix"]) m.topic_prefix = topic_part(c, n["topic_prefix"], "mqtt.topic_prefix", true);
+  if (n["rate"]) {
+    m.rate = c.non_negative(n["rate"], "mqtt.rate");
+    // The WATCH request's range (docs/protocol.md).
+    if (m.rate > 100000) c.fail(n["rate"], "mqtt.rate", "must be 0..100000 Hz (0 = every state)");
+  }
+  if (n["qos"]) m.qos = c.integer_as<int>(n["qos"], "mqtt.qos", 0, 2);
+  if (n["keepalive"]) m.keepalive = c.integer_as<int>(n["keepalive"], "mqtt.keepalive", 5, 65535);
+  if (n["username"]) {
+    m.username = c.str(n["username"], "mqtt.username");
+    if (m.username.empty()) c.fail(n["username"], "mqtt.username", "must not be empty (leave it out for none)");
+  }
+  if (n["password_file"]) {
+    m.password_file = c.path(n["password_file"], "mqtt.password_file");
+    if (m.username.empty()) c.fail(n["password_file"], "mqtt.password_file", "needs mqtt.username");
+  }
+  if (const YAML::Node t = n["tls"]) {
+    c.check_keys(t, "mqtt.tls", {"ca", "cert", "key"});
+    MqttTlsConfig tls;
+    if (!t["ca"]) c.fail(t, "mqtt.tls.ca", "missing (the CA certificate the broker's is checked against)");
+    tls.ca = c.path(t["ca"], "mqtt.tls.ca");
+    if (t["cert"]) tls.cert = c.path(t["cert"], "mqtt.tls.cert");
+    if (t["key"]) tls.key = c.path(t["key"], "mqtt.tls.key");
+    if (tls.cert.empty() != tls.key.empty())
+      c.fail(t, tls.cert.empty() ? "mqtt.tls.cert" : "mqtt.tls.key", "cert and key go together");
+    m.tls = tls;
+  }
+}
+
 }  // namespace
 
 Config parse_config(const std::string& text, const std::string& name) {
@@ -605,7 +660,7 @@ Config parse_config(const std::string& text, const std::string& name) {
   try {
     c.check_keys(root, "",
                  {"sensors", "calibration", "filter", "backend", "socket", "realtime", "recording", "log_level",
-                  "health", "smoothing"});
+                  "health", "smoothing", "mqtt"});
     parse_sensors(c, root["sensors"], cfg);
     if (root["calibration"]) parse_calibration(c, root["calibration"], cfg);
     if (root["filter"]) parse_filter(c, root["filter"], cfg.filter);
@@ -615,6 +670,7 @@ Config parse_config(const std::string& text, const std::string& name) {
     if (root["realtime"]) parse_realtime(c, root["realtime"], cfg.realtime);
     if (root["recording"]) parse_recording(c, root["recording"], cfg.recording);
     if (root["smoothing"]) parse_smoothing(c, root["smoothing"], cfg.smoothing);
+    if (root["mqtt"]) parse_mqtt(c, root["mqtt"], cfg.mqtt);
     if (root["log_level"]) {
       cfg.log_level = c.str(root["log_level"], "log_level");
       static const std::set<std::string> kLevels{"trace", "debug", "info", "warn", "error", "critical", "off"};

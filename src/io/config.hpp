@@ -54,6 +54,27 @@ struct SmoothingConfig {
   double lag = 0.0;  // s; 0 = off. Converted to samples from the observed sample interval.
 };
 
+// The MQTT bridge's section (gfimu-mqtt, src/bridge/): validated here so that gfimud,
+// which ignores it, refuses the same bad values as the bridge.
+struct MqttTlsConfig {
+  std::string ca;    // CA certificate file (PEM) the broker's certificate is checked against
+  std::string cert;  // client certificate (PEM); empty: none
+  std::string key;   // its private key (PEM); empty with cert
+};
+
+struct MqttConfig {
+  std::string host = "localhost";
+  int port = 0;      // 0: 1883, or 8883 with tls
+  std::string unit;  // empty: the host name
+  std::string topic_prefix = "gfimu";
+  double rate = 10.0;  // Hz of published states (WATCH rate); 0 = every state
+  int qos = 0;         // 0..2
+  std::optional<MqttTlsConfig> tls;
+  std::string username;       // empty: none
+  std::string password_file;  // a file holding the password; empty: none
+  int keepalive = 60;         // s
+};
+
 struct Config {
   std::string path;  // the file it was read from
   std::vector<Sensor> sensors;
@@ -65,6 +86,7 @@ struct Config {
   RealtimeConfig realtime;
   RecordingConfig recording;
   SmoothingConfig smoothing;
+  MqttConfig mqtt;
   std::string log_level = "info";
 };
 

@@ -16,17 +16,22 @@ namespace {
 constexpr const char* kUsage =
     "usage: gfimuctl [--socket PATH] [--timeout S] COMMAND\n"
     "  get                              the latest STATE\n"
-    "  watch [-n COUNT] [--rate HZ] [--csv] [--shm]\n"
+    "  watch [-n COUNT] [--rate HZ] [--csv] [--shm | --raw]\n"
     "                                   stream STATEs (every sample, or decimated to HZ);\n"
-    "                                   --shm reads them from the daemon's shared-memory ring\n"
+    "                                   --shm reads them from the daemon's shared-memory ring;\n"
+    "                                   --raw streams the raw SAMPLEs instead (readings in\n"
+    "                                   m/s^2, delays, faults, chip temperatures)\n"
     "  status                           the daemon's STATUS\n"
+    "  chips                            STATUS \"chips\" as a table: each chip's temperature\n"
     "  timing                           STATUS \"timing\" as a table: per chip or CAN node, when\n"
     "                                   its readings are taken after the sample's t (us)\n"
     "  config                           geometry and calibration summary (CONFIG)\n"
     "\n"
     "Prints protocol JSON, one object per line (pipe into jq; timing: a table), or CSV rows\n"
     "with --csv: gfimu-replay's estimate columns with seq after t, then the smoothed state\n"
-    "(s_seq,s_t,s_ax,...) when the daemon publishes one (empty fields while it has none).\n"
+    "(s_seq,s_t,s_ax,...) when the daemon publishes one (empty fields while it has none);\n"
+    "with --raw --csv, the core log format (t,<sensors>,delay_<sensors>,t_real,seq), which\n"
+    "gfimu-replay reads back.\n"
     "PATH defaults to /run/gfimu/gfimu.sock. --timeout: seconds to wait for a reply\n"
     "(default 5; for watch, the longest gap between states, default 10; 0 = forever).\n"
     "Exit status: 0 ok, 1 daemon not reachable or replied ERROR, 2 usage.\n";
@@ -48,7 +53,7 @@ int main(int argc, char** argv) {
   for (auto& a : store) av.push_back(a.data());
   try {
     const gfimu::cli::Args args(static_cast<int>(av.size()), av.data(), {"socket", "count", "rate", "timeout"},
-                                {"help", "csv", "shm"});
+                                {"help", "csv", "shm", "raw"});
     if (args.has("help")) {
       std::fputs(kUsage, stdout);
       return 0;
@@ -63,22 +68,25 @@ int main(int argc, char** argv) {
     if (count_d < 0 || count_d != std::floor(count_d)) throw gfimu::cli::UsageError("-n must be a whole number >= 0");
     if (!(rate >= 0) || rate > 100000) throw gfimu::cli::UsageError("--rate must be 0..100000 Hz");
     if (!(timeout_s >= 0)) throw gfimu::cli::UsageError("--timeout must be >= 0");
-    if (!watch && (args.has("count") || args.has("rate") || args.has("csv") || args.has("shm"))) {
-      throw gfimu::cli::UsageError("-n, --rate, --csv and --shm apply to watch only");
+    if (!watch && (args.has("count") || args.has("rate") || args.has("csv") || args.has("shm") || args.has("raw"))) {
+      throw gfimu::cli::UsageError("-n, --rate, --csv, --shm and --raw apply to watch only");
     }
+    const bool raw = args.has("raw");
+    if (raw && args.has("shm"))
+      throw gfimu::cli::UsageError("--raw and --shm: the shared-memory ring holds states only");
     std::string request, want;
     if (cmd == "get") {
       request = R"({"class":"POLL"})";
       want = "STATE";
-    } else if (cmd == "status" || cmd == "timing") {
+    } else if (cmd == "status" || cmd == "timing" || cmd == "chips") {
       request = R"({"class":"STATUS"})";
       want = "STATUS";
     } else if (cmd == "config") {
       request = R"({"class":"CONFIG"})";
       want = "CONFIG";
     } else if (watch) {
-      request = R"({"class":"WATCH","enable":true,"rate":)" + std::to_string(rate) + "}";
-      want = "STATE";
+      request = R"({"class":"WATCH","enable":true,"rate":)" + std::to_string(rate) + (raw ? R"(,"raw":true})" : "}");
+      want = raw ? "SAMPLE" : "STATE";
     } else {
       throw gfimu::cli::UsageError("unknown command '" + cmd + "'");
     }
@@ -94,10 +102,25 @@ int main(int argc, char** argv) {
     // watch --shm: the same STATE text, formatted here from the shared ring (protocol.hpp).
     std::unique_ptr<ShmWatcher> shm;
     std::unique_ptr<Client> client;
+    std::vector<std::string> sensors;  // watch --raw --csv: the log's sensor columns
     if (args.has("shm")) {
       shm = std::make_unique<ShmWatcher>(path, timeout_ms, rate);
     } else {
       client = std::make_unique<Client>(path);
+      if (raw && csv) {
+        // The sensors' names for the log header, from CONFIG.
+        client->send_line(R"({"class":"CONFIG"})");
+        for (;;) {
+          const auto cfg = client->read_line(timeout_ms);
+          if (!cfg) return fail("no CONFIG from gfimud within " + args.get("timeout", "10") + " s");
+          const std::string cls = message_class(*cfg);
+          if (cls == "ERROR") return fail("gfimud: " + string_member(*cfg, "message"));
+          if (cls != "CONFIG") continue;
+          sensors = config_sensor_names(*cfg);
+          break;
+        }
+        if (sensors.empty()) return fail("the CONFIG of gfimud names no sensors");
+      }
       client->send_line(request);
     }
     for (;;) {
@@ -113,6 +136,9 @@ int main(int argc, char** argv) {
         if (!line) return fail(no_state);
         const std::string cls = message_class(*line);
         if (cls == "ERROR") return fail("gfimud: " + string_member(*line, "message"));
+        if (cls == "WATCH" && raw && line->find("\"raw\":true") == std::string::npos) {
+          return fail("gfimud does not send raw samples (protocol 1.4)");
+        }
         if (cls != want) continue;  // VERSION, the WATCH acknowledgement
       }
       if (cmd == "timing") {
@@ -124,6 +150,24 @@ int main(int argc, char** argv) {
         } else {
           std::fputs(format_timing_table(*rows, window).c_str(), stdout);
         }
+      } else if (cmd == "chips") {
+        const auto rows = parse_status_chips(*line);
+        if (!rows) return fail("the STATUS of gfimud has no \"chips\" (protocol 1.4)");
+        if (rows->empty()) std::fputs("no chip temperatures: the backend has no SPI or I2C chips\n", stdout);
+        for (const auto& r : *rows) {
+          if (r.temperature) {
+            std::printf("%s  %.2f degC\n", r.name.c_str(), *r.temperature);
+          } else {
+            std::printf("%s  - (not read yet)\n", r.name.c_str());
+          }
+        }
+      } else if (csv && raw) {
+        if (!header) {
+          std::fputs(sample_csv_header(sensors).c_str(), stdout);
+          header = true;
+        }
+        row.clear();
+        if (sample_csv_row(*line, sensors.size(), row)) std::fputs(row.c_str(), stdout);
       } else if (csv) {
         if (!header) {
           smoothed = state_has_smoothed(*line);

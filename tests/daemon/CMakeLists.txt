@@ -4,7 +4,7 @@ find_package(Catch2 2.13 REQUIRED)
 include(Catch)
 
 add_executable(gfimu-daemon-tests main.cpp test_spsc_queue.cpp test_seqlock.cpp test_protocol.cpp test_reload.cpp test_replay_backend.cpp test_shm.cpp
-  test_output_buffer.cpp)
+  test_output_buffer.cpp test_raw.cpp)
 target_link_libraries(gfimu-daemon-tests PRIVATE gfimu_daemon Catch2::Catch2 gfimu_warnings)
 catch_discover_tests(gfimu-daemon-tests TEST_PREFIX "daemon.unit: ")
 
@@ -32,7 +32,9 @@ foreach(t replay_matches_offline requests backend_end_and_loop decimated_watch m
           recording_symlink_refused
           status_bad_log_bounded
           sighup_not_applied
-          output_folder_fsync)
+          output_folder_fsync
+          # protocol 1.4
+          raw_watch state_t_real)
   add_test(NAME daemon.e2e.${t} COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/e2e.py ${e2e_args} ${t})
   set_tests_properties(daemon.e2e.${t} PROPERTIES LABELS daemon TIMEOUT 120)
 endforeach()

@@ -66,7 +66,7 @@ class Conn:
         self.buf = b""
         if read_version:
             v = self.recv()
-            check(v["class"] == "VERSION" and v["proto_major"] == 1 and v["proto_minor"] == 3 and "release" in v,
+            check(v["class"] == "VERSION" and v["proto_major"] == 1 and v["proto_minor"] == 4 and "release" in v,
                   "first message is not VERSION: %r" % v)
 
     def send(self, obj_or_text):
@@ -106,7 +106,7 @@ class Conn:
             m = self.recv(timeout)
             if m["class"] == want:
                 return m
-            check(m["class"] in ("STATE", "WATCH"), "unexpected reply %r to %r" % (m, obj))
+            check(m["class"] in ("STATE", "WATCH", "SAMPLE"), "unexpected reply %r to %r" % (m, obj))
 
     def states(self, n, timeout=10.0):
         out = []
@@ -351,7 +351,7 @@ def test_shm_watch():
     c = Conn(sock)
     check(c.buf == b"", "unexpected bytes after VERSION")
     reply, memfd, evfd = shm_request(c)
-    check(reply["layout"] == 1 and reply["slots"] == 4096, "SHM reply %r" % reply)
+    check(reply["layout"] == 2 and reply["slots"] == 4096, "SHM reply %r" % reply)
     check(os.readlink("/proc/self/fd/%d" % memfd).startswith("/memfd:gfimu-states"),
           "first fd is %r" % os.readlink("/proc/self/fd/%d" % memfd))
     check(os.readlink("/proc/self/fd/%d" % evfd) == "anon_inode:[eventfd]",
@@ -567,6 +567,135 @@ def test_decimated_watch():
     rc, _ = d.stop()
     check(rc == 0, "exit %r" % rc)
     print("ok: 25 Hz and 5 Hz decimation on the samples' clock")
+
+
+def check_sample(m, n=12):
+    check(m["class"] == "SAMPLE", "expected SAMPLE, got %r" % m)
+    for k in ("seq", "t", "t_real"):
+        check(isinstance(m.get(k), (int, float)) and math.isfinite(m[k]), "SAMPLE %s not a finite number: %r" % (k, m))
+    for k in ("y", "delay", "fault"):
+        check(isinstance(m.get(k), list) and len(m[k]) == n, "SAMPLE %s not a %d-array: %r" % (k, n, m))
+    check(all(isinstance(b, bool) for b in m["fault"]), "SAMPLE fault not booleans: %r" % m["fault"])
+    check(isinstance(m.get("temperature"), dict), "SAMPLE temperature not an object: %r" % m)
+    return m
+
+
+def test_raw_watch():
+    """WATCH raw: a SAMPLE before each STATE, with the log's readings unchanged, decimated like
+    the states; raw off stops them; gfimuctl watch --raw prints them, and --raw --csv is a
+    log that gfimu-replay reads back."""
+    log = gen_log("raw", seconds=30)
+    rows = {}
+    for l in open(log).read().splitlines():
+        if l and l[0].isdigit():
+            v = l.split(",")
+            rows[float(v[0])] = [float(x) for x in v[1:13]]
+    cfg, sock = write_config("raw", log, speed=2.0)
+    d = Daemon(cfg, sock)
+    c = Conn(sock)
+    ack = c.request({"class": "WATCH", "enable": True, "raw": True}, "WATCH")
+    check(ack["raw"] is True, "ack %r" % ack)
+    pairs, last = [], None
+    while len(pairs) < 200:
+        m = c.recv()
+        if m["class"] == "SAMPLE":
+            check(last is None, "two SAMPLEs without a STATE between them")
+            last = check_sample(m)
+        elif m["class"] == "STATE":
+            check(last is not None, "a STATE without its SAMPLE before it: %r" % m)
+            pairs.append((last, m))
+            last = None
+    for sm, st in pairs:
+        check(sm["seq"] == st["seq"] and sm["t"] == st["t"], "SAMPLE %r/%r before STATE %r/%r"
+              % (sm["seq"], sm["t"], st["seq"], st["t"]))
+        check(sm["y"] == rows[sm["t"]], "t=%r: SAMPLE y %r vs the log's %r" % (sm["t"], sm["y"], rows[sm["t"]]))
+        check(sm["delay"] == [0] * 12 and sm["fault"] == [False] * 12, "delay/fault %r" % sm)
+        check(sm["temperature"] == {}, "a log replay has no temperatures: %r" % sm["temperature"])
+        check(abs(sm["t_real"] - st["t_real"]) < 1e-6, "SAMPLE t_real %r vs STATE %r" % (sm["t_real"], st["t_real"]))
+    seqs = [sm["seq"] for sm, _ in pairs]
+    check(seqs == list(range(seqs[0], seqs[0] + len(seqs))), "SAMPLEs not consecutive at full rate")
+    # Decimated: SAMPLEs on the STATEs' 40 ms buckets.
+    c.request({"class": "WATCH", "enable": True, "raw": True, "rate": 25}, "WATCH")
+    ts = []
+    while len(ts) < 20:
+        m = c.recv()
+        if m["class"] == "SAMPLE":
+            ts.append(m["t"])
+    dts = [b - a for a, b in zip(ts[2:], ts[3:])]
+    check(all(abs(dt - 0.04) < 0.0041 for dt in dts), "decimated SAMPLE intervals %r" % dts)
+    # raw off: STATEs only from the acknowledgement on.
+    c.request({"class": "WATCH", "enable": True, "raw": False}, "WATCH")
+    classes = set()
+    for _ in range(100):
+        classes.add(c.recv()["class"])
+    check(classes == {"STATE"}, "after raw:false: %r" % classes)
+    c.close()
+    bad = Conn(sock)
+    e = bad.request({"class": "WATCH", "raw": "yes"}, "ERROR")
+    check("raw" in e["message"], "ERROR %r" % e)
+    bad.close()
+    r = run([binary("gfimuctl"), "--socket", sock, "watch", "--raw", "-n", "5"])
+    out = [parse(l) for l in r.stdout.splitlines()]
+    check(r.returncode == 0 and len(out) == 5 and all(check_sample(m) for m in out), "gfimuctl watch --raw: %r"
+          % r.stdout[:300])
+    r = run([binary("gfimuctl"), "--socket", sock, "watch", "--raw", "--csv", "-n", "300"])
+    check(r.returncode == 0, "gfimuctl watch --raw --csv: %r" % r.stderr)
+    lines = r.stdout.splitlines()
+    names = ["S%d" % i for i in range(1, 13)]
+    check(lines[0] == ",".join(["t"] + names + ["delay_" + n for n in names] + ["t_real", "seq"]), "header %r" % lines[0])
+    check(len(lines) == 301, "%d rows" % (len(lines) - 1))
+    for l in lines[1:]:
+        v = l.split(",")
+        check([float(x) for x in v[1:13]] == rows[float(v[0])], "CSV row %r vs the log" % l)
+    raw_csv = os.path.join(WORK, "raw-watch.csv")
+    with open(raw_csv, "w") as f:
+        f.write("# e2e: gfimuctl watch --raw --csv of a replay\n" + r.stdout)
+    est_header, est = replay_estimate(raw_csv, "rawcsv")
+    check(len(est) == 300, "gfimu-replay of the raw CSV: %d rows" % len(est))
+    st = d.status()
+    check(st["chips"] == [] and "samples_skipped" in st["client_stats"], "STATUS chips/samples_skipped: %r"
+          % {k: st.get(k) for k in ("chips", "client_stats")})
+    r = run([binary("gfimuctl"), "--socket", sock, "chips"])
+    check(r.returncode == 0 and "no chip temperatures" in r.stdout, "gfimuctl chips: %r %r" % (r.stdout, r.stderr))
+    r = run([binary("gfimuctl"), "--socket", sock, "watch", "--raw", "--shm"])
+    check(r.returncode == 2 and "--raw and --shm" in r.stderr, "gfimuctl watch --raw --shm: %r" % r.stderr)
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    print("ok: %d SAMPLE/STATE pairs equal to the log, 25 Hz SAMPLEs, raw off, gfimuctl --raw (JSON, CSV replayed)"
+          % len(pairs))
+
+
+def test_state_t_real():
+    """STATE t_real: the sample's instant on CLOCK_REALTIME. For a log replay it is when the row
+    was delivered: within a few ms of this process's time.time() at receipt, and at speed 1 a
+    fixed offset from t over the watch (the replay paces t on the monotonic clock)."""
+    log = gen_log("treal", seconds=20)
+    cfg, sock = write_config("treal", log, speed=1.0)
+    d = Daemon(cfg, sock)
+    c = Conn(sock)
+    c.request({"class": "WATCH", "enable": True}, "WATCH")
+    lag, diff = [], []
+    for _ in range(500):
+        m = c.recv()
+        now = time.time()
+        if m["class"] != "STATE":
+            continue
+        check(isinstance(m.get("t_real"), float) and math.isfinite(m["t_real"]), "t_real %r" % m.get("t_real"))
+        lag.append(now - m["t_real"])
+        diff.append(m["t_real"] - m["t"])
+    check(min(lag) > -0.002 and max(lag) < 0.25, "received minus t_real: %.4f .. %.4f s" % (min(lag), max(lag)))
+    check(sorted(lag)[len(lag) // 2] < 0.02, "median lag %.4f s" % sorted(lag)[len(lag) // 2])
+    spread = max(diff) - min(diff)
+    check(spread < 0.05, "t_real - t not constant over the watch: spread %.4f s" % spread)
+    # gfimuctl get: the same member.
+    r = run([binary("gfimuctl"), "--socket", sock, "get"])
+    g = parse(r.stdout)
+    check(abs(time.time() - g["t_real"]) < 1.0, "gfimuctl get t_real %r" % g.get("t_real"))
+    c.close()
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    print("ok: t_real within %.1f ms (median %.1f ms) of receipt; t_real - t spread %.1f ms"
+          % (max(lag) * 1e3, sorted(lag)[len(lag) // 2] * 1e3, spread * 1e3))
 
 
 def test_many_clients():

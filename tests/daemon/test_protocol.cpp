@@ -68,7 +68,7 @@ TEST_CASE("formatters write one JSON line and escape strings", "[daemon][protoco
   std::string out;
   SECTION("VERSION names the protocol version") {
     format_version(out, "1.2.3");
-    CHECK(out == "{\"class\":\"VERSION\",\"release\":\"1.2.3\",\"proto_major\":1,\"proto_minor\":3}\n");
+    CHECK(out == "{\"class\":\"VERSION\",\"release\":\"1.2.3\",\"proto_major\":1,\"proto_minor\":4}\n");
   }
   SECTION("ERROR escapes quotes, backslashes and control characters") {
     format_error(out, "bad \"x\"\\\n\x01");
@@ -80,7 +80,10 @@ TEST_CASE("formatters write one JSON line and escape strings", "[daemon][protoco
   }
   SECTION("the WATCH acknowledgement echoes the request") {
     format_watch_ack(out, true, 10);
-    CHECK(out == "{\"class\":\"WATCH\",\"enable\":true,\"rate\":10}\n");
+    CHECK(out == "{\"class\":\"WATCH\",\"enable\":true,\"rate\":10,\"raw\":false}\n");
+    out.clear();
+    format_watch_ack(out, true, 0, true);
+    CHECK(out == "{\"class\":\"WATCH\",\"enable\":true,\"rate\":0,\"raw\":true}\n");
   }
 }
 

@@ -47,6 +47,8 @@ TEST_CASE("replay delivers every row in order, channels by name, then ends", "[d
   CHECK(b.name() == "replay");
   CHECK(b.channels() == 2);
   CHECK_FALSE(b.paced());
+  CHECK(b.time_base() == hal::TimeBase::kLog);  // t is the log's (STATE t_real: when delivered)
+  CHECK(b.temperatures().empty());
   hal::Sample s;
   std::stop_source stop;
   for (int k = 0; k < 3; ++k) {

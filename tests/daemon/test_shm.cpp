@@ -176,7 +176,7 @@ TEST_CASE("a header that is not this build's ring is refused with the field that
   bad = h;
   bad.layout = 99;
   CHECK_THAT(gfimu::daemon::shm_header_mismatch(bad, shm.size()),
-             Catch::Contains("layout 99 where this client expects 1"));
+             Catch::Contains("layout 99 where this client expects " + std::to_string(gfimu::daemon::kShmLayout)));
   bad = h;
   bad.state_bytes += 8;
   CHECK_THAT(gfimu::daemon::shm_header_mismatch(bad, shm.size()), Catch::Contains("state of"));

@@ -71,6 +71,13 @@ class Adxl355Emulator final : public hal::Device {
     std::int64_t byte_ns = 0;                               // bus time of one byte (with a VirtualClock)
     std::int64_t transfer_overhead_bytes = 1;               // command / address bytes of each transfer
     std::function<std::array<double, 3>(double t)> signal;  // m/s^2 at instant t (s); none: `samples`
+    // TEMP2/TEMP1 (0x06-0x07): the 12-bit temperature code while TEMP_OFF is clear (0 with
+    // it set, as after power-on); 1885 LSB = 25 degC, -9.05 LSB/degC (datasheet Table 1).
+    // Each read that starts at TEMP2 takes the next code of temp_reads first (a sequence
+    // that changes between bursts, as a torn or updating value does).
+    std::uint16_t temp_raw = 1885;
+    std::deque<std::uint16_t> temp_reads;
+    std::uint64_t temp_bursts = 0;  // reads that started at TEMP2
   };
 
   explicit Adxl355Emulator(std::string name, std::shared_ptr<State> st = std::make_shared<State>())
@@ -90,7 +97,7 @@ class Adxl355Emulator final : public hal::Device {
     r[0x28] = 0x00;
     r[0x29] = 0x60;
     r[0x2C] = 0x81;
-    r[0x2D] = 0x01;
+    r[0x2D] = 0x01;  // standby; TEMP_OFF clear (the datasheet's reset value)
     st_->measuring_since = -1;
   }
 
@@ -184,6 +191,15 @@ class Adxl355Emulator final : public hal::Device {
       }
       return;
     }
+    std::uint16_t temp = st_->temp_raw;
+    if (reg == 0x06) {
+      ++st_->temp_bursts;
+      if (!st_->temp_reads.empty()) {
+        temp = st_->temp_reads.front();
+        st_->temp_reads.pop_front();
+      }
+    }
+    if ((st_->regs[0x2D] & hal::adxl355::kPowerTempOff) != 0) temp = 0;
     if (reg == 0x05) {  // FIFO_ENTRIES: one pending sample (3 axis entries)
       out[0] = 3;
       return;
@@ -191,7 +207,13 @@ class Adxl355Emulator final : public hal::Device {
     for (size_t i = 0; i < out.size(); ++i) {
       const size_t r = (reg + i) % st_->regs.size();
       // STATUS: DATA_RDY while measuring (as the kernel tier's SPI model); other bits 0.
-      out[i] = r == 0x04 ? ((st_->regs[0x2D] & 0x01) ? 0x00 : hal::adxl355::kStatusDataRdy) : st_->regs[r];
+      if (r == 0x06) {
+        out[i] = static_cast<std::uint8_t>((temp >> 8) & 0x0F);
+      } else if (r == 0x07) {
+        out[i] = static_cast<std::uint8_t>(temp & 0xFF);
+      } else {
+        out[i] = r == 0x04 ? ((st_->regs[0x2D] & 0x01) ? 0x00 : hal::adxl355::kStatusDataRdy) : st_->regs[r];
+      }
     }
   }
   void write_register(std::uint8_t reg, std::uint8_t value) override {

@@ -59,6 +59,10 @@ TEST_CASE("spidev: the ADXL355 behind each chip select probes, configures and st
     auto chip = Adxl355::probe(std::make_unique<SpiDevice>(path, SpiOptions{}), cfg);
     chip->configure();
     REQUIRE_FALSE(chip->verify_and_repair());  // the table reads back through spidev
+    // The controller serves TEMP2/TEMP1 = 0x07 0x5D, 1885 LSB: the datasheet's 25 degC.
+    double celsius = 0;
+    REQUIRE(chip->read_temperature(celsius));
+    REQUIRE(celsius == Approx(25.0).margin(0.2));
     // The controller's data (tests/kernel/README.md): raw(c, a, k) = +-((3c + a + 1) 1000 + 7k)
     // LSB, negative on Y, with k advancing once per XDATA burst.
     const int c = path.back() - '0';

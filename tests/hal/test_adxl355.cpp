@@ -12,6 +12,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <functional>
 #include <random>
 #include <thread>
@@ -83,6 +84,41 @@ TEST_CASE("read_sample returns m/s^2 within one LSB, through XDATA or the FIFO",
     st->fail_reads = 1;
     std::array<double, 3> v{};
     REQUIRE_FALSE(chip->read_sample(v));  // a bus error is reported, not thrown
+  }
+}
+
+TEST_CASE("ADXL355 temperature: 1885 LSB is 25 degC, -9.05 LSB/degC, read with temperature processing on",
+          "[hal][adxl355][temperature]") {
+  auto emu = std::make_unique<Adxl355Emulator>("chip");
+  auto st = emu->state();
+  auto chip = Adxl355::probe(std::move(emu), Adxl355Config{});
+  chip->configure();
+  REQUIRE((st->regs[0x2D] & adxl355::kPowerTempOff) == 0);  // TEMP_OFF clear in the table
+  double c = 0;
+  SECTION("the datasheet's nominal line") {
+    REQUIRE(chip->read_temperature(c));
+    CHECK(c == Approx(25.0).margin(1e-9));
+    st->temp_raw = 1885 - 90;  // 90 LSB below: 9.94 degC warmer
+    REQUIRE(chip->read_temperature(c));
+    CHECK(c == Approx(25.0 + 90.0 / 9.05).margin(1e-9));
+    CHECK(adxl355::temperature_c(1885 - 90.5) == Approx(35.0).margin(1e-9));
+    st->temp_raw = 0x0FFF;                     // the top nibble of TEMP2 is bits 11:8
+    REQUIRE_FALSE(chip->read_temperature(c));  // -219 degC: no chip's, refused
+  }
+  SECTION("a value that changes between the two bytes is read again until two bursts agree") {
+    st->temp_reads = {0x738, 0x836, 0x836};  // 29 degC, torn, then 1 degC twice
+    REQUIRE(chip->read_temperature(c));
+    CHECK(c == Approx(25.0 + (0x836 - 1885) / -9.05).margin(1e-9));
+    st->temp_reads = {1800, 1801, 1802};  // never settles in three bursts: none this time
+    REQUIRE_FALSE(chip->read_temperature(c));
+  }
+  SECTION("a bus error is no temperature, not an exception") {
+    st->fail_reads = 1;
+    REQUIRE_FALSE(chip->read_temperature(c));
+  }
+  SECTION("with TEMP_OFF set the registers read 0: no temperature") {
+    st->regs[0x2D] |= adxl355::kPowerTempOff;
+    REQUIRE_FALSE(chip->read_temperature(c));
   }
 }
 
@@ -167,6 +203,40 @@ std::uint64_t counter(const Backend& b, const std::string& k) {
   return 0;
 }
 }  // namespace
+
+TEST_CASE("each chip's temperature is read at the re-check, not per sample, and carried in every Sample",
+          "[hal][epoch][temperature]") {
+  Rig rig = make_rig(2000.0, 0.05);                         // re-check every 50 ms
+  CHECK(rig.backend->time_base() == TimeBase::kMonotonic);  // the timer's due times
+  for (std::size_t c = 0; c < 4; ++c)
+    rig.states[c]->temp_raw = static_cast<std::uint16_t>(1885 - 90.5 * static_cast<double>(c));
+  std::stop_source stop;
+  Sample s;
+  REQUIRE(rig.backend->next(s, stop.get_token()) == NextResult::kSample);
+  for (std::size_t k = 0; k < 4; ++k) CHECK(std::isnan(s.temperature[k]));  // not read yet
+  CHECK(std::isnan(rig.backend->temperatures()[0]));
+  const std::uint64_t bursts0 = rig.states[0]->temp_bursts;
+  // Past the first re-check: every sample carries the temperatures read there.
+  std::this_thread::sleep_for(std::chrono::milliseconds(60));
+  int samples = 0;
+  for (; samples < 40; ++samples) REQUIRE(rig.backend->next(s, stop.get_token()) == NextResult::kSample);
+  for (std::size_t k = 0; k < 4; ++k) {
+    // 1885 - 90.5 k truncated to whole LSB: 25 + 10 k degC within 0.06 degC.
+    CHECK(s.temperature[k] == Approx(25.0 + 10.0 * static_cast<double>(k)).margin(0.06));
+    CHECK(rig.backend->temperatures()[k] == Approx(s.temperature[k]));
+  }
+  for (std::size_t k = 4; k < s.temperature.size(); ++k) CHECK(std::isnan(s.temperature[k]));  // no such node
+  // Two bursts (the agreeing pair) per re-check, far fewer than one per sample.
+  CHECK(rig.states[0]->temp_bursts - bursts0 >= 2);
+  CHECK(rig.states[0]->temp_bursts - bursts0 <= 8);
+  SECTION("a chip whose temperature cannot be read goes back to unknown at the next re-check") {
+    rig.states[2]->temp_reads = {1800, 1801, 1802};
+    std::this_thread::sleep_for(std::chrono::milliseconds(60));
+    REQUIRE(rig.backend->next(s, stop.get_token()) == NextResult::kSample);
+    CHECK(std::isnan(s.temperature[2]));
+    CHECK(s.temperature[1] == Approx(35.0).margin(0.06));
+  }
+}
 
 TEST_CASE("a chip that fails a read drops the whole epoch; no stale value is fused", "[hal][epoch]") {
   Rig rig = make_rig(2000.0, 1e9);

@@ -14,6 +14,7 @@
 #include <linux/can.h>
 #include <linux/can/error.h>
 #include <sys/socket.h>
+#include <time.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -217,6 +218,7 @@ TEST_CASE("the candump backend replays a log through the epoch assembler", "[hal
     f << "(103.5) can0 181#zz\n";
   }
   CandumpBackend b(CandumpOptions{path, 0.0, false}, EpochAssembler(nodes(true), 6, 10'000'000), 6);
+  CHECK(b.time_base() == TimeBase::kLog);  // the log's timestamps
   std::stop_source stop;
   Sample s;
   for (int k = 0; k < 3; ++k) {
@@ -281,6 +283,11 @@ TEST_CASE("the SocketCAN backend sends SYNC and assembles the nodes' answers (so
     CHECK(s.offset[4] < 0.05);
   }
   CHECK(backend.nodes()[2].name == "0x183");
+  // t is on CLOCK_REALTIME (the frames' receive time; docs/protocol.md, "Clocks").
+  CHECK(backend.time_base() == TimeBase::kRealtime);
+  timespec now{};
+  ::clock_gettime(CLOCK_REALTIME, &now);
+  CHECK(std::abs(static_cast<double>(now.tv_sec) + static_cast<double>(now.tv_nsec) * 1e-9 - s.t) < 1.0);
   nodes_thread.request_stop();
   nodes_thread.join();
   ::close(sv[1]);

@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # ctest install.tree: `cmake --install` of the daemon and tools components into DESTDIR
 # staging trees, for prefix /usr and /usr/local, and the FHS paths of what lands there:
-# the configs in SYSCONFDIR/gfimu (/etc for prefix /usr), the six programs in bin (no
+# the configs in SYSCONFDIR/gfimu (/etc for prefix /usr), the programs in bin (no
 # gfimu-bench), a unit whose ExecStart= is the installed gfimud and whose --config and
 # Documentation= targets are in the tree, the sysusers, tmpfiles and udev files, the Python
-# package gfimu in lib/python3/dist-packages (importable from there). The two
+# package gfimu in lib/python3/dist-packages (importable from there), gfimu-plot and gfimu-web
+# running from there (--help) and gfimu-web.service in the tools component. The two
 # components together hold every installed file, and neither holds the other's programs.
 # MAN_PAGES is the build's GFIMU_MAN_PAGES: OFF (no help2man when CMake configured) checks
 # everything else, then exits 77 (skipped) naming the unchecked man: links.
@@ -25,7 +26,7 @@ bad=0
 fail() { echo "install.tree: FAIL: $*"; bad=1; }
 ok() { echo "install.tree: $*"; }
 
-programs=(gfimud gfimuctl gfimu-replay gfimu-calibrate gfimu-sim gfimu-cansim)
+programs=(gfimud gfimuctl gfimu-replay gfimu-calibrate gfimu-sim gfimu-cansim gfimu-plot gfimu-web gfimu-mqtt)
 configs=(gfimu.yaml paper-unit.yaml spi-4x-adxl355.yaml i2c-4x-adxl355.yaml can-4-nodes.yaml)
 man_unchecked=()
 
@@ -49,11 +50,19 @@ check() {
   install "$d.tools" "$prefix" tools
   install "$d" "$prefix" daemon
   install "$d" "$prefix" tools
+  install "$d.mqtt" "$prefix" mqtt
+  install "$d" "$prefix" mqtt
   install "$d.all" "$prefix"
+  # The mqtt component (package gfimu-mqtt): the bridge and its unit, naming this prefix.
+  [ -x "$d.mqtt$prefix/bin/gfimu-mqtt" ] || fail "component mqtt lacks gfimu-mqtt"
+  [ ! -e "$d.daemon$prefix/bin/gfimu-mqtt" ] && [ ! -e "$d.tools$prefix/bin/gfimu-mqtt" ] ||
+    fail "component daemon or tools holds gfimu-mqtt"
+  grep -q "^ExecStart=$prefix/bin/gfimu-mqtt " "$d.mqtt$(under "$prefix" "$unit_dir")/gfimu-mqtt.service" ||
+    fail "component mqtt: gfimu-mqtt.service missing or its ExecStart is not $prefix/bin/gfimu-mqtt"
   list "$d" >"$work/components"
   list "$d.all" >"$work/all"
   diff -u "$work/components" "$work/all" >"$work/diff" ||
-    { fail "prefix $prefix: a plain install differs from daemon + tools (an install rule without COMPONENT?)"; cat "$work/diff"; }
+    { fail "prefix $prefix: a plain install differs from daemon + tools + mqtt (an install rule without COMPONENT?)"; cat "$work/diff"; }
 
   for c in "${configs[@]}"; do
     [ -f "$d$etc/gfimu/$c" ] || fail "prefix $prefix: $etc/gfimu/$c not installed"
@@ -71,7 +80,7 @@ check() {
   [ ! -e "$d$prefix/bin/gfimu-bench" ] || fail "prefix $prefix: gfimu-bench installed (a developer benchmark)"
   [ ! -e "$d.tools$prefix/bin/gfimud" ] || fail "component tools holds gfimud"
   [ -x "$d.daemon$prefix/bin/gfimud" ] || fail "component daemon lacks gfimud"
-  for p in gfimuctl gfimu-replay gfimu-calibrate gfimu-sim gfimu-cansim; do
+  for p in gfimuctl gfimu-replay gfimu-calibrate gfimu-sim gfimu-cansim gfimu-plot gfimu-web; do
     [ ! -e "$d.daemon$prefix/bin/$p" ] || fail "component daemon holds $p"
     [ -x "$d.tools$prefix/bin/$p" ] || fail "component tools lacks $p"
   done
@@ -109,7 +118,7 @@ check() {
   done
   [ "$n" -ge 2 ] || fail "prefix $prefix: want a man page and an installed document in Documentation="
   if [ "$man" != OFF ]; then
-    for p in gfimud.8 gfimuctl.1 gfimu-replay.1 gfimu-calibrate.1 gfimu-sim.1 gfimu-cansim.1; do
+    for p in gfimud.8 gfimuctl.1 gfimu-replay.1 gfimu-calibrate.1 gfimu-sim.1 gfimu-cansim.1 gfimu-plot.1 gfimu-web.1; do
       [ -f "$d$prefix/share/man/man${p##*.}/$p" ] || fail "prefix $prefix: man page $p not installed"
     done
     grep -q '^\.TH GFIMUD "8"' "$d$prefix/share/man/man8/gfimud.8" 2>/dev/null || fail "prefix $prefix: gfimud.8 is not a section-8 page"
@@ -127,6 +136,20 @@ check() {
   (cd "$work" && PYTHONPATH=$d$py python3 -s -B -c \
     'import sys, gfimu; sys.exit(gfimu.__file__ != sys.argv[1] + "/gfimu/__init__.py")' "$d$py") ||
     fail "prefix $prefix: PYTHONPATH=$py python3 -c 'import gfimu' does not import the installed package"
+  # gfimu-plot and gfimu-web run from the install: --help (no matplotlib needed), the
+  # page's assets beside gfimu.web, and gfimu-web.service in the tools component.
+  for p in gfimu-plot gfimu-web; do
+    (cd "$work" && PYTHONDONTWRITEBYTECODE=1 "$d$prefix/bin/$p" --help >"$work/help" 2>&1) && grep -q "^usage: $p" "$work/help" ||
+      { fail "prefix $prefix: $prefix/bin/$p --help fails from the install:"; cat "$work/help"; }
+  done
+  for a in index.html app.js style.css; do
+    [ -f "$d.tools$py/gfimu/web/$a" ] || fail "component tools lacks the dashboard's $py/gfimu/web/$a"
+  done
+  local web=$d.tools$(under "$prefix" "$unit_dir")/gfimu-web.service
+  [ -f "$web" ] || fail "component tools lacks gfimu-web.service in $(under "$prefix" "$unit_dir")"
+  [ ! -e "$d.daemon$(under "$prefix" "$unit_dir")/gfimu-web.service" ] || fail "component daemon holds gfimu-web.service"
+  [ -f "$web" ] && { read -r exec _ < <(sed -n 's/^ExecStart=//p' "$web"); [ "$exec" = "$prefix/bin/gfimu-web" ]; } ||
+    fail "prefix $prefix: gfimu-web.service ExecStart=$exec, want $prefix/bin/gfimu-web"
   ok "prefix $prefix: $(wc -l <"$work/all") files, configs in $etc/gfimu"
 }
 

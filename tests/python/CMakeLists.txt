@@ -17,3 +17,25 @@ add_test(NAME python.client
           --plan ${CMAKE_SOURCE_DIR}/config/paper-unit.yaml)
 set_tests_properties(python.client PROPERTIES LABELS "python;daemon" TIMEOUT 180
                      ENVIRONMENT "PYTHONPATH=${CMAKE_SOURCE_DIR}/python;PYTHONDONTWRITEBYTECODE=1")
+
+# gfimu-plot (python/gfimu/plot.py) from gfimu-replay's estimates of the sample log and
+# live from gfimud replaying it (so also label "daemon"); matplotlib must be there.
+add_test(NAME python.plot
+  COMMAND ${GFIMU_TEST_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/test_plot.py
+          --bin ${GFIMU_TEST_DAEMON_DIR} --tools ${GFIMU_TEST_TOOLS_DIR}
+          --plan ${CMAKE_SOURCE_DIR}/tests/data/sample-unit.yaml
+          --log ${CMAKE_SOURCE_DIR}/tests/data/sample-table.csv
+          --plot ${CMAKE_SOURCE_DIR}/python/bin/gfimu-plot --release ${PROJECT_VERSION}
+          --python ${GFIMU_TEST_PYTHON})
+# gfimu-web (python/gfimu/web) on gfimud replaying the sample log, loaded by headless
+# Chromium (which must be there: scripts/setup-deps.sh test).
+add_test(NAME web.dashboard
+  COMMAND ${GFIMU_TEST_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/test_web.py
+          --bin ${GFIMU_TEST_DAEMON_DIR} --tools ${GFIMU_TEST_TOOLS_DIR}
+          --plan ${CMAKE_SOURCE_DIR}/tests/data/sample-unit.yaml
+          --log ${CMAKE_SOURCE_DIR}/tests/data/sample-table.csv
+          --web ${CMAKE_SOURCE_DIR}/python/bin/gfimu-web --python ${GFIMU_TEST_PYTHON})
+set_tests_properties(python.plot PROPERTIES LABELS "python;daemon" TIMEOUT 180)
+set_tests_properties(web.dashboard PROPERTIES LABELS "web;daemon" TIMEOUT 240)
+set_tests_properties(python.plot web.dashboard PROPERTIES
+                     ENVIRONMENT "PYTHONPATH=${CMAKE_SOURCE_DIR}/python;PYTHONDONTWRITEBYTECODE=1")

@@ -238,6 +238,99 @@ class TestWatch(EstimateCase):
             self.assertIsInstance(c.get(), gfimu.State)
 
 
+class TestRaw(EstimateCase):
+    @classmethod
+    def setUpClass(cls):
+        super().setUpClass()
+        log = gfimu.read_log(FIX.log)
+        names = log.sensors
+        cls.log_rows = {t: [log.y[n][k] for n in names]
+                        for k, t in enumerate(log.t)}
+
+    def test_watch_raw_yields_each_sample_before_its_state(self):
+        """watch(raw=True, n=40): a Sample, then the State estimated from
+        it (same seq and t), 40 times; each Sample holds the log's row."""
+        with gfimu.Client(FIX.sock) as c:
+            w = c.watch(raw=True, n=40)
+            self.assertTrue(w.raw)
+            items = list(w)
+            self.assertIn("samples", c.status())  # the watch stopped
+        self.assertEqual(len(items), 80)
+        for sm, st in zip(items[0::2], items[1::2]):
+            self.assertIsInstance(sm, gfimu.Sample)
+            self.assertIsInstance(st, gfimu.State)
+            self.assertEqual((sm.seq, sm.t), (st.seq, st.t))
+            self.assertEqual(list(sm.y), self.log_rows[sm.t])
+            self.assertEqual(sm.delay, (0,) * 12)
+            self.assertEqual(sm.fault, (False,) * 12)
+            self.assertEqual(sm.temperature, {})  # a log replay
+            self.assertAlmostEqual(sm.t_real, st.t_real, delta=1e-6)
+            self.assert_state_matches(st, self.rows)
+
+    def test_samples_decimated_like_states(self):
+        """samples(rate=10, n=6): Samples only, one per 0.1 s."""
+        with gfimu.Client(FIX.sock) as c:
+            got = list(c.samples(rate=10, n=6))
+        self.assertTrue(all(isinstance(m, gfimu.Sample) for m in got))
+        self.assertEqual(len(got), 6)
+        for a, b in zip(got[1:], got[2:]):
+            self.assertAlmostEqual(b.t - a.t, 0.1, delta=1.1 / RATE)
+
+    def test_t_real_is_the_wall_clock_of_the_sample(self):
+        """State.t_real: within a few ms of time.time() when received
+        (a real-time replay: the instant the row was delivered), and a
+        constant offset from t over the watch."""
+        lag, diff = [], []
+        with gfimu.Client(FIX.sock) as c:
+            for s in c.watch(n=200):
+                lag.append(time.time() - s.t_real)
+                diff.append(s.t_real - s.t)
+        self.assertGreater(min(lag), -0.002)
+        self.assertLess(sorted(lag)[len(lag) // 2], 0.02)
+        self.assertLess(max(lag), 0.25)
+        self.assertLess(max(diff) - min(diff), 0.05)
+        with gfimu.Client(FIX.sock) as c:
+            self.assertLess(abs(time.time() - c.get().t_real), 1.0)
+
+    def test_gfimuctl_raw_csv_and_temperature_columns_read_as_logs(self):
+        """gfimuctl watch --raw --csv is a log whose sensors are the
+        config's (t_real, seq not sensors); temp_<chip> columns of a
+        recording are not sensors either, empty while unknown."""
+        r = e2e.run([e2e.binary("gfimuctl"), "--socket", FIX.sock, "watch",
+                     "--raw", "--csv", "-n", "20"])
+        self.assertEqual(r.returncode, 0, r.stderr)
+        path = os.path.join(e2e.WORK, "raw.csv")
+        with open(path, "w") as f:
+            f.write(r.stdout)
+        log = gfimu.read_log(path)
+        self.assertEqual(log.sensors, ["S%d" % i for i in range(1, 13)])
+        self.assertEqual(len(log.t), 20)
+        for k, t in enumerate(log.t):
+            self.assertEqual([log.y[n][k] for n in log.sensors],
+                             self.log_rows[t])
+        self.assertEqual(set(log.delays), set(log.sensors))
+        rec = os.path.join(e2e.WORK, "temp.csv")
+        with open(rec, "w") as f:
+            f.write("# gfimud raw recording\nt,S1,delay_S1,"
+                    "temp_/dev/spidev0.0\n0,1.5,0,\n0.004,1.25,0,24.12\n")
+        log = gfimu.read_log(rec)
+        self.assertEqual(log.sensors, ["S1"])
+        self.assertEqual(log["temp_/dev/spidev0.0"], [None, 24.12])
+
+    def test_sample_from_dict_refuses_a_malformed_sample(self):
+        msg = {"class": "SAMPLE", "seq": 1, "t": 0.5, "t_real": 1.7e9,
+               "y": [1.0, None], "delay": [0, 0], "fault": [False, True],
+               "temperature": {"/dev/spidev0.0": 25.5}}
+        s = gfimu.Sample.from_dict(msg)
+        self.assertTrue(math.isnan(s.y[1]))  # null: not a number
+        self.assertEqual(s.fault, (False, True))
+        self.assertEqual(s.temperature, {"/dev/spidev0.0": 25.5})
+        for key, bad in (("fault", [False]), ("delay", [0]),
+                         ("temperature", {"x": "hot"}), ("y", "1,2")):
+            with self.assertRaises(gfimu.GfimuError):
+                gfimu.Sample.from_dict(dict(msg, **{key: bad}))
+
+
 class TestSmoothed(unittest.TestCase):
     def test_smoothed_state(self):
         """With smoothing.lag 0.02 s, State.smoothed is the state of the
@@ -301,7 +394,7 @@ class TestRequests(unittest.TestCase):
             self.assertEqual(v, c.greeting)
             self.assertEqual((v.proto_major, v.release),
                              (1, st["release"]))
-            self.assertGreaterEqual(v.proto_minor, 3)
+            self.assertGreaterEqual(v.proto_minor, 4)
 
     def test_missing_socket_names_the_path(self):
         path = os.path.join(e2e.WORK, "nobody-here.sock")

@@ -1,0 +1,28 @@
+# gfimu-mqtt: a client of gfimud (daemon/client.hpp) that publishes to an MQTT broker
+# with libmosquitto (Debian libmosquitto-dev). The network is here only: gfimud keeps to
+# AF_UNIX. A library (the pure formatting in format.cpp, the run loop in bridge.cpp) that
+# the tests link, under a thin main.
+pkg_check_modules(MOSQUITTO REQUIRED IMPORTED_TARGET libmosquitto)
+
+add_library(gfimu_bridge format.cpp bridge.cpp)
+target_link_libraries(gfimu_bridge
+  PUBLIC gfimu_daemon
+  PRIVATE PkgConfig::MOSQUITTO spdlog::spdlog Threads::Threads gfimu_warnings)
+
+add_executable(gfimu-mqtt ../tools/gfimu_mqtt.cpp)
+target_link_libraries(gfimu-mqtt PRIVATE gfimu_bridge spdlog::spdlog gfimu_warnings)
+install(TARGETS gfimu-mqtt RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT mqtt)
+gfimu_man_page(gfimu-mqtt 1 "publish the estimates of a running gfimud to an MQTT broker" mqtt)
+
+# gfimu-mqtt.service, configured for the configured prefix (the build tree's copy, read
+# by ctest systemd.mqtt_unit) and again at install time for `cmake --install --prefix`.
+set(sysd ${PROJECT_SOURCE_DIR}/systemd)
+configure_file(${sysd}/gfimu-mqtt.service.in ${PROJECT_BINARY_DIR}/systemd/gfimu-mqtt.service @ONLY)
+install(CODE "
+  set(GFIMU_SOURCE_DIR [[${PROJECT_SOURCE_DIR}]])
+  set(GFIMU_BINARY_DIR [[${PROJECT_BINARY_DIR}]])
+  set(GFIMU_BINDIR [[${CMAKE_INSTALL_BINDIR}]])
+  set(GFIMU_SYSCONFDIR [[${CMAKE_INSTALL_SYSCONFDIR}]])
+  set(GFIMU_DOCDIR [[${CMAKE_INSTALL_DOCDIR}]])
+  set(GFIMU_UNIT_DIR [[${GFIMU_SYSTEMD_UNIT_DIR}]])
+  include([[${sysd}/install-mqtt.cmake]])" COMPONENT mqtt)

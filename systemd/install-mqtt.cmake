@@ -1,0 +1,16 @@
+# Install-time part of the mqtt component (included by cmake_install.cmake):
+# gfimu-mqtt.service with the paths of the install-time prefix, as install.cmake does for
+# gfimud.service. Set by the install(CODE) before it (src/bridge/CMakeLists.txt):
+# GFIMU_SOURCE_DIR, GFIMU_BINARY_DIR, GFIMU_BINDIR, GFIMU_SYSCONFDIR, GFIMU_DOCDIR,
+# GFIMU_UNIT_DIR.
+include("${GFIMU_SOURCE_DIR}/systemd/full_dir.cmake")
+
+gfimu_full_dir(CMAKE_INSTALL_FULL_BINDIR "${GFIMU_BINDIR}" FALSE)
+gfimu_full_dir(CMAKE_INSTALL_FULL_SYSCONFDIR "${GFIMU_SYSCONFDIR}" TRUE)
+gfimu_full_dir(CMAKE_INSTALL_FULL_DOCDIR "${GFIMU_DOCDIR}" FALSE)
+gfimu_full_dir(gfimu_unit_dir "${GFIMU_UNIT_DIR}" FALSE)
+
+string(MD5 gfimu_prefix_key "${CMAKE_INSTALL_PREFIX}")
+set(gfimu_unit_out "${GFIMU_BINARY_DIR}/systemd/install-${gfimu_prefix_key}/gfimu-mqtt.service")
+configure_file("${GFIMU_SOURCE_DIR}/systemd/gfimu-mqtt.service.in" "${gfimu_unit_out}" @ONLY)
+file(INSTALL DESTINATION "${gfimu_unit_dir}" TYPE FILE FILES "${gfimu_unit_out}")
