@@ -124,6 +124,21 @@ filter:
                        # flag (w comes mostly from integrating dw), >= 0
   settle_time: 0.2     # s: states this young after (re)initialisation are flagged
                        # "initialising", >= 0
+  zero_rate: false     # while the still detector says still, the pseudo-measurement
+                       # w = 0, dw = 0; or {enabled: true, std_w: 0.1 (rad/s, > 0),
+                       # std_dw: 10 (rad/s^2, > 0)} (docs/filter.md, "Still periods")
+  offset_tracking: false  # while still, re-estimate the part of the offsets that corrupts
+                       # w and dw, a random walk between still periods; or {enabled: true,
+                       # walk: 0.001 ((m/s^2)/sqrt(s), > 0)}
+  still:               # the still detector (on the readings, never on the state), over an
+                       # exponential window:
+    window: 0.3        # s, > 0
+    var: 15.0          # the readings' variance about a straight line over their
+                       # noise_std^2, averaged over the sensors, below this (a hand's
+                       # tremor reads as about 10), > 0
+    rate: 0.03         # rad/s: gravity fitted through A's axis columns turns slower, > 0
+    g: 0.15            # m/s^2: its norm is within this of 9.80665, and it is within this
+                       # of its mean over five windows, > 0
 
 # health: sensor checks and the filter's divergence test (src/estimation/sensor_health.hpp).
 # A faulty sensor is flagged (STATE flag sensor_fault, STATUS.filter.faulty_sensors); with
@@ -138,6 +153,8 @@ health:
   nis_limit: 120.0     # window mean of the NIS (chi^2, 12 dof, mean 12) that is divergence;
                        # the default model's mean is about 6.5 (its dw noise is sized for
                        # flicks, docs/filter.md), so 120 is about 18x the usual mean
+  offset_limit: 0.5    # m/s^2: a tracked offset change (filter.offset_tracking) beyond
+                       # this marks the sensor faulty, > 0
 
 # backend: where samples come from (gfimud only). Keys depend on the type; the
 # hardware types are shown commented out below, with complete examples in

@@ -39,13 +39,15 @@ add_executable(gfimu-tests
   test_model.cpp
   test_ukf.cpp
   test_calibration.cpp
+  test_field_calibration.cpp
   test_io.cpp
   test_orientation.cpp
   test_sign.cpp
   test_health.cpp
   test_smoother.cpp
   test_shortest.cpp
-  test_aligner.cpp)
+  test_aligner.cpp
+  test_still.cpp)
 target_link_libraries(gfimu-tests PRIVATE gfimu_offline gfimu_sim Catch2::Catch2 gfimu_warnings)
 catch_discover_tests(gfimu-tests)
 
@@ -61,6 +63,10 @@ set_tests_properties(cli.smooth PROPERTIES LABELS cli)
 add_test(NAME cli.skew
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/skew.sh ${GFIMU_TEST_TOOLS_DIR} ${CMAKE_SOURCE_DIR}/config/paper-unit.yaml)
 set_tests_properties(cli.skew PROPERTIES LABELS cli)
+# gfimu-calibrate --method static and --method gyro on gfimu-sim's poses and gyro logs.
+add_test(NAME cli.field_calibration
+  COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/field_calibration.sh ${GFIMU_TEST_TOOLS_DIR} ${CMAKE_SOURCE_DIR}/config/paper-unit.yaml)
+set_tests_properties(cli.field_calibration PROPERTIES LABELS cli)
 add_test(NAME cli.paper_reference
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/paper_reference.sh ${GFIMU_TEST_TOOLS_DIR} ${CMAKE_SOURCE_DIR})
 set_tests_properties(cli.paper_reference PROPERTIES LABELS cli)

@@ -577,6 +577,25 @@ TEST_CASE("a steady step performs no heap allocation", "[ukf][alloc]") {
     REQUIRE(outputs > 1000);  // the looped log restarts the filter now and then
     REQUIRE(g_allocs.load() - before == 0);
   }
+  SECTION("N = 12 and 24 at rest with the zero-rate update and offset tracking") {
+    for (const int extra : {0, 4}) {
+      const auto unit = paper_unit(extra);
+      const Model model(unit);
+      FilterConfig cfg;
+      cfg.zero_rate = true;
+      cfg.offset_tracking = true;
+      auto est = make_estimator(model, cfg);
+      const Run run = simulate(unit, "static", 2.0, 4);
+      const size_t N = unit.size();
+      long before = 0;
+      for (size_t k = 0; k < 3000; ++k) {
+        if (k == 10) before = g_allocs.load();
+        est->step(static_cast<double>(k) * 0.004, std::span<const double>(&run.y[(k % run.tr.t.size()) * N], N));
+      }
+      REQUIRE(est->health().still_samples > 1000);
+      REQUIRE(g_allocs.load() - before == 0);
+    }
+  }
   SECTION("the counter itself works") {
     const long before = g_allocs.load();
     // Through a volatile pointer: a compiler may drop or merge the allocation of a

@@ -475,6 +475,19 @@ void status_body(std::string& out, const StatusReport& r, std::size_t tm, bool w
   w.count("sensor_faults", h.sensor_faults).count("sensor_recoveries", h.sensor_recoveries);
   w.count("align_clamped", h.align_clamped);
   w.count("stale_published", r.health.stale_published).count("nonfinite_suppressed", r.health.nonfinite_suppressed);
+  // Still periods: the last still sample's t (the samples' clock), and each sensor's offset
+  // change since the calibration, in model order (filter.offset_tracking; 0 while off).
+  w.count("still_samples", h.still_samples);
+  if (h.has_still) {
+    w.number("last_still", h.last_still);
+  } else {
+    w.null("last_still");
+  }
+  w.array("offset_change");
+  for (std::size_t i = 0; i < r.sensors.size() && i < h.offset_change.size(); ++i)
+    w.number(nullptr, static_cast<double>(h.offset_change[i]));
+  w.end_array();
+  sensor_names(w, "offset_faulty_sensors", r.sensors, h.offset_fault_mask, tm);
   sensor_names(w, "faulty_sensors", r.sensors, h.faulty_mask, tm);
   sensor_names(w, "excluded_sensors", r.sensors, h.excluded_mask, tm);
   w.end_object();

@@ -143,9 +143,24 @@ void reduce_qr(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, const Eigen::
   r.residual_ss = residual_ss(yy, r.C);
 }
 
+void describe_sensors(CalibrationResult& res, const std::vector<Sensor>& plan) {
+  const Eigen::Index N = res.A.rows();
+  res.sensors.resize(static_cast<size_t>(N));
+  for (Eigen::Index i = 0; i < N; ++i) {
+    auto& rs = res.sensors[static_cast<size_t>(i)];
+    rs = recover_sensor(res.A.row(i));
+    rs.offset = res.offset(i);
+    rs.residual_rms = res.residual_rms(i);
+    if (static_cast<size_t>(i) < plan.size()) {
+      const auto& p = plan[static_cast<size_t>(i)];
+      rs.position_error = (rs.position - p.position).norm();
+      rs.axis_error = std::acos(std::clamp(rs.axis.dot(p.axis.normalized()), -1.0, 1.0));
+    }
+  }
+}
+
 CalibrationResult calibrate(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, const std::vector<Sensor>& plan) {
   const Eigen::Index n = Y.rows();
-  const Eigen::Index N = Y.cols();
   if (Z.rows() != n || Z.cols() != kZDim) throw CalibrationError("reference z must be n x 12");
   if (n < 2 * kCols) {
     throw CalibrationError("calibration run has " + std::to_string(n) + " samples; at least " +
@@ -204,18 +219,7 @@ CalibrationResult calibrate(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, 
   res.offset = X.row(kZDim).transpose();
   res.condition = condition;
   res.residual_rms = (red.residual_ss / static_cast<double>(n)).cwiseSqrt().transpose();
-  res.sensors.resize(static_cast<size_t>(N));
-  for (Eigen::Index i = 0; i < N; ++i) {
-    auto& rs = res.sensors[static_cast<size_t>(i)];
-    rs = recover_sensor(res.A.row(i));
-    rs.offset = res.offset(i);
-    rs.residual_rms = res.residual_rms(i);
-    if (static_cast<size_t>(i) < plan.size()) {
-      const auto& p = plan[static_cast<size_t>(i)];
-      rs.position_error = (rs.position - p.position).norm();
-      rs.axis_error = std::acos(std::clamp(rs.axis.dot(p.axis.normalized()), -1.0, 1.0));
-    }
-  }
+  describe_sensors(res, plan);
   return res;
 }
 

@@ -35,6 +35,7 @@ struct CalibrationResult {
   Eigen::VectorXd residual_rms;
   std::vector<RecoveredSensor> sensors;
   double condition = 0.0;  // of the column-scaled reference matrix [Z 1]
+  std::string summary;     // the method's own lines for the report (empty: eq. 7's condition)
 };
 
 // Y: n x N measurements; Z: n x 12 reference z (eq. 2) for the same samples; plan: the
@@ -43,6 +44,10 @@ struct CalibrationResult {
 // R (rank-revealing). R and C come from the normal equations where cond([Z 1]) <= 100
 // (they then lose about eps cond^2, 1e-12 at most), and from Householder QR otherwise.
 CalibrationResult calibrate(const Eigen::MatrixXd& Y, const Eigen::MatrixXd& Z, const std::vector<Sensor>& plan);
+
+// Fills res.sensors from res.A, res.offset and res.residual_rms, with the deviations from
+// the plan.
+void describe_sensors(CalibrationResult& res, const std::vector<Sensor>& plan);
 
 // Invert one row of A (eq. 1 expanded, see a_row()) into axis, scale and position.
 RecoveredSensor recover_sensor(const Eigen::Ref<const Eigen::Matrix<double, 1, kZDim>>& row);

@@ -2,6 +2,7 @@
 
 #include "estimation/aligner.hpp"
 #include "estimation/orientation.hpp"
+#include "estimation/still_detector.hpp"
 
 #include <array>
 #include <cmath>
@@ -51,9 +52,14 @@ class UkfEstimator final : public Estimator {
         cfg_(cfg),
         sensors_(model.size(), hc),
         nis_(hc),
-        aligner_(delays(model), cfg.max_gap, hc.max_abs) {
+        aligner_(delays(model), cfg.max_gap, hc.max_abs),
+        still_(model, cfg),
+        offsets_(model, cfg.offset_walk),
+        offset_limit_(hc.offset_limit) {
     y_ = Filter::YVec::Zero(model.size());
     n_ = model.size();
+    cal_offset_ = model.offset();
+    e_ = StillDetector::Vec::Zero(n_);
     if (n_ > kZDim) {
       // Hat matrix of the weighted least squares of eq. 3 (H = A A^+), for excluding a
       // faulty sensor: with y_S replaced by the fit of the others, eq. 3 and the UKF's
@@ -84,9 +90,11 @@ class UkfEstimator final : public Estimator {
       finite = false;
       ++health_.out_of_range;
     }
+    bool still = false;
     if (finite) {
       if (sensors_.observe(y)) update_exclusion();
       if (sensors_.faulty_mask()) s.flags |= kFlagSensorFault;
+      if (cfg_.zero_rate || cfg_.offset_tracking) still = track_still(t);
       if (excluded_k_) exclude();
     }
     const auto before = ukf_.counters();
@@ -137,12 +145,20 @@ class UkfEstimator final : public Estimator {
         s.flags |= kFlagReset | kFlagDiverged;
       }
     }
+    if (still && cfg_.zero_rate && started_ && (s.flags & kFlagReset) == 0) {
+      // The detector says w = dw = 0 (docs/filter.md, "Still periods").
+      const double vw = cfg_.zero_rate_std_w * cfg_.zero_rate_std_w;
+      const double vdw = cfg_.zero_rate_std_dw * cfg_.zero_rate_std_dw;
+      ukf_.zero_rate_update(vw, vdw);
+      if (resolving_) alt_.zero_rate_update(vw, vdw);
+    }
     const auto& after = ukf_.counters();
     if (after.cholesky_recoveries != before.cholesky_recoveries) s.flags |= kFlagRepaired;
     health_.resets = after.resets + health_.gaps + health_.divergences;
     health_.sensor_faults = sensors_.stuck_events() + sensors_.clip_events();
     health_.sensor_recoveries = sensors_.recoveries();
-    health_.faulty_mask = sensors_.faulty_mask();
+    health_.faulty_mask = sensors_.faulty_mask() | health_.offset_fault_mask;
+    if (health_.offset_fault_mask) s.flags |= kFlagSensorFault;
     health_.cholesky_recoveries = after.cholesky_recoveries + alt_.counters().cholesky_recoveries;
     if (started_ && t - t_init_ < cfg_.settle_time) s.flags |= kFlagInitialising;
     const Filter& out = (resolving_ && nis_alt_ + main_bias_ < nis_main_) ? alt_ : ukf_;
@@ -283,6 +299,39 @@ class UkfEstimator final : public Estimator {
     for (int a = 0; a < excluded_k_; ++a) y_(excluded_[static_cast<std::size_t>(a)]) -= d(a);
   }
 
+  // The still detector on y - a_o - d, then (filter.offset_tracking) the offset change d
+  // from y - a_o, subtracted from y for the UKF. Returns whether the unit is still.
+  bool track_still(double t) {
+    const double dt = have_still_t_ ? t - t_still_ : 0.0;
+    t_still_ = t;
+    have_still_t_ = true;
+    for (int i = 0; i < n_; ++i) e_(i) = y_(i) - cal_offset_(i) - offsets_.change()(i);
+    const bool still = still_.observe(dt, e_);
+    if (still) {
+      ++health_.still_samples;
+      health_.has_still = true;
+      health_.last_still = t;
+    }
+    if (!cfg_.offset_tracking) return still;
+    // One measurement of the offsets per window of uninterrupted stillness: the window's
+    // mean averages the tremor out, its variance says how well.
+    still_time_ = still ? still_time_ + dt : 0.0;
+    const bool measure = still_time_ >= cfg_.still_window;
+    if (measure) {
+      still_time_ = 0.0;
+      e_ = still_.mean() + offsets_.change();
+    }
+    offsets_.update(dt, measure, e_, std::max(1.0, still_.var_ratio()) / still_.n_eff());
+    health_.offset_fault_mask = 0;
+    for (int i = 0; i < n_; ++i) {
+      const double d = offsets_.change()(i);
+      y_(i) -= d;
+      health_.offset_change[static_cast<std::size_t>(i)] = static_cast<float>(d);
+      if (std::abs(d) > offset_limit_) health_.offset_fault_mask |= std::uint64_t{1} << i;
+    }
+    return still;
+  }
+
   static std::vector<double> delays(const Model& model) {
     std::vector<double> d;
     for (const Sensor& sensor : model.sensors()) d.push_back(sensor.delay);
@@ -324,6 +373,13 @@ class UkfEstimator final : public Estimator {
   double t_init_ = 0.0;
   Aligner aligner_;
   std::array<double, kMaxSensors> aligned_{};
+  StillDetector still_;
+  OffsetTracker offsets_;
+  double offset_limit_;
+  StillDetector::Vec cal_offset_, e_;
+  bool have_still_t_ = false;
+  double still_time_ = 0.0;  // s of uninterrupted stillness since the last offset measurement
+  double t_still_ = 0.0;
 };
 
 }  // namespace

@@ -77,6 +77,28 @@ struct FilterConfig {
   // sensor's values interpolated to one instant from its Sensor::delay and the offsets the
   // backend measured. Off: every value is taken as read at the sample's t.
   bool align = true;
+  // Still periods (still_detector.hpp, docs/filter.md "Still periods"). The detector works
+  // on the measurements alone: the unit is still while, over an exponential window of
+  // still_window (s), the readings vary at their noise level (the mean over the sensors of
+  // var / noise_var below still_var, and so is that of the last tenth of the window),
+  // gravity fitted through the axis columns of A turns slower than still_rate (rad/s), its
+  // norm is within still_g (m/s^2) of g and it is within still_g of its mean over five
+  // windows. Off by default: on simulated hand-held motion both features cost accuracy
+  // (docs/filter.md, "Still periods").
+  double still_window = 0.3;
+  double still_var = 15.0;  // a hand's tremor (~1 deg/s at 4-12 Hz) reads as ~10
+  double still_rate = 0.03;
+  double still_g = 0.15;
+  // filter.zero_rate: while still, the pseudo-measurement w = 0, dw = 0 with these standard
+  // deviations (rad/s, rad/s^2), a linear Kalman update after the UKF's.
+  bool zero_rate = false;
+  double zero_rate_std_w = 0.1;
+  double zero_rate_std_dw = 10.0;
+  // filter.offset_tracking: while still, the part of a_o outside the span of A's axis
+  // columns (the part that corrupts w and dw) is re-estimated from the readings, and
+  // follows a random walk of offset_walk ((m/s^2)/sqrt(s)) between still periods.
+  bool offset_tracking = false;
+  double offset_walk = 0.001;
   // Timestamps: a gap longer than this re-initialises the filter from eq. 3 (s).
   double max_gap = 0.5;
   // States younger than this after an (re)initialisation carry the INITIALISING flag (s).
@@ -91,6 +113,8 @@ inline FilterConfig paper_filter(FilterConfig f) {
   f.integration = FilterConfig::Integration::kEuler;
   f.keep_sign = false;
   f.adaptive = false;
+  f.zero_rate = false;
+  f.offset_tracking = false;
   return f;
 }
 

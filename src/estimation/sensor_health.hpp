@@ -32,6 +32,9 @@ struct HealthConfig {
   int recover_samples = 250;  // consecutive clean samples before a faulty sensor is trusted
   int nis_window = 100;       // samples in the divergence test (0: off)
   double nis_limit = 120.0;   // windowed mean NIS above this is divergence (10x its mean)
+  // m/s^2: a tracked offset change (filter.offset_tracking) beyond this marks the sensor
+  // faulty: a chip whose offset moved that far is broken, not drifting.
+  double offset_limit = 0.5;
 };
 
 // The estimator's counters (events since it started) and the sensors' state now.
@@ -51,6 +54,14 @@ struct EstimatorHealth {
   std::uint64_t align_clamped = 0;
   std::uint64_t faulty_mask = 0;    // bit i: sensor i is faulty now
   std::uint64_t excluded_mask = 0;  // bit i: sensor i is excluded from the update now
+  // Still periods (still_detector.hpp): samples found still, the t of the last one (while
+  // has_still), and each sensor's tracked offset change since the calibration (m/s^2,
+  // filter.offset_tracking), with the mask of those beyond HealthConfig::offset_limit.
+  std::uint64_t still_samples = 0;
+  bool has_still = false;
+  double last_still = 0.0;
+  std::array<float, kMaxSensors> offset_change{};
+  std::uint64_t offset_fault_mask = 0;
   // The counters of a later estimator added (the daemon's stay cumulative across
   // calibrations); the masks become the later one's, since they say what is now.
   EstimatorHealth& operator+=(const EstimatorHealth& later) {
@@ -67,6 +78,13 @@ struct EstimatorHealth {
     align_clamped += later.align_clamped;
     faulty_mask = later.faulty_mask;
     excluded_mask = later.excluded_mask;
+    still_samples += later.still_samples;
+    if (later.has_still) {
+      has_still = true;
+      last_still = later.last_still;
+    }
+    offset_change = later.offset_change;  // relative to the later calibration
+    offset_fault_mask = later.offset_fault_mask;
     return *this;
   }
 };

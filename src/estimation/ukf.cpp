@@ -380,6 +380,37 @@ bool Ukf<N, D>::update(const YVec& y) {
   return clean;
 }
 
+template <int N, int D>
+bool Ukf<N, D>::zero_rate_update(double var_w, double var_dw) {
+  // H x = [w; dw], measured 0: S = H P H^T + R, K = P H^T S^-1, x -= K H x, P -= K H P.
+  // With L = chol(S) and B = L^-1 H P: K H x = B^T L^-1 (H x) and K H P = B^T B, so P stays
+  // symmetric by construction.
+  using Vec6 = Eigen::Matrix<double, 6, 1>;
+  using Mat6 = Eigen::Matrix<double, 6, 6>;
+  Eigen::Matrix<double, 6, D> HP;
+  HP.template topRows<3>() = P_.template middleRows<3>(kFW);
+  HP.template bottomRows<3>() = P_.template middleRows<3>(kFDw);
+  Mat6 S;
+  S.template leftCols<3>() = HP.template middleCols<3>(kFW);
+  S.template rightCols<3>() = HP.template middleCols<3>(kFDw);
+  S.diagonal().template head<3>().array() += var_w;
+  S.diagonal().template tail<3>().array() += var_dw;
+  const Eigen::LLT<Mat6> llt(S);
+  if (llt.info() != Eigen::Success) return false;
+  Vec6 hx;
+  hx << x_.template segment<3>(kFW), x_.template segment<3>(kFDw);
+  llt.matrixL().solveInPlace(HP);
+  llt.matrixL().solveInPlace(hx);
+  const FVec x_new = x_ - HP.transpose() * hx;
+  FMat P_new = P_;
+  P_new.noalias() -= HP.transpose() * HP;
+  kernels::symmetrise(P_new);
+  if (!x_new.allFinite() || !P_new.allFinite() || !(P_new.diagonal().array() > 0.0).all()) return false;
+  x_ = x_new;
+  P_ = P_new;
+  return true;
+}
+
 template class Ukf<12>;
 template class Ukf<Eigen::Dynamic>;
 template class Ukf<12, kFMaxDim>;

@@ -94,6 +94,10 @@ class Ukf {
   // Unscented measurement update with y = A z(x) + a_o, in z-space. Returns false if the
   // step had to be repaired (factorisation failure or non-finite result).
   bool update(const YVec& y);
+  // The pseudo-measurement w = 0, dw = 0 of a still period (filter.zero_rate) with noise
+  // variances var_w and var_dw: a linear Kalman update, H selecting w and dw. Returns false,
+  // with x and P unchanged, if its innovation covariance is not positive definite.
+  bool zero_rate_update(double var_w, double var_dw);
 
   // State [w, a_B, dw (, a_lin)] and covariance in the filter's order (kFW, kFA, kFDw, kFL).
   const FVec& x() const { return x_; }

@@ -213,7 +213,7 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
   c.check_keys(n, "filter",
                {"model", "alpha", "beta", "kappa", "process_noise", "initial_std", "max_gap", "settle_time",
                 "rotating_a", "linear_accel", "integration", "keep_sign", "adaptive", "observability_rate",
-                "sign_std_scale", "align"});
+                "sign_std_scale", "align", "zero_rate", "offset_tracking", "still"});
   if (n["observability_rate"])
     f.observability_rate = c.non_negative(n["observability_rate"], "filter.observability_rate");
   if (n["model"]) {
@@ -285,6 +285,22 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
   }
   if (n["max_gap"]) f.max_gap = c.positive(n["max_gap"], "filter.max_gap");
   if (n["settle_time"]) f.settle_time = c.non_negative(n["settle_time"], "filter.settle_time");
+  if (const auto& st = n["still"]) {
+    c.check_keys(st, "filter.still", {"window", "var", "rate", "g"});
+    if (st["window"]) f.still_window = c.positive(st["window"], "filter.still.window");
+    if (st["var"]) f.still_var = c.positive(st["var"], "filter.still.var");
+    if (st["rate"]) f.still_rate = c.positive(st["rate"], "filter.still.rate");
+    if (st["g"]) f.still_g = c.positive(st["g"], "filter.still.g");
+  }
+  if (n["zero_rate"]) {
+    const YAML::Node zr = parse_switch(c, n["zero_rate"], "filter.zero_rate", {"std_w", "std_dw"}, f.zero_rate);
+    if (zr["std_w"]) f.zero_rate_std_w = c.positive(zr["std_w"], "filter.zero_rate.std_w");
+    if (zr["std_dw"]) f.zero_rate_std_dw = c.positive(zr["std_dw"], "filter.zero_rate.std_dw");
+  }
+  if (n["offset_tracking"]) {
+    const YAML::Node ot = parse_switch(c, n["offset_tracking"], "filter.offset_tracking", {"walk"}, f.offset_tracking);
+    if (ot["walk"]) f.offset_walk = c.positive(ot["walk"], "filter.offset_tracking.walk");
+  }
 }
 
 // "S3" or "-S3": a sensor name with an optional sign.
@@ -548,8 +564,8 @@ void parse_realtime(const Ctx& c, const YAML::Node& n, RealtimeConfig& r) {
 
 void parse_health(const Ctx& c, const YAML::Node& n, HealthConfig& h) {
   c.check_keys(n, "health",
-               {"max_abs", "full_scale", "clip_samples", "stuck_samples", "recover_samples", "nis_window",
-                "nis_limit"});
+               {"max_abs", "full_scale", "clip_samples", "stuck_samples", "recover_samples", "nis_window", "nis_limit",
+                "offset_limit"});
   const auto count = [&](const char* k, long lo, long hi, int& out) {
     if (!n[k]) return;
     const std::string key = std::string("health.") + k;
@@ -562,6 +578,7 @@ void parse_health(const Ctx& c, const YAML::Node& n, HealthConfig& h) {
   count("recover_samples", 1, 1000000, h.recover_samples);
   count("nis_window", 0, 1024, h.nis_window);
   if (n["nis_limit"]) h.nis_limit = c.positive(n["nis_limit"], "health.nis_limit");
+  if (n["offset_limit"]) h.offset_limit = c.positive(n["offset_limit"], "health.offset_limit");
 }
 
 void parse_recording(const Ctx& c, const YAML::Node& n, RecordingConfig& r) {

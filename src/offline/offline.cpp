@@ -237,12 +237,44 @@ CalibrationResult calibrate_log(const Config& cfg, const std::string& input) {
   }
 }
 
+StaticCalibration calibrate_static_log(const Config& cfg, const std::string& input, const StaticOptions& opt) {
+  const LogData d = read_log(input, sensor_names(cfg), false);
+  try {
+    return calibrate_static(d.t, d.Y, cfg.sensors, opt);
+  } catch (const CalibrationError& e) {
+    throw CalibrationError(input + ": " + e.what());
+  }
+}
+
+GyroCalibration calibrate_gyro_log(const Config& cfg, const std::string& input, const std::string& gyro,
+                                   const GyroOptions& opt) {
+  const LogData d = read_log(input, sensor_names(cfg), false);
+  // The gyro's CSV has the log format with wx, wy, wz as its columns.
+  const LogData g = read_log(gyro, {"wx", "wy", "wz"}, false);
+  std::vector<Vec3> w(g.t.size());
+  for (size_t k = 0; k < w.size(); ++k) w[k] = g.Y.row(static_cast<Eigen::Index>(k)).transpose();
+  try {
+    return calibrate_gyro(d.t, d.Y, g.t, w, cfg.sensors, opt);
+  } catch (const CalibrationError& e) {
+    throw CalibrationError(input + " with " + gyro + ": " + e.what());
+  }
+}
+
+bool log_has_reference(const Config& cfg, const std::string& input) {
+  const LogReader reader(input, sensor_names(cfg));
+  return reader.has_ref();
+}
+
 std::string calibration_report(const Config& cfg, const CalibrationResult& res) {
   constexpr double kRad2Deg = 57.29577951308232;
   std::string out;
   char buf[256];
-  std::snprintf(buf, sizeof buf, "calibration: condition number of [Z 1] %.3g\n", res.condition);
-  out += buf;
+  if (res.summary.empty()) {
+    std::snprintf(buf, sizeof buf, "calibration: condition number of [Z 1] %.3g\n", res.condition);
+    out += buf;
+  } else {
+    out += res.summary;
+  }
   out +=
       "sensor   resid m/s^2  offset m/s^2  scale     axis (unit)                 position mm              "
       "  d_pos mm  d_axis deg\n";

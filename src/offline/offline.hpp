@@ -5,6 +5,7 @@
 
 #include "estimation/calibration.hpp"
 #include "estimation/estimator.hpp"
+#include "estimation/field_calibration.hpp"
 #include "io/config.hpp"
 
 #include <array>
@@ -41,6 +42,16 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
 
 // eq. 7 from a log with ref_* columns, for the sensors of cfg.
 CalibrationResult calibrate_log(const Config& cfg, const std::string& input);
+
+// Axes, scales and offsets from the still poses of a log (no ref_* columns needed).
+StaticCalibration calibrate_static_log(const Config& cfg, const std::string& input, const StaticOptions& opt = {});
+
+// [A a_o] from a hand-held log and a reference gyro's CSV (t,wx,wy,wz on its own clock).
+GyroCalibration calibrate_gyro_log(const Config& cfg, const std::string& input, const std::string& gyro,
+                                   const GyroOptions& opt = {});
+
+// Whether a log's header has the ref_* columns (the rotation-table method's input).
+bool log_has_reference(const Config& cfg, const std::string& input);
 
 // A human-readable report of a calibration: per-sensor residual, axis, position and offset
 // against the construction plan (positions in mm and angles in degrees, for display).

@@ -2,6 +2,7 @@
 
 #include <Eigen/Geometry>
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <memory>
@@ -77,6 +78,30 @@ struct Hand final : Rate {
   }
 };
 
+// Slow turns over a hand's tremor and sway: pauses and turns at a steady 1-5 deg/s about a
+// random axis, each ramped in and out over 0.5 s (cosine), for the still detector: a turn
+// this slow is about as hard to tell from a pause as it gets.
+struct SlowTurns final : Rate {
+  struct Turn {
+    double t0, len;
+    Vec3 w;
+  };
+  std::vector<Turn> turns;
+  Hand hand;  // tremor and sway only
+  static constexpr double kRamp = 0.5;
+  void eval(double t, Vec3& w, Vec3& dw) const override {
+    hand.eval(t, w, dw);
+    for (const auto& p : turns) {
+      if (t < p.t0 || t > p.t0 + p.len) continue;
+      const double u = std::min({1.0, (t - p.t0) / kRamp, (p.t0 + p.len - t) / kRamp});
+      const double sign = (t - p.t0) < kRamp ? 1.0 : (p.t0 + p.len - t) < kRamp ? -1.0 : 0.0;
+      w += p.w * (0.5 - 0.5 * std::cos(kPi * u));
+      dw += p.w * (sign * 0.5 * kPi / kRamp * std::sin(kPi * u));
+    }
+  }
+  Vec3 linear(double t) const override { return hand.linear(t); }
+};
+
 // Three normal draws, one a statement: the evaluation order of a call's arguments is
 // unspecified (GCC takes them right to left on x86-64, left to right on ARM), and one seed
 // must give the same motion and unit on every target. z, y, x is the x86-64 order, which
@@ -91,6 +116,26 @@ Vec3 normal3(std::normal_distribution<double>& n, std::mt19937_64& rng) {
 Vec3 random_unit(std::mt19937_64& rng) {
   std::normal_distribution<double> n(0, 1);
   return normal3(n, rng).normalized();
+}
+
+std::unique_ptr<Rate> make_slow_turns(double seconds, double linear_scale, std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> u(0, 1);
+  auto s = std::make_unique<SlowTurns>();
+  for (auto& axis : s->hand.tremor.terms) {
+    for (int k = 0; k < 3; ++k) axis.push_back({(0.4 + 0.6 * u(rng)) * kDeg, 4.0 + 8.0 * u(rng), 2 * kPi * u(rng)});
+  }
+  for (auto& axis : s->hand.sway.terms) {
+    for (int k = 0; k < 3; ++k) axis.push_back({0.05 + 0.1 * u(rng), 0.2 + 1.8 * u(rng), 2 * kPi * u(rng)});
+  }
+  s->hand.linear_scale = linear_scale;
+  double t = 0.5;
+  while (t < seconds) {
+    t += 1.0 + 2.0 * u(rng);  // a pause
+    const double len = 3.0 + 5.0 * u(rng);
+    s->turns.push_back({t, len, random_unit(rng) * ((1.0 + 4.0 * u(rng)) * kDeg)});
+    t += len;
+  }
+  return s;
 }
 
 std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, double linear_scale, std::mt19937_64& rng) {
@@ -161,13 +206,14 @@ std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, doubl
     }
     return h;
   }
+  if (motion == "slow-turns") return make_slow_turns(seconds, linear_scale, rng);
   throw std::invalid_argument("unknown motion '" + motion + "'");
 }
 
 }  // namespace
 
 std::vector<std::string> motion_names() {
-  return {"zrot", "calibration", "table", "hand", "hand-busy", "hand-translate", "static"};
+  return {"zrot", "calibration", "table", "hand", "hand-busy", "hand-translate", "slow-turns", "static"};
 }
 
 Trajectory make_motion(const std::string& motion, double seconds, double rate, std::uint64_t seed, double linear_scale,
@@ -209,6 +255,62 @@ Trajectory make_motion(const std::string& motion, double seconds, double rate, s
     tr.q[k] = qs;
     tr.a[k] = qs.toRotationMatrix().transpose() * Vec3(0, 0, kGravity) + profile->linear(ts);
     q = turn(q, t, dt);
+  }
+  return tr;
+}
+
+double pose_motion_seconds(const PoseMotion& pm) {
+  return pm.poses * pm.pose_seconds + (pm.poses - 1) * pm.move_seconds;
+}
+
+Trajectory make_poses(const PoseMotion& pm, double rate, std::uint64_t seed, double shift) {
+  if (pm.poses < 1 || !(pm.pose_seconds > 0) || !(pm.move_seconds > 0) || !(rate > 0)) {
+    throw std::invalid_argument("poses: need >= 1 pose and pose_seconds, move_seconds, rate > 0");
+  }
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(0, 1);
+  // The lattice's frame, then one turn about gravity per pose.
+  const Vec3 axis = random_unit(rng);
+  const Eigen::Quaterniond frame(Eigen::AngleAxisd(2 * kPi * u(rng), axis));
+  std::vector<Eigen::Quaterniond> pose(static_cast<size_t>(pm.poses));
+  const double golden = kPi * (3.0 - std::sqrt(5.0));
+  for (int k = 0; k < pm.poses; ++k) {
+    const double z = 1.0 - (2.0 * k + 1.0) / pm.poses;
+    const double rho = std::sqrt(std::max(0.0, 1.0 - z * z));
+    const Vec3 d = frame * Vec3(rho * std::cos(golden * k), rho * std::sin(golden * k), z);  // g_B direction
+    // R^T e_z = d: the body's d points up.
+    pose[static_cast<size_t>(k)] = Eigen::Quaterniond(Eigen::AngleAxisd(2 * kPi * u(rng), Vec3::UnitZ())) *
+                                   Eigen::Quaterniond::FromTwoVectors(d, Vec3::UnitZ());
+  }
+  const auto n = static_cast<size_t>(std::llround(pose_motion_seconds(pm) * rate));
+  Trajectory tr;
+  tr.t.resize(n);
+  tr.a.resize(n);
+  tr.w.resize(n);
+  tr.dw.resize(n);
+  tr.q.resize(n);
+  const double period = pm.pose_seconds + pm.move_seconds;
+  for (size_t i = 0; i < n; ++i) {
+    tr.t[i] = static_cast<double>(i) / rate;
+    const double t = tr.t[i] + shift;
+    const int k = std::clamp(static_cast<int>(std::floor(t / period)), 0, pm.poses - 1);
+    const double tau = t - k * period;
+    Eigen::Quaterniond q = pose[static_cast<size_t>(k)];
+    tr.w[i].setZero();
+    tr.dw[i].setZero();
+    if (t >= 0 && k < pm.poses - 1 && tau > pm.pose_seconds) {
+      // phi(v) = theta (v - sin(2 pi v) / (2 pi)): phi' and phi'' vanish at both ends.
+      Eigen::Quaterniond delta = pose[static_cast<size_t>(k)].conjugate() * pose[static_cast<size_t>(k + 1)];
+      if (delta.w() < 0) delta.coeffs() = -delta.coeffs();
+      const Eigen::AngleAxisd aa(delta);
+      const double v = (tau - pm.pose_seconds) / pm.move_seconds, T = pm.move_seconds;
+      const double phi = aa.angle() * (v - std::sin(2 * kPi * v) / (2 * kPi));
+      q = q * Eigen::Quaterniond(Eigen::AngleAxisd(phi, aa.axis()));
+      tr.w[i] = aa.axis() * (aa.angle() * (1 - std::cos(2 * kPi * v)) / T);
+      tr.dw[i] = aa.axis() * (aa.angle() * 2 * kPi * std::sin(2 * kPi * v) / (T * T));
+    }
+    tr.q[i] = q.normalized();
+    tr.a[i] = tr.q[i].toRotationMatrix().transpose() * Vec3(0, 0, kGravity);
   }
   return tr;
 }

@@ -30,6 +30,8 @@ struct Trajectory {
 // hand:        hand-held-like motion: pauses, slow drifts, reversals and fast flicks (up
 //              to 1400 deg/s) over a 4-12 Hz tremor of about 1 deg/s
 // hand-busy:   the same without pauses
+// slow-turns:  pauses and steady turns of 1-5 deg/s (ramped over 0.5 s) over the hand's
+//              tremor and sway
 // static:      at rest
 std::vector<std::string> motion_names();
 // linear_scale multiplies the hand motions' linear acceleration (sway and movements).
@@ -37,6 +39,19 @@ std::vector<std::string> motion_names();
 // read shift late sees; its orientation is the unshifted one carried over the shift.
 Trajectory make_motion(const std::string& motion, double seconds, double rate, std::uint64_t seed,
                        double linear_scale = 1.0, double shift = 0.0);
+
+// Still poses, for calibration without a rotation table: `poses` orientations held
+// pose_seconds each, their gravity directions spread over the sphere (a Fibonacci lattice
+// in a random frame) with a random turn about gravity, joined by turns of move_seconds about
+// a fixed body axis whose rate is a raised cosine (w and dw continuous). Exact orientation,
+// no integration. shift as make_motion's.
+struct PoseMotion {
+  int poses = 12;
+  double pose_seconds = 4.0;
+  double move_seconds = 2.0;
+};
+double pose_motion_seconds(const PoseMotion& pm);
+Trajectory make_poses(const PoseMotion& pm, double rate, std::uint64_t seed, double shift = 0.0);
 
 // A "real" unit that differs from its construction plan: positions moved by N(0, pos_std)
 // (m) per axis, axes tilted by N(0, ang_std) (rad) about a random perpendicular.

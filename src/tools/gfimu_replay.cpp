@@ -26,7 +26,21 @@ constexpr const char* kUsage =
     "             about 1.8 KB of memory per sample). Nothing is smoothed across a reset.\n"
     "  --lag S    with --smooth: the daemon's fixed-lag smoother instead (smoothing: lag),\n"
     "             S seconds, 0 < S <= 1; rows it has no output for keep the filter's state.\n";
+
+// Still periods (filter.zero_rate, filter.offset_tracking): how many samples, the last one,
+// and each sensor's tracked offset change since the calibration.
+void print_still(const gfimu::EstimatorHealth& h, int n) {
+  std::fprintf(stderr, "gfimu-replay: still samples %llu", static_cast<unsigned long long>(h.still_samples));
+  if (h.has_still) std::fprintf(stderr, ", last at t = %.3f s", h.last_still);
+  std::fprintf(stderr, "\ngfimu-replay: offset change (m/s^2):");
+  for (int i = 0; i < n; ++i)
+    std::fprintf(stderr, " %.4f", static_cast<double>(h.offset_change[static_cast<size_t>(i)]));
+  if (h.offset_fault_mask)
+    std::fprintf(stderr, " (beyond health.offset_limit: mask 0x%llx)",
+                 static_cast<unsigned long long>(h.offset_fault_mask));
+  std::fprintf(stderr, "\n");
 }
+}  // namespace
 
 int main(int argc, char** argv) {
   using namespace gfimu;
@@ -60,6 +74,7 @@ int main(int argc, char** argv) {
                    static_cast<unsigned long long>(st.health.cholesky_recoveries),
                    static_cast<unsigned long long>(st.health.time_faults),
                    static_cast<unsigned long long>(st.health.align_clamped));
+      print_still(st.health, model.size());
       if (opt.smooth) {
         std::fprintf(stderr, "gfimu-replay: %llu of %llu rows smoothed (%s)\n",
                      static_cast<unsigned long long>(st.smoothed), static_cast<unsigned long long>(st.samples),

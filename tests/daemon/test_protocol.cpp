@@ -284,6 +284,16 @@ TEST_CASE("STATUS is formatted from a plain report, shortened when its echoes ar
              Catch::Contains("\"health\":\"degraded\",\"health_reason\":\"backend stalled; faulty sensors S1,S3\""));
   CHECK_THAT(out, Catch::Contains("\"backend_counters\":{\"skipped_gaps\":2}"));
   CHECK_THAT(out, Catch::Contains("\"faulty_sensors\":[\"S1\",\"S3\"],\"excluded_sensors\":[]}"));
+  CHECK_THAT(out, Catch::Contains("\"still_samples\":0,\"last_still\":null,\"offset_change\":[0,0,0]"));
+  r.health.filter.still_samples = 40;
+  r.health.filter.has_still = true;
+  r.health.filter.last_still = 12.5;
+  r.health.filter.offset_change[1] = 0.25f;
+  r.health.filter.offset_fault_mask = 0b010;
+  out.clear();
+  format_status(out, r);
+  CHECK_THAT(out, Catch::Contains("\"still_samples\":40,\"last_still\":12.5,\"offset_change\":[0,0.25,0],"
+                                  "\"offset_faulty_sensors\":[\"S2\"]"));
   CHECK_THAT(out, Catch::Contains("\"events\":[{\"uptime\":1.5,\"event\":\"backend stalled\"}]"));
   CHECK_THAT(out, Catch::Contains("\"not_applied\":[\"socket.path\"]}"));
   CHECK_THAT(out, Catch::EndsWith("\"recording\":{\"state\":\"off\"},\"ready\":true}\n"));
