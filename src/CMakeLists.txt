@@ -10,7 +10,7 @@ target_include_directories(gfimu_model PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(gfimu_model PUBLIC gfimu_base Eigen3::Eigen PRIVATE gfimu_warnings)
 
 add_library(gfimu_estimation estimation/ukf.cpp estimation/estimator.cpp estimation/sensor_health.cpp
-  estimation/calibration.cpp estimation/field_calibration.cpp estimation/orientation.cpp estimation/smoother.cpp estimation/aligner.cpp
+  estimation/calibration.cpp estimation/field_calibration.cpp estimation/calibration_guide.cpp estimation/orientation.cpp estimation/smoother.cpp estimation/aligner.cpp
   estimation/still_detector.cpp)
 target_link_libraries(gfimu_estimation PUBLIC gfimu_model PRIVATE gfimu_warnings)
 

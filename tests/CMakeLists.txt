@@ -40,6 +40,7 @@ add_executable(gfimu-tests
   test_ukf.cpp
   test_calibration.cpp
   test_field_calibration.cpp
+  test_calibration_guide.cpp
   test_io.cpp
   test_orientation.cpp
   test_sign.cpp

@@ -22,6 +22,9 @@ constexpr double kMaxQuietRatio = 25.0;
 // Still parts whose gravity directions (read through the plan) differ by less than this
 // are one pose: a second visit of a pose adds nothing the first did not.
 constexpr double kSamePoseRad = 5.0 * kPi / 180.0;
+// A plan axis this close to a body axis, or to across it, counts as along it or across it
+// (the gyro method's per-axis origins, calibrate_gyro).
+constexpr double kAlignedRad = 5.0 * kPi / 180.0;
 // Smallest singular value of [g_k/g 1]/sqrt(K) accepted: 12 poses spread over the sphere
 // give about 0.58, poses on one great circle (or a cone) give 0.
 constexpr double kMinPoseSingular = 0.15;
@@ -524,18 +527,21 @@ GyroCalibration calibrate_gyro(const std::vector<double>& t, const Eigen::Matrix
     if (!improved) break;
   }
 
-  // The fit leaves a_B free up to a' = M a + b where the rows can follow (a common scale,
-  // and per axis for axes along the body axes), and so its offset and scale. The gyro's
-  // orientation fixes them: with R the body's turn since the start (integrated from w),
+  // The fit leaves a_B free up to a'_k = M a_k + b + e_k where the rows can follow: a common
+  // scale (and per axis for axes along the body axes), an offset, and, for sensors whose
+  // axes are along the body axes, an origin per axis: component j of e_k = (M_k c_j)_j,
+  // which moves the positions of the sensors along axis j by c_j. The gyro's orientation
+  // fixes them: with R the body's turn since the start (integrated from w),
   // R a' = dv/dt + G with G the gravity of the start frame, |G| = g, so
-  // v(t) = v_0 + sum R (M a + b) dt - G t stays a hand's speed while G t grows by g a second.
-  // Least squares over the 18 unknowns [M, b, v_0, G] with |G| = g: G is the eigenvector of
+  // v(t) = v_0 + sum R a' dt - G t stays a hand's speed while G t grows by g a second.
+  // Least squares over the unknowns [M, b, v_0, C, G] with |G| = g: G is the eigenvector of
   // the smallest eigenvalue of the 3 x 3 Schur complement of the others.
-  Eigen::Matrix<double, 18, 18> Nrm = Eigen::Matrix<double, 18, 18>::Zero();
+  constexpr int kU = 27, kB = 9, kV0 = 12, kC = 15, kG = 24;
+  Eigen::Matrix<double, kU, kU> Nrm = Eigen::Matrix<double, kU, kU>::Zero();
   {
     Eigen::Quaterniond q = Eigen::Quaterniond::Identity();
-    Eigen::Matrix<double, 3, 18> D = Eigen::Matrix<double, 3, 18>::Zero();
-    D.block<3, 3>(0, 12).setIdentity();
+    Eigen::Matrix<double, 3, kU> D = Eigen::Matrix<double, 3, kU>::Zero();
+    D.block<3, 3>(0, kV0).setIdentity();
     const double t0 = t[static_cast<size_t>(rows.front())];
     for (Eigen::Index k = 0; k + 1 < m; ++k) {
       const double h_k = t[static_cast<size_t>(rows[static_cast<size_t>(k + 1)])] -
@@ -549,47 +555,72 @@ GyroCalibration calibrate_gyro(const std::vector<double>& t, const Eigen::Matrix
       q.normalize();
       const Eigen::Matrix3d R1 = q.toRotationMatrix();
       const Vec3 a0 = a.row(k).transpose(), a1 = a.row(k + 1).transpose();
+      const Eigen::Matrix3d& M0 = Mk[static_cast<size_t>(k)];
+      const Eigen::Matrix3d& M1 = Mk[static_cast<size_t>(k + 1)];
       for (int i = 0; i < 3; ++i) {
         for (int l = 0; l < 3; ++l) {
-          for (int c = 0; c < 3; ++c) D(i, 3 * l + c) += 0.5 * h_k * (R0(i, l) * a0(c) + R1(i, l) * a1(c));
+          for (int c = 0; c < 3; ++c) {
+            D(i, 3 * l + c) += 0.5 * h_k * (R0(i, l) * a0(c) + R1(i, l) * a1(c));
+            // d v_i / d C(c, l): component l of e is sum_c M(l, c) C(c, l).
+            D(i, kC + 3 * c + l) += 0.5 * h_k * (R0(i, l) * M0(l, c) + R1(i, l) * M1(l, c));
+          }
         }
       }
-      D.block<3, 3>(0, 9) += 0.5 * h_k * (R0 + R1);
-      D.block<3, 3>(0, 15) =
+      D.block<3, 3>(0, kB) += 0.5 * h_k * (R0 + R1);
+      D.block<3, 3>(0, kG) =
           -(t[static_cast<size_t>(rows[static_cast<size_t>(k + 1)])] - t0) * Eigen::Matrix3d::Identity();
       Nrm.noalias() += D.transpose() * D;
     }
   }
-  // M in full: the fit can leave more of a_B free than a common scale where sensors lie
-  // along the body axes.
-  const Eigen::Index d = 9;
-  const Eigen::MatrixXd basis = Eigen::MatrixXd::Identity(9, 9);
-  const Eigen::MatrixXd T = Eigen::MatrixXd::Identity(18, 18);
-  const Eigen::MatrixXd Nt = T.transpose() * Nrm * T;
-  const Eigen::Index ny = d + 6;
-  const Eigen::LDLT<Eigen::MatrixXd> Nyy(Nt.topLeftCorner(ny, ny));
-  const Eigen::Matrix3d Ks =
-      Nt.bottomRightCorner(3, 3) - Nt.bottomLeftCorner(3, ny) * Nyy.solve(Nt.topRightCorner(ny, 3));
+  // C's column j is free only where the rows let it be: when every axis of the plan is
+  // along body axis j or across it (an axis-aligned unit); elsewhere it stays 0.
+  std::vector<int> keep;
+  for (int u = 0; u < kG; ++u) {
+    if (u < kC || u >= kC + 9) {
+      keep.push_back(u);
+      continue;
+    }
+    const int axis = (u - kC) % 3;  // C(c, axis) at kC + 3 c + axis
+    const bool aligned = std::all_of(plan.begin(), plan.end(), [&](const Sensor& sn) {
+      const double c = std::abs(sn.axis.normalized()(axis));
+      return c > std::cos(kAlignedRad) || c < std::sin(kAlignedRad);
+    });
+    if (aligned) keep.push_back(u);
+  }
+  const auto ny = static_cast<Eigen::Index>(keep.size());
+  Eigen::MatrixXd Nyy_m(ny, ny), Nyg(ny, 3);
+  for (Eigen::Index r = 0; r < ny; ++r) {
+    for (Eigen::Index c = 0; c < ny; ++c) Nyy_m(r, c) = Nrm(keep[static_cast<size_t>(r)], keep[static_cast<size_t>(c)]);
+    Nyg.row(r) = Nrm.block<1, 3>(keep[static_cast<size_t>(r)], kG);
+  }
+  const Eigen::LDLT<Eigen::MatrixXd> Nyy(Nyy_m);
+  const Eigen::Matrix3d Ks = Nrm.bottomRightCorner<3, 3>() - Nyg.transpose() * Nyy.solve(Nyg);
   const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(Ks);
   Vec3 G = opt.gravity * eig.eigenvectors().col(0);
-  Eigen::VectorXd yv = -Nyy.solve(Nt.topRightCorner(ny, 3) * G);
-  Eigen::VectorXd vm = basis * yv.head(d);
-  if (vm(0) + vm(4) + vm(8) < 0) {
+  const Eigen::VectorXd ys = -Nyy.solve(Nyg * G);
+  Eigen::Matrix<double, kG, 1> yv = Eigen::Matrix<double, kG, 1>::Zero();
+  for (Eigen::Index r = 0; r < ny; ++r) yv(keep[static_cast<size_t>(r)]) = ys(r);
+  if (yv(0) + yv(4) + yv(8) < 0) {
     G = -G;
     yv = -yv;
-    vm = -vm;
   }
   Eigen::Matrix3d Mg;
-  Mg << vm(0), vm(1), vm(2), vm(3), vm(4), vm(5), vm(6), vm(7), vm(8);
-  const Vec3 b = yv.segment<3>(d);
-  if (!Mg.allFinite() || !(std::abs(Mg.determinant() - 1.0) < 0.5)) {
+  Mg << yv(0), yv(1), yv(2), yv(3), yv(4), yv(5), yv(6), yv(7), yv(8);
+  const Vec3 b = yv.segment<3>(kB);
+  Eigen::Matrix3d C;
+  C << yv(kC + 0), yv(kC + 1), yv(kC + 2), yv(kC + 3), yv(kC + 4), yv(kC + 5), yv(kC + 6), yv(kC + 7), yv(kC + 8);
+  if (!Mg.allFinite() || !C.allFinite() || !(std::abs(Mg.determinant() - 1.0) < 0.5)) {
     throw CalibrationError(
         "the gyro's turns do not fix the scale and offset of a_B (the unit must turn through "
         "several orientations)");
   }
   out.gravity_fix = (Mg - Eigen::Matrix3d::Identity()).norm();
   // The rows again for a_B' = M a + b, held fixed: Gauss-Newton per sensor over (s, r, a_o).
-  const Eigen::MatrixXd af = (a * Mg.transpose()).rowwise() + b.transpose();
+  Eigen::MatrixXd af = (a * Mg.transpose()).rowwise() + b.transpose();
+  for (Eigen::Index k = 0; k < m; ++k) {
+    const Eigen::Matrix3d& M = Mk[static_cast<size_t>(k)];
+    for (int l = 0; l < 3; ++l) af(k, l) += M.row(l).dot(C.col(l));
+  }
   const Eigen::Matrix3d MinvT = Mg.inverse().transpose();
   for (Eigen::Index i = 0; i < N; ++i) {
     Eigen::Matrix<double, 7, 1> th;

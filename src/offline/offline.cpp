@@ -260,6 +260,54 @@ GyroCalibration calibrate_gyro_log(const Config& cfg, const std::string& input, 
   }
 }
 
+CalibrationVerdict calibration_verdict(const Config& cfg, const std::string& log, bool gyro) {
+  CalibrationVerdict v;
+  char buf[320];
+  const LogData d = read_log(log, sensor_names(cfg), false);
+  const double seconds = d.t.size() > 1 ? d.t.back() - d.t.front() : 0.0;
+  try {
+    if (!gyro) {
+      const StaticCalibration sc = calibrate_static(d.t, d.Y, cfg.sensors);
+      double worst = 0.0;  // residual over noise, the worst sensor
+      for (size_t i = 0; i < cfg.sensors.size(); ++i) {
+        const double noise = cfg.sensors[i].noise_std > 0 ? cfg.sensors[i].noise_std : 1.0;
+        worst = std::max(worst, sc.result.residual_rms(static_cast<Eigen::Index>(i)) / noise);
+      }
+      std::snprintf(buf, sizeof buf,
+                    "%zu poses found (%d still parts) in %.1f s; spread of their directions %.3f (12 poses over "
+                    "the sphere give about 0.58); worst residual %.2f x the sensor's noise\n",
+                    sc.poses.size(), sc.still_parts, seconds, sc.min_singular, worst);
+      v.text = buf;
+      v.usable = true;
+      v.good = sc.poses.size() >= 12 && sc.min_singular >= 0.35 && worst < 2.0;
+    } else {
+      // z from the plan's eq. 3: what the gyro will give, up to the plan's errors.
+      const Model plan(cfg.sensors);
+      Eigen::MatrixXd Z(d.Y.rows(), kZDim);
+      double peak = 0.0;
+      for (Eigen::Index k = 0; k < d.Y.rows(); ++k) {
+        const ZVec z = plan.direct(d.Y.row(k).transpose());
+        Z.row(k) = z.transpose();
+        peak = std::max(peak, std::sqrt(std::max(0.0, z(kZSq) + z(kZSq + 1) + z(kZSq + 2))));
+      }
+      const CalibrationResult fit = calibrate(d.Y, Z, cfg.sensors);
+      // Degrees per second: a display for people.
+      std::snprintf(buf, sizeof buf,
+                    "%.1f s of motion, peak rate %.0f deg/s; condition of [Z 1] %.3g (eq. 7, z from the plan)\n",
+                    seconds, peak * 57.29577951308232, fit.condition);
+      v.text = buf;
+      v.usable = true;
+      v.good = seconds >= 110.0 && fit.condition < 1e3;
+    }
+  } catch (const CalibrationError& e) {
+    v.text += std::string(e.what()) + "\n";
+  }
+  v.text += v.good     ? "verdict: good\n"
+            : v.usable ? "verdict: usable, but record again for a better calibration\n"
+                       : "verdict: not usable: record again\n";
+  return v;
+}
+
 bool log_has_reference(const Config& cfg, const std::string& input) {
   const LogReader reader(input, sensor_names(cfg));
   return reader.has_ref();

@@ -50,6 +50,17 @@ StaticCalibration calibrate_static_log(const Config& cfg, const std::string& inp
 GyroCalibration calibrate_gyro_log(const Config& cfg, const std::string& input, const std::string& gyro,
                                    const GyroOptions& opt = {});
 
+// How good a recorded field-calibration log is (gfimuctl calibrate's last words): static,
+// calibrate_static's poses, their spread and residual; gyro, the run's length, peak rate and
+// eq. 7's identifiability with z from the plan (the gyro log is not needed). good: the
+// method's study targets hold for a run like it; usable: the method accepts it.
+struct CalibrationVerdict {
+  bool usable = false;
+  bool good = false;
+  std::string text;  // one line per finding, the verdict last
+};
+CalibrationVerdict calibration_verdict(const Config& cfg, const std::string& log, bool gyro);
+
 // Whether a log's header has the ref_* columns (the rotation-table method's input).
 bool log_has_reference(const Config& cfg, const std::string& input);
 
