@@ -5,6 +5,7 @@
 
 #include "estimation/calibration.hpp"
 #include "estimation/estimator.hpp"
+#include "estimation/field_calibration.hpp"
 #include "io/config.hpp"
 
 #include <array>
@@ -41,6 +42,27 @@ ReplayStats replay_log(const Config& cfg, const Model& model, const std::string&
 
 // eq. 7 from a log with ref_* columns, for the sensors of cfg.
 CalibrationResult calibrate_log(const Config& cfg, const std::string& input);
+
+// Axes, scales and offsets from the still poses of a log (no ref_* columns needed).
+StaticCalibration calibrate_static_log(const Config& cfg, const std::string& input, const StaticOptions& opt = {});
+
+// [A a_o] from a hand-held log and a reference gyro's CSV (t,wx,wy,wz on its own clock).
+GyroCalibration calibrate_gyro_log(const Config& cfg, const std::string& input, const std::string& gyro,
+                                   const GyroOptions& opt = {});
+
+// How good a recorded field-calibration log is (gfimuctl calibrate's last words): static,
+// calibrate_static's poses, their spread and residual; gyro, the run's length, peak rate and
+// eq. 7's identifiability with z from the plan (the gyro log is not needed). good: the
+// method's study targets hold for a run like it; usable: the method accepts it.
+struct CalibrationVerdict {
+  bool usable = false;
+  bool good = false;
+  std::string text;  // one line per finding, the verdict last
+};
+CalibrationVerdict calibration_verdict(const Config& cfg, const std::string& log, bool gyro);
+
+// Whether a log's header has the ref_* columns (the rotation-table method's input).
+bool log_has_reference(const Config& cfg, const std::string& input);
 
 // A human-readable report of a calibration: per-sensor residual, axis, position and offset
 // against the construction plan (positions in mm and angles in degrees, for display).
