@@ -124,21 +124,28 @@ filter:
                        # flag (w comes mostly from integrating dw), >= 0
   settle_time: 0.2     # s: states this young after (re)initialisation are flagged
                        # "initialising", >= 0
-  zero_rate: false     # while the still detector says still, the pseudo-measurement
-                       # w = 0, dw = 0; or {enabled: true, std_w: 0.1 (rad/s, > 0),
-                       # std_dw: 10 (rad/s^2, > 0)} (docs/filter.md, "Still periods")
+  zero_rate: true      # while the still detector says still (set down, not held), the
+                       # pseudo-measurement w = 0, dw = 0; false, or {enabled: true,
+                       # std_w: 0.02 (rad/s, > 0), std_dw: 1.0 (rad/s^2, > 0)}: on hand-held
+                       # motion set down in its pauses, w there 0.39 deg/s RMS instead of
+                       # 1.46 (docs/filter.md, "Still periods")
   offset_tracking: false  # while still, re-estimate the part of the offsets that corrupts
                        # w and dw, a random walk between still periods; or {enabled: true,
-                       # walk: 0.001 ((m/s^2)/sqrt(s), > 0)}
-  still:               # the still detector (on the readings, never on the state), over an
-                       # exponential window:
-    window: 0.3        # s, > 0
-    var: 15.0          # the readings' variance about a straight line over their
-                       # noise_std^2, averaged over the sensors, below this (a hand's
-                       # tremor reads as about 10), > 0
-    rate: 0.03         # rad/s: gravity fitted through A's axis columns turns slower, > 0
-    g: 0.15            # m/s^2: its norm is within this of 9.80665, and it is within this
-                       # of its mean over five windows, > 0
+                       # walk: 0.001 ((m/s^2)/sqrt(s), > 0)}. Off: its own estimate's jitter
+                       # costs more than it gains unless the offsets drift (docs/filter.md)
+  still:               # the still detector (on the readings, never on the state), over a
+                       # window that restarts when a movement begins:
+    window: 0.4        # s, > 0: its exponential weighting; still at the earliest half of
+                       # it after the last movement
+    var: 2.0           # the readings' variance about a line only gravity's turning may
+                       # tilt, over their noise_std^2, averaged over the sensors, below
+                       # this (1 when set down; a hand's tremor reads as 2 or more), > 0;
+                       # the noise_std of sensors: must be right for the detector to fire
+    rate: 0.008        # rad/s: gravity fitted through A's axis columns turns slower, > 0
+    g: 0.15            # m/s^2: its norm is within this of 9.80665, > 0
+    offset: 0.03       # m/s^2: the window's mean of what is not gravity is within this of
+                       # 0 on every sensor (a steady dw or a steady turn about the vertical
+                       # shows only there), > 0
 
 # health: sensor checks and the filter's divergence test (src/estimation/sensor_health.hpp).
 # A faulty sensor is flagged (STATE flag sensor_fault, STATUS.filter.faulty_sensors); with

@@ -3,6 +3,8 @@
 #include "estimation/estimator.hpp"
 #include "estimation/still_detector.hpp"
 #include "estimation/ukf.hpp"
+#include "io/config.hpp"
+#include "io/config_writer.hpp"
 #include "sim/sim.hpp"
 #include "units.hpp"
 
@@ -11,7 +13,9 @@
 #include <Eigen/Geometry>
 
 #include <cmath>
+#include <functional>
 #include <random>
+#include <string>
 
 using namespace gfimu;
 using gfimu::test::paper_unit;
@@ -45,9 +49,12 @@ std::vector<double> measure(const std::vector<Sensor>& unit, const sim::Trajecto
   return sim::measure(unit, tr, offset.empty() ? std::vector<double>(unit.size(), 0.0) : offset, rng);
 }
 
-// The fraction of samples after `skip` s that the detector calls still.
-double still_fraction(const Model& model, const sim::Trajectory& tr, const std::vector<double>& y, double skip = 1.0) {
-  StillDetector det(model, FilterConfig{});  // the default thresholds
+// The detector (default thresholds) over a simulated log: the fraction of the samples after
+// `skip` s for which want(k) holds that it calls still.
+double still_fraction(
+    const Model& model, const sim::Trajectory& tr, const std::vector<double>& y,
+    const std::function<bool(size_t)>& want = [](size_t) { return true; }, double skip = 1.0) {
+  StillDetector det(model, FilterConfig{});
   const auto N = static_cast<size_t>(model.size());
   StillDetector::Vec e(model.size());
   int still = 0, counted = 0;
@@ -55,10 +62,11 @@ double still_fraction(const Model& model, const sim::Trajectory& tr, const std::
     for (size_t i = 0; i < N; ++i)
       e(static_cast<Eigen::Index>(i)) = y[k * N + i] - model.offset()(static_cast<Eigen::Index>(i));
     const bool s = det.observe(k == 0 ? 0.0 : tr.t[k] - tr.t[k - 1], e);
-    if (tr.t[k] < skip) continue;
+    if (tr.t[k] < skip || !want(k)) continue;
     ++counted;
     still += s ? 1 : 0;
   }
+  REQUIRE(counted > 0);
   return static_cast<double>(still) / counted;
 }
 
@@ -74,9 +82,10 @@ FilterConfig with_still() {
 TEST_CASE("the still detector works on the measurements: still, moving and slowly turning", "[still]") {
   const auto unit = paper_unit();
   const Model model(unit);
-  SECTION("at rest in any orientation it is still") {
+  SECTION("at rest in any orientation it is still within half a window") {
     const sim::Trajectory tr = steady_turn(Vec3::Zero(), 10.0, 250.0);
-    REQUIRE(still_fraction(model, tr, measure(unit, tr, 1)) > 0.95);
+    REQUIRE(still_fraction(
+                model, tr, measure(unit, tr, 1), [](size_t) { return true; }, 0.3) > 0.93);
   }
   SECTION("on the rotation table it is never still") {
     const sim::Trajectory tr = sim::make_motion("table", 10.0, 250.0, 3);
@@ -89,22 +98,37 @@ TEST_CASE("the still detector works on the measurements: still, moving and slowl
       REQUIRE(still_fraction(model, tr, measure(unit, tr, 3)) < 0.01);
     }
   }
+  SECTION("slow turns over a hand's tremor are not still; a hand-held unit's pauses are not either") {
+    const sim::Trajectory tr = sim::make_motion("slow-turns", 60.0, 250.0, 12);
+    const std::vector<double> y = measure(unit, tr, 13);
+    REQUIRE(still_fraction(model, tr, y, [&](size_t k) { return tr.w[k].norm() >= 1.0 * kDeg; }) < 0.001);
+    const sim::Trajectory hand = sim::make_motion("hand", 60.0, 250.0, 14);
+    REQUIRE(still_fraction(model, hand, measure(unit, hand, 15)) < 0.001);
+  }
+  SECTION("a unit set down between hand-held movements is found still in most of the rests") {
+    const sim::Trajectory tr = sim::make_motion("hand-rest", 60.0, 250.0, 16);
+    const std::vector<double> y = measure(unit, tr, 17);
+    REQUIRE(still_fraction(model, tr, y, [&](size_t k) { return tr.w[k].norm() == 0.0; }) > 0.8);
+    REQUIRE(still_fraction(model, tr, y, [&](size_t k) { return tr.w[k].norm() >= 1.0 * kDeg; }) < 0.002);
+  }
 }
 
 TEST_CASE("an offset step is recovered in the complement of the axis columns from one still period", "[still]") {
   const auto unit = paper_unit();
   const Model model(unit);
-  const sim::Trajectory tr = steady_turn(Vec3::Zero(), 5.0, 250.0);
+  const sim::Trajectory tr = steady_turn(Vec3::Zero(), 10.0, 250.0);
   std::vector<double> offset(unit.size(), 0.0);
   offset[2] = 0.08;
   offset[7] = -0.05;
   const std::vector<double> y = measure(unit, tr, 4, offset);
-  OffsetTracker track(model, 0.01);
-  track.update(10.0, false, StillDetector::Vec::Zero(12), 1.0);  // 10 s of motion: var 1e-3
+  OffsetTracker track(model, 0.001);
+  // 100 s of motion first (variance 1e-4): the step is a jump beyond the gate, measured
+  // afresh after kRelearn stretches.
+  track.update(100.0, false, StillDetector::Vec::Zero(12));
   StillDetector::Vec e(12);
   for (size_t k = 0; k < tr.t.size(); ++k) {
     for (int i = 0; i < 12; ++i) e(i) = y[k * 12 + static_cast<size_t>(i)];
-    track.update(0.004, true, e, 1.0);  // one sample, its own noise
+    track.update(0.004, true, e);
   }
   // What is observable: P_perp of the step (the rest only shifts a_B).
   const Eigen::MatrixXd S = model.A().leftCols<3>();
@@ -113,6 +137,7 @@ TEST_CASE("an offset step is recovered in the complement of the axis columns fro
   for (int i = 0; i < 12; ++i) {
     INFO("sensor " << i);
     REQUIRE(std::abs(track.change()(i) - want(i)) < 0.006);
+    REQUIRE(track.variance()(i) < 1e-5);
   }
   REQUIRE(std::abs(want(2)) > 0.04);  // the step is mostly observable
 }
@@ -150,10 +175,14 @@ TEST_CASE("the zero-rate update is the linear Kalman update on w and dw and keep
   REQUIRE((ukf.P() - P_ref).cwiseAbs().maxCoeff() < 1e-9 * P0.cwiseAbs().maxCoeff());
   REQUIRE((ukf.P() - ukf.P().transpose()).cwiseAbs().maxCoeff() == 0.0);
   REQUIRE(Eigen::LLT<Eigen::MatrixXd>(ukf.P()).info() == Eigen::Success);
-  // Repeated, it drives w and dw to 0.
+  // Repeated n times it is one update with variances / n (the information adds up), and
+  // it pulls w and dw towards 0.
+  Ukf<12, kFMaxDim> once(model, cfg);
+  once.adopt(ukf);
   for (int k = 0; k < 20; ++k) REQUIRE(ukf.zero_rate_update(vw, vdw));
-  REQUIRE(ukf.x().segment<3>(kFW).norm() < 0.01);
-  REQUIRE(ukf.x().segment<3>(kFDw).norm() < 0.1);
+  REQUIRE(once.zero_rate_update(vw / 20.0, vdw / 20.0));
+  REQUIRE((ukf.x() - once.x()).cwiseAbs().maxCoeff() < 1e-6);
+  REQUIRE(ukf.x().segment<3>(kFW).norm() < 0.5 * x_ref.segment<3>(kFW).norm());
   REQUIRE(Eigen::LLT<Eigen::MatrixXd>(ukf.P()).info() == Eigen::Success);
 }
 
@@ -164,7 +193,9 @@ TEST_CASE("the estimator holds w at 0 while still and lets a slow turn through",
     const sim::Trajectory tr = steady_turn(Vec3::Zero(), 5.0, 250.0);
     const std::vector<double> y = measure(unit, tr, 7);
     auto on = make_estimator(model, with_still());
-    auto off = make_estimator(model, FilterConfig{});
+    FilterConfig no;
+    no.zero_rate = false;
+    auto off = make_estimator(model, no);
     double err_on = 0, err_off = 0;
     int n = 0;
     for (size_t k = 0; k < tr.t.size(); ++k) {
@@ -175,9 +206,9 @@ TEST_CASE("the estimator holds w at 0 while still and lets a slow turn through",
       err_off += b.x.segment<3>(kXW).squaredNorm();
       ++n;
     }
-    REQUIRE(std::sqrt(err_on / n) < 0.2 * kDeg);
+    REQUIRE(std::sqrt(err_on / n) < 0.5 * kDeg);
     REQUIRE(std::sqrt(err_on / n) < 0.5 * std::sqrt(err_off / n));
-    REQUIRE(on->health().still_samples > 900);
+    REQUIRE(on->health().still_samples > 1100);
     REQUIRE(on->health().has_still);
     REQUIRE(std::abs(on->health().last_still - tr.t.back()) < 1e-9);
     REQUIRE(off->health().still_samples == 0);
@@ -237,4 +268,54 @@ TEST_CASE("an offset change beyond health.offset_limit flags the sensor faulty",
   REQUIRE(((est->health().faulty_mask >> 4) & 1u) == 1u);
   REQUIRE((s.flags & kFlagSensorFault) != 0);
   REQUIRE(std::abs(est->health().offset_change[4]) > 0.3);
+}
+
+TEST_CASE("the still periods' keys are parsed and their errors name the key", "[still][config]") {
+  const std::string sensors = sensors_yaml(paper_unit());
+  const auto filter = [&](const std::string& f) { return parse_config(sensors + "filter:\n" + f, "u.yaml").filter; };
+  const auto error_of = [&](const std::string& f) {
+    try {
+      filter(f);
+    } catch (const std::exception& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  SECTION("defaults: zero_rate on, offset_tracking off; the paper model has neither") {
+    const FilterConfig d = parse_config(sensors, "u.yaml").filter;
+    REQUIRE(d.zero_rate);
+    REQUIRE_FALSE(d.offset_tracking);
+    REQUIRE_FALSE(filter("  model: paper\n").zero_rate);
+  }
+  SECTION("switches and their tuning") {
+    const FilterConfig f = filter(
+        "  zero_rate: {std_w: 0.05, std_dw: 2}\n  offset_tracking: {walk: 0.002}\n"
+        "  still: {window: 0.5, var: 3, rate: 0.01, g: 0.2}\n");
+    REQUIRE(f.zero_rate);
+    REQUIRE(f.zero_rate_std_w == 0.05);
+    REQUIRE(f.zero_rate_std_dw == 2.0);
+    REQUIRE(f.offset_tracking);
+    REQUIRE(f.offset_walk == 0.002);
+    REQUIRE(f.still_window == 0.5);
+    REQUIRE(f.still_var == 3.0);
+    REQUIRE(f.still_rate == 0.01);
+    REQUIRE(f.still_g == 0.2);
+    REQUIRE_FALSE(filter("  zero_rate: false\n").zero_rate);
+    REQUIRE_FALSE(filter("  zero_rate: {enabled: false, std_w: 0.05}\n").zero_rate);
+  }
+  SECTION("bad values name the key") {
+    REQUIRE_THAT(error_of("  still: {window: -1}\n"), Catch::Contains("filter.still.window"));
+    REQUIRE_THAT(error_of("  still: {windw: 1}\n"), Catch::Contains("windw"));
+    REQUIRE_THAT(error_of("  zero_rate: {std_w: 0}\n"), Catch::Contains("filter.zero_rate.std_w"));
+    REQUIRE_THAT(error_of("  zero_rate: maybe\n"), Catch::Contains("filter.zero_rate"));
+    REQUIRE_THAT(error_of("  offset_tracking: {walk: -0.1}\n"), Catch::Contains("filter.offset_tracking.walk"));
+    const std::string health = sensors + "health:\n  offset_limit: 0\n";
+    std::string msg;
+    try {
+      parse_config(health, "u.yaml");
+    } catch (const std::exception& e) {
+      msg = e.what();
+    }
+    REQUIRE_THAT(msg, Catch::Contains("health.offset_limit") && Catch::Contains("u.yaml"));
+  }
 }

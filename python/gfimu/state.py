@@ -34,6 +34,7 @@ class Flag(enum.IntFlag):
     LOW_RATE = 128
     DEGRADED = 256
     STALE = 512
+    STILL = 1024
 
     @property
     def names(self):

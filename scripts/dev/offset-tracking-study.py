@@ -2,14 +2,23 @@
 """Still periods: the zero-rate update and offset tracking against the same filter without.
 
 Simulates (gfimu-sim) a 12-sensor unit (config/gfimu.yaml's geometry, 0.03 m/s^2 noise,
-286 Hz) on 'hand' (pauses over a tremor), 'slow-turns' (steady turns of 1-5 deg/s) and
-'hand-busy' (no pauses), with and without a 0.001 (m/s^2)/sqrt(s) offset walk, replays each
-(gfimu-replay) with the features switched on and off, and prints omega RMS per axis
-(deg/s; truth from PREFIX.truth.csv, after 2 s) over all samples, still samples
-(|w_true| < 3 deg/s) and slow samples (1-5 deg/s), the detector's still fraction and its
-false-still rate on slow-turns (samples with |w_true| in 1-5 deg/s it called still).
+286 Hz) on
+  hand-rest         hand-held motion set down in its pauses (w = 0 there)
+  hand-rest-drift   the same with a --walk (m/s^2)/sqrt(s) offset random walk
+  hand              hand-held motion whose pauses keep the hand's tremor (~1 deg/s)
+  slow-turns        steady turns of 1-5 deg/s over the hand's tremor and sway
+  slow-turns-quiet  the same turns without tremor or sway (a slowly turning mount)
+  hand-busy         hand-held motion without pauses
+replays each (gfimu-replay) with the features switched off, one at a time and both, and
+prints omega RMS per axis (deg/s; truth from PREFIX.truth.csv, after 2 s) over all samples,
+still samples (|w_true| < 3 deg/s), rest samples (w_true = 0: set down) and slow samples
+(1-5 deg/s); the rests' share of the squared error; the share of the true rests
+(w_true = 0) the detector called still; its false-still rate (samples with |w_true| in
+1-5 deg/s flagged still), split by the rate at which gravity turns in the body, |w x g|/|g|
+(a turn about the vertical is invisible to the detector); then the acceptance figures.
 
   scripts/dev/offset-tracking-study.py --bin BUILD/src --out DIR [--seconds 180] [--seed 11]
+      [--walk 0.001] [--filter 'still: {window: 0.4}']   (extra filter: lines, every run)
 """
 import argparse, os, sys
 import numpy as np
@@ -24,18 +33,29 @@ FEATURES = {
     'tracking': 'zero_rate: false\n  offset_tracking: true',
     'both': 'zero_rate: true\n  offset_tracking: true',
 }
+STILL_BIT = 1024  # State flag 'still'
 
 
-def score(prefix, est, flags_still=None):
+def score(prefix, est):
     t = load(prefix + '.truth.csv')
     e = load(est)
     W = np.c_[t['wx'], t['wy'], t['wz']]
+    A = np.c_[t['ax'], t['ay'], t['az']]
     E = np.c_[e['wx'], e['wy'], e['wz']]
     m = t['t'] > 2
     wn = np.linalg.norm(W, axis=1) * DEG
+    tilt = np.linalg.norm(np.cross(W, A), axis=1) / np.linalg.norm(A, axis=1) * DEG
+    still = (e['flags'].astype(np.int64) & STILL_BIT) != 0
     err = (E - W) * DEG
     rms = lambda sel: float(np.sqrt((err[sel] ** 2).mean())) if sel.any() else float('nan')
-    return {'all': rms(m), 'still': rms(m & (wn < 3)), 'slow': rms(m & (wn >= 1) & (wn <= 5))}, wn, m
+    frac = lambda sel: float(still[sel].mean()) if sel.any() else float('nan')
+    slow = m & (wn >= 1) & (wn <= 5)
+    rest = m & (wn == 0)
+    sq = (err ** 2).sum(axis=1)
+    bins = [slow & (tilt < 0.5), slow & (tilt >= 0.5) & (tilt < 1), slow & (tilt >= 1)]
+    return {'all': rms(m), 'still': rms(m & (wn < 3)), 'rest': rms(rest), 'slow': rms(slow),
+            'rest_share': float(sq[rest].sum() / sq[m].sum()), 'rest_found': frac(rest), 'false': frac(slow),
+            'bins': [(frac(b), int(b.sum())) for b in bins]}
 
 
 def main():
@@ -45,12 +65,17 @@ def main():
     ap.add_argument('--seconds', type=float, default=180)
     ap.add_argument('--seed', type=int, default=11)
     ap.add_argument('--walk', type=float, default=0.001)
+    ap.add_argument('--filter', default='', help='extra lines of the filter: section')
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     sim, rep = os.path.join(a.bin, 'gfimu-sim'), os.path.join(a.bin, 'gfimu-replay')
-    logs = [('hand', 'hand', 0.0), ('hand-drift', 'hand', a.walk), ('slow-turns', 'slow-turns', 0.0),
+    logs = [('hand-rest', 'hand-rest', 0.0), ('hand-rest-drift', 'hand-rest', a.walk), ('hand', 'hand', 0.0),
+            ('slow-turns', 'slow-turns', 0.0), ('slow-turns-quiet', 'slow-turns-quiet', 0.0),
             ('hand-busy', 'hand-busy', 0.0)]
     res = {}
+    print('| log | features | w RMS all | still | rest | slow | rest share of sq. error | rests found | false still '
+          '| by gravity turn rate < 0.5 / 0.5-1 / >= 1 deg/s (samples) |')
+    print('|---|---|---|---|---|---|---|---|---|---|')
     for name, motion, walk in logs:
         prefix = os.path.join(a.out, name)
         run([sim, '--config', os.path.join(ROOT, 'config', 'gfimu.yaml'), '--out', prefix, '--motion', motion,
@@ -59,24 +84,32 @@ def main():
         base = open(prefix + '.true.yaml').read()
         for feat, text in FEATURES.items():
             cfg = '%s.%s.yaml' % (prefix, feat)
-            open(cfg, 'w').write(base + 'filter:\n  %s\n' % text)
+            extra = ''.join('\n  ' + l for l in a.filter.splitlines() if l.strip())
+            open(cfg, 'w').write(base + 'filter:\n  %s%s\n' % (text, extra))
             est = '%s.%s.est.csv' % (prefix, feat)
-            out = run([rep, '--config', cfg, '--input', prefix + '.csv', '--output', est, '--quiet'])
-            r, wn, m = score(prefix, est)
-            e = load(est)
+            run([rep, '--config', cfg, '--input', prefix + '.csv', '--output', est, '--quiet'])
+            r = score(prefix, est)
             res[(name, feat)] = r
-            print('%-11s %-9s  all %6.3f  still %6.3f  slow %6.3f' % (name, feat, r['all'], r['still'], r['slow']))
+            pct = lambda v: '-' if feat == 'off' or v != v else '%.1f %%' % (100 * v)
+            print('| %s | %s | %.3f | %.3f | %.3f | %.3f | %.0f %% | %s | %s | %s |' % (
+                name, feat, r['all'], r['still'], r['rest'], r['slow'], 100 * r['rest_share'], pct(r['rest_found']),
+                pct(r['false']), ' / '.join('%s (%d)' % (pct(f), n) for f, n in r['bins'])))
     print()
-    h0, hz = res[('hand', 'off')], res[('hand', 'zero_rate')]
-    print('zero-rate on hand: still %.3f (target <= 0.5); slow %.3f vs %.3f without; all %.1f %% lower '
-          '(target >= 15 %%)' % (hz['still'], hz['slow'], h0['slow'], 100 * (1 - hz['all'] / h0['all'])))
-    s0, sz = res[('slow-turns', 'off')], res[('slow-turns', 'zero_rate')]
-    print('zero-rate on slow-turns: slow %.3f vs %.3f without' % (sz['slow'], s0['slow']))
-    d = res[('hand-drift', 'tracking')]
-    print('tracking with drift: all %.3f = %.2fx the run without drift (target <= 1.5x); off with drift %.3f'
-          % (d['all'], d['all'] / h0['all'], res[('hand-drift', 'off')]['all']))
-    b0, bt = res[('hand-busy', 'off')], res[('hand-busy', 'tracking')]
-    print('tracking on hand-busy: %.3fx of off (target <= 1.02x)' % (bt['all'] / b0['all']))
+    for feat in ('zero_rate', 'both'):
+        h0, hz = res[('hand-rest', 'off')], res[('hand-rest', feat)]
+        print('%s on hand-rest: rest %.3f, still %.3f (target <= 0.5; off %.3f, %.3f); slow %.3f vs %.3f off; '
+              'all %.1f %% lower (target >= 15 %%)' % (feat, hz['rest'], hz['still'], h0['rest'], h0['still'],
+                                                      hz['slow'], h0['slow'], 100 * (1 - hz['all'] / h0['all'])))
+        for st in ('slow-turns', 'slow-turns-quiet'):
+            s0, sz = res[(st, 'off')], res[(st, feat)]
+            print('%s on %s: slow %.3f vs %.3f off' % (feat, st, sz['slow'], s0['slow']))
+    for feat in ('tracking', 'both'):
+        d, n0 = res[('hand-rest-drift', feat)], res[('hand-rest', feat)]
+        print('%s with drift: all %.3f = %.2fx the run without drift (target <= 1.5x; off with drift %.3f, '
+              'off without %.3f)' % (feat, d['all'], d['all'] / n0['all'], res[('hand-rest-drift', 'off')]['all'],
+                                     res[('hand-rest', 'off')]['all']))
+        b0, bt = res[('hand-busy', 'off')], res[('hand-busy', feat)]
+        print('%s on hand-busy: %.4fx of off (target <= 1.02x)' % (feat, bt['all'] / b0['all']))
 
 
 if __name__ == '__main__':

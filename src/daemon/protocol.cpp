@@ -385,11 +385,17 @@ void flag_names(JsonWriter& w, std::uint32_t flags) {
   static constexpr struct {
     std::uint32_t bit;
     const char* name;
-  } kNames[] = {{kFlagInitialising, "initialising"}, {kFlagReset, "reset"},
-                {kFlagRepaired, "repaired"},         {kFlagTimeFault, "time_fault"},
-                {kFlagInvalid, "invalid"},           {kFlagSensorFault, "sensor_fault"},
-                {kFlagDiverged, "diverged"},         {kFlagLowRate, "low_rate"},
-                {kFlagDegraded, "degraded"},         {kFlagStale, "stale"}};
+  } kNames[] = {{kFlagInitialising, "initialising"},
+                {kFlagReset, "reset"},
+                {kFlagRepaired, "repaired"},
+                {kFlagTimeFault, "time_fault"},
+                {kFlagInvalid, "invalid"},
+                {kFlagSensorFault, "sensor_fault"},
+                {kFlagDiverged, "diverged"},
+                {kFlagLowRate, "low_rate"},
+                {kFlagDegraded, "degraded"},
+                {kFlagStale, "stale"},
+                {kFlagStill, "still"}};
   w.array("flags");
   for (const auto& n : kNames) {
     if (flags & n.bit) w.text(nullptr, n.name);

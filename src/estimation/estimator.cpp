@@ -95,6 +95,7 @@ class UkfEstimator final : public Estimator {
       if (sensors_.observe(y)) update_exclusion();
       if (sensors_.faulty_mask()) s.flags |= kFlagSensorFault;
       if (cfg_.zero_rate || cfg_.offset_tracking) still = track_still(t);
+      if (still) s.flags |= kFlagStill;
       if (excluded_k_) exclude();
     }
     const auto before = ukf_.counters();
@@ -313,15 +314,8 @@ class UkfEstimator final : public Estimator {
       health_.last_still = t;
     }
     if (!cfg_.offset_tracking) return still;
-    // One measurement of the offsets per window of uninterrupted stillness: the window's
-    // mean averages the tremor out, its variance says how well.
-    still_time_ = still ? still_time_ + dt : 0.0;
-    const bool measure = still_time_ >= cfg_.still_window;
-    if (measure) {
-      still_time_ = 0.0;
-      e_ = still_.mean() + offsets_.change();
-    }
-    offsets_.update(dt, measure, e_, std::max(1.0, still_.var_ratio()) / still_.n_eff());
+    e_ += offsets_.change();
+    offsets_.update(dt, still_.quiet(), e_);
     health_.offset_fault_mask = 0;
     for (int i = 0; i < n_; ++i) {
       const double d = offsets_.change()(i);
@@ -378,7 +372,6 @@ class UkfEstimator final : public Estimator {
   double offset_limit_;
   StillDetector::Vec cal_offset_, e_;
   bool have_still_t_ = false;
-  double still_time_ = 0.0;  // s of uninterrupted stillness since the last offset measurement
   double t_still_ = 0.0;
 };
 

@@ -30,6 +30,9 @@ enum StateFlag : std::uint32_t {
   kFlagDiverged = 1u << 6,      // the NIS test found the filter inconsistent: re-initialised
   kFlagLowRate = 1u << 7,       // |w| below filter.observability_rate: the centripetal terms
                                 // carry little information, w comes mostly from integrating dw
+  // Bits 8 and 9 are the daemon's (daemon/published.hpp).
+  kFlagStill = 1u << 10,  // the still detector found the unit still (filter.zero_rate or
+                          // filter.offset_tracking on; docs/filter.md, "Still periods")
 };
 
 struct State {

@@ -78,25 +78,32 @@ struct FilterConfig {
   // backend measured. Off: every value is taken as read at the sample's t.
   bool align = true;
   // Still periods (still_detector.hpp, docs/filter.md "Still periods"). The detector works
-  // on the measurements alone: the unit is still while, over an exponential window of
-  // still_window (s), the readings vary at their noise level (the mean over the sensors of
-  // var / noise_var below still_var, and so is that of the last tenth of the window),
-  // gravity fitted through the axis columns of A turns slower than still_rate (rad/s), its
-  // norm is within still_g (m/s^2) of g and it is within still_g of its mean over five
-  // windows. Off by default: on simulated hand-held motion both features cost accuracy
-  // (docs/filter.md, "Still periods").
-  double still_window = 0.3;
-  double still_var = 15.0;  // a hand's tremor (~1 deg/s at 4-12 Hz) reads as ~10
-  double still_rate = 0.03;
+  // on the measurements alone. Its window restarts whenever the latest samples leave the
+  // straight line the window's readings follow (their mean over the sensors of dev^2 /
+  // noise_var beyond still_var) or gravity bends away from it; otherwise it grows, weighted
+  // exponentially over still_window (s). The unit is still once the window is half that
+  // long, its readings vary at their noise level about the line (var / noise_var below
+  // still_var), gravity fitted through the axis columns of A turns slower than still_rate
+  // (rad/s), its norm is within still_g (m/s^2) of g and the mean of P_perp (y - a_o), what
+  // is not gravity, is within still_offset (m/s^2) of 0 on every sensor (a steady dw or a
+  // steady turn about the vertical shows only there). A hand's tremor (~1 deg/s) reads as
+  // 2 or more, a unit set down as 1: still means set down, not held.
+  double still_window = 0.4;
+  double still_var = 2.0;
+  double still_rate = 0.008;
   double still_g = 0.15;
+  double still_offset = 0.03;
   // filter.zero_rate: while still, the pseudo-measurement w = 0, dw = 0 with these standard
-  // deviations (rad/s, rad/s^2), a linear Kalman update after the UKF's.
-  bool zero_rate = false;
-  double zero_rate_std_w = 0.1;
-  double zero_rate_std_dw = 10.0;
+  // deviations (rad/s, rad/s^2), a linear Kalman update after the UKF's. On simulated
+  // hand-held motion set down in its pauses it brings w there from 1.46 to 0.39 deg/s RMS
+  // (docs/filter.md, "Still periods").
+  bool zero_rate = true;
+  double zero_rate_std_w = 0.02;
+  double zero_rate_std_dw = 1.0;
   // filter.offset_tracking: while still, the part of a_o outside the span of A's axis
   // columns (the part that corrupts w and dw) is re-estimated from the readings, and
-  // follows a random walk of offset_walk ((m/s^2)/sqrt(s)) between still periods.
+  // follows a random walk of offset_walk ((m/s^2)/sqrt(s)) between still periods. Off by
+  // default: its own jitter costs more than a drift of that size gains (docs/filter.md).
   bool offset_tracking = false;
   double offset_walk = 0.001;
   // Timestamps: a gap longer than this re-initialises the filter from eq. 3 (s).

@@ -385,8 +385,6 @@ bool Ukf<N, D>::zero_rate_update(double var_w, double var_dw) {
   // H x = [w; dw], measured 0: S = H P H^T + R, K = P H^T S^-1, x -= K H x, P -= K H P.
   // With L = chol(S) and B = L^-1 H P: K H x = B^T L^-1 (H x) and K H P = B^T B, so P stays
   // symmetric by construction.
-  using Vec6 = Eigen::Matrix<double, 6, 1>;
-  using Mat6 = Eigen::Matrix<double, 6, 6>;
   Eigen::Matrix<double, 6, D> HP;
   HP.template topRows<3>() = P_.template middleRows<3>(kFW);
   HP.template bottomRows<3>() = P_.template middleRows<3>(kFDw);
@@ -399,11 +397,19 @@ bool Ukf<N, D>::zero_rate_update(double var_w, double var_dw) {
   if (llt.info() != Eigen::Success) return false;
   Vec6 hx;
   hx << x_.template segment<3>(kFW), x_.template segment<3>(kFDw);
-  llt.matrixL().solveInPlace(HP);
-  llt.matrixL().solveInPlace(hx);
-  const FVec x_new = x_ - HP.transpose() * hx;
+  // L^-1 by forward substitution, row by row (6 rows: cheaper than the general solver).
+  const Mat6 L = llt.matrixL();
+  for (int i = 0; i < 6; ++i) {
+    for (int j = 0; j < i; ++j) {
+      HP.row(i) -= L(i, j) * HP.row(j);
+      hx(i) -= L(i, j) * hx(j);
+    }
+    HP.row(i) /= L(i, i);
+    hx(i) /= L(i, i);
+  }
+  const FVec x_new = x_ - HP.transpose().lazyProduct(hx);
   FMat P_new = P_;
-  P_new.noalias() -= HP.transpose() * HP;
+  P_new.noalias() -= HP.transpose().lazyProduct(HP);
   kernels::symmetrise(P_new);
   if (!x_new.allFinite() || !P_new.allFinite() || !(P_new.diagonal().array() > 0.0).all()) return false;
   x_ = x_new;

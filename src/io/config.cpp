@@ -286,11 +286,12 @@ void parse_filter(const Ctx& c, const YAML::Node& n, FilterConfig& f) {
   if (n["max_gap"]) f.max_gap = c.positive(n["max_gap"], "filter.max_gap");
   if (n["settle_time"]) f.settle_time = c.non_negative(n["settle_time"], "filter.settle_time");
   if (const auto& st = n["still"]) {
-    c.check_keys(st, "filter.still", {"window", "var", "rate", "g"});
+    c.check_keys(st, "filter.still", {"window", "var", "rate", "g", "offset"});
     if (st["window"]) f.still_window = c.positive(st["window"], "filter.still.window");
     if (st["var"]) f.still_var = c.positive(st["var"], "filter.still.var");
     if (st["rate"]) f.still_rate = c.positive(st["rate"], "filter.still.rate");
     if (st["g"]) f.still_g = c.positive(st["g"], "filter.still.g");
+    if (st["offset"]) f.still_offset = c.positive(st["offset"], "filter.still.offset");
   }
   if (n["zero_rate"]) {
     const YAML::Node zr = parse_switch(c, n["zero_rate"], "filter.zero_rate", {"std_w", "std_dw"}, f.zero_rate);

@@ -51,8 +51,41 @@ struct Hand final : Rate {
   Sines tremor;  // physiological tremor: a hand is never perfectly still
   Sines sway;    // the hand's slow translation, m/s^2 (the Sines 'w' is the acceleration)
   double linear_scale = 1.0;
+  // hand-rest: the unit set down over these pauses [begin, end] (s); tremor and sway fade
+  // out over the first kFade s of each and back in over its last kFade s (raised cosine).
+  struct Rest {
+    double begin, end;
+  };
+  std::vector<Rest> rests;
+  static constexpr double kFade = 0.3;
+  // The weight of tremor and sway at t (1: held, 0: set down) and its time derivative.
+  void held(double t, double& h, double& dh) const {
+    h = 1.0;
+    dh = 0.0;
+    for (const auto& r : rests) {
+      if (t <= r.begin || t >= r.end) continue;
+      const double fade = std::min(kFade, 0.5 * (r.end - r.begin));
+      const double in = t - r.begin, out = r.end - t;
+      if (in >= fade && out >= fade) {
+        h = 0.0;
+        return;
+      }
+      // Raised cosine, h = (1 + cos(pi u)) / 2, u: the time from the nearer end over the fade.
+      const double u = in < fade ? in / fade : out / fade;
+      const double du = (in < fade ? 1.0 : -1.0) / fade;
+      h = 0.5 + 0.5 * std::cos(kPi * u);
+      dh = -0.5 * kPi * std::sin(kPi * u) * du;
+      return;
+    }
+  }
   void eval(double t, Vec3& w, Vec3& dw) const override {
     tremor.eval(t, w, dw);
+    if (!rests.empty()) {
+      double h, dh;
+      held(t, h, dh);
+      dw = dw * h + w * dh;
+      w *= h;
+    }
     for (const auto& p : pulses) {
       if (t < p.t0 || t > p.t0 + p.len) continue;
       // One full sine period: w goes up, reverses and comes back (a swing), smoothed by
@@ -69,6 +102,11 @@ struct Hand final : Rate {
   Vec3 linear(double t) const override {
     Vec3 a, unused;
     sway.eval(t, a, unused);
+    if (!rests.empty()) {
+      double h, dh;
+      held(t, h, dh);
+      a *= h;
+    }
     for (const auto& p : pulses) {
       if (t < p.t0 || t > p.t0 + p.len) continue;
       const double u = (t - p.t0) / p.len;
@@ -118,7 +156,9 @@ Vec3 random_unit(std::mt19937_64& rng) {
   return normal3(n, rng).normalized();
 }
 
-std::unique_ptr<Rate> make_slow_turns(double seconds, double linear_scale, std::mt19937_64& rng) {
+// quiet: no tremor and no sway (the same draws, so the same turns): a unit on a slowly
+// turning mount, the hard case for the still detector.
+std::unique_ptr<Rate> make_slow_turns(double seconds, double linear_scale, bool quiet, std::mt19937_64& rng) {
   std::uniform_real_distribution<double> u(0, 1);
   auto s = std::make_unique<SlowTurns>();
   for (auto& axis : s->hand.tremor.terms) {
@@ -134,6 +174,10 @@ std::unique_ptr<Rate> make_slow_turns(double seconds, double linear_scale, std::
     const double len = 3.0 + 5.0 * u(rng);
     s->turns.push_back({t, len, random_unit(rng) * ((1.0 + 4.0 * u(rng)) * kDeg)});
     t += len;
+  }
+  if (quiet) {
+    for (auto& axis : s->hand.tremor.terms) axis.clear();
+    for (auto& axis : s->hand.sway.terms) axis.clear();
   }
   return s;
 }
@@ -163,7 +207,7 @@ std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, doubl
     }
     return s;
   }
-  if (motion == "hand" || motion == "hand-busy" || motion == "hand-translate") {
+  if (motion == "hand" || motion == "hand-busy" || motion == "hand-translate" || motion == "hand-rest") {
     // hand-translate: the hand moves the body about more than it turns it (slow turns to
     // 80 deg/s, no flicks, translations of 1-6 m/s^2 and a 0.75 m/s^2 sway), the hard case
     // for a filter that reads the turning of gravity.
@@ -181,12 +225,18 @@ std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, doubl
     }
     h->linear_scale = linear_scale;
     const bool pauses = motion != "hand-busy";
+    const bool rest = motion == "hand-rest";
     double t = 0.5;
+    double busy_until = 0.0;  // the end of the last movement so far
     while (t < seconds) {
       const double kind = pauses ? u(rng) : 0.25 + 0.75 * u(rng);
       double len = 0, amp = 0;
       if (kind < 0.25) {  // pause
-        t += 0.5 + 2.0 * u(rng);
+        const double begin = std::max(t, busy_until);
+        // hand-rest: set down from the end of the movement to the next one, three times as
+        // long as the hand's pauses (the same draws, so the same movements).
+        t += (0.5 + 2.0 * u(rng)) * (rest ? 3.0 : 1.0);
+        if (rest && t > begin) h->rests.push_back({begin, t});
         continue;
       } else if (kind < 0.5) {  // slow drift, a few deg/s
         len = 2.0 + 4.0 * u(rng);
@@ -201,19 +251,22 @@ std::unique_ptr<Rate> make_rate(const std::string& motion, double seconds, doubl
       // The hand translates as it turns: about 1 m/s^2 per 100 deg/s, up to ~15 m/s^2.
       const double acc = translate ? 1.0 + 5.0 * u(rng) : std::min(15.0, amp / kDeg / 100.0) * (0.5 + u(rng));
       h->pulses.push_back({t, len, random_unit(rng) * amp, random_unit(rng) * acc});
+      busy_until = std::max(busy_until, t + len);
       // Overlap some segments so that axes mix.
       t += len * (0.5 + 0.6 * u(rng));
     }
     return h;
   }
-  if (motion == "slow-turns") return make_slow_turns(seconds, linear_scale, rng);
+  if (motion == "slow-turns") return make_slow_turns(seconds, linear_scale, false, rng);
+  if (motion == "slow-turns-quiet") return make_slow_turns(seconds, linear_scale, true, rng);
   throw std::invalid_argument("unknown motion '" + motion + "'");
 }
 
 }  // namespace
 
 std::vector<std::string> motion_names() {
-  return {"zrot", "calibration", "table", "hand", "hand-busy", "hand-translate", "slow-turns", "static"};
+  return {"zrot",       "calibration",      "table", "hand", "hand-busy", "hand-translate", "hand-rest",
+          "slow-turns", "slow-turns-quiet", "static"};
 }
 
 Trajectory make_motion(const std::string& motion, double seconds, double rate, std::uint64_t seed, double linear_scale,
@@ -300,7 +353,7 @@ Trajectory make_poses(const PoseMotion& pm, double rate, std::uint64_t seed, dou
     tr.dw[i].setZero();
     if (t >= 0 && k < pm.poses - 1 && tau > pm.pose_seconds) {
       // phi(v) = theta (v - sin(2 pi v) / (2 pi)): phi' and phi'' vanish at both ends.
-      Eigen::Quaterniond delta = pose[static_cast<size_t>(k)].conjugate() * pose[static_cast<size_t>(k + 1)];
+      Eigen::Quaterniond delta = pose[static_cast<size_t>(k)].conjugate() * pose[static_cast<size_t>(k) + 1];
       if (delta.w() < 0) delta.coeffs() = -delta.coeffs();
       const Eigen::AngleAxisd aa(delta);
       const double v = (tau - pm.pose_seconds) / pm.move_seconds, T = pm.move_seconds;

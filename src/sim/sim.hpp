@@ -30,8 +30,12 @@ struct Trajectory {
 // hand:        hand-held-like motion: pauses, slow drifts, reversals and fast flicks (up
 //              to 1400 deg/s) over a 4-12 Hz tremor of about 1 deg/s
 // hand-busy:   the same without pauses
+// hand-rest:   hand, with the unit set down in pauses three times as long (1.5-7.5 s):
+//              tremor and sway fade out over 0.3 s and back in before the next movement,
+//              so the truth there is w = 0
 // slow-turns:  pauses and steady turns of 1-5 deg/s (ramped over 0.5 s) over the hand's
 //              tremor and sway
+// slow-turns-quiet: the same turns with no tremor or sway (a slowly turning mount)
 // static:      at rest
 std::vector<std::string> motion_names();
 // linear_scale multiplies the hand motions' linear acceleration (sway and movements).

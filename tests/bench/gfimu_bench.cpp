@@ -127,11 +127,13 @@ void BM_UkfStepBaseline(benchmark::State& state) {
 }
 BENCHMARK(BM_UkfStepBaseline);
 
-// The Estimator's step (the default filter) over a table run of `unit`, t on a 250 Hz grid.
-void estimator_steps(benchmark::State& state, const std::vector<Sensor>& unit) {
+// The Estimator's step (the default filter unless cfg) over a run of `unit` (table unless
+// motion), t on a 250 Hz grid.
+void estimator_steps(benchmark::State& state, const std::vector<Sensor>& unit, const FilterConfig& cfg = {},
+                     const std::string& motion = "table") {
   const Model model(unit);
-  const Data d = simulate(unit, "table", 10.0);
-  auto est = make_estimator(model, FilterConfig{});
+  const Data d = simulate(unit, motion, 10.0);
+  auto est = make_estimator(model, cfg);
   const size_t n = d.tr.t.size();
   size_t k = 0;
   double t = 0;
@@ -156,6 +158,17 @@ void BM_UkfStepDelays(benchmark::State& state) {
   estimator_steps(state, unit);
 }
 BENCHMARK(BM_UkfStepDelays)->Arg(0)->Arg(1);
+
+// Still periods (docs/filter.md): both features off (first argument 0), the default
+// (1, zero_rate: the detector every sample, the zero-rate update while still) and offset
+// tracking too (2); at rest (second argument 0: still every sample) or on the table (1).
+void BM_UkfStepStill(benchmark::State& state) {
+  FilterConfig cfg;
+  cfg.zero_rate = state.range(0) >= 1;
+  cfg.offset_tracking = state.range(0) >= 2;
+  estimator_steps(state, unit_with_nodes(4), cfg, state.range(1) == 0 ? "static" : "table");
+}
+BENCHMARK(BM_UkfStepStill)->ArgsProduct({{0, 1, 2}, {0, 1}});
 
 void BM_FixedLag(benchmark::State& state) {
   const auto unit = unit_with_nodes(4);
