@@ -22,8 +22,8 @@ target_compile_definitions(gfimu_daemon PRIVATE GFIMU_RELEASE="${PROJECT_VERSION
 
 add_executable(gfimud ../tools/gfimud.cpp)
 target_link_libraries(gfimud PRIVATE gfimu_daemon gfimu_warnings)
-add_executable(gfimuctl ../tools/gfimuctl.cpp)
-target_link_libraries(gfimuctl PRIVATE gfimu_daemon gfimu_warnings)
+add_executable(gfimuctl ../tools/gfimuctl.cpp ../tools/guided_recording.cpp)
+target_link_libraries(gfimuctl PRIVATE gfimu_daemon gfimu_offline gfimu_warnings)
 install(TARGETS gfimud RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT daemon)
 install(TARGETS gfimuctl RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT tools)
 gfimu_man_page(gfimud 8 "gfimu estimation daemon: body motion from single-axis accelerometers" daemon)

@@ -30,7 +30,8 @@ std::vector<Vec3> cube_directions() {
 
 }  // namespace
 
-CalibrationGuide::CalibrationGuide(const std::vector<Sensor>& plan, const GuideOptions& opt) : opt_(opt) {
+CalibrationGuide::CalibrationGuide(const std::vector<Sensor>& plan, const GuideOptions& opt)
+    : opt_(opt), cube_(cube_directions()) {
   if (plan.size() < 12) throw CalibrationError("the plan has fewer than 12 sensors");
   if (opt.poses < 6) throw CalibrationError("at least 6 poses are needed");
   if (!(opt.pose_seconds > opt.window) || !(opt.window > 0)) {
@@ -115,11 +116,10 @@ bool CalibrationGuide::observe(double t, const Eigen::Ref<const Eigen::VectorXd>
   if (still) {
     still_sum_ += y;
     ++still_n_;
-    static const std::vector<Vec3> cube = cube_directions();
     const Vec3 d = gravity_dir(still_sum_ / static_cast<double>(still_n_));
     int best = 0;
     for (int k = 1; k < kDirections; ++k)
-      best = d.dot(cube[static_cast<size_t>(k)]) > d.dot(cube[static_cast<size_t>(best)]) ? k : best;
+      best = d.dot(cube_[static_cast<size_t>(k)]) > d.dot(cube_[static_cast<size_t>(best)]) ? k : best;
     seen_ |= 1u << best;
   }
 

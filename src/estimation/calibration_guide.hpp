@@ -64,7 +64,8 @@ class CalibrationGuide {
   long still_n_ = 0;
   bool pose_taken_ = false;  // this still period has been counted (or found a repeat)
   std::vector<Vec3> dirs_;
-  unsigned seen_ = 0;  // bit d: direction d of the cube seen while still
+  std::vector<Vec3> cube_;  // the kDirections directions
+  unsigned seen_ = 0;       // bit d: direction d of the cube seen while still
   double t0_ = 0.0, t_ = 0.0;
   bool started_ = false;
   double peak_rate_ = 0.0;  // rad/s, from the plan's eq. 3

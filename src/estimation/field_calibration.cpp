@@ -131,8 +131,8 @@ StaticCalibration calibrate_static(const std::vector<double>& t, const Eigen::Ma
 
   // Merge parts in one orientation: gravity read through the plan's axes.
   const Eigen::Matrix3Xd Sp = plan_axes(plan);
-  const Eigen::Matrix3d SpSpt = Sp * Sp.transpose();
-  const Eigen::LDLT<Eigen::Matrix3d> plan_ls(SpSpt);
+  const Eigen::Matrix3d plan_gram = Sp * Sp.transpose();
+  const Eigen::LDLT<Eigen::Matrix3d> plan_ls(plan_gram);
   std::vector<StillPose> poses;
   std::vector<Vec3> dirs;
   std::vector<Eigen::Index> count;
@@ -328,8 +328,8 @@ double best_offset(const std::vector<double>& t, const Eigen::VectorXd& a, const
     centre = lo + best * step;
     corr = c[static_cast<size_t>(best)];
     if (best > 0 && best < steps) {
-      const double cm = c[static_cast<size_t>(best - 1)], c0 = c[static_cast<size_t>(best)],
-                   cp = c[static_cast<size_t>(best + 1)];
+      const auto at = static_cast<size_t>(best);
+      const double cm = c[at - 1], c0 = c[at], cp = c[at + 1];
       const double den = cm - 2 * c0 + cp;
       if (den < 0) centre += 0.5 * step * (cm - cp) / den;
     }
@@ -621,10 +621,10 @@ GyroCalibration calibrate_gyro(const std::vector<double>& t, const Eigen::Matrix
     const Eigen::Matrix3d& M = Mk[static_cast<size_t>(k)];
     for (int l = 0; l < 3; ++l) af(k, l) += M.row(l).dot(C.col(l));
   }
-  const Eigen::Matrix3d MinvT = Mg.inverse().transpose();
+  const Eigen::Matrix3d m_inv_t = Mg.inverse().transpose();
   for (Eigen::Index i = 0; i < N; ++i) {
     Eigen::Matrix<double, 7, 1> th;
-    th << MinvT * S.col(i), R.col(i), o(i) - (MinvT * S.col(i)).dot(b);
+    th << m_inv_t * S.col(i), R.col(i), o(i) - (m_inv_t * S.col(i)).dot(b);
     for (int it = 0; it < 8; ++it) {
       Eigen::Matrix<double, 7, 7> H = Eigen::Matrix<double, 7, 7>::Zero();
       Eigen::Matrix<double, 7, 1> gr = Eigen::Matrix<double, 7, 1>::Zero();

@@ -1,7 +1,9 @@
 // gfimuctl: command-line client of gfimud. Thin main over daemon/client.hpp.
 #include "daemon/client.hpp"
 #include "daemon/protocol.hpp"
+#include "io/config.hpp"
 #include "tools/cli.hpp"
+#include "tools/guided_recording.hpp"
 
 #include <cmath>
 #include <cstdint>
@@ -26,6 +28,14 @@ constexpr const char* kUsage =
     "  timing                           STATUS \"timing\" as a table: per chip or CAN node, when\n"
     "                                   its readings are taken after the sample's t (us)\n"
     "  config                           geometry and calibration summary (CONFIG)\n"
+    "  calibrate --method static|gyro --output LOG [--config CFG] [--poses K]\n"
+    "            [--pose-seconds S] [--seconds S]\n"
+    "                                   record a field calibration from the raw samples and\n"
+    "                                   guide the person holding the unit: static, K still\n"
+    "                                   poses (default 12) of S s (default 4); gyro, S s of\n"
+    "                                   hand-held motion (default 120); then judge the log.\n"
+    "                                   CFG: the daemon's config (/etc/gfimu/gfimu.yaml).\n"
+    "                                   Exit 0 when the log is usable for the method.\n"
     "\n"
     "Prints protocol JSON, one object per line (pipe into jq; timing: a table), or CSV rows\n"
     "with --csv: gfimu-replay's estimate columns with seq after t, then the smoothed state\n"
@@ -40,6 +50,44 @@ int fail(const std::string& msg) {
   std::fprintf(stderr, "gfimuctl: %s\n", msg.c_str());
   return 1;
 }
+
+// gfimuctl calibrate (tools/guided_recording.hpp).
+int guided_calibration(const gfimu::cli::Args& args, const std::string& socket) {
+  gfimu::tools::GuidedRecordingOptions opt;
+  opt.socket = socket;
+  const std::string method = args.get("method", "");
+  if (method == "gyro") {
+    opt.guide.method = gfimu::GuideOptions::Method::kGyro;
+  } else if (method != "static") {
+    throw gfimu::cli::UsageError("calibrate needs --method static or --method gyro");
+  }
+  opt.output = args.get("output", "");
+  if (opt.output.empty()) throw gfimu::cli::UsageError("calibrate needs --output LOG");
+  const double poses = args.number("poses", opt.guide.poses);
+  if (!(poses >= 6) || poses > 1000 || poses != std::floor(poses)) {
+    throw gfimu::cli::UsageError("--poses must be a whole number of at least 6");
+  }
+  opt.guide.poses = static_cast<int>(poses);
+  opt.guide.pose_seconds = args.number("pose-seconds", opt.guide.pose_seconds);
+  if (!(opt.guide.pose_seconds >= 1) || opt.guide.pose_seconds > 60) {
+    throw gfimu::cli::UsageError("--pose-seconds must be 1..60");
+  }
+  opt.guide.gyro_seconds = args.number("seconds", opt.guide.gyro_seconds);
+  if (!(opt.guide.gyro_seconds >= 10) || opt.guide.gyro_seconds > 3600) {
+    throw gfimu::cli::UsageError("--seconds must be 10..3600");
+  }
+  const double timeout_s = args.number("timeout", 10.0);
+  if (!(timeout_s > 0)) throw gfimu::cli::UsageError("--timeout must be > 0 for calibrate");
+  opt.timeout_ms = static_cast<int>(timeout_s * 1000);
+  try {
+    const gfimu::Config cfg = gfimu::load_config(args.get("config", "/etc/gfimu/gfimu.yaml"));
+    return gfimu::tools::run_guided_recording(cfg, opt, stdout);
+  } catch (const gfimu::cli::UsageError&) {
+    throw;
+  } catch (const std::exception& e) {
+    return fail(e.what());
+  }
+}
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -52,7 +100,9 @@ int main(int argc, char** argv) {
   std::vector<char*> av;
   for (auto& a : store) av.push_back(a.data());
   try {
-    const gfimu::cli::Args args(static_cast<int>(av.size()), av.data(), {"socket", "count", "rate", "timeout"},
+    const gfimu::cli::Args args(static_cast<int>(av.size()), av.data(),
+                                {"socket", "count", "rate", "timeout", "method", "output", "config", "poses",
+                                 "pose-seconds", "seconds"},
                                 {"help", "csv", "shm", "raw"});
     if (args.has("help")) {
       std::fputs(kUsage, stdout);
@@ -61,6 +111,11 @@ int main(int argc, char** argv) {
     if (args.positional().size() != 1) throw gfimu::cli::UsageError("need exactly one command");
     const std::string cmd = args.positional()[0];
     const std::string path = args.get("socket", "/run/gfimu/gfimu.sock");
+    const bool calibrate = cmd == "calibrate";
+    for (const char* k : {"method", "output", "config", "poses", "pose-seconds", "seconds"}) {
+      if (!calibrate && args.has(k)) throw gfimu::cli::UsageError(std::string("--") + k + " applies to calibrate only");
+    }
+    if (calibrate) return guided_calibration(args, path);
     const bool watch = cmd == "watch";
     const double count_d = args.number("count", 0);
     const double rate = args.number("rate", 0);

@@ -66,7 +66,7 @@ expect "an under-excited calibration run is refused, naming the entries" \
 "$BIN/gfimu-calibrate" --config "$W/plan.yaml" --input "$W/run.csv" --output "$W/o5.yaml" > /dev/null 2>&1 <<< ""
 grep -v '^#' "$W/run.csv" | cut -d, -f1-13 > "$W/noref.csv"
 "$BIN/gfimu-calibrate" --config "$W/plan.yaml" --input "$W/noref.csv" --output "$W/o6.yaml" > "$W/o6.err" 2>&1
-expect "calibration without ref_* columns is refused" '[ $? = 1 ] && grep -q "ref_ax" "$W/o6.err"'
+expect "calibration without ref_* columns is refused" '[ $? = 1 ] && grep -q "no ref_\* columns" "$W/o6.err" && grep -q "method static" "$W/o6.err"'
 for t in gfimu-replay gfimu-calibrate gfimu-sim; do
   "$BIN/$t" --help > "$W/help" 2>&1; expect "$t --help" '[ $? = 0 ] && grep -q "^usage: $t" "$W/help"'
 done

@@ -34,7 +34,9 @@ foreach(t replay_matches_offline requests backend_end_and_loop decimated_watch m
           sighup_not_applied
           output_folder_fsync
           # protocol 1.4
-          raw_watch state_t_real)
+          raw_watch state_t_real
+          # gfimuctl calibrate
+          guided_calibration)
   add_test(NAME daemon.e2e.${t} COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/e2e.py ${e2e_args} ${t})
   set_tests_properties(daemon.e2e.${t} PROPERTIES LABELS daemon TIMEOUT 120)
 endforeach()

@@ -665,6 +665,86 @@ def test_raw_watch():
           % len(pairs))
 
 
+def test_guided_calibration():
+    """gfimuctl calibrate records a field calibration from gfimud's raw samples: on a replay of
+    12 still poses it guides (hold still, pose k of 12, all 12 poses recorded), writes a log
+    that gfimu-calibrate --method static takes, and judges it good; a run that cannot serve
+    the method is judged not usable (exit 1), and a config whose sensors are not the
+    daemon's is refused, naming both."""
+    prefix = os.path.join(WORK, "poses")
+    r = run([tool("gfimu-sim"), "--config", ARGS.plan, "--out", prefix, "--motion", "poses", "--poses", "12",
+             "--pose-seconds", "4", "--perturb-mm", "0.5", "--perturb-deg", "0.5", "--scale-std", "0.01",
+             "--offset-std", "0.1", "--geom-seed", "7"])
+    check(r.returncode == 0, "gfimu-sim failed: " + r.stderr)
+    # Looped, so that the poses the daemon played before gfimuctl connected come round again;
+    # the guide asks for 3 s of each 4 s pose (its stillness window takes the first 0.5 s).
+    cfg, sock = write_config("guided", prefix + ".csv", speed=10.0, loop=True)
+    d = Daemon(cfg, sock)
+    out = os.path.join(WORK, "recorded.csv")
+    r = subprocess.run([binary("gfimuctl"), "--socket", sock, "calibrate", "--method", "static", "--output", out,
+                        "--config", cfg, "--pose-seconds", "3"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, timeout=100)
+    lines = r.stdout.splitlines()
+    check(r.returncode == 0, "gfimuctl calibrate exit %r: %s %s" % (r.returncode, r.stdout[-2000:], r.stderr))
+    check(lines[0] == "hold still", "first line %r" % lines[0])
+    for k in range(1, 12):
+        check("pose %d of 12 recorded: turn to a new face" % k in lines, "no 'pose %d of 12' in %r" % (k, lines))
+    check("all 12 poses recorded" in lines and "verdict: good" in lines, "no done/verdict in %r" % lines[-8:])
+    found = [l for l in lines if " poses found (" in l]
+    check(len(found) == 1 and found[0].startswith("12 poses found"), "verdict's poses: %r" % found)
+    # The recorded log is the core format, and the static method calibrates from it.
+    cal = os.path.join(WORK, "recorded.cal.yaml")
+    r2 = run([tool("gfimu-calibrate"), "--config", ARGS.plan, "--input", out, "--output", cal, "--method", "static"])
+    check(r2.returncode == 0 and "static calibration: 12 poses" in r2.stdout + r2.stderr,
+          "gfimu-calibrate on the recording: %s %s" % (r2.stdout[:400], r2.stderr))
+    # The gyro method on hand-held motion: 20 s is usable, not good (2 min are asked for).
+    hcfg, hsock = write_config("wave", gen_log("wave", seconds=30, motion="hand"), speed=10.0, loop=True)
+    h = Daemon(hcfg, hsock)
+    out2 = os.path.join(WORK, "wave.csv")
+    r = subprocess.run([binary("gfimuctl"), "--socket", hsock, "calibrate", "--method", "gyro", "--seconds", "20",
+                        "--output", out2, "--config", hcfg], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                       text=True, timeout=60)
+    check(r.returncode == 0 and r.stdout.startswith("turn the unit by hand through every face")
+          and "recorded: stop moving the unit" in r.stdout and "verdict: usable, but record again" in r.stdout
+          and "--method gyro --gyro GYRO_CSV" in r.stdout, "gyro: exit %r %s %s" % (r.returncode, r.stdout[-800:],
+                                                                                   r.stderr))
+    h.stop()
+    # Ctrl-C before the guide is done: the log is written and judged; 3 poses are not usable.
+    r = run([tool("gfimu-sim"), "--config", ARGS.plan, "--out", prefix + "3", "--motion", "poses", "--poses", "3"])
+    check(r.returncode == 0, "gfimu-sim failed: " + r.stderr)
+    tcfg, tsock = write_config("three", prefix + "3.csv", speed=10.0, loop=True)
+    t3 = Daemon(tcfg, tsock)
+    out4 = os.path.join(WORK, "three.csv")
+    p = subprocess.Popen([binary("gfimuctl"), "--socket", tsock, "calibrate", "--method", "static", "--output", out4,
+                          "--config", tcfg, "--poses", "6", "--pose-seconds", "2"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    PROCS.append(p)
+    first = p.stdout.readline()  # printed once it records, its SIGINT handler in place
+    check(first == "hold still\n", "first line %r" % first)
+    time.sleep(2)  # 20 s of the 16 s log
+    p.send_signal(signal.SIGINT)
+    so, se = p.communicate(timeout=30)
+    check(p.returncode == 1 and "(stopped before the guide was done)" in so and "3 still poses found" in so
+          and "verdict: not usable: record again" in so and os.path.exists(out4),
+          "Ctrl-C with 3 poses: exit %r %s %s" % (p.returncode, so[-800:], se))
+    t3.stop()
+    # A config with other sensor names than the daemon's.
+    other = os.path.join(WORK, "other.yaml")
+    with open(cfg) as f:
+        text = f.read().replace("name: S1\n", "name: X1\n")
+    with open(other, "w") as f:
+        f.write(text)
+    out3 = os.path.join(WORK, "never.csv")
+    r = run([binary("gfimuctl"), "--socket", sock, "calibrate", "--method", "static", "--output", out3, "--config",
+             other])
+    check(r.returncode == 1 and "serves the sensors [S1," in r.stderr and "the config has [X1," in r.stderr
+          and not os.path.exists(out3), "other config: %r %r" % (r.returncode, r.stderr))
+    r = run([binary("gfimuctl"), "--socket", sock, "calibrate", "--method", "spin", "--output", out3])
+    check(r.returncode == 2 and "--method static or --method gyro" in r.stderr, "bad method: %r" % r.stderr)
+    rc, _ = d.stop()
+    check(rc == 0, "exit %r" % rc)
+    print("ok: guided static recording (12 poses, verdict good, calibrated), gyro verdict on poses, refusals")
+
+
 def test_state_t_real():
     """STATE t_real: the sample's instant on CLOCK_REALTIME. For a log replay it is when the row
     was delivered: within a few ms of this process's time.time() at receipt, and at speed 1 a
