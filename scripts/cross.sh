@@ -21,7 +21,7 @@ esac
 repo=$(cd "$(dirname "$0")/.." && pwd)
 
 # Tiers that a cross build leaves out (ctest labels), and why.
-excluded_labels=(kernel lint fuzz hardware python)
+excluded_labels=(kernel lint fuzz hardware python web)
 left_out() {
   cat <<MSG
 cross: left out on $arch (the native x86-64 suite, scripts/test.sh, runs them):
@@ -30,6 +30,8 @@ cross:   lint       (label) clang-format/clang-tidy read the sources, the same o
 cross:   hardware   (label) dtc compiles the device-tree overlays, the same on every target
 cross:   python     (label) the Python client is the same on every target; the daemon it
 cross:              talks to is tested under qemu by daemon.e2e
+cross:   web        (label) the dashboard is Python and JavaScript in a browser, the same
+cross:              on every target (and Chromium is not in the cross root)
 cross:   fuzz       (label) corpus replay; fuzzing and its replays belong to the native
 cross:              clang/sanitizer builds (scripts/dev/fuzz.sh)
 cross:   sanitizers (asan, tsan presets) need the native sanitizer runtimes; not built here

@@ -29,7 +29,8 @@ suite=bookworm
 
 # Native (amd64) tools: the cross compilers, CMake, qemu-user to run the ARCH programs,
 # Python and the programs that tests/daemon/e2e.py starts (useradd, setpriv, runuser,
-# systemd-socket-activate, strace), and what dpkg-buildpackage -a ARCH needs (debhelper,
+# systemd-socket-activate, strace), the broker, its clients and openssl that
+# tests/bridge/mqtt_e2e.py starts, and what dpkg-buildpackage -a ARCH needs (debhelper,
 # help2man, fakeroot, dpkg-dev, build-essential, which the build-dependency check always
 # requires). Eigen and Catch2 are headers for every architecture.
 native=(
@@ -37,6 +38,7 @@ native=(
   cmake ccache pkg-config python3 qemu-user
   libeigen3-dev catch2
   passwd util-linux systemd strace
+  mosquitto mosquitto-clients openssl
 )
 # The ARCH libraries gfimu builds against; pkg-config:ARCH brings the
 # <triplet>-pkg-config that searches the ARCH multiarch folders.

@@ -9,7 +9,7 @@ find_package(Python3 REQUIRED COMPONENTS Interpreter)
 foreach(t publishes_daemon_values two_units broker_restart tls wrong_password status_and_will)
   add_test(NAME mqtt.e2e.${t}
     COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/mqtt_e2e.py
-            --bin ${GFIMU_TEST_DAEMON_DIR} --tools ${GFIMU_TEST_TOOLS_DIR} --bridge $<TARGET_FILE_DIR:gfimu-mqtt>
+            --bin ${GFIMU_TEST_DAEMON_DIR} --tools ${GFIMU_TEST_TOOLS_DIR} --bridge ${GFIMU_TEST_BRIDGE_DIR}
             --plan ${CMAKE_SOURCE_DIR}/config/paper-unit.yaml ${t})
   set_tests_properties(mqtt.e2e.${t} PROPERTIES LABELS "mqtt;daemon" TIMEOUT 120)
 endforeach()
