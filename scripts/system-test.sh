@@ -126,9 +126,10 @@ hdr=$(ls -d /usr/src/linux-headers-6.1.*-amd64 2>/dev/null | sort -V | tail -n1 
 KABI=${hdr#/usr/src/linux-headers-}
 KVER=${KABI%-amd64}-$FLAVOUR
 
+# mosquitto and its clients: the broker the mqtt check points gfimu-mqtt at.
 base_pkgs=(
   systemd systemd-sysv udev kmod passwd util-linux procps mawk e2fsprogs
-  initramfs-tools zstd "linux-image-$KVER"
+  initramfs-tools zstd "linux-image-$KVER" mosquitto mosquitto-clients
 )
 mapfile -t dep_pkgs < <(deb_deps)
 mapfile -t image_pkgs < <(printf '%s\n' "${base_pkgs[@]}" "${dep_pkgs[@]}" | sort -u)

@@ -8,6 +8,8 @@ root=$1
 console=$2
 [ -d "$root/etc/systemd/system" ] || { echo "image-setup: $root is not a systemd root" >&2; exit 1; }
 echo gfimu-system-test > "$root/etc/hostname"
+# As a Debian installer writes it: localhost resolves (gfimu-mqtt's default broker).
+printf '127.0.0.1\tlocalhost\n127.0.1.1\tgfimu-system-test\n::1\tlocalhost ip6-localhost ip6-loopback\n' > "$root/etc/hosts"
 # A fixed machine id: no first-boot handling, the same journal namespace every boot.
 echo 6766696d7573797374656d7465737431 > "$root/etc/machine-id"
 echo 'LABEL=gfimu-root / ext4 rw,noatime 0 1' > "$root/etc/fstab"

@@ -28,9 +28,9 @@ e=$(systemd-analyze security --offline=true --root="$root" gfimu-mqtt.service 2>
   sed -n 's/.*Overall exposure level for gfimu-mqtt.service: \([0-9.]*\).*/\1/p')
 awk -v v="$e" 'BEGIN { exit !(v != "" && v + 0 <= 2.0) }' || fail "exposure of gfimu-mqtt.service is '$e', want <= 2.0"
 echo "check_mqtt_unit: exposure $e (<= 2.0), AF_UNIX AF_INET AF_INET6 only, no capabilities ok"
-# verify: the unit's syntax; ExecStart's binary need not exist here (a build-tree unit),
-# and systemd before 254 ignores RestartSteps=/RestartMaxDelaySec= with a warning.
+# verify: the unit's syntax (an unknown key is only a warning there, so any output fails);
+# ExecStart's binary need not exist here (a build-tree unit).
 out=$(systemd-analyze verify --man=no "$unit" 2>&1 | grep -v -e 'is not executable' -e 'No such file' \
-  -e 'gfimud.service' -e 'network-online.target' -e "Unknown key 'Restart\(Steps\|MaxDelaySec\)'" || true)
+  -e 'gfimud.service' -e 'network-online.target' || true)
 [ -z "$out" ] || fail "systemd-analyze verify: $out"
 echo "check_mqtt_unit: systemd-analyze verify ok"

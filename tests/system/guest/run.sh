@@ -348,6 +348,61 @@ check_journal() {
   DETAIL="$(wc -l <<< "$own") lines from gfimud, e.g. '$(grep -m1 -F 'calibration:' <<< "$own")'"
 }
 
+# gfimu-web.service (gfimu-tools) under systemd: a transient user in the gfimu group,
+# loopback only; its page and one state of its event stream over HTTP.
+check_web() {
+  timeout 60 systemctl start gfimu-web.service || { fail "systemctl start gfimu-web: exit status $?"; journalctl -u gfimu-web -n 20 --no-pager; return 1; }
+  page() {
+    python3 - <<'PY'
+import sys, time, urllib.request
+for _ in range(100):
+    try:
+        html = urllib.request.urlopen("http://127.0.0.1:8080/", timeout=5).read().decode()
+        break
+    except OSError:
+        time.sleep(0.2)
+else:
+    sys.exit("no page on 127.0.0.1:8080")
+if "<canvas" not in html:
+    sys.exit("the page has no canvas")
+with urllib.request.urlopen("http://127.0.0.1:8080/events", timeout=20) as r:
+    for line in r:
+        if line.startswith(b"event: state"):
+            data = r.readline().decode()
+            if '"w":' in data or '"w": ' in data:
+                print("page %d bytes, state %s" % (len(html), data[6:80].strip()))
+                sys.exit(0)
+sys.exit("no state event")
+PY
+  }
+  local out
+  out=$(page 2>&1) || { fail "$out"; journalctl -u gfimu-web -n 20 --no-pager; return 1; }
+  local uid
+  uid=$(ps -o uid= -p "$(systemctl show -p MainPID --value gfimu-web.service)" | tr -d ' ')
+  [ -n "$uid" ] && [ "$uid" != 0 ] || { fail "gfimu-web runs as uid '$uid'"; return 1; }
+  timeout 60 systemctl stop gfimu-web.service
+  DETAIL="uid $uid (DynamicUser), $out"
+}
+
+# gfimu-mqtt.service (gfimu-mqtt) under systemd, publishing to the image's mosquitto on
+# localhost with the shipped config's mqtt: section (unit: the host name).
+check_mqtt() {
+  systemctl start mosquitto.service || { fail "mosquitto does not start"; return 1; }
+  local unit topic msg st
+  unit=$(hostname)
+  topic="gfimu/$unit"
+  timeout 60 systemctl start gfimu-mqtt.service || { fail "systemctl start gfimu-mqtt: exit status $?"; journalctl -u gfimu-mqtt -n 20 --no-pager; return 1; }
+  msg=$(timeout 30 mosquitto_sub -h localhost -t "$topic/state" -C 1 -W 25 2>&1) ||
+    { journalctl -u gfimu-mqtt -n 20 --no-pager; fail "no message on $topic/state: $msg"; return 1; }
+  grep -q '"class":"STATE"' <<< "$msg" || { fail "$topic/state: $msg"; return 1; }
+  st=$(timeout 30 mosquitto_sub -h localhost -t "$topic/status" -C 1 -W 25 2>&1) || { fail "no retained status: $st"; return 1; }
+  grep -q '"class":"STATUS"' <<< "$st" || { fail "$topic/status: ${st:0:200}"; return 1; }
+  timeout 60 systemctl stop gfimu-mqtt.service
+  st=$(timeout 30 mosquitto_sub -h localhost -t "$topic/status" -C 1 -W 25 2>&1)
+  [ "$st" = offline ] || { fail "after stop, $topic/status is '${st:0:200}'"; return 1; }
+  DETAIL="$topic/state ${msg:0:60}..., status retained, offline after stop"
+}
+
 # SIGTERM from systemctl stop: exit status 0, result success.
 check_stop() {
   is_active || { fail "not running before stop: $(prop ActiveState)/$(prop SubState)"; return 1; }
@@ -369,6 +424,8 @@ else
   echo "SYSTEST-NOTE spi-adxl355 LEFT OUT on $ARCH: no out-of-tree SPI/gpio-sim modules for this kernel"
 fi
 run_check journal check_journal
+run_check web check_web
+run_check mqtt check_mqtt
 run_check stop check_stop
 
 journalctl -b --no-pager -o short-monotonic -u gfimud.service | tail -n 80 | sed 's/^/SJOURNAL /'
