@@ -19,24 +19,10 @@ import tempfile
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from gfimu_study import random_unit  # noqa: E402
+
 DEG = 180 / np.pi
-
-
-def random_unit(rng, path, L, noise=0.03):
-    while True:
-        nodes = rng.uniform(-L, L, (4, 3))
-        if abs(np.linalg.det(nodes[1:4] - nodes[0])) > 0.2 * L ** 3:
-            break
-    lines = ['# irregular unit: nodes within +-%.3f m, tilted non-orthogonal triads' % L, 'sensors:']
-    k = 1
-    for n in nodes:
-        M = np.eye(3) + rng.normal(0, 0.25, (3, 3))
-        for ax in M:
-            ax = ax / np.linalg.norm(ax)
-            lines += ['  - name: S%d' % k, '    position: [%.6f, %.6f, %.6f]' % tuple(n),
-                      '    axis: [%.6f, %.6f, %.6f]' % tuple(ax), '    noise_std: %g' % noise]
-            k += 1
-    open(path, 'w').write('\n'.join(lines) + '\n')
 
 
 def run(cmd):

@@ -16,27 +16,9 @@ import argparse, itertools, os, sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from gfimu_study import DEG, load, run  # noqa: E402
+from gfimu_study import DEG, load, random_unit, run  # noqa: E402
 BANDS = [0, 17, 60, 200, 1e9]  # deg/s
 MOTIONS = 'hand,hand-busy,hand-translate'
-
-
-def random_unit(rng, path, noise=0.03):
-    L = rng.uniform(0.03, 0.05)
-    while True:
-        nodes = rng.uniform(-L, L, (4, 3))
-        if abs(np.linalg.det(nodes[1:4] - nodes[0])) > 0.2 * L ** 3:
-            break
-    lines = ['# irregular unit: nodes within +-%.3f m, tilted non-orthogonal triads' % L, 'sensors:']
-    k = 1
-    for n in nodes:
-        M = np.eye(3) + rng.normal(0, 0.25, (3, 3))
-        for ax in M:
-            ax = ax / np.linalg.norm(ax)
-            lines += ['  - name: S%d' % k, '    position: [%.6f, %.6f, %.6f]' % tuple(n),
-                      '    axis: [%.6f, %.6f, %.6f]' % tuple(ax), '    noise_std: %g' % noise]
-            k += 1
-    open(path, 'w').write('\n'.join(lines) + '\n')
 
 
 def make_set(a):
@@ -44,7 +26,7 @@ def make_set(a):
     logs = []
     for i in range(a.units):
         unit = os.path.join(a.out, 'unit%d.yaml' % i)
-        random_unit(rng, unit + '.new')  # drawn every run, so the rng sequence stays the same
+        random_unit(rng, unit + '.new', rng.uniform(0.03, 0.05))  # drawn every run: the rng sequence stays
         if os.path.exists(unit):
             os.remove(unit + '.new')  # keep the unit the cached logs were simulated from
         else:

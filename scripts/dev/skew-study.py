@@ -19,8 +19,7 @@ import argparse, os, sys, tempfile
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from gfimu_study import DEG, load, run  # noqa: E402
-from motion_study import random_unit  # noqa: E402
+from gfimu_study import DEG, load, random_unit, run  # noqa: E402
 
 SKEWS = [0.0, 100e-6, 333e-6, 1e-3]
 TARGETS = {100e-6: 1.03, 333e-6: 1.10}
@@ -49,7 +48,7 @@ def main():
     units = []
     for i in range(a.units):
         path = os.path.join(out, 'unit%d.yaml' % i)
-        random_unit(rng, path)
+        random_unit(rng, path, rng.uniform(0.03, 0.05))
         units.append(path)
     sim, replay = os.path.join(a.bin, 'gfimu-sim'), os.path.join(a.bin, 'gfimu-replay')
     # sums[(skew, compensated)] = [squared error, count]
