@@ -42,31 +42,21 @@ class Mqtt {
     mosquitto_lib_init();
     const std::string id = "gfimu-mqtt-" + unit;
     m_ = mosquitto_new(id.c_str(), true, this);
-    if (!m_) throw BridgeError(std::string("mosquitto_new: ") + std::strerror(errno));
-    mosquitto_threaded_set(m_, true);
-    mosquitto_connect_callback_set(m_, &Mqtt::on_connect);
-    mosquitto_disconnect_callback_set(m_, &Mqtt::on_disconnect);
-    mosquitto_publish_callback_set(m_, &Mqtt::on_publish);
-    // The broker publishes this, retained, when the bridge vanishes without a DISCONNECT.
-    int rc = mosquitto_will_set(m_, topics.status.c_str(), static_cast<int>(kOffline.size()), kOffline.data(), cfg.qos,
-                                true);
-    if (rc != MOSQ_ERR_SUCCESS) throw BridgeError(std::string("mqtt last will: ") + mosquitto_strerror(rc));
-    if (!cfg.username.empty()) {
-      const std::string pw = cfg.password_file.empty() ? std::string() : read_password_file(cfg.password_file);
-      rc = mosquitto_username_pw_set(m_, cfg.username.c_str(), cfg.password_file.empty() ? nullptr : pw.c_str());
-      if (rc != MOSQ_ERR_SUCCESS) throw BridgeError(std::string("mqtt.username: ") + mosquitto_strerror(rc));
+    if (!m_) {
+      const int err = errno;
+      mosquitto_lib_cleanup();
+      throw BridgeError(std::string("mosquitto_new: ") + std::strerror(err));
     }
-    if (cfg.tls) {
-      const auto& t = *cfg.tls;
-      for (const std::string* f : {&t.ca, &t.cert, &t.key}) {
-        if (!f->empty() && ::access(f->c_str(), R_OK) != 0)
-          throw BridgeError("mqtt.tls: " + *f + ": " + std::strerror(errno));
-      }
-      rc = mosquitto_tls_set(m_, t.ca.c_str(), nullptr, t.cert.empty() ? nullptr : t.cert.c_str(),
-                             t.key.empty() ? nullptr : t.key.c_str(), nullptr);
-      if (rc != MOSQ_ERR_SUCCESS) throw BridgeError("mqtt.tls (" + t.ca + "): " + mosquitto_strerror(rc));
+    // A refused setting (a password file others may read, a missing certificate) leaves
+    // nothing behind.
+    try {
+      configure(cfg, topics);
+      thread_ = std::thread([this] { loop(); });
+    } catch (...) {
+      mosquitto_destroy(m_);
+      mosquitto_lib_cleanup();
+      throw;
     }
-    thread_ = std::thread([this] { loop(); });
   }
   ~Mqtt() {
     stop_.store(true);
@@ -112,6 +102,32 @@ class Mqtt {
   std::uint64_t published() const { return published_.load(); }
 
  private:
+  void configure(const MqttConfig& cfg, const Topics& topics) {
+    mosquitto_threaded_set(m_, true);
+    mosquitto_connect_callback_set(m_, &Mqtt::on_connect);
+    mosquitto_disconnect_callback_set(m_, &Mqtt::on_disconnect);
+    mosquitto_publish_callback_set(m_, &Mqtt::on_publish);
+    // The broker publishes this, retained, when the bridge vanishes without a DISCONNECT.
+    int rc = mosquitto_will_set(m_, topics.status.c_str(), static_cast<int>(kOffline.size()), kOffline.data(), cfg.qos,
+                                true);
+    if (rc != MOSQ_ERR_SUCCESS) throw BridgeError(std::string("mqtt last will: ") + mosquitto_strerror(rc));
+    if (!cfg.username.empty()) {
+      const std::string pw = cfg.password_file.empty() ? std::string() : read_password_file(cfg.password_file);
+      rc = mosquitto_username_pw_set(m_, cfg.username.c_str(), cfg.password_file.empty() ? nullptr : pw.c_str());
+      if (rc != MOSQ_ERR_SUCCESS) throw BridgeError(std::string("mqtt.username: ") + mosquitto_strerror(rc));
+    }
+    if (cfg.tls) {
+      const auto& t = *cfg.tls;
+      for (const std::string* f : {&t.ca, &t.cert, &t.key}) {
+        if (!f->empty() && ::access(f->c_str(), R_OK) != 0)
+          throw BridgeError("mqtt.tls: " + *f + ": " + std::strerror(errno));
+      }
+      rc = mosquitto_tls_set(m_, t.ca.c_str(), nullptr, t.cert.empty() ? nullptr : t.cert.c_str(),
+                             t.key.empty() ? nullptr : t.key.c_str(), nullptr);
+      if (rc != MOSQ_ERR_SUCCESS) throw BridgeError("mqtt.tls (" + t.ca + "): " + mosquitto_strerror(rc));
+    }
+  }
+
   static void on_connect(mosquitto* /*m*/, void* obj, int rc) {
     auto* self = static_cast<Mqtt*>(obj);
     if (rc != 0) {

@@ -86,20 +86,44 @@ bool CalibrationGuide::observe(double t, const Eigen::Ref<const Eigen::VectorXd>
   const std::string before = message_;
   const Prompt prompt_before = prompt_;
 
-  window_.emplace_back(t, y);
-  while (window_.size() > 2 && window_.front().first < t - opt_.window) window_.pop_front();
-  const bool full = window_.back().first - window_.front().first >= 0.9 * opt_.window && window_.size() >= 8;
+  // The window's running sums of y - ref (the first sample), added as a sample comes and
+  // taken away as it leaves, summed afresh now and then so that rounding cannot build up.
+  const auto N = static_cast<size_t>(y.size());
+  if (s1_.size() == 0) {
+    ref_ = y;
+    s1_ = s2_ = Eigen::VectorXd::Zero(y.size());
+  }
+  times_.push_back(t);
+  for (Eigen::Index i = 0; i < y.size(); ++i) {
+    const double d = y(i) - ref_(i);
+    values_.push_back(d);
+    s1_(i) += d;
+    s2_(i) += d * d;
+  }
+  while (times_.size() > 2 && times_.front() < t - opt_.window) {
+    times_.pop_front();
+    for (size_t i = 0; i < N; ++i) {
+      const double d = values_.front();
+      values_.pop_front();
+      s1_(static_cast<Eigen::Index>(i)) -= d;
+      s2_(static_cast<Eigen::Index>(i)) -= d * d;
+    }
+  }
+  if (++since_sum_ >= 4096) {
+    since_sum_ = 0;
+    s1_.setZero();
+    s2_.setZero();
+    for (size_t k = 0; k < values_.size(); ++k) {
+      const double d = values_[k];
+      s1_(static_cast<Eigen::Index>(k % N)) += d;
+      s2_(static_cast<Eigen::Index>(k % N)) += d * d;
+    }
+  }
+  const bool full = times_.back() - times_.front() >= 0.9 * opt_.window && times_.size() >= 8;
   bool still = false;
   if (full) {
-    const auto m = static_cast<double>(window_.size());
-    Eigen::VectorXd s1 = Eigen::VectorXd::Zero(y.size()), s2 = Eigen::VectorXd::Zero(y.size());
-    const Eigen::VectorXd& y0 = window_.front().second;
-    for (const auto& [tk, yk] : window_) {
-      const Eigen::VectorXd d = yk - y0;
-      s1 += d;
-      s2 += d.cwiseAbs2();
-    }
-    const double ratio = ((s2 - s1.cwiseAbs2() / m) / (m - 1.0)).cwiseProduct(inv_var_).mean();
+    const auto m = static_cast<double>(times_.size());
+    const double ratio = ((s2_ - s1_.cwiseAbs2() / m) / (m - 1.0)).cwiseProduct(inv_var_).mean();
     quiet_ = std::min(quiet_, ratio);
     still = ratio < kStillRatio * std::max(1.0, quiet_);
   }

@@ -56,7 +56,11 @@ class CalibrationGuide {
   Eigen::LDLT<Eigen::Matrix3d> plan_ls_;  // gravity through the plan's axes
   Eigen::VectorXd inv_var_;
   Eigen::Matrix<double, 3, Eigen::Dynamic> rate_rows_;  // the plan's eq. 3 rows of w_i^2
-  std::deque<std::pair<double, Eigen::VectorXd>> window_;
+  // The stillness window: its sample times, its readings less ref_ (N a sample, oldest
+  // first) and their running sums and sums of squares per sensor.
+  std::deque<double> times_, values_;
+  Eigen::VectorXd ref_, s1_, s2_;
+  int since_sum_ = 0;
   double quiet_ = 1e300;  // the lowest windowed variance ratio seen (the noise's level)
   bool still_ = false;
   double still_since_ = 0.0;

@@ -678,7 +678,7 @@ def test_guided_calibration():
     check(r.returncode == 0, "gfimu-sim failed: " + r.stderr)
     # Looped, so that the poses the daemon played before gfimuctl connected come round again;
     # the guide asks for 3 s of each 4 s pose (its stillness window takes the first 0.5 s).
-    cfg, sock = write_config("guided", prefix + ".csv", speed=10.0, loop=True)
+    cfg, sock = write_config("guided", prefix + ".csv", speed=5.0, loop=True)
     d = Daemon(cfg, sock)
     out = os.path.join(WORK, "recorded.csv")
     r = subprocess.run([binary("gfimuctl"), "--socket", sock, "calibrate", "--method", "static", "--output", out,
