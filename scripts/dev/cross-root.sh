@@ -62,7 +62,13 @@ assert_unmounted() {
   fi
 }
 
+# /etc/hosts as an installed Debian system has it: the tests' brokers listen on localhost.
+hosts() {
+  [ -s "$1/etc/hosts" ] || printf '127.0.0.1\tlocalhost\n::1\tlocalhost ip6-localhost ip6-loopback\n' >"$1/etc/hosts"
+}
+
 if [ -d "$root" ] && [ -f "$cache/root.pkgs" ] && [ "$(cat "$cache/root.pkgs")" = "$want" ]; then
+  hosts "$root"
   echo "cross-root: $arch root up to date"
   echo "$root"
   exit 0
@@ -87,6 +93,7 @@ case "$arch" in
   armhf) loader=/lib/ld-linux-armhf.so.3 ;;
 esac
 [ -e "$new$loader" ] || { echo "cross-root: $loader missing from the new root" >&2; exit 1; }
+hosts "$new"
 if [ -d "$root" ]; then
   assert_unmounted "$root"
   rm -rf "$root"
