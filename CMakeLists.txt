@@ -41,6 +41,24 @@ if(GFIMU_WERROR)
   target_compile_options(gfimu_warnings INTERFACE -Werror)
 endif()
 
+# gfimu_install_unit(UNIT COMPONENT): systemd/UNIT.in configured for the configured prefix
+# (the build tree's copy, which the unit tests read) and again at install time for the
+# prefix that `cmake --install --prefix` gives (systemd/install-unit.cmake). gfimud's own
+# units go with the configs (systemd/install.cmake).
+function(gfimu_install_unit unit component)
+  set(sysd ${PROJECT_SOURCE_DIR}/systemd)
+  configure_file(${sysd}/${unit}.in ${PROJECT_BINARY_DIR}/systemd/${unit} @ONLY)
+  install(CODE "
+    set(GFIMU_SOURCE_DIR [[${PROJECT_SOURCE_DIR}]])
+    set(GFIMU_BINARY_DIR [[${PROJECT_BINARY_DIR}]])
+    set(GFIMU_BINDIR [[${CMAKE_INSTALL_BINDIR}]])
+    set(GFIMU_SYSCONFDIR [[${CMAKE_INSTALL_SYSCONFDIR}]])
+    set(GFIMU_DOCDIR [[${CMAKE_INSTALL_DOCDIR}]])
+    set(GFIMU_UNIT_DIR [[${GFIMU_SYSTEMD_UNIT_DIR}]])
+    set(GFIMU_UNIT [[${unit}]])
+    include([[${sysd}/install-unit.cmake]])" COMPONENT ${component})
+endfunction()
+
 add_subdirectory(src)
 add_subdirectory(hal)
 add_subdirectory(python)

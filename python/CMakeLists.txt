@@ -10,19 +10,11 @@ install(DIRECTORY gfimu DESTINATION ${GFIMU_PYTHON_DIR} COMPONENT tools
 
 # gfimu-plot and gfimu-web: thin mains over gfimu.plot and gfimu.web, in bin with the
 # other tools, and gfimu-web.service (systemd/gfimu-web.service.in: configured here for
-# the build tree, read by ctest systemd.unit, and by systemd/install-web.cmake for the
-# prefix that `cmake --install --prefix` gives) in GFIMU_SYSTEMD_UNIT_DIR.
+# the build tree, read by ctest systemd.unit, and for the install prefix:
+# gfimu_install_unit) in GFIMU_SYSTEMD_UNIT_DIR.
 set(gfimu_python_programs gfimu-plot gfimu-web)
 install(PROGRAMS bin/gfimu-plot bin/gfimu-web DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT tools)
-configure_file(${PROJECT_SOURCE_DIR}/systemd/gfimu-web.service.in
-               ${PROJECT_BINARY_DIR}/systemd/gfimu-web.service @ONLY)
-install(CODE "
-  set(GFIMU_SOURCE_DIR [[${PROJECT_SOURCE_DIR}]])
-  set(GFIMU_BINARY_DIR [[${PROJECT_BINARY_DIR}]])
-  set(GFIMU_BINDIR [[${CMAKE_INSTALL_BINDIR}]])
-  set(GFIMU_DOCDIR [[${CMAKE_INSTALL_DOCDIR}]])
-  set(GFIMU_UNIT_DIR [[${GFIMU_SYSTEMD_UNIT_DIR}]])
-  include([[${PROJECT_SOURCE_DIR}/systemd/install-web.cmake]])" COMPONENT tools)
+gfimu_install_unit(gfimu-web.service tools)
 
 # Their man pages from --help (help2man, as gfimu_man_page in src/CMakeLists.txt does for
 # the C++ programs), run by Debian's python3 on the source tree; --help imports no

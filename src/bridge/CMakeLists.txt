@@ -14,15 +14,5 @@ target_link_libraries(gfimu-mqtt PRIVATE gfimu_bridge spdlog::spdlog gfimu_warni
 install(TARGETS gfimu-mqtt RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT mqtt)
 gfimu_man_page(gfimu-mqtt 1 "publish the estimates of a running gfimud to an MQTT broker" mqtt)
 
-# gfimu-mqtt.service, configured for the configured prefix (the build tree's copy, read
-# by ctest systemd.mqtt_unit) and again at install time for `cmake --install --prefix`.
-set(sysd ${PROJECT_SOURCE_DIR}/systemd)
-configure_file(${sysd}/gfimu-mqtt.service.in ${PROJECT_BINARY_DIR}/systemd/gfimu-mqtt.service @ONLY)
-install(CODE "
-  set(GFIMU_SOURCE_DIR [[${PROJECT_SOURCE_DIR}]])
-  set(GFIMU_BINARY_DIR [[${PROJECT_BINARY_DIR}]])
-  set(GFIMU_BINDIR [[${CMAKE_INSTALL_BINDIR}]])
-  set(GFIMU_SYSCONFDIR [[${CMAKE_INSTALL_SYSCONFDIR}]])
-  set(GFIMU_DOCDIR [[${CMAKE_INSTALL_DOCDIR}]])
-  set(GFIMU_UNIT_DIR [[${GFIMU_SYSTEMD_UNIT_DIR}]])
-  include([[${sysd}/install-mqtt.cmake]])" COMPONENT mqtt)
+# gfimu-mqtt.service, for the build tree and the install prefix.
+gfimu_install_unit(gfimu-mqtt.service mqtt)
