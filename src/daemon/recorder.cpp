@@ -131,6 +131,7 @@ bool Recorder::open_file() {
   }
   fd_.reset(fd);
   file_bytes_ = 0;
+  reserve_ = opt_.reserve;
   return true;
 }
 
@@ -146,8 +147,26 @@ void Recorder::rotate() {
   rotations_.fetch_add(1, std::memory_order_relaxed);
 }
 
+// FALLOC_FL_KEEP_SIZE: the blocks are the file's, its size is still that of its whole rows.
+// A file system (or a file, say a FIFO) without fallocate is written to and cut instead.
+int Recorder::reserve() {
+  while (reserve_) {
+    if (::fallocate(fd_.get(), FALLOC_FL_KEEP_SIZE, static_cast<off_t>(file_bytes_), static_cast<off_t>(buf_.size())) ==
+        0)
+      return 0;
+    if (errno == EINTR) continue;
+    if (disk_full(errno)) return errno;
+    reserve_ = false;
+  }
+  return 0;
+}
+
 bool Recorder::flush() {
   if (!fd_ && !open_file()) return state() != kError;  // a file not created on a full disk
+  if (const int e = reserve(); e != 0) {
+    suspend(e);
+    return true;
+  }
   std::size_t off = 0;
   int err = 0;
   while (off < buf_.size()) {

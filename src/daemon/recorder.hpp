@@ -42,6 +42,10 @@ struct RecorderOptions {
   std::vector<std::string> temperatures;
   std::size_t queue_capacity = 8192;
   std::chrono::milliseconds retry{1000};  // while the disk is full, one row is tried this often
+  // Each write's space is reserved first (fallocate): on a full disk nothing of a row reaches
+  // the file, so a reader never sees a partial one. false: write and cut back to the last
+  // whole row, what file systems without fallocate get (tests choose it to reach that path).
+  bool reserve = true;
 };
 
 struct RecorderStatus {
@@ -72,7 +76,8 @@ class Recorder {
   void run(std::stop_token stop);
   bool open_file();  // false: the recording is suspended (full disk) or failed
   void rotate();
-  bool flush();  // false after a write error that ends the recording (state kError)
+  bool flush();   // false after a write error that ends the recording (state kError)
+  int reserve();  // 0, or the errno of a full disk
   void reset_buffer();
   void suspend(int err);
   void fail(const std::string& what, int err);
@@ -89,6 +94,7 @@ class Recorder {
   std::uint64_t file_bytes_ = 0;  // whole rows (and the header) in the current file
   Clock::time_point retry_at_{};
   bool started_ = false;  // the constructor is done: the first file was opened
+  bool reserve_ = true;   // fallocate works on this file
   mutable std::mutex error_mutex_;
   std::string error_;  // guarded by error_mutex_
   std::atomic<int> state_{static_cast<int>(RecorderStatus::State::kRecording)};

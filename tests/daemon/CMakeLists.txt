@@ -4,7 +4,7 @@ find_package(Catch2 2.13 REQUIRED)
 include(Catch)
 
 add_executable(gfimu-daemon-tests main.cpp test_spsc_queue.cpp test_seqlock.cpp test_protocol.cpp test_reload.cpp test_replay_backend.cpp test_shm.cpp
-  test_output_buffer.cpp test_raw.cpp)
+  test_output_buffer.cpp test_raw.cpp test_recorder.cpp)
 target_link_libraries(gfimu-daemon-tests PRIVATE gfimu_daemon Catch2::Catch2 gfimu_warnings)
 catch_discover_tests(gfimu-daemon-tests TEST_PREFIX "daemon.unit: ")
 
