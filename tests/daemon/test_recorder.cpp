@@ -8,6 +8,7 @@
 #include <fcntl.h>
 #include <sys/inotify.h>
 #include <sys/mount.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -66,7 +67,7 @@ std::string slurp(const std::string& path) {
   return s.str();
 }
 
-// The index k of each data row "t,k,-k,0.5k" (checked whole and well formed).
+// The index k of each data row "k,k,-k,2k" (checked whole and well formed).
 std::vector<long> rows_of(const std::string& data) {
   REQUIRE(!data.empty());
   REQUIRE(data.back() == '\n');
@@ -81,7 +82,8 @@ std::vector<long> rows_of(const std::string& data) {
     INFO("row '" << line << "'");
     REQUIRE(std::sscanf(line.c_str(), "%lf,%lf,%lf,%lf%c", &t, &a, &b, &c, &tail) == 4);
     REQUIRE(b == -a);
-    REQUIRE(c == 0.5 * a);
+    REQUIRE(c == 2 * a);
+    REQUIRE(t == a);
     ks.push_back(static_cast<long>(a));
   }
   return ks;
@@ -115,10 +117,11 @@ TEST_CASE("a full disk keeps whole rows only, counts the rows it loses and resum
       hal::Sample s;
       s.n = 3;
       s.seq = static_cast<std::uint64_t>(sent);
-      s.t = 1e-3 * static_cast<double>(sent);
+      // Integers: a row is never shorter than the one before it.
+      s.t = static_cast<double>(sent);
       s.y[0] = static_cast<double>(sent);
       s.y[1] = -static_cast<double>(sent);
-      s.y[2] = 0.5 * static_cast<double>(sent);
+      s.y[2] = 2.0 * static_cast<double>(sent);
       rec->offer(s);
       ++sent;
       std::this_thread::sleep_for(1ms);
@@ -132,28 +135,46 @@ TEST_CASE("a full disk keeps whole rows only, counts the rows it loses and resum
   offer_until([](const RecorderStatus& s) { return s.state == State::kDiskFull; });
   const RecorderStatus full = rec->status();
   CHECK(full.error.find("No space left") != std::string::npos);
-  CHECK(full.disk_full_events == 1);
-  // Rows keep coming; every retry (each 20 ms) that does not fit in the space left fails.
-  // With reserve nothing of such a row reaches the file: a write happens only for a row that
-  // fits the last page, and resumes the recording. Without, each retry writes and cuts.
+  // Rows keep coming and each retry (every 20 ms) that fits in what is left of the file's last
+  // page resumes the recording. Once nothing fits (rows only grow), every retry fails: 25
+  // samples (25 ms) hold at least one.
+  auto round_of_retries = [&, lost = full.disk_full_dropped]() mutable {
+    offer_until([&](const RecorderStatus& s) { return s.disk_full_dropped >= lost + 25; });
+    lost = rec->status().disk_full_dropped;
+  };
+  struct stat st {};
+  std::uint64_t events = 0;
+  for (int settled = 0, i = 0; settled < 10; ++i) {
+    REQUIRE(i < 400);
+    round_of_retries();
+    const RecorderStatus now = rec->status();
+    settled = now.state == State::kDiskFull && now.disk_full_events == events ? settled + 1 : 0;
+    events = now.disk_full_events;
+  }
+  REQUIRE(::stat(path.c_str(), &st) == 0);
+  const auto size_full = st.st_size;
+  // With reserve nothing of a failed row reaches the file; without, each retry writes what
+  // fits of it and cuts that off again (a reader could catch the partial row in between).
   const int ino = ::inotify_init1(IN_NONBLOCK | IN_CLOEXEC);
   REQUIRE(ino >= 0);
   REQUIRE(::inotify_add_watch(ino, path.c_str(), IN_MODIFY) >= 0);
-  int modified = 0;  // reads of the queue that found the file changed (events coalesce)
+  int modified = 0;  // rounds in which the file was written to (inotify's events coalesce)
   alignas(inotify_event) char ev[4096];
-  for (std::uint64_t i = 1; i <= 100; ++i) {  // 100 rounds of 25 samples, at least one retry each
-    offer_until([&](const RecorderStatus& s) { return s.disk_full_dropped >= full.disk_full_dropped + 25 * i; });
+  for (int i = 0; i < 100; ++i) {
+    round_of_retries();
     if (::read(ino, ev, sizeof ev) > 0) ++modified;
     if (reserve) rows_of(slurp(path));
   }
   ::close(ino);
-  const std::uint64_t resumes = rec->status().disk_full_events - full.disk_full_events;
+  CHECK(rec->status().disk_full_events == events);
+  CHECK(rec->status().state == State::kDiskFull);
+  REQUIRE(::stat(path.c_str(), &st) == 0);
+  CHECK(st.st_size == size_full);
   if (reserve) {
-    CHECK(modified <= static_cast<int>(resumes));
-  } else {
+    CHECK(modified == 0);
+  } else if (size_full % ::sysconf(_SC_PAGESIZE) != 0) {  // room for part of a row
     CHECK(modified > 50);
   }
-  CHECK(rec->status().disk_full_events <= 4);  // a row that fits the last page resumes it
 
   ::unlink(filler.c_str());
   offer_until([](const RecorderStatus& s) { return s.state == State::kRecording; });
