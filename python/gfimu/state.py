@@ -60,12 +60,8 @@ def _num(msg, key, where):
 
 
 @dataclass(frozen=True)
-class Smoothed:
-    """STATE ``smoothed``: the fixed-lag smoothed state of sample ``seq``.
-
-    The members mean what the top-level ones of State do, for the
-    earlier sample at ``t`` (``smoothing.lag`` seconds back).
-    """
+class _Motion:
+    """What a STATE and its smoothed object both carry (State lists them)."""
 
     seq: int
     t: float
@@ -76,20 +72,31 @@ class Smoothed:
     w_std: Vec3
     dw_std: Vec3
 
-    @classmethod
-    def from_dict(cls, msg):
-        """The Smoothed of a STATE's ``smoothed`` object."""
-        where = "STATE smoothed"
-        return cls(seq=_num(msg, "seq", where), t=_num(msg, "t", where),
-                   a=_vec(msg, "a", 3, where), w=_vec(msg, "w", 3, where),
-                   dw=_vec(msg, "dw", 3, where),
-                   a_std=_vec(msg, "a_std", 3, where),
-                   w_std=_vec(msg, "w_std", 3, where),
-                   dw_std=_vec(msg, "dw_std", 3, where))
+
+def _motion(msg, where):
+    """_Motion's members, read and checked from a STATE or its smoothed object."""
+    d = {"seq": _num(msg, "seq", where), "t": _num(msg, "t", where)}
+    for key in ("a", "w", "dw", "a_std", "w_std", "dw_std"):
+        d[key] = _vec(msg, key, 3, where)
+    return d
 
 
 @dataclass(frozen=True)
-class State:
+class Smoothed(_Motion):
+    """STATE ``smoothed``: the fixed-lag smoothed state of sample ``seq``.
+
+    The members mean what the top-level ones of State do, for the
+    earlier sample at ``t`` (``smoothing.lag`` seconds back).
+    """
+
+    @classmethod
+    def from_dict(cls, msg):
+        """The Smoothed of a STATE's ``smoothed`` object."""
+        return cls(**_motion(msg, "STATE smoothed"))
+
+
+@dataclass(frozen=True)
+class State(_Motion):
     """One published estimate (a STATE message).
 
     seq        the backend's sample counter, from 0
@@ -117,14 +124,6 @@ class State:
     raw        the message as parsed JSON
     """
 
-    seq: int
-    t: float
-    a: Vec3
-    w: Vec3
-    dw: Vec3
-    a_std: Vec3
-    w_std: Vec3
-    dw_std: Vec3
     flags: Flag
     flag_names: Tuple[str, ...]
     sign_conf: Vec3
@@ -151,12 +150,7 @@ class State:
                              % (where, names))
         sm = msg.get("smoothed")
         return cls(
-            seq=_num(msg, "seq", where), t=_num(msg, "t", where),
-            a=_vec(msg, "a", 3, where), w=_vec(msg, "w", 3, where),
-            dw=_vec(msg, "dw", 3, where),
-            a_std=_vec(msg, "a_std", 3, where),
-            w_std=_vec(msg, "w_std", 3, where),
-            dw_std=_vec(msg, "dw_std", 3, where),
+            **_motion(msg, where),
             flags=Flag(_num(msg, "flag_bits", where)),
             flag_names=tuple(names),
             sign_conf=_vec(msg, "sign_conf", 3, where),

@@ -391,20 +391,10 @@ def main():
         return 0
     except (Fail, EOFError, OSError, subprocess.TimeoutExpired, TypeError, KeyError, ValueError) as e:
         print("FAIL %s: %s: %s" % (ARGS.test, type(e).__name__, e))
-        for name in sorted(os.listdir(e2e.WORK)):
-            if name.endswith(".log"):
-                with open(os.path.join(e2e.WORK, name), errors="replace") as f:
-                    print("--- %s (last 20 lines):\n%s" % (name, "".join(f.readlines()[-20:])))
+        e2e.print_logs()
         return 1
     finally:
-        for p in reversed(e2e.PROCS):
-            if p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(3)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+        e2e.stop_procs(grace=3)
         shutil.rmtree(e2e.WORK, ignore_errors=True)
 
 

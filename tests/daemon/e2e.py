@@ -2609,6 +2609,29 @@ def test_output_folder_fsync():
     print("ok: %d outputs renamed into place, the folder fsynced after each" % len(renames))
 
 
+def print_logs():
+    """The last lines of every log in WORK (the daemons' own), for a failed test."""
+    for name in sorted(os.listdir(WORK)):
+        if name.endswith(".log"):
+            with open(os.path.join(WORK, name), errors="replace") as f:
+                print("--- %s (last 20 lines):\n%s" % (name, "".join(f.readlines()[-20:])))
+
+
+def stop_procs(grace=0.0):
+    """Ends what the test started, newest first: SIGTERM and GRACE seconds, then SIGKILL."""
+    for p in reversed(PROCS):
+        if p.poll() is None:
+            if grace > 0:
+                p.terminate()
+                try:
+                    p.wait(grace)
+                    continue
+                except subprocess.TimeoutExpired:
+                    pass
+            p.kill()
+            p.wait()
+
+
 def main():
     global ARGS, WORK
     ap = argparse.ArgumentParser()
@@ -2627,16 +2650,10 @@ def main():
         return 0
     except (Fail, EOFError, OSError) as e:
         print("FAIL %s: %s: %s" % (ARGS.test, type(e).__name__, e))
-        for name in sorted(os.listdir(WORK)):  # the daemons' logs, before WORK goes
-            if name.endswith(".log"):
-                with open(os.path.join(WORK, name), errors="replace") as f:
-                    print("--- %s (last 20 lines):\n%s" % (name, "".join(f.readlines()[-20:])))
+        print_logs()  # before WORK goes
         return 1
     finally:
-        for p in PROCS:
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        stop_procs()
         shutil.rmtree(WORK, ignore_errors=True)
 
 

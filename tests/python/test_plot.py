@@ -253,16 +253,10 @@ def main():
         return 0
     except (Fail, EOFError, OSError) as e:
         print("FAIL python.plot: %s: %s" % (type(e).__name__, e))
-        for name in sorted(os.listdir(e2e.WORK)):
-            if name.endswith(".log"):
-                with open(os.path.join(e2e.WORK, name), errors="replace") as f:
-                    print("--- %s (last 20 lines):\n%s" % (name, "".join(f.readlines()[-20:])))
+        e2e.print_logs()
         return 1
     finally:
-        for p in e2e.PROCS:
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        e2e.stop_procs()
         shutil.rmtree(e2e.WORK, ignore_errors=True)
 
 

@@ -328,22 +328,12 @@ def main():
         if os.path.exists(shot):
             shutil.copy(shot, "web-dashboard-failed.png")
             print("the screenshot: %s" % os.path.abspath("web-dashboard-failed.png"))
-        for name in sorted(os.listdir(e2e.WORK)):
-            if name.endswith(".log"):
-                with open(os.path.join(e2e.WORK, name), errors="replace") as f:
-                    print("--- %s (last 20 lines):\n%s" % (name, "".join(f.readlines()[-20:])))
+        e2e.print_logs()
         return 1
     finally:
         if browser is not None and browser.p.poll() is None:
             browser.close()
-        for p in e2e.PROCS:
-            if p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+        e2e.stop_procs(grace=5)
         shutil.rmtree(e2e.WORK, ignore_errors=True)
 
 
