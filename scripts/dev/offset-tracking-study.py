@@ -15,7 +15,10 @@ still samples (|w_true| < 3 deg/s), rest samples (w_true = 0: set down) and slow
 (1-5 deg/s); the rests' share of the squared error; the share of the true rests
 (w_true = 0) the detector called still; its false-still rate (samples with |w_true| in
 1-5 deg/s flagged still), split by the rate at which gravity turns in the body, |w x g|/|g|
-(a turn about the vertical is invisible to the detector); then the acceptance figures.
+(a turn about the vertical is invisible to the detector); then the acceptance figures, and
+the bound on any tracker that sees the offsets only while still: hand-rest-drift with each
+sensor's true drift at its latest rest sample subtracted (known exactly, held through the
+movement that follows), replayed with the default filter.
 
   scripts/dev/offset-tracking-study.py --bin BUILD/src --out DIR [--seconds 180] [--seed 11]
       [--walk 0.001] [--filter 'still: {window: 0.4}']   (extra filter: lines, every run)
@@ -56,6 +59,30 @@ def score(prefix, est):
     return {'all': rms(m), 'still': rms(m & (wn < 3)), 'rest': rms(rest), 'slow': rms(slow),
             'rest_share': float(sq[rest].sum() / sq[m].sum()), 'rest_found': frac(rest), 'false': frac(slow),
             'bins': [(frac(b), int(b.sum())) for b in bins]}
+
+
+def held_drift_log(still_log, drift_log, truth, out):
+    """drift_log less its true offset drift (drift_log - still_log: same motion and noise) as it
+    was at the latest rest sample (w_true = 0), held through each movement."""
+    def rows(path):
+        with open(path) as f:
+            lines = [l for l in f if l.strip()]
+        head = [l for l in lines if l.startswith('#')] + [next(l for l in lines if not l.startswith('#'))]
+        return head, np.loadtxt([l for l in lines if not l.startswith('#')][1:], delimiter=',', ndmin=2)
+    head, y0 = rows(still_log)
+    _, y1 = rows(drift_log)
+    t = load(truth)
+    rest = np.linalg.norm(np.c_[t['wx'], t['wy'], t['wz']], axis=1) == 0
+    drift, held, last = y1[:, 1:] - y0[:, 1:], np.zeros_like(y1[:, 1:]), np.zeros(y1.shape[1] - 1)
+    for k in range(len(y1)):
+        if rest[k]:
+            last = drift[k]
+        held[k] = last
+    y = y1.copy()
+    y[:, 1:] -= held
+    with open(out, 'w') as f:
+        f.writelines(head)
+        np.savetxt(f, y, delimiter=',', fmt='%.10g')
 
 
 def main():
@@ -110,6 +137,13 @@ def main():
                                      res[('hand-rest', 'off')]['all']))
         b0, bt = res[('hand-busy', 'off')], res[('hand-busy', feat)]
         print('%s on hand-busy: %.4fx of off (target <= 1.02x)' % (feat, bt['all'] / b0['all']))
+    prefix = os.path.join(a.out, 'hand-rest')
+    oracle = prefix + '-held.csv'
+    held_drift_log(prefix + '.csv', prefix + '-drift.csv', prefix + '.truth.csv', oracle)
+    run([rep, '--config', prefix + '.zero_rate.yaml', '--input', oracle, '--output', oracle + '.est.csv', '--quiet'])
+    o, n0 = score(prefix, oracle + '.est.csv'), res[('hand-rest', 'zero_rate')]
+    print('bound: the true drift known at each rest and held: all %.3f = %.2fx the default filter without drift '
+          '(%.3f)' % (o['all'], o['all'] / n0['all'], n0['all']))
 
 
 if __name__ == '__main__':
