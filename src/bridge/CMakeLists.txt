@@ -6,7 +6,7 @@ pkg_check_modules(MOSQUITTO REQUIRED IMPORTED_TARGET libmosquitto)
 
 add_library(gfimu_bridge format.cpp bridge.cpp)
 target_link_libraries(gfimu_bridge
-  PUBLIC gfimu_daemon
+  PUBLIC gfimu_client
   PRIVATE PkgConfig::MOSQUITTO spdlog::spdlog Threads::Threads gfimu_warnings)
 
 add_executable(gfimu-mqtt ../tools/gfimu_mqtt.cpp)

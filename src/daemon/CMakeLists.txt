@@ -3,6 +3,12 @@
 # core log format), and the gfimud / gfimuctl executables (thin mains).
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 
+# What a client of gfimud links (gfimuctl, gfimu-mqtt, the benchmarks): the connection and
+# the shared-memory view, the JSON pieces, the release string; no backend, no estimator.
+add_library(gfimu_client client.cpp shm.cpp json.cpp release.cpp)
+target_link_libraries(gfimu_client PUBLIC gfimu_io PRIVATE gfimu_warnings)
+target_compile_definitions(gfimu_client PRIVATE GFIMU_RELEASE="${PROJECT_VERSION}")
+
 add_library(gfimu_daemon
   backend_factory.cpp
   replay_backend.cpp
@@ -10,15 +16,12 @@ add_library(gfimu_daemon
   engine.cpp
   reload.cpp
   pipeline.cpp
-  shm.cpp
   recorder.cpp
   server.cpp
-  client.cpp
   daemon.cpp)
 target_link_libraries(gfimu_daemon
-  PUBLIC gfimu_io gfimu_hal Threads::Threads
+  PUBLIC gfimu_client gfimu_io gfimu_hal Threads::Threads
   PRIVATE spdlog::spdlog PkgConfig::SYSTEMD gfimu_warnings)
-target_compile_definitions(gfimu_daemon PRIVATE GFIMU_RELEASE="${PROJECT_VERSION}")
 
 add_executable(gfimud ../tools/gfimud.cpp)
 target_link_libraries(gfimud PRIVATE gfimu_daemon gfimu_warnings)

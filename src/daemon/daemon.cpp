@@ -22,13 +22,7 @@
 #include <optional>
 #include <stdexcept>
 
-#ifndef GFIMU_RELEASE
-#define GFIMU_RELEASE "0.0.0"
-#endif
-
 namespace gfimu::daemon {
-
-const char* release() { return GFIMU_RELEASE; }
 
 void setup_logging(const std::string& level) {
   const auto lvl = spdlog::level::from_str(level);

@@ -6,6 +6,8 @@
 // on SIGTERM/SIGINT.
 #pragma once
 
+#include "daemon/release.hpp"
+
 #include <string>
 
 namespace gfimu::daemon {
@@ -14,9 +16,6 @@ struct DaemonOptions {
   std::string config_path;
   std::string log_level;  // overrides the config's log_level when not empty
 };
-
-// The release string reported in VERSION.
-const char* release();
 
 // Routes spdlog to journald under systemd (JOURNAL_STREAM or INVOCATION_ID set), else
 // to stderr. Throws std::invalid_argument on an unknown level.

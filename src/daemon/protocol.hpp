@@ -7,6 +7,7 @@
 // caller-owned string and never emit NaN or Inf (non-finite numbers become null).
 #pragma once
 
+#include "daemon/json.hpp"
 #include "daemon/published.hpp"
 #include "daemon/recorder.hpp"
 #include "hal/backend.hpp"
@@ -14,6 +15,7 @@
 #include "hal/timing/timing_stats.hpp"
 
 #include <climits>
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <deque>
@@ -47,14 +49,6 @@ struct Request {
 // One request line (without the newline; a trailing '\r' is ignored).
 Request parse_request(std::string_view line);
 
-// JSON pieces.
-void append_json_number(std::string& out, double v);  // null when not finite
-// s as a JSON string that is always valid UTF-8 whatever s holds: '"', '\\' and control
-// characters (C0 and DEL) escaped, each byte that is not part of valid UTF-8 replaced by
-// U+FFFD. A value longer than max_bytes (bytes of s) is cut at a character boundary at or
-// before max_bytes and ends in an escaped ellipsis ("\\u2026"), so the output is at most
-// 6 * max_bytes + 8 bytes long. Output outside ASCII is only the valid UTF-8 of s.
-void append_json_string(std::string& out, std::string_view s, std::size_t max_bytes = SIZE_MAX);
 // The bound for text STATUS echoes from its inputs (error messages quoting a log or a
 // config, paths, device and sensor names): one long or binary input field never makes
 // STATUS large or invalid.
@@ -164,7 +158,10 @@ bool state_is_finite(const PublishedState& s);
 
 // Which watch bucket a timestamp falls in for a given rate: a watcher at `rate` Hz gets
 // the first state of each bucket, so decimation follows the samples' own clock.
-std::int64_t watch_bucket(double t, double rate);
+inline std::int64_t watch_bucket(double t, double rate) {
+  // The 1e-9 s guard keeps t = k/rate (which may be stored as k/rate - 1 ulp) in bucket k.
+  return static_cast<std::int64_t>(std::floor((t + 1e-9) * rate));
+}
 
 // A watch decimated to `rate` Hz (0: every state): pass(t) is true for the first state of
 // each watch_bucket. The daemon keeps one per WATCH client, a ShmWatcher one of its own,

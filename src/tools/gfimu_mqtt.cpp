@@ -2,7 +2,7 @@
 // bridge/bridge.hpp: options, the config's mqtt: section, then run_bridge().
 #include "bridge/bridge.hpp"
 #include "bridge/format.hpp"
-#include "daemon/daemon.hpp"
+#include "daemon/release.hpp"
 #include "io/config.hpp"
 #include "tools/cli.hpp"
 

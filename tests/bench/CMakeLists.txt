@@ -11,4 +11,4 @@ catch_discover_tests(gfimu-bench-tests)
 
 # gfimu-latency: the C++ watcher client of scripts/bench.sh.
 add_executable(gfimu-latency gfimu_latency.cpp)
-target_link_libraries(gfimu-latency PRIVATE gfimu_daemon gfimu_warnings)
+target_link_libraries(gfimu-latency PRIVATE gfimu_client gfimu_warnings)
