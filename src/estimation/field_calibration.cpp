@@ -31,6 +31,30 @@ constexpr double kMinPoseSingular = 0.15;
 
 double noise_of(const Sensor& s) { return s.noise_std > 0.0 ? s.noise_std : 1.0; }
 
+// One Levenberg-Marquardt iteration (Marquardt 1963): the step dx of
+// (H + mu diag H) dx = grad is tried; candidate(dx) evaluates it and returns its cost. The
+// first step whose cost is not above `cost` is kept (accept(), `cost` becomes its cost) and
+// divides mu by 3; a worse one multiplies mu by 4, at most `tries` times. False when no
+// step was kept: the fit has stalled.
+template <class Candidate, class Accept>
+bool lm_iteration(const Eigen::MatrixXd& H, const Eigen::VectorXd& grad, double& cost, double& mu, int tries,
+                  Candidate&& candidate, Accept&& accept) {
+  const Eigen::VectorXd floor = Eigen::VectorXd::Constant(H.rows(), 1e-12 * H.diagonal().maxCoeff());
+  for (int t = 0; t < tries; ++t) {
+    Eigen::MatrixXd Hd = H;
+    Hd.diagonal() += mu * H.diagonal() + floor;
+    const double c2 = candidate(Hd.ldlt().solve(grad));
+    if (c2 <= cost) {
+      accept();
+      cost = c2;
+      mu = std::max(1e-9, mu / 3.0);
+      return true;
+    }
+    mu *= 4.0;
+  }
+  return false;
+}
+
 Eigen::Matrix3Xd plan_axes(const std::vector<Sensor>& plan) {
   Eigen::Matrix3Xd S(3, static_cast<Eigen::Index>(plan.size()));
   for (size_t i = 0; i < plan.size(); ++i) S.col(static_cast<Eigen::Index>(i)) = plan[i].axis.normalized();
@@ -212,39 +236,29 @@ StaticCalibration calibrate_static(const std::vector<double>& t, const Eigen::Ma
         J.block<1, 2>(row, 4 * N + 2 * k) = -w * g * S.col(i).transpose() * B[static_cast<size_t>(k)];
       }
     }
-    const Eigen::MatrixXd H = J.transpose() * J;
-    const Eigen::VectorXd grad = J.transpose() * r;
-    bool improved = false;
-    for (int tries = 0; tries < 20 && !improved; ++tries) {
-      Eigen::MatrixXd Hd = H;
-      Hd.diagonal() += lambda * H.diagonal() + Eigen::VectorXd::Constant(P, 1e-12 * H.diagonal().maxCoeff());
-      const Eigen::VectorXd dx = -Hd.ldlt().solve(grad);
-      Eigen::Matrix3Xd S2 = S;
-      Eigen::VectorXd o2 = o;
-      std::vector<Vec3> G2 = G;
-      for (Eigen::Index i = 0; i < N; ++i) S2.col(i) += dx.segment<3>(3 * i);
-      o2 += dx.segment(3 * N, N);
+    Eigen::Matrix3Xd S2 = S;
+    Eigen::VectorXd o2 = o;
+    std::vector<Vec3> G2 = G;
+    Eigen::VectorXd r2;
+    const auto candidate = [&](const Eigen::VectorXd& dx) {
+      for (Eigen::Index i = 0; i < N; ++i) S2.col(i) = S.col(i) + dx.segment<3>(3 * i);
+      o2 = o + dx.segment(3 * N, N);
       for (Eigen::Index k = 0; k < K; ++k) {
         G2[static_cast<size_t>(k)] =
             (G[static_cast<size_t>(k)] + B[static_cast<size_t>(k)] * dx.segment<2>(4 * N + 2 * k)).normalized();
       }
-      const Eigen::VectorXd r2 = residual(S2, o2, G2);
-      const double c2 = r2.squaredNorm();
-      if (c2 <= cost) {
-        improved = true;
-        const double gain = cost - c2;
-        S = S2;
-        o = o2;
-        G = G2;
-        r = r2;
-        cost = c2;
-        lambda = std::max(1e-9, lambda / 3.0);
-        if (gain <= 1e-12 * (1.0 + cost)) it = 1000;  // converged
-      } else {
-        lambda *= 4.0;
-      }
-    }
-    if (!improved) break;
+      r2 = residual(S2, o2, G2);
+      return r2.squaredNorm();
+    };
+    const auto accept = [&] {
+      S = S2;
+      o = o2;
+      G = G2;
+      r = r2;
+    };
+    const double before = cost;
+    if (!lm_iteration(J.transpose() * J, -(J.transpose() * r), cost, lambda, 20, candidate, accept)) break;
+    if (before - cost <= 1e-12 * (1.0 + cost)) break;  // converged
   }
 
   // The poses fix every axis relative to the others and to gravity, not their common
@@ -496,35 +510,28 @@ GyroCalibration calibrate_gyro(const std::vector<double>& t, const Eigen::Matrix
       H.selfadjointView<Eigen::Lower>().rankUpdate(Bk * Lc, -1.0);
     }
     H = H.selfadjointView<Eigen::Lower>();
-    bool improved = false;
-    for (int tries = 0; tries < 12 && !improved; ++tries) {
-      Eigen::MatrixXd Hd = H;
-      Hd.diagonal() += mu * H.diagonal() + Eigen::VectorXd::Constant(P, 1e-12 * H.diagonal().maxCoeff());
-      const Eigen::VectorXd dx = Hd.ldlt().solve(grad);
-      Eigen::Matrix3Xd S2 = S, R2 = R;
-      Eigen::VectorXd o2 = o;
+    Eigen::Matrix3Xd S2 = S, R2 = R;
+    Eigen::VectorXd o2 = o;
+    Eigen::MatrixXd a2;
+    const auto candidate = [&](const Eigen::VectorXd& dx) {
       for (Eigen::Index i = 0; i < N; ++i) {
-        S2.col(i) += dx.segment<3>(7 * i);
-        R2.col(i) += dx.segment<3>(7 * i + 3);
-        o2(i) += dx(7 * i + 6);
+        S2.col(i) = S.col(i) + dx.segment<3>(7 * i);
+        R2.col(i) = R.col(i) + dx.segment<3>(7 * i + 3);
+        o2(i) = o(i) + dx(7 * i + 6);
       }
       double c2 = 0;
-      Eigen::MatrixXd a2 = specific_force(S2, R2, o2, &c2);
-      if (c2 <= cost) {
-        improved = true;
-        const double gain = cost - c2;
-        S = S2;
-        R = R2;
-        o = o2;
-        a = std::move(a2);
-        cost = c2;
-        mu = std::max(1e-9, mu / 3.0);
-        if (gain <= 1e-10 * cost) it = opt.iterations;
-      } else {
-        mu *= 4.0;
-      }
-    }
-    if (!improved) break;
+      a2 = specific_force(S2, R2, o2, &c2);
+      return c2;
+    };
+    const auto accept = [&] {
+      S = S2;
+      R = R2;
+      o = o2;
+      a = std::move(a2);
+    };
+    const double before = cost;
+    if (!lm_iteration(H, grad, cost, mu, 12, candidate, accept)) break;
+    if (before - cost <= 1e-10 * cost) break;  // converged
   }
 
   // The fit leaves a_B free up to a'_k = M a_k + b + e_k where the rows can follow: a common
