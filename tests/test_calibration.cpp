@@ -130,8 +130,8 @@ TEST_CASE("recover_sensor inverts a row of A exactly", "[calibration]") {
   std::mt19937_64 rng(3);
   std::normal_distribution<double> n(0, 1);
   for (int k = 0; k < 50; ++k) {
-    const Vec3 r = 0.05 * Vec3(n(rng), n(rng), n(rng));
-    const Vec3 s = Vec3(n(rng), n(rng), n(rng)).normalized();
+    const Vec3 r = 0.05 * Vec3{n(rng), n(rng), n(rng)};
+    const Vec3 s = Vec3{n(rng), n(rng), n(rng)}.normalized();
     const RecoveredSensor out = recover_sensor(a_row(r, s));
     REQUIRE((out.position - r).norm() < 1e-12);
     REQUIRE((out.axis - s).norm() < 1e-12);

@@ -19,7 +19,7 @@ TEST_CASE("A z equals eq. 1 evaluated directly on random geometries", "[model]")
     const auto unit = random_unit(rng, 4 + trial % 3);
     const Model m(unit);
     for (int k = 0; k < 10; ++k) {
-      const Vec3 a(n(rng), n(rng), n(rng)), w(n(rng), n(rng), n(rng)), dw(n(rng), n(rng), n(rng));
+      const Vec3 a{n(rng), n(rng), n(rng)}, w{n(rng), n(rng), n(rng)}, dw{n(rng), n(rng), n(rng)};
       const Eigen::VectorXd y = m.predict(z_of(a, w, dw));
       for (size_t i = 0; i < unit.size(); ++i) {
         const auto& s = unit[i];
@@ -40,7 +40,9 @@ TEST_CASE("the direct solution (eq. 3) recovers z exactly from noise-free readin
     REQUIRE(m.size() == 3 * nodes);
     REQUIRE(m.condition_number() > 1.0);
     REQUIRE(std::isfinite(m.condition_number()));
-    const ZVec z = z_of(Vec3(n(rng), n(rng), n(rng)), Vec3(n(rng), n(rng), n(rng)), Vec3(n(rng), n(rng), n(rng)));
+    // Braces: the draws in their written order, the same on every target.
+    const Vec3 a{n(rng), n(rng), n(rng)}, w{n(rng), n(rng), n(rng)}, dw{n(rng), n(rng), n(rng)};
+    const ZVec z = z_of(a, w, dw);
     const ZVec zh = m.direct(m.predict(z));
     REQUIRE((zh - z).cwiseAbs().maxCoeff() < 1e-9);
   }
