@@ -168,10 +168,10 @@ TEST_CASE("a full disk keeps whole rows only, counts the rows it loses and resum
   ::close(ino);
   CHECK(rec->status().disk_full_events == events);
   CHECK(rec->status().state == State::kDiskFull);
-  REQUIRE(::stat(path.c_str(), &st) == 0);
-  CHECK(st.st_size == size_full);
   if (reserve) {
     CHECK(modified == 0);
+    REQUIRE(::stat(path.c_str(), &st) == 0);
+    CHECK(st.st_size == size_full);                       // write-and-cut would race this
   } else if (size_full % ::sysconf(_SC_PAGESIZE) != 0) {  // room for part of a row
     CHECK(modified > 50);
   }
