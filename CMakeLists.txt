@@ -41,22 +41,28 @@ if(GFIMU_WERROR)
   target_compile_options(gfimu_warnings INTERFACE -Werror)
 endif()
 
+# gfimu_install_script(SCRIPT COMPONENT [NAME VALUE]...): systemd/SCRIPT run at install
+# time, with the configured folders (GFIMU_SOURCE_DIR, GFIMU_BINARY_DIR, GFIMU_BINDIR,
+# GFIMU_SYSCONFDIR, GFIMU_DOCDIR, GFIMU_UNIT_DIR) and each NAME set, so that it can
+# place files by the prefix that `cmake --install --prefix` gives (systemd/full_dir.cmake).
+function(gfimu_install_script script component)
+  set(vars GFIMU_SOURCE_DIR "${PROJECT_SOURCE_DIR}" GFIMU_BINARY_DIR "${PROJECT_BINARY_DIR}"
+    GFIMU_BINDIR "${CMAKE_INSTALL_BINDIR}" GFIMU_SYSCONFDIR "${CMAKE_INSTALL_SYSCONFDIR}"
+    GFIMU_DOCDIR "${CMAKE_INSTALL_DOCDIR}" GFIMU_UNIT_DIR "${GFIMU_SYSTEMD_UNIT_DIR}" ${ARGN})
+  set(code "")
+  while(vars)
+    list(POP_FRONT vars name value)
+    string(APPEND code "set(${name} [[${value}]])\n")
+  endwhile()
+  install(CODE "${code}include([[${PROJECT_SOURCE_DIR}/systemd/${script}]])" COMPONENT ${component})
+endfunction()
+
 # gfimu_install_unit(UNIT COMPONENT): systemd/UNIT.in configured for the configured prefix
 # (the build tree's copy, which the unit tests read) and again at install time for the
-# prefix that `cmake --install --prefix` gives (systemd/install-unit.cmake). gfimud's own
-# units go with the configs (systemd/install.cmake).
+# prefix that `cmake --install --prefix` gives (systemd/install-unit.cmake).
 function(gfimu_install_unit unit component)
-  set(sysd ${PROJECT_SOURCE_DIR}/systemd)
-  configure_file(${sysd}/${unit}.in ${PROJECT_BINARY_DIR}/systemd/${unit} @ONLY)
-  install(CODE "
-    set(GFIMU_SOURCE_DIR [[${PROJECT_SOURCE_DIR}]])
-    set(GFIMU_BINARY_DIR [[${PROJECT_BINARY_DIR}]])
-    set(GFIMU_BINDIR [[${CMAKE_INSTALL_BINDIR}]])
-    set(GFIMU_SYSCONFDIR [[${CMAKE_INSTALL_SYSCONFDIR}]])
-    set(GFIMU_DOCDIR [[${CMAKE_INSTALL_DOCDIR}]])
-    set(GFIMU_UNIT_DIR [[${GFIMU_SYSTEMD_UNIT_DIR}]])
-    set(GFIMU_UNIT [[${unit}]])
-    include([[${sysd}/install-unit.cmake]])" COMPONENT ${component})
+  configure_file(${PROJECT_SOURCE_DIR}/systemd/${unit}.in ${PROJECT_BINARY_DIR}/systemd/${unit} @ONLY)
+  gfimu_install_script(install-unit.cmake ${component} GFIMU_UNIT ${unit})
 endfunction()
 
 add_subdirectory(src)

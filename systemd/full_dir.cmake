@@ -1,6 +1,6 @@
 # gfimu_full_dir(OUT DIR SYSCONF): DIR under the install-time prefix, by GNUInstallDirs'
 # rules (prefix / or /usr: /etc; /opt/NAME: /etc/opt/NAME; otherwise PREFIX/etc for a
-# SYSCONF folder). Included by install.cmake and install-unit.cmake.
+# SYSCONF folder). Included by install-configs.cmake and install-unit.cmake.
 function(gfimu_full_dir out dir sysconf)
   string(REGEX REPLACE "/+$" "" prefix "${CMAKE_INSTALL_PREFIX}")
   if(IS_ABSOLUTE "${dir}")

@@ -1,8 +1,7 @@
-# Install-time part of gfimu_install_unit() (CMakeLists.txt), included by
-# cmake_install.cmake: the unit GFIMU_UNIT configured from systemd/GFIMU_UNIT.in with the
-# paths of the install-time prefix, as install.cmake does for gfimud.service. Set by the
-# install(CODE) before it: GFIMU_SOURCE_DIR, GFIMU_BINARY_DIR, GFIMU_BINDIR,
-# GFIMU_SYSCONFDIR, GFIMU_DOCDIR, GFIMU_UNIT_DIR, GFIMU_UNIT.
+# Install-time part of gfimu_install_unit() (CMakeLists.txt), run by gfimu_install_script:
+# the unit GFIMU_UNIT configured from systemd/GFIMU_UNIT.in with the paths of the
+# install-time prefix (systemd/full_dir.cmake). gfimu_install_script sets GFIMU_SOURCE_DIR,
+# GFIMU_BINARY_DIR, GFIMU_BINDIR, GFIMU_SYSCONFDIR, GFIMU_DOCDIR, GFIMU_UNIT_DIR.
 include("${GFIMU_SOURCE_DIR}/systemd/full_dir.cmake")
 
 gfimu_full_dir(CMAKE_INSTALL_FULL_BINDIR "${GFIMU_BINDIR}" FALSE)

@@ -39,21 +39,13 @@ gfimu_man_page(gfimuctl 1 "query and stream the estimates of a running gfimud" t
 set(GFIMU_SYSTEMD_UNIT_DIR "lib/systemd/system" CACHE STRING "Where gfimud.service and gfimud.socket are installed")
 set(GFIMU_UDEV_RULES_DIR "lib/udev/rules.d" CACHE STRING "Where 60-gfimu.rules is installed")
 set(sysd ${PROJECT_SOURCE_DIR}/systemd)
-# gfimud.service names the installed gfimud and config: configured here for the
-# configured prefix (the build tree's copy, read by ctest systemd.unit), and again by
-# systemd/install.cmake for the prefix that `cmake --install --prefix` gives, which also
-# installs /etc/gfimu (prefix /usr; PREFIX/etc otherwise).
-configure_file(${sysd}/gfimud.service.in ${PROJECT_BINARY_DIR}/systemd/gfimud.service @ONLY)
-set(configs gfimu.yaml paper-unit.yaml spi-4x-adxl355.yaml i2c-4x-adxl355.yaml can-4-nodes.yaml)
-install(CODE "
-  set(GFIMU_SOURCE_DIR [[${PROJECT_SOURCE_DIR}]])
-  set(GFIMU_BINARY_DIR [[${PROJECT_BINARY_DIR}]])
-  set(GFIMU_BINDIR [[${CMAKE_INSTALL_BINDIR}]])
-  set(GFIMU_SYSCONFDIR [[${CMAKE_INSTALL_SYSCONFDIR}]])
-  set(GFIMU_DOCDIR [[${CMAKE_INSTALL_DOCDIR}]])
-  set(GFIMU_UNIT_DIR [[${GFIMU_SYSTEMD_UNIT_DIR}]])
-  set(GFIMU_CONFIGS [[${configs}]])
-  include([[${sysd}/install.cmake]])" COMPONENT daemon)
+# gfimud.service names the installed gfimud and config, for the configured prefix and for
+# the one `cmake --install --prefix` gives; systemd/install-configs.cmake installs the
+# configs into /etc/gfimu (prefix /usr; PREFIX/etc otherwise).
+gfimu_install_unit(gfimud.service daemon)
+install(FILES ${sysd}/gfimud.socket DESTINATION ${GFIMU_SYSTEMD_UNIT_DIR} COMPONENT daemon)
+gfimu_install_script(install-configs.cmake daemon
+  GFIMU_CONFIGS "gfimu.yaml paper-unit.yaml spi-4x-adxl355.yaml i2c-4x-adxl355.yaml can-4-nodes.yaml")
 install(FILES ${sysd}/gfimu.sysusers.conf DESTINATION lib/sysusers.d RENAME gfimu.conf COMPONENT daemon)
 install(FILES ${sysd}/gfimu.tmpfiles.conf DESTINATION lib/tmpfiles.d RENAME gfimu.conf COMPONENT daemon)
 install(FILES ${sysd}/60-gfimu.rules DESTINATION ${GFIMU_UDEV_RULES_DIR} COMPONENT daemon)
