@@ -9,11 +9,6 @@ namespace gfimu {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
-// find_still's test (field_calibration.cpp): the windowed variance, averaged over the
-// sensors in units of each one's noise, below this multiple of the quiet level.
-constexpr double kStillRatio = 3.0;
-// Poses whose gravity directions differ by less than this are one (calibrate_static).
-constexpr double kSamePoseRad = 5.0 * kPi / 180.0;
 
 // The 26 directions of the faces, edges and corners of a cube, unit length.
 std::vector<Vec3> cube_directions() {

@@ -11,17 +11,9 @@ namespace gfimu {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
-// A window is still when its variance, averaged over the sensors in units of each one's
-// noise, is below this multiple of the log's quiet level (the 10th percentile of that
-// average, or the configured noise_std where the log is quieter): a window of 0.5 s at
-// 250 Hz estimates a variance to 13 % per sensor, 4 % over 12.
-constexpr double kStillRatio = 3.0;
 // The quietest tenth of a log with still poses varies as the noise does; far above it, the
 // log has none.
 constexpr double kMaxQuietRatio = 25.0;
-// Still parts whose gravity directions (read through the plan) differ by less than this
-// are one pose: a second visit of a pose adds nothing the first did not.
-constexpr double kSamePoseRad = 5.0 * kPi / 180.0;
 // A plan axis this close to a body axis, or to across it, counts as along it or across it
 // (the gyro method's per-axis origins, calibrate_gyro).
 constexpr double kAlignedRad = 5.0 * kPi / 180.0;

@@ -14,6 +14,17 @@ namespace gfimu {
 
 inline constexpr double kStandardGravity = 9.80665;  // m/s^2
 
+// The stillness and pose tests of find_still and calibrate_static, which the recording
+// guide (calibration_guide.hpp) applies live. A window is still when its variance,
+// averaged over the sensors in units of each one's noise, is below kStillRatio times the
+// log's quiet level (the 10th percentile of that average, or the configured noise_std
+// where the log is quieter): a window of 0.5 s at 250 Hz estimates a variance to 13 % per
+// sensor, 4 % over 12.
+inline constexpr double kStillRatio = 3.0;
+// Still parts whose gravity directions (read through the plan) differ by less than this
+// are one pose: a second visit of a pose adds nothing the first did not.
+inline constexpr double kSamePoseRad = 5.0 * 3.14159265358979323846 / 180.0;
+
 struct StaticOptions {
   double gravity = kStandardGravity;  // |g_B| in every pose, m/s^2
   double window = 0.5;                // s, the moving window of the stillness test
