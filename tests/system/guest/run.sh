@@ -369,7 +369,7 @@ with urllib.request.urlopen("http://127.0.0.1:8080/events", timeout=20) as r:
     for line in r:
         if line.startswith(b"event: state"):
             data = r.readline().decode()
-            if '"w":' in data or '"w": ' in data:
+            if '"w":' in data:
                 print("page %d bytes, state %s" % (len(html), data[6:80].strip()))
                 sys.exit(0)
 sys.exit("no state event")
